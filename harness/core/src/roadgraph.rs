@@ -1,0 +1,212 @@
+//! Spatial queries on the map: the road-edge index behind the offroad metric
+//! (nearest road-edge point by k-d tree, signed with Waymax's rule) and
+//! arc-length polylines for routes and lanes (projection gives progress
+//! and lateral offset).
+
+use crate::geometry::cross;
+use crate::scene::MapPolyline;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+
+/// Road-edge points with their polyline directions, indexed for nearest
+/// point queries. Built once per scene.
+pub struct RoadEdgeIndex {
+    points: Vec<[f64; 2]>,
+    dirs: Vec<[f64; 2]>,
+    polyline: Vec<u32>,
+    tree: Option<ImmutableKdTree<f64, 2>>,
+}
+
+impl RoadEdgeIndex {
+    /// Indexes every point of every road-edge polyline (boundary and median).
+    /// A point's direction is the unit vector to the next point of its
+    /// polyline; the last point repeats the last segment's direction.
+    pub fn new(map: &[MapPolyline]) -> Self {
+        let mut points = Vec::new();
+        let mut dirs = Vec::new();
+        let mut polyline = Vec::new();
+        for (pi, pl) in map.iter().enumerate().filter(|(_, p)| p.kind.is_road_edge()) {
+            let pts: Vec<[f64; 2]> = pl.points.iter().copied().filter(|p| p[0].is_finite() && p[1].is_finite()).collect();
+            if pts.len() < 2 {
+                continue;
+            }
+            for k in 0..pts.len() {
+                let (a, b) = if k + 1 < pts.len() { (pts[k], pts[k + 1]) } else { (pts[k - 1], pts[k]) };
+                let d = [b[0] - a[0], b[1] - a[1]];
+                let n = d[0].hypot(d[1]);
+                dirs.push(if n > 0.0 { [d[0] / n, d[1] / n] } else { [0.0, 0.0] });
+                points.push(pts[k]);
+                polyline.push(pi as u32);
+            }
+        }
+        let tree = if points.is_empty() { None } else { ImmutableKdTree::new_from_slice(&points).ok() };
+        Self { points, dirs, polyline, tree }
+    }
+
+    pub fn num_points(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Signed distance from `q` to the nearest road-edge point: positive is
+    /// off the road. Waymax rule: sign of cross(q - p, d) at the nearest
+    /// point p, or at the previous point of the same polyline when that one
+    /// gives a smaller |cross|. `None` when the map has no road edges.
+    pub fn signed_distance(&self, q: [f64; 2]) -> Option<f64> {
+        let tree = self.tree.as_ref()?;
+        let nn = tree.query(&q).nearest_one::<SquaredEuclidean<f64>>().execute();
+        let i = nn.item as usize;
+        let p = self.points[i];
+        let to_q = [q[0] - p[0], q[1] - p[1]];
+        let mut c = cross(to_q, self.dirs[i]);
+        if i > 0 && self.polyline[i - 1] == self.polyline[i] {
+            let cp = cross(to_q, self.dirs[i - 1]);
+            if cp.abs() < c.abs() {
+                c = cp;
+            }
+        }
+        let dist = to_q[0].hypot(to_q[1]);
+        Some(if c > 0.0 { dist } else if c < 0.0 { -dist } else { 0.0 })
+    }
+}
+
+/// A polyline with cumulative arc length, for routes and lane paths.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ArcPolyline {
+    pub points: Vec<[f64; 2]>,
+    /// Cumulative arc length at each point (s[0] = 0).
+    pub s: Vec<f64>,
+}
+
+/// Where a point projects on an `ArcPolyline`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Projection {
+    /// Arc length of the foot point.
+    pub s: f64,
+    /// Signed lateral offset, positive to the left of the direction of travel.
+    pub lateral: f64,
+    /// Segment index of the foot point.
+    pub segment: usize,
+}
+
+impl ArcPolyline {
+    /// Drops repeated points; fewer than two distinct points give an empty line.
+    pub fn new(raw: &[[f64; 2]]) -> Self {
+        let mut points: Vec<[f64; 2]> = Vec::with_capacity(raw.len());
+        for p in raw {
+            if !(p[0].is_finite() && p[1].is_finite()) {
+                continue;
+            }
+            if let Some(l) = points.last()
+                && (p[0] - l[0]).hypot(p[1] - l[1]) < 1e-6
+            {
+                continue;
+            }
+            points.push(*p);
+        }
+        let mut s = Vec::with_capacity(points.len());
+        let mut acc = 0.0;
+        for k in 0..points.len() {
+            if k > 0 {
+                acc += (points[k][0] - points[k - 1][0]).hypot(points[k][1] - points[k - 1][1]);
+            }
+            s.push(acc);
+        }
+        if points.len() < 2 {
+            return Self::default();
+        }
+        Self { points, s }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.len() < 2
+    }
+
+    pub fn length(&self) -> f64 {
+        self.s.last().copied().unwrap_or(0.0)
+    }
+
+    /// Orthogonal projection on the nearest segment (ends extend the line).
+    pub fn project(&self, q: [f64; 2]) -> Option<Projection> {
+        if self.is_empty() {
+            return None;
+        }
+        let last = self.points.len() - 2;
+        let mut best: Option<(f64, Projection)> = None;
+        for k in 0..=last {
+            let a = self.points[k];
+            let b = self.points[k + 1];
+            let d = [b[0] - a[0], b[1] - a[1]];
+            let len2 = d[0] * d[0] + d[1] * d[1];
+            let t_raw = ((q[0] - a[0]) * d[0] + (q[1] - a[1]) * d[1]) / len2;
+            let lo = if k == 0 { f64::NEG_INFINITY } else { 0.0 };
+            let hi = if k == last { f64::INFINITY } else { 1.0 };
+            let t = t_raw.clamp(lo, hi);
+            let f = [a[0] + t * d[0], a[1] + t * d[1]];
+            let dist2 = (q[0] - f[0]).powi(2) + (q[1] - f[1]).powi(2);
+            if best.as_ref().is_none_or(|(bd, _)| dist2 < *bd) {
+                let len = len2.sqrt();
+                let lateral = cross(d, [q[0] - a[0], q[1] - a[1]]) / len;
+                best = Some((dist2, Projection { s: self.s[k] + t * len, lateral, segment: k }));
+            }
+        }
+        best.map(|(_, p)| p)
+    }
+
+    /// Point and heading at arc length `s` (clamped to the line).
+    pub fn at(&self, s: f64) -> ([f64; 2], f64) {
+        if self.is_empty() {
+            return ([0.0, 0.0], 0.0);
+        }
+        let s = s.clamp(0.0, self.length());
+        let k = match self.s.binary_search_by(|v| v.total_cmp(&s)) {
+            Ok(k) => k.min(self.points.len() - 2),
+            Err(k) => k.saturating_sub(1).min(self.points.len() - 2),
+        };
+        let a = self.points[k];
+        let b = self.points[k + 1];
+        let seg = self.s[k + 1] - self.s[k];
+        let t = if seg > 0.0 { (s - self.s[k]) / seg } else { 0.0 };
+        ([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])], (b[1] - a[1]).atan2(b[0] - a[0]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::MapFeatureKind;
+
+    fn straight_road() -> Vec<MapPolyline> {
+        // Road between y = -2 and y = 2; road on the left of each edge.
+        let right = (0..=20).map(|i| [i as f64, -2.0]).collect();
+        let left = (0..=20).rev().map(|i| [i as f64, 2.0]).collect();
+        vec![
+            MapPolyline::new(1, MapFeatureKind::RoadEdgeBoundary, right),
+            MapPolyline::new(2, MapFeatureKind::RoadEdgeBoundary, left),
+        ]
+    }
+
+    #[test]
+    fn signed_distance_sign_follows_orientation() {
+        let idx = RoadEdgeIndex::new(&straight_road());
+        let inside = idx.signed_distance([5.3, 1.0]).unwrap();
+        assert!(inside < 0.0 && (inside + 1.0).abs() < 0.2);
+        assert!(idx.signed_distance([5.3, -2.5]).unwrap() > 0.0);
+        assert!(idx.signed_distance([5.3, 2.5]).unwrap() > 0.0);
+    }
+
+    #[test]
+    fn no_edges_no_distance() {
+        assert!(RoadEdgeIndex::new(&[]).signed_distance([0.0, 0.0]).is_none());
+    }
+
+    #[test]
+    fn projection_gives_arc_length_and_side() {
+        let pl = ArcPolyline::new(&[[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]);
+        let p = pl.project([4.0, 1.0]).unwrap();
+        assert!((p.s - 4.0).abs() < 1e-12 && (p.lateral - 1.0).abs() < 1e-12);
+        let p = pl.project([11.0, 5.0]).unwrap();
+        assert!((p.s - 15.0).abs() < 1e-12 && p.lateral < 0.0);
+        let (pt, h) = pl.at(12.0);
+        assert!((pt[0] - 10.0).abs() < 1e-12 && (pt[1] - 2.0).abs() < 1e-12);
+        assert!((h - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,312 @@
+//! The WOMD-shaped scene model every source converts into and the simulator
+//! reads: objects with type and size, their logged states as a struct of
+//! arrays shaped (num_objects, num_steps) with a validity mask, the SDC, the
+//! current index, map polylines with WOMD feature types and lane
+//! connectivity, traffic-light states per lane per step and the ego route.
+//! Invalid steps are masked, never zero-filled into metrics.
+
+use crate::geometry::OrientedBox;
+use serde::{Deserialize, Serialize};
+
+/// WOMD object type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectType {
+    Vehicle,
+    Pedestrian,
+    Cyclist,
+    Other,
+}
+
+impl ObjectType {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ObjectType::Vehicle => "vehicle",
+            ObjectType::Pedestrian => "pedestrian",
+            ObjectType::Cyclist => "cyclist",
+            ObjectType::Other => "other",
+        }
+    }
+}
+
+/// Static per-object information.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObjectInfo {
+    pub id: i64,
+    pub kind: ObjectType,
+    pub length: f64,
+    pub width: f64,
+    pub height: f64,
+}
+
+/// Logged (or simulated) states as a struct of arrays, row-major:
+/// element (object i, step t) is at `i * num_steps + t`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Trajectories {
+    pub num_objects: usize,
+    pub num_steps: usize,
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub yaw: Vec<f64>,
+    pub vx: Vec<f64>,
+    pub vy: Vec<f64>,
+    pub valid: Vec<bool>,
+}
+
+impl Trajectories {
+    /// All-invalid trajectories of shape (num_objects, num_steps).
+    pub fn new(num_objects: usize, num_steps: usize) -> Self {
+        let n = num_objects * num_steps;
+        Self {
+            num_objects,
+            num_steps,
+            x: vec![0.0; n],
+            y: vec![0.0; n],
+            yaw: vec![0.0; n],
+            vx: vec![0.0; n],
+            vy: vec![0.0; n],
+            valid: vec![false; n],
+        }
+    }
+
+    #[inline]
+    pub fn idx(&self, object: usize, step: usize) -> usize {
+        object * self.num_steps + step
+    }
+
+    #[inline]
+    pub fn is_valid(&self, object: usize, step: usize) -> bool {
+        step < self.num_steps && self.valid[self.idx(object, step)]
+    }
+
+    /// State of one object at one step (whatever its validity).
+    #[inline]
+    pub fn state(&self, object: usize, step: usize) -> crate::ObjectState {
+        let i = self.idx(object, step);
+        crate::ObjectState { x: self.x[i], y: self.y[i], yaw: self.yaw[i], vx: self.vx[i], vy: self.vy[i] }
+    }
+
+    /// Writes a valid state.
+    #[inline]
+    pub fn set(&mut self, object: usize, step: usize, s: crate::ObjectState) {
+        let i = self.idx(object, step);
+        self.x[i] = s.x;
+        self.y[i] = s.y;
+        self.yaw[i] = s.yaw;
+        self.vx[i] = s.vx;
+        self.vy[i] = s.vy;
+        self.valid[i] = true;
+    }
+}
+
+/// WOMD map feature types (the numeric codes of the WOMD roadgraph).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MapFeatureKind {
+    LaneFreeway,
+    LaneSurfaceStreet,
+    LaneBikeLane,
+    RoadLineBrokenSingleWhite,
+    RoadLineSolidSingleWhite,
+    RoadLineSolidDoubleWhite,
+    RoadLineBrokenSingleYellow,
+    RoadLineBrokenDoubleYellow,
+    RoadLineSolidSingleYellow,
+    RoadLineSolidDoubleYellow,
+    RoadLinePassingDoubleYellow,
+    RoadEdgeBoundary,
+    RoadEdgeMedian,
+    StopSign,
+    Crosswalk,
+    SpeedBump,
+    Driveway,
+    Unknown,
+}
+
+impl MapFeatureKind {
+    /// The WOMD roadgraph type code.
+    pub fn womd_code(self) -> u8 {
+        use MapFeatureKind::*;
+        match self {
+            Unknown => 0,
+            LaneFreeway => 1,
+            LaneSurfaceStreet => 2,
+            LaneBikeLane => 3,
+            RoadLineBrokenSingleWhite => 6,
+            RoadLineSolidSingleWhite => 7,
+            RoadLineSolidDoubleWhite => 8,
+            RoadLineBrokenSingleYellow => 9,
+            RoadLineBrokenDoubleYellow => 10,
+            RoadLineSolidSingleYellow => 11,
+            RoadLineSolidDoubleYellow => 12,
+            RoadLinePassingDoubleYellow => 13,
+            RoadEdgeBoundary => 15,
+            RoadEdgeMedian => 16,
+            StopSign => 17,
+            Crosswalk => 18,
+            SpeedBump => 19,
+            Driveway => 20,
+        }
+    }
+
+    pub fn from_womd_code(code: u8) -> Self {
+        use MapFeatureKind::*;
+        match code {
+            1 => LaneFreeway,
+            2 => LaneSurfaceStreet,
+            3 => LaneBikeLane,
+            6 => RoadLineBrokenSingleWhite,
+            7 => RoadLineSolidSingleWhite,
+            8 => RoadLineSolidDoubleWhite,
+            9 => RoadLineBrokenSingleYellow,
+            10 => RoadLineBrokenDoubleYellow,
+            11 => RoadLineSolidSingleYellow,
+            12 => RoadLineSolidDoubleYellow,
+            13 => RoadLinePassingDoubleYellow,
+            15 => RoadEdgeBoundary,
+            16 => RoadEdgeMedian,
+            17 => StopSign,
+            18 => Crosswalk,
+            19 => SpeedBump,
+            20 => Driveway,
+            _ => Unknown,
+        }
+    }
+
+    pub fn is_lane(self) -> bool {
+        matches!(self, MapFeatureKind::LaneFreeway | MapFeatureKind::LaneSurfaceStreet | MapFeatureKind::LaneBikeLane)
+    }
+
+    /// Road edges are what the offroad metric measures against.
+    pub fn is_road_edge(self) -> bool {
+        matches!(self, MapFeatureKind::RoadEdgeBoundary | MapFeatureKind::RoadEdgeMedian)
+    }
+}
+
+/// One map polyline. Lanes carry a speed limit and their connectivity (by
+/// polyline id); road edges are oriented with the road on their left
+/// (negative side of the SPEC offroad sign).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MapPolyline {
+    pub id: i64,
+    pub kind: MapFeatureKind,
+    pub points: Vec<[f64; 2]>,
+    /// Lane speed limit in m/s.
+    pub speed_limit: Option<f64>,
+    pub entry_lanes: Vec<i64>,
+    pub exit_lanes: Vec<i64>,
+    pub left_neighbors: Vec<i64>,
+    pub right_neighbors: Vec<i64>,
+}
+
+impl MapPolyline {
+    pub fn new(id: i64, kind: MapFeatureKind, points: Vec<[f64; 2]>) -> Self {
+        Self {
+            id,
+            kind,
+            points,
+            speed_limit: None,
+            entry_lanes: Vec::new(),
+            exit_lanes: Vec::new(),
+            left_neighbors: Vec::new(),
+            right_neighbors: Vec::new(),
+        }
+    }
+}
+
+/// Traffic signal state (WOMD lane states folded to what a planner needs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SignalState {
+    Unknown,
+    Stop,
+    Caution,
+    Go,
+}
+
+/// A signal controlling one lane, with its stop point and state per step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrafficLight {
+    pub lane_id: i64,
+    pub stop_point: [f64; 2],
+    pub states: Vec<SignalState>,
+}
+
+/// A scene: one logged snippet of traffic.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scene {
+    /// Stable, unique id (e.g. "procedural/s42/000017"); RNG streams derive from it.
+    pub id: String,
+    /// Where the scene came from (a source name or file).
+    pub source: String,
+    pub objects: Vec<ObjectInfo>,
+    /// Logged states, shape (objects.len(), num_steps).
+    pub log: Trajectories,
+    /// Index of the ego (self-driving car) object.
+    pub sdc: usize,
+    /// Step at which the closed loop starts (10 in WOMD).
+    pub current_index: usize,
+    pub map: Vec<MapPolyline>,
+    pub traffic_lights: Vec<TrafficLight>,
+    /// The ego route: its logged xy from the current step on, extended along
+    /// the lane graph when the log ends early.
+    pub route: Vec<[f64; 2]>,
+    /// Free-form tags (scene family, injected events) for report breakdowns.
+    pub tags: Vec<String>,
+}
+
+impl Scene {
+    pub fn num_steps(&self) -> usize {
+        self.log.num_steps
+    }
+
+    pub fn num_objects(&self) -> usize {
+        self.objects.len()
+    }
+
+    /// Logged box of object `i` at step `t`.
+    pub fn log_box(&self, i: usize, t: usize) -> OrientedBox {
+        let k = self.log.idx(i, t);
+        let o = &self.objects[i];
+        OrientedBox::new(self.log.x[k], self.log.y[k], o.length, o.width, self.log.yaw[k])
+    }
+
+    /// Checks the structural invariants a source must guarantee.
+    pub fn validate(&self) -> Result<(), String> {
+        let n = self.objects.len();
+        let t = self.log.num_steps;
+        if self.log.num_objects != n {
+            return Err(format!("log has {} objects, scene lists {}", self.log.num_objects, n));
+        }
+        for v in [&self.log.x, &self.log.y, &self.log.yaw, &self.log.vx, &self.log.vy] {
+            if v.len() != n * t {
+                return Err("log arrays do not match (num_objects, num_steps)".into());
+            }
+        }
+        if self.log.valid.len() != n * t {
+            return Err("valid mask does not match (num_objects, num_steps)".into());
+        }
+        if self.sdc >= n {
+            return Err(format!("sdc index {} out of range ({} objects)", self.sdc, n));
+        }
+        if self.current_index >= t {
+            return Err(format!("current index {} beyond {} steps", self.current_index, t));
+        }
+        if !self.log.is_valid(self.sdc, self.current_index) {
+            return Err("the sdc is not valid at the current index".into());
+        }
+        for i in 0..n * t {
+            if self.log.valid[i] {
+                let finite = self.log.x[i].is_finite()
+                    && self.log.y[i].is_finite()
+                    && self.log.yaw[i].is_finite()
+                    && self.log.vx[i].is_finite()
+                    && self.log.vy[i].is_finite();
+                if !finite {
+                    return Err(format!("non-finite valid state at object {}, step {}", i / t, i % t));
+                }
+            }
+        }
+        Ok(())
+    }
+}

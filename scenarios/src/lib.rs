@@ -1,0 +1,43 @@
+//! harness-scenarios: the procedural log corpus, harness's embedded default
+//! data. `generate_scene(params, seed, index)` returns a WOMD-shaped logged
+//! scene, deterministic per (seed, index) and cheap enough to generate
+//! thousands per second on one core, so suites need no downloaded data.
+//!
+//! The corpus mixes four road families (see `ProceduralParams::families`):
+//! multi-lane straight freeways, curved freeways (clothoid transitions into
+//! arcs, single and S-bends), on-ramp merges onto an acceleration lane that
+//! ends with a taper, and signalised 4-way intersections with straight,
+//! left- and right-turning traffic on protected phases. Maps carry WOMD
+//! polyline kinds: lane centres with speed limits and connectivity, road
+//! lines, road edges oriented with the road on their left, crosswalks, and
+//! per-lane traffic-light states at the stop lines.
+//!
+//! Traffic is simulated, not scripted: IDM drivers with individual
+//! parameters, MOBIL lane changes, path tracking with curvature
+//! feed-forward, stopping for red and yellow lights. Every logged state is a
+//! `harness_core::dynamics::bicycle_step` of the previous one, so inverse
+//! dynamics reproduces the logs exactly. Occasional injected events (hard
+//! braking leader, cut-in, stalled vehicle) put the SDC in harder
+//! situations in the logged future. After an unlogged burn-in the scene
+//! logs `num_steps` steps at 10 Hz; the SDC is a moving logged vehicle that
+//! interacts with traffic (a close leader, an event, a turn or a merge).
+//!
+//! Module map: `params` (YAML keys, validation), `path` (sampled curves and
+//! lane projection), `road` (lane graph and map model), `freeway` and
+//! `intersection` (road geometry per family), `spawn` (vehicles, drivers,
+//! initial placement), `traffic` (IDM, MOBIL, steering, bicycle steps),
+//! `events` (hard events), `assemble` (scene assembly, SDC, route, tags).
+
+pub mod assemble;
+pub mod draw;
+pub mod events;
+pub mod freeway;
+pub mod intersection;
+pub mod params;
+pub mod path;
+pub mod road;
+pub mod spawn;
+pub mod traffic;
+
+pub use assemble::generate_scene;
+pub use params::{EventProbabilities, FamilyWeights, ParamError, ProceduralParams, Range};

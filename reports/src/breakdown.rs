@@ -33,7 +33,10 @@ pub fn breakdown_by_tag(records: &[EpisodeRecord]) -> Result<BreakdownTable> {
     for r in records {
         for t in &r.tags {
             tags.push(t.as_str());
-            exploded.push(EpisodeRecord { steps: Vec::new(), ..r.clone() });
+            exploded.push(EpisodeRecord {
+                steps: Vec::new(),
+                ..r.clone()
+            });
         }
     }
     let mut df = episodes_frame(&exploded)?;
@@ -46,7 +49,12 @@ pub fn breakdown_by_tag(records: &[EpisodeRecord]) -> Result<BreakdownTable> {
         .collect()?;
     let reader = AggReader::new(&agg);
     let rows = (0..agg.height())
-        .map(|i| Ok(BreakdownRow { tag: reader.str_at("tag", i)?, summary: reader.row(i)? }))
+        .map(|i| {
+            Ok(BreakdownRow {
+                tag: reader.str_at("tag", i)?,
+                summary: reader.row(i)?,
+            })
+        })
         .collect::<Result<Vec<_>>>()?;
     Ok(BreakdownTable { rows })
 }
@@ -55,7 +63,11 @@ impl BreakdownTable {
     /// Render as a table titled `title` with columns Tag, Agent, n and one per
     /// metric (empty `metrics`: every rate).
     pub fn render(&self, title: &str, metrics: &[Metric], format: Format) -> String {
-        let metrics = if metrics.is_empty() { Metric::RATES.to_vec() } else { metrics.to_vec() };
+        let metrics = if metrics.is_empty() {
+            Metric::RATES.to_vec()
+        } else {
+            metrics.to_vec()
+        };
         let mut headers = vec!["Tag".to_string(), "Agent".to_string(), "n".to_string()];
         headers.extend(metrics.iter().map(|&m| crate::render::header(m)));
         let rows = self
@@ -85,11 +97,22 @@ mod tests {
         let tags: Vec<&str> = b.rows.iter().map(|r| r.tag.as_str()).collect();
         assert_eq!(tags[0], "event:cut_in");
         assert_eq!(tags[8], "family:merge");
-        let row = b.rows.iter().find(|r| r.tag == "event:cut_in" && r.summary.agent == "constant_velocity").unwrap();
-        assert_eq!((row.summary.collision.numerator, row.summary.collision.denominator), (2, 2));
+        let row = b
+            .rows
+            .iter()
+            .find(|r| r.tag == "event:cut_in" && r.summary.agent == "constant_velocity")
+            .unwrap();
+        assert_eq!(
+            (row.summary.collision.numerator, row.summary.collision.denominator),
+            (2, 2)
+        );
         // Agent order inside a tag follows the suite.
-        let merge: Vec<&str> =
-            b.rows.iter().filter(|r| r.tag == "family:merge").map(|r| r.summary.agent.as_str()).collect();
+        let merge: Vec<&str> = b
+            .rows
+            .iter()
+            .filter(|r| r.tag == "family:merge")
+            .map(|r| r.summary.agent.as_str())
+            .collect();
         assert_eq!(merge, vec!["constant_velocity", "bc", "cimrl"]);
         insta::assert_snapshot!("breakdown_terminal", b.render("by tag", &[], Format::Terminal));
         assert!(breakdown_by_tag(&[]).unwrap().rows.is_empty());

@@ -20,7 +20,16 @@ struct Ep {
 }
 
 const fn ep(ade: Option<f64>, collision: bool, at_fault: bool, offroad: bool, ratio: f64, stuck: bool) -> Ep {
-    Ep { ade, collision, at_fault, offroad, infeasible: false, ratio, stuck, replaced: 0 }
+    Ep {
+        ade,
+        collision,
+        at_fault,
+        offroad,
+        infeasible: false,
+        ratio,
+        stuck,
+        replaced: 0,
+    }
 }
 
 pub(crate) fn records() -> Vec<EpisodeRecord> {
@@ -46,14 +55,20 @@ pub(crate) fn records() -> Vec<EpisodeRecord> {
                 ep(Some(1.8), false, false, false, 0.9, false),
                 ep(Some(2.6), false, false, true, 0.15, true),
                 ep(Some(2.0), true, true, false, 0.85, false),
-                Ep { replaced: 2, ..ep(Some(1.2), false, false, true, 0.4, false) },
+                Ep {
+                    replaced: 2,
+                    ..ep(Some(1.2), false, false, true, 0.4, false)
+                },
             ],
         ),
         (
             "cimrl",
             [
                 ep(Some(1.1), false, false, false, 0.95, false),
-                Ep { infeasible: true, ..ep(Some(1.4), false, false, false, 0.9, false) },
+                Ep {
+                    infeasible: true,
+                    ..ep(Some(1.4), false, false, false, 0.9, false)
+                },
                 ep(Some(1.7), false, false, true, 0.88, false),
                 ep(None, false, false, false, 0.7, false),
             ],

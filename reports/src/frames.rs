@@ -107,7 +107,10 @@ pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
         column("at_fault_collision", b(&|r| r.metrics.at_fault_collision)),
         column(
             "first_collision_step",
-            records.iter().map(|r| r.metrics.first_collision_step).collect::<Vec<Option<u32>>>(),
+            records
+                .iter()
+                .map(|r| r.metrics.first_collision_step)
+                .collect::<Vec<Option<u32>>>(),
         ),
         column("offroad", b(&|r| r.metrics.offroad)),
         column("max_offroad_distance", x(&|r| r.metrics.max_offroad_distance)),
@@ -115,7 +118,10 @@ pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
         column("progress", x(&|r| r.metrics.progress)),
         column("log_progress", x(&|r| r.metrics.log_progress)),
         column("progress_ratio", m(&|r| finite(r.metrics.progress_ratio))),
-        column("stuck", records.iter().map(|r| r.metrics.stuck).collect::<Vec<Option<bool>>>()),
+        column(
+            "stuck",
+            records.iter().map(|r| r.metrics.stuck).collect::<Vec<Option<bool>>>(),
+        ),
         column("replaced_actions", u(&|r| r.metrics.replaced_actions)),
         column("clipped_actions", u(&|r| r.metrics.clipped_actions)),
         column("flagged", b(&|r| r.metrics.flagged())),
@@ -127,14 +133,26 @@ pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
 /// (agent, agent_index, scenario_index, scenario_id, episode). Columns:
 /// [`STEP_COLUMNS`]. Episodes without exported steps contribute no rows.
 pub fn steps_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
-    let rows: Vec<_> = records.iter().flat_map(|r| r.steps.iter().map(move |s| (r, s))).collect();
+    let rows: Vec<_> = records
+        .iter()
+        .flat_map(|r| r.steps.iter().map(move |s| (r, s)))
+        .collect();
     let f = |g: &dyn Fn(&harness_core::StepRecord) -> f64| rows.iter().map(|(_, s)| g(s)).collect::<Vec<_>>();
     let b = |g: &dyn Fn(&harness_core::StepRecord) -> bool| rows.iter().map(|(_, s)| g(s)).collect::<Vec<_>>();
     let columns = vec![
         column("agent", rows.iter().map(|(r, _)| r.agent.as_str()).collect::<Vec<_>>()),
-        column("agent_index", rows.iter().map(|(r, _)| r.agent_index).collect::<Vec<_>>()),
-        column("scenario_index", rows.iter().map(|(r, _)| r.scenario_index).collect::<Vec<_>>()),
-        column("scenario_id", rows.iter().map(|(r, _)| r.scenario_id.as_str()).collect::<Vec<_>>()),
+        column(
+            "agent_index",
+            rows.iter().map(|(r, _)| r.agent_index).collect::<Vec<_>>(),
+        ),
+        column(
+            "scenario_index",
+            rows.iter().map(|(r, _)| r.scenario_index).collect::<Vec<_>>(),
+        ),
+        column(
+            "scenario_id",
+            rows.iter().map(|(r, _)| r.scenario_id.as_str()).collect::<Vec<_>>(),
+        ),
         column("episode", rows.iter().map(|(r, _)| r.episode).collect::<Vec<_>>()),
         column("step", rows.iter().map(|(_, s)| s.step).collect::<Vec<_>>()),
         column("x", f(&|s| s.x)),
@@ -145,9 +163,15 @@ pub fn steps_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
         column("accel", f(&|s| s.accel)),
         column("curvature", f(&|s| s.curvature)),
         column("log_valid", b(&|s| s.log_valid)),
-        column("log_divergence", rows.iter().map(|(_, s)| finite(s.log_divergence)).collect::<Vec<_>>()),
+        column(
+            "log_divergence",
+            rows.iter().map(|(_, s)| finite(s.log_divergence)).collect::<Vec<_>>(),
+        ),
         column("overlap", b(&|s| s.overlap)),
-        column("edge_distance", rows.iter().map(|(_, s)| finite(s.edge_distance)).collect::<Vec<_>>()),
+        column(
+            "edge_distance",
+            rows.iter().map(|(_, s)| finite(s.edge_distance)).collect::<Vec<_>>(),
+        ),
         column("offroad", b(&|s| s.offroad)),
         column("infeasible", b(&|s| s.infeasible)),
         column("progress", f(&|s| s.progress)),
@@ -170,12 +194,18 @@ pub fn parquet_bytes(df: &DataFrame) -> Result<Vec<u8>> {
 pub fn csv_bytes(df: &DataFrame) -> Result<Vec<u8>> {
     let mut df = df.clone();
     let mut out = Vec::new();
-    CsvWriter::new(&mut out).include_header(true).n_threads(1).finish(&mut df)?;
+    CsvWriter::new(&mut out)
+        .include_header(true)
+        .n_threads(1)
+        .finish(&mut df)?;
     Ok(out)
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    std::fs::write(path, bytes).map_err(|source| ReportError::Io { path: path.to_path_buf(), source })
+    std::fs::write(path, bytes).map_err(|source| ReportError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Write `df` as Parquet to `path` (see [`parquet_bytes`]); deterministic.
@@ -251,7 +281,10 @@ mod tests {
         assert_eq!(parquet_bytes(&a).unwrap(), parquet_bytes(&b).unwrap());
         assert_eq!(csv_bytes(&a).unwrap(), csv_bytes(&b).unwrap());
         let s = steps_frame(&recs).unwrap();
-        assert_eq!(parquet_bytes(&s).unwrap(), parquet_bytes(&steps_frame(&recs).unwrap()).unwrap());
+        assert_eq!(
+            parquet_bytes(&s).unwrap(),
+            parquet_bytes(&steps_frame(&recs).unwrap()).unwrap()
+        );
 
         // Two writes to disk, a moment apart, give identical files.
         let dir = std::env::temp_dir().join(format!("harness-reports-test-{}", std::process::id()));

@@ -72,21 +72,41 @@ fn evaluate_one(summary: &SummaryTable, gate: &GateSpec, load: &dyn Fn(&str) -> 
     };
     let what = format!("{metric} of {}", gate.agent);
     let Some(agent) = summary.agent(&gate.agent) else {
-        return result(false, None, None, format!("agent {:?} is not in the summary", gate.agent));
+        return result(
+            false,
+            None,
+            None,
+            format!("agent {:?} is not in the summary", gate.agent),
+        );
     };
     let Some(obs) = agent.value(metric) else {
-        return result(false, None, None, format!("{what} is undefined (no episodes with a value)"));
+        return result(
+            false,
+            None,
+            None,
+            format!("{what} is undefined (no episodes with a value)"),
+        );
     };
     match &gate.check {
         GateCheck::Max(max) => {
             let passed = obs <= *max;
             let (o, t) = fmt_pair(metric, obs, *max);
-            result(passed, Some(obs), Some(*max), format!("{what} = {o} {} max {t}", if passed { "<=" } else { ">" }))
+            result(
+                passed,
+                Some(obs),
+                Some(*max),
+                format!("{what} = {o} {} max {t}", if passed { "<=" } else { ">" }),
+            )
         }
         GateCheck::Min(min) => {
             let passed = obs >= *min;
             let (o, t) = fmt_pair(metric, obs, *min);
-            result(passed, Some(obs), Some(*min), format!("{what} = {o} {} min {t}", if passed { ">=" } else { "<" }))
+            result(
+                passed,
+                Some(obs),
+                Some(*min),
+                format!("{what} = {o} {} min {t}", if passed { ">=" } else { "<" }),
+            )
         }
         GateCheck::BelowAgent(other) => {
             let Some(other_summary) = summary.agent(other) else {
@@ -98,7 +118,12 @@ fn evaluate_one(summary: &SummaryTable, gate: &GateSpec, load: &dyn Fn(&str) -> 
             let passed = obs < theirs;
             let (o, t) = fmt_pair(metric, obs, theirs);
             let op = if passed { "<" } else { ">=" };
-            result(passed, Some(obs), Some(theirs), format!("{what} = {o} {op} {other} {t}"))
+            result(
+                passed,
+                Some(obs),
+                Some(theirs),
+                format!("{what} = {o} {op} {other} {t}"),
+            )
         }
         GateCheck::Baseline { file, max_increase } => {
             let baseline = match load(file) {
@@ -121,8 +146,10 @@ fn evaluate_one(summary: &SummaryTable, gate: &GateSpec, load: &dyn Fn(&str) -> 
             let (o, l) = fmt_pair(metric, obs, limit);
             let (_, b) = fmt_pair(metric, obs, base);
             let op = if passed { op_ok } else { op_bad };
-            let detail =
-                format!("{what} = {o} {op} baseline {b} {sign} {} = {l} ({file})", fmt_delta(metric, *max_increase));
+            let detail = format!(
+                "{what} = {o} {op} baseline {b} {sign} {} = {l} ({file})",
+                fmt_delta(metric, *max_increase)
+            );
             result(passed, Some(obs), Some(limit), detail)
         }
     }
@@ -184,7 +211,9 @@ pub fn junit_xml(suite_name: &str, results: &[GateResult]) -> String {
         if r.passed {
             out.push_str(&format!("    <system-out>{msg}</system-out>\n"));
         } else {
-            out.push_str(&format!("    <failure message=\"{msg}\" type=\"gate\">{msg}</failure>\n"));
+            out.push_str(&format!(
+                "    <failure message=\"{msg}\" type=\"gate\">{msg}</failure>\n"
+            ));
         }
         out.push_str("  </testcase>\n");
     }
@@ -228,14 +257,21 @@ mod tests {
         let r = evaluate_gates(&s, &gates, no_baseline);
         let passed: Vec<bool> = r.iter().map(|g| g.passed).collect();
         assert_eq!(passed, vec![false, true, true, false, true, false, false], "{r:#?}");
-        assert_eq!(r[0].message, "gate \"cv-collision\" failed: collision of constant_velocity = 50.0% > max 25.0%");
+        assert_eq!(
+            r[0].message,
+            "gate \"cv-collision\" failed: collision of constant_velocity = 50.0% > max 25.0%"
+        );
         assert_eq!(
             r[1].message,
             "gate \"cv-collision-loose\" passed: collision of constant_velocity = 50.0% <= max 50.0%"
         );
         assert_eq!(r[0].observed, Some(0.5));
         assert_eq!(r[0].threshold, Some(0.25));
-        assert!(r[4].message.contains("collision of cimrl = 0.0% < bc 25.0%"), "{}", r[4].message);
+        assert!(
+            r[4].message.contains("collision of cimrl = 0.0% < bc 25.0%"),
+            "{}",
+            r[4].message
+        );
         assert!(r[6].message.contains("\"ghost\" is not in the summary"));
         for g in &r {
             assert!(g.message.starts_with(&format!("gate \"{}\" ", g.name)));
@@ -250,7 +286,11 @@ mod tests {
         }
         let s = SummaryTable::from_records(&recs).unwrap();
         assert_eq!(s.agent("constant_velocity").unwrap().stuck.denominator, 0);
-        let r = evaluate_gates(&s, &[gate(r#"{"agent":"constant_velocity","metric":"stuck","max":1.0}"#)], no_baseline);
+        let r = evaluate_gates(
+            &s,
+            &[gate(r#"{"agent":"constant_velocity","metric":"stuck","max":1.0}"#)],
+            no_baseline,
+        );
         assert!(!r[0].passed);
         assert!(r[0].message.contains("undefined"), "{}", r[0].message);
     }
@@ -272,7 +312,10 @@ mod tests {
                         name: Some(format!("{}-{m}", a.agent)),
                         agent: a.agent.clone(),
                         metric: m,
-                        check: GateCheck::Baseline { file: "baselines/smoke.json".into(), max_increase: 0.0 },
+                        check: GateCheck::Baseline {
+                            file: "baselines/smoke.json".into(),
+                            max_increase: 0.0,
+                        },
                     });
                 }
             }
@@ -293,7 +336,11 @@ mod tests {
             gate(r#"{"agent":"bc","metric":"progress_ratio","baseline_file":"b.json","max_increase":0.1}"#),
         ];
         let r = evaluate_gates(&s, &gates, load);
-        assert_eq!(r.iter().map(|g| g.passed).collect::<Vec<_>>(), vec![false, true, false], "{r:#?}");
+        assert_eq!(
+            r.iter().map(|g| g.passed).collect::<Vec<_>>(),
+            vec![false, true, false],
+            "{r:#?}"
+        );
         assert_eq!(
             r[0].message,
             "gate \"bc-collision-baseline\" failed: collision of bc = 25.0% > baseline 10.0% + 2.0 points = 12.0% (b.json)"
@@ -313,7 +360,13 @@ mod tests {
                 threshold: Some(0.25),
                 message: "gate \"a<b>\" failed: x & y\u{1}".into(),
             },
-            GateResult { name: "ok".into(), passed: true, observed: None, threshold: None, message: "fine".into() },
+            GateResult {
+                name: "ok".into(),
+                passed: true,
+                observed: None,
+                threshold: None,
+                message: "fine".into(),
+            },
         ];
         let xml = junit_xml("smoke & co", &results);
         assert_eq!(xml, junit_xml("smoke & co", &results));

@@ -36,24 +36,52 @@ impl PaperRow {
 pub const WAYMAX_ROWS: &[PaperRow] = &[
     PaperRow {
         method: "MTR (highest prob)",
-        values: &[(Metric::LogAde, 29.93), (Metric::Collision, 41.29), (Metric::Offroad, 14.22)],
+        values: &[
+            (Metric::LogAde, 29.93),
+            (Metric::Collision, 41.29),
+            (Metric::Offroad, 14.22),
+        ],
     },
     PaperRow {
         method: "MTR (sample)",
-        values: &[(Metric::LogAde, 30.78), (Metric::Collision, 43.28), (Metric::Offroad, 15.39)],
+        values: &[
+            (Metric::LogAde, 30.78),
+            (Metric::Collision, 43.28),
+            (Metric::Offroad, 15.39),
+        ],
     },
-    PaperRow { method: "SAC", values: &[(Metric::LogAde, 0.58), (Metric::Collision, 18.03), (Metric::Offroad, 24.73)] },
+    PaperRow {
+        method: "SAC",
+        values: &[
+            (Metric::LogAde, 0.58),
+            (Metric::Collision, 18.03),
+            (Metric::Offroad, 24.73),
+        ],
+    },
     PaperRow {
         method: "CIMRL",
-        values: &[(Metric::LogAde, 1.62), (Metric::Collision, 16.76), (Metric::Offroad, 21.65)],
+        values: &[
+            (Metric::LogAde, 1.62),
+            (Metric::Collision, 16.76),
+            (Metric::Offroad, 21.65),
+        ],
     },
 ];
 
 /// The in-house table (relative to BC = 100).
 pub const INHOUSE_ROWS: &[PaperRow] = &[
-    PaperRow { method: "BC", values: &[(Metric::Collision, 100.00), (Metric::Stuck, 100.00)] },
-    PaperRow { method: "CIMRL (BC)", values: &[(Metric::Collision, 82.22), (Metric::Stuck, 54.54)] },
-    PaperRow { method: "CIMRL (BC+Heuristics)", values: &[(Metric::Collision, 87.64), (Metric::Stuck, 16.98)] },
+    PaperRow {
+        method: "BC",
+        values: &[(Metric::Collision, 100.00), (Metric::Stuck, 100.00)],
+    },
+    PaperRow {
+        method: "CIMRL (BC)",
+        values: &[(Metric::Collision, 82.22), (Metric::Stuck, 54.54)],
+    },
+    PaperRow {
+        method: "CIMRL (BC+Heuristics)",
+        values: &[(Metric::Collision, 87.64), (Metric::Stuck, 16.98)],
+    },
 ];
 
 impl PaperTable {
@@ -93,9 +121,18 @@ mod tests {
 
     #[test]
     fn paper_values() {
-        assert_eq!(PaperTable::Waymax.row("CIMRL").unwrap().value(Metric::Collision), Some(16.76));
+        assert_eq!(
+            PaperTable::Waymax.row("CIMRL").unwrap().value(Metric::Collision),
+            Some(16.76)
+        );
         assert_eq!(PaperTable::Waymax.row("SAC").unwrap().value(Metric::LogAde), Some(0.58));
-        assert_eq!(PaperTable::Inhouse.row("CIMRL (BC+Heuristics)").unwrap().value(Metric::Stuck), Some(16.98));
+        assert_eq!(
+            PaperTable::Inhouse
+                .row("CIMRL (BC+Heuristics)")
+                .unwrap()
+                .value(Metric::Stuck),
+            Some(16.98)
+        );
         assert_eq!(PaperTable::Inhouse.row("BC").unwrap().value(Metric::LogAde), None);
         assert!(PaperTable::Waymax.row("BC").is_none());
         for t in [PaperTable::Waymax, PaperTable::Inhouse] {

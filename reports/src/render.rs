@@ -90,7 +90,11 @@ fn fmt_opt(v: Option<f64>, missing: &str) -> String {
 }
 
 fn paper_cell(spec: &TableSpec, paper: PaperTable, agent: &str, metric: Metric) -> String {
-    let value = spec.paper_rows.get(agent).and_then(|row| paper.row(row)).and_then(|row| row.value(metric));
+    let value = spec
+        .paper_rows
+        .get(agent)
+        .and_then(|row| paper.row(row))
+        .and_then(|row| row.value(metric));
     fmt_opt(value, NO_PAPER)
 }
 
@@ -151,9 +155,12 @@ fn build_grid(summary: &SummaryTable, spec: &TableSpec) -> Result<Grid> {
             }
         }
         TableKind::Relative => {
-            let baseline = spec.baseline.as_deref().ok_or_else(|| crate::spec::SpecError::MissingBaseline {
-                table: spec.name.clone(),
-            })?;
+            let baseline = spec
+                .baseline
+                .as_deref()
+                .ok_or_else(|| crate::spec::SpecError::MissingBaseline {
+                    table: spec.name.clone(),
+                })?;
             let rel = summary.relative(baseline, &metrics)?;
             note = Some(format!("relative to {baseline} = 100"));
             for r in &rel.rows {
@@ -171,7 +178,13 @@ fn build_grid(summary: &SummaryTable, spec: &TableSpec) -> Result<Grid> {
             }
         }
     }
-    Ok(Grid { title: spec.name.clone(), note, headers, align, rows })
+    Ok(Grid {
+        title: spec.name.clone(),
+        note,
+        headers,
+        align,
+        rows,
+    })
 }
 
 fn width(s: &str) -> usize {
@@ -194,8 +207,12 @@ fn layout_terminal(g: &Grid) -> String {
         }
     }
     let line = |cells: &[String]| {
-        let parts: Vec<String> =
-            cells.iter().zip(&widths).zip(&g.align).map(|((c, &w), &a)| pad(c, w, a)).collect();
+        let parts: Vec<String> = cells
+            .iter()
+            .zip(&widths)
+            .zip(&g.align)
+            .map(|((c, &w), &a)| pad(c, w, a))
+            .collect();
         parts.join("  ").trim_end().to_string()
     };
     let mut out = g.title.clone();
@@ -223,10 +240,24 @@ fn layout_markdown(g: &Grid) -> String {
     if let Some(n) = &g.note {
         out.push_str(&format!("_{}_\n\n", md_cell(n)));
     }
-    let row = |cells: &[String]| format!("| {} |\n", cells.iter().map(|c| md_cell(c)).collect::<Vec<_>>().join(" | "));
+    let row = |cells: &[String]| {
+        format!(
+            "| {} |\n",
+            cells.iter().map(|c| md_cell(c)).collect::<Vec<_>>().join(" | ")
+        )
+    };
     out.push_str(&row(&g.headers));
-    let seps: Vec<String> =
-        g.align.iter().map(|a| if *a == Align::Left { ":---".to_string() } else { "---:".to_string() }).collect();
+    let seps: Vec<String> = g
+        .align
+        .iter()
+        .map(|a| {
+            if *a == Align::Left {
+                ":---".to_string()
+            } else {
+                "---:".to_string()
+            }
+        })
+        .collect();
     out.push_str(&format!("|{}|\n", seps.join("|")));
     for r in &g.rows {
         out.push_str(&row(r));
@@ -243,8 +274,16 @@ pub(crate) fn layout(
     rows: Vec<Vec<String>>,
     format: Format,
 ) -> String {
-    let align = (0..headers.len()).map(|i| if i < left { Align::Left } else { Align::Right }).collect();
-    let grid = Grid { title: title.to_string(), note, headers, align, rows };
+    let align = (0..headers.len())
+        .map(|i| if i < left { Align::Left } else { Align::Right })
+        .collect();
+    let grid = Grid {
+        title: title.to_string(),
+        note,
+        headers,
+        align,
+        rows,
+    };
     match format {
         Format::Terminal => layout_terminal(&grid),
         Format::Markdown => layout_markdown(&grid),
@@ -272,7 +311,10 @@ pub fn markdown(summary: &SummaryTable, spec: &TableSpec) -> Result<String> {
 
 /// Several tables, separated by a blank line.
 pub fn render_tables(summary: &SummaryTable, specs: &[TableSpec], format: Format) -> Result<String> {
-    let parts = specs.iter().map(|s| render_table(summary, s, format)).collect::<Result<Vec<_>>>()?;
+    let parts = specs
+        .iter()
+        .map(|s| render_table(summary, s, format))
+        .collect::<Result<Vec<_>>>()?;
     Ok(parts.join("\n"))
 }
 
@@ -396,7 +438,10 @@ pub struct SummaryJson {
 impl SummaryJson {
     /// The JSON form of a summary (floats rounded).
     pub fn from_summary(summary: &SummaryTable) -> Self {
-        SummaryJson { format: SUMMARY_FORMAT.to_string(), agents: summary.agents.iter().map(AgentJson::from).collect() }
+        SummaryJson {
+            format: SUMMARY_FORMAT.to_string(),
+            agents: summary.agents.iter().map(AgentJson::from).collect(),
+        }
     }
 
     /// The agent named `name`.
@@ -418,7 +463,10 @@ impl SummaryJson {
 
     /// Parse summary JSON text, checking the `format` tag.
     pub fn parse(text: &str, path: Option<&Path>) -> Result<Self> {
-        let json_err = |source| ReportError::Json { path: path.map(Path::to_path_buf), source };
+        let json_err = |source| ReportError::Json {
+            path: path.map(Path::to_path_buf),
+            source,
+        };
         let parsed: SummaryJson = serde_json::from_str(text).map_err(json_err)?;
         if parsed.format != SUMMARY_FORMAT {
             let msg = format!("unsupported format {:?}, expected {SUMMARY_FORMAT:?}", parsed.format);
@@ -430,7 +478,10 @@ impl SummaryJson {
     /// Write the JSON to `path`.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        std::fs::write(path, self.to_json_string()?).map_err(|source| ReportError::Io { path: path.into(), source })
+        std::fs::write(path, self.to_json_string()?).map_err(|source| ReportError::Io {
+            path: path.into(),
+            source,
+        })
     }
 }
 
@@ -442,7 +493,10 @@ pub fn summary_json(summary: &SummaryTable) -> Result<String> {
 /// Read a stored summary JSON (e.g. for `baseline_file` gates).
 pub fn load_summary_json(path: impl AsRef<Path>) -> Result<SummaryJson> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|source| ReportError::Io { path: path.into(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| ReportError::Io {
+        path: path.into(),
+        source,
+    })?;
     SummaryJson::parse(&text, Some(path))
 }
 
@@ -487,7 +541,10 @@ mod tests {
 
     #[test]
     fn terminal_all_metrics() {
-        insta::assert_snapshot!("terminal_all", terminal(&summary(), &TableSpec::summary("smoke")).unwrap());
+        insta::assert_snapshot!(
+            "terminal_all",
+            terminal(&summary(), &TableSpec::summary("smoke")).unwrap()
+        );
     }
 
     #[test]
@@ -517,7 +574,12 @@ mod tests {
         assert_eq!(back, SummaryJson::from_summary(&s));
         assert_eq!(back.to_json_string().unwrap(), text);
         let bad = text.replace(SUMMARY_FORMAT, "other/9");
-        assert!(SummaryJson::parse(&bad, None).unwrap_err().to_string().contains("unsupported format"));
+        assert!(
+            SummaryJson::parse(&bad, None)
+                .unwrap_err()
+                .to_string()
+                .contains("unsupported format")
+        );
         assert!(load_summary_json("/nonexistent/summary.json").is_err());
     }
 

@@ -25,11 +25,21 @@ pub enum SpecError {
     #[error("unknown metric {name:?}; valid metrics: {valid}")]
     UnknownMetric { name: String, valid: String },
     #[error("{context}: unknown agent {agent:?}; suite agents: {valid}")]
-    UnknownAgent { context: String, agent: String, valid: String },
+    UnknownAgent {
+        context: String,
+        agent: String,
+        valid: String,
+    },
     #[error("table {table:?}: kind relative needs a baseline agent")]
     MissingBaseline { table: String },
     #[error("table {table:?}: unknown paper row {row:?} for agent {agent:?}; rows of the {paper} table: {valid}")]
-    UnknownPaperRow { table: String, agent: String, row: String, paper: String, valid: String },
+    UnknownPaperRow {
+        table: String,
+        agent: String,
+        row: String,
+        paper: String,
+        valid: String,
+    },
     #[error("table {table:?}: {message}")]
     Table { table: String, message: String },
     #[error("gate {gate:?}: {message}")]
@@ -75,7 +85,11 @@ pub struct TableSpec {
 }
 
 fn unknown_agent(context: String, agent: &str, agents: &[String]) -> SpecError {
-    SpecError::UnknownAgent { context, agent: agent.to_string(), valid: agents.join(", ") }
+    SpecError::UnknownAgent {
+        context,
+        agent: agent.to_string(),
+        valid: agents.join(", "),
+    }
 }
 
 impl TableSpec {
@@ -110,11 +124,17 @@ impl TableSpec {
     pub fn validate(&self, agents: &[String]) -> Result<(), SpecError> {
         let table = || self.name.clone();
         if self.name.trim().is_empty() {
-            return Err(SpecError::Table { table: table(), message: "name must not be empty".into() });
+            return Err(SpecError::Table {
+                table: table(),
+                message: "name must not be empty".into(),
+            });
         }
         for (i, m) in self.metrics.iter().enumerate() {
             if self.metrics[..i].contains(m) {
-                return Err(SpecError::Table { table: table(), message: format!("metric {m} listed twice") });
+                return Err(SpecError::Table {
+                    table: table(),
+                    message: format!("metric {m} listed twice"),
+                });
             }
         }
         match (self.kind, &self.baseline) {
@@ -140,12 +160,19 @@ impl TableSpec {
             _ => {}
         }
         if !self.paper_rows.is_empty() && self.paper.is_none() {
-            return Err(SpecError::Table { table: table(), message: "paper_rows given without paper".into() });
+            return Err(SpecError::Table {
+                table: table(),
+                message: "paper_rows given without paper".into(),
+            });
         }
         if let Some(paper) = self.paper {
             for (agent, row) in &self.paper_rows {
                 if !agents.contains(agent) {
-                    return Err(unknown_agent(format!("table {:?} paper_rows", self.name), agent, agents));
+                    return Err(unknown_agent(
+                        format!("table {:?} paper_rows", self.name),
+                        agent,
+                        agents,
+                    ));
                 }
                 if paper.row(row).is_none() {
                     return Err(SpecError::UnknownPaperRow {
@@ -229,8 +256,14 @@ impl TryFrom<RawGateSpec> for GateSpec {
     type Error = SpecError;
 
     fn try_from(raw: RawGateSpec) -> Result<Self, SpecError> {
-        let label = raw.name.clone().unwrap_or_else(|| format!("{}-{}", raw.agent, raw.metric));
-        let err = |message: &str| SpecError::Gate { gate: label.clone(), message: message.to_string() };
+        let label = raw
+            .name
+            .clone()
+            .unwrap_or_else(|| format!("{}-{}", raw.agent, raw.metric));
+        let err = |message: &str| SpecError::Gate {
+            gate: label.clone(),
+            message: message.to_string(),
+        };
         let check = match (raw.max, raw.min, raw.below_agent, raw.baseline_file, raw.max_increase) {
             (Some(v), None, None, None, None) => GateCheck::Max(v),
             (None, Some(v), None, None, None) => GateCheck::Min(v),
@@ -241,9 +274,18 @@ impl TryFrom<RawGateSpec> for GateSpec {
             (None, None, None, None, None) => {
                 return Err(err("give one of max, min, below_agent or baseline_file + max_increase"));
             }
-            _ => return Err(err("give only one of max, min, below_agent or baseline_file + max_increase")),
+            _ => {
+                return Err(err(
+                    "give only one of max, min, below_agent or baseline_file + max_increase",
+                ));
+            }
         };
-        let gate = GateSpec { name: raw.name, agent: raw.agent, metric: raw.metric, check };
+        let gate = GateSpec {
+            name: raw.name,
+            agent: raw.agent,
+            metric: raw.metric,
+            check,
+        };
         gate.check_thresholds()?;
         Ok(gate)
     }
@@ -277,11 +319,16 @@ impl From<GateSpec> for RawGateSpec {
 impl GateSpec {
     /// The gate's name: the given one, or `<agent>-<metric>-<max|min|below|baseline>`.
     pub fn display_name(&self) -> String {
-        self.name.clone().unwrap_or_else(|| format!("{}-{}-{}", self.agent, self.metric, self.check.short()))
+        self.name
+            .clone()
+            .unwrap_or_else(|| format!("{}-{}-{}", self.agent, self.metric, self.check.short()))
     }
 
     fn err(&self, message: String) -> SpecError {
-        SpecError::Gate { gate: self.display_name(), message }
+        SpecError::Gate {
+            gate: self.display_name(),
+            message,
+        }
     }
 
     fn check_thresholds(&self) -> Result<(), SpecError> {
@@ -294,7 +341,11 @@ impl GateSpec {
                 if rate && !(0.0..=1.0).contains(v) {
                     return Err(self.err(format!(
                         "rate thresholds are fractions in [0, 1] (0.25 = 25%); got {v}{}",
-                        if *v > 1.0 && *v <= 100.0 { format!(", did you mean {}?", v / 100.0) } else { String::new() }
+                        if *v > 1.0 && *v <= 100.0 {
+                            format!(", did you mean {}?", v / 100.0)
+                        } else {
+                            String::new()
+                        }
                     )));
                 }
             }
@@ -342,7 +393,10 @@ pub fn validate_gates(gates: &[GateSpec], agents: &[String]) -> Result<(), SpecE
         g.validate(agents)?;
         let name = g.display_name();
         if gates[..i].iter().any(|h| h.display_name() == name) {
-            return Err(SpecError::Gate { gate: name, message: "two gates share this name".into() });
+            return Err(SpecError::Gate {
+                gate: name,
+                message: "two gates share this name".into(),
+            });
         }
     }
     Ok(())
@@ -353,7 +407,10 @@ mod tests {
     use super::*;
 
     fn agents() -> Vec<String> {
-        ["constant_velocity", "bc", "cimrl"].iter().map(|s| s.to_string()).collect()
+        ["constant_velocity", "bc", "cimrl"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
     }
 
     #[test]
@@ -371,9 +428,16 @@ mod tests {
         let bad: Result<TableSpec, _> = serde_json::from_str(r#"{"name":"x","kind":"summary","metrics":["ade"]}"#);
         assert!(bad.unwrap_err().to_string().contains("valid metrics: log_ade"));
 
-        let mut rel = TableSpec { kind: TableKind::Relative, paper: Some(PaperTable::Inhouse), ..spec.clone() };
+        let mut rel = TableSpec {
+            kind: TableKind::Relative,
+            paper: Some(PaperTable::Inhouse),
+            ..spec.clone()
+        };
         rel.paper_rows.clear();
-        assert!(matches!(rel.validate(&agents()), Err(SpecError::MissingBaseline { .. })));
+        assert!(matches!(
+            rel.validate(&agents()),
+            Err(SpecError::MissingBaseline { .. })
+        ));
         rel.baseline = Some("nobody".into());
         assert!(matches!(rel.validate(&agents()), Err(SpecError::UnknownAgent { .. })));
         rel.baseline = Some("bc".into());
@@ -382,7 +446,10 @@ mod tests {
         let e = rel.validate(&agents()).unwrap_err().to_string();
         assert!(e.contains("CIMRL (BC+Heuristics)"), "{e}");
 
-        let wrong_paper = TableSpec { paper: Some(PaperTable::Inhouse), ..spec };
+        let wrong_paper = TableSpec {
+            paper: Some(PaperTable::Inhouse),
+            ..spec
+        };
         assert!(wrong_paper.validate(&agents()).is_err());
     }
 
@@ -398,7 +465,13 @@ mod tests {
         assert_eq!(gates[0].check, GateCheck::Max(0.25));
         assert_eq!(gates[1].check, GateCheck::Min(0.8));
         assert_eq!(gates[2].check, GateCheck::BelowAgent("bc".into()));
-        assert_eq!(gates[3].check, GateCheck::Baseline { file: "b.json".into(), max_increase: 0.02 });
+        assert_eq!(
+            gates[3].check,
+            GateCheck::Baseline {
+                file: "b.json".into(),
+                max_increase: 0.02
+            }
+        );
         assert_eq!(gates[1].display_name(), "cimrl-progress_ratio-min");
         validate_gates(&gates, &agents()).unwrap();
         // Round trip through the raw shape.

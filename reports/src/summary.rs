@@ -141,7 +141,10 @@ impl FromStr for Metric {
             .iter()
             .copied()
             .find(|m| m.name() == s)
-            .ok_or_else(|| SpecError::UnknownMetric { name: s.to_string(), valid: Metric::valid_names() })
+            .ok_or_else(|| SpecError::UnknownMetric {
+                name: s.to_string(),
+                valid: Metric::valid_names(),
+            })
     }
 }
 
@@ -166,7 +169,8 @@ pub struct Interval {
 }
 
 /// The 95% Wilson score interval for `k` successes out of `n` (z = [`Z95`]).
-/// `None` when `n == 0` or `k > n`. Bounds are clamped to [0, 1].
+/// `None` when `n == 0` or `k > n`. Bounds are clamped to [0, 1] (exactly 0
+/// at k = 0 and 1 at k = n).
 pub fn wilson_interval(k: u64, n: u64) -> Option<Interval> {
     wilson_interval_z(k, n, Z95)
 }
@@ -182,7 +186,10 @@ pub fn wilson_interval_z(k: u64, n: u64, z: f64) -> Option<Interval> {
     let denom = 1.0 + z2 / nf;
     let center = (p + z2 / (2.0 * nf)) / denom;
     let half = z * (p * (1.0 - p) / nf + z2 / (4.0 * nf * nf)).sqrt() / denom;
-    Some(Interval { lo: (center - half).max(0.0), hi: (center + half).min(1.0) })
+    // The bounds at k = 0 and k = n are exactly 0 and 1 (avoid 0.9999999999999999).
+    let lo = if k == 0 { 0.0 } else { (center - half).max(0.0) };
+    let hi = if k == n { 1.0 } else { (center + half).min(1.0) };
+    Some(Interval { lo, hi })
 }
 
 /// The normal-approximation 95% interval of a mean: `mean +- z sd / sqrt(n)`.
@@ -192,7 +199,10 @@ pub fn mean_interval(mean: f64, sd: f64, n: u64) -> Option<Interval> {
         return None;
     }
     let half = Z95 * sd / (n as f64).sqrt();
-    Some(Interval { lo: mean - half, hi: mean + half })
+    Some(Interval {
+        lo: mean - half,
+        hi: mean + half,
+    })
 }
 
 /// A rate over episodes: `numerator / denominator` as a fraction.
@@ -210,7 +220,12 @@ impl RateStat {
     /// The rate of `numerator` out of `denominator`, with its Wilson interval.
     pub fn new(numerator: u64, denominator: u64) -> Self {
         let value = (denominator > 0 && numerator <= denominator).then(|| numerator as f64 / denominator as f64);
-        RateStat { numerator, denominator, value, interval: wilson_interval(numerator, denominator) }
+        RateStat {
+            numerator,
+            denominator,
+            value,
+            interval: wilson_interval(numerator, denominator),
+        }
     }
 }
 
@@ -316,8 +331,21 @@ pub struct SummaryTable {
 /// Aggregate expressions shared by the summary and the tag breakdown.
 pub(crate) fn summary_aggs() -> Vec<Expr> {
     let mut aggs = vec![len().cast(DataType::UInt64).alias("episodes")];
-    for name in ["collision", "at_fault_collision", "offroad", "kinematic_infeasible", "stuck", "flagged"] {
-        aggs.push(col(name).cast(DataType::UInt64).sum().cast(DataType::UInt64).alias(format!("{name}__k")));
+    for name in [
+        "collision",
+        "at_fault_collision",
+        "offroad",
+        "kinematic_infeasible",
+        "stuck",
+        "flagged",
+    ] {
+        aggs.push(
+            col(name)
+                .cast(DataType::UInt64)
+                .sum()
+                .cast(DataType::UInt64)
+                .alias(format!("{name}__k")),
+        );
         aggs.push(col(name).count().cast(DataType::UInt64).alias(format!("{name}__n")));
     }
     for name in ["log_ade", "log_fde", "progress_ratio"] {
@@ -352,7 +380,10 @@ impl<'a> AggReader<'a> {
     }
 
     fn rate(&self, name: &str, i: usize) -> Result<RateStat> {
-        Ok(RateStat::new(self.u64_at(&format!("{name}__k"), i)?, self.u64_at(&format!("{name}__n"), i)?))
+        Ok(RateStat::new(
+            self.u64_at(&format!("{name}__k"), i)?,
+            self.u64_at(&format!("{name}__n"), i)?,
+        ))
     }
 
     fn mean(&self, name: &str, i: usize) -> Result<MeanStat> {
@@ -444,10 +475,17 @@ impl SummaryTable {
             .iter()
             .map(|a| RelativeRow {
                 agent: a.agent.clone(),
-                values: metrics.iter().map(|&m| relative_value(a.value(m), base.value(m))).collect(),
+                values: metrics
+                    .iter()
+                    .map(|&m| relative_value(a.value(m), base.value(m)))
+                    .collect(),
             })
             .collect();
-        Ok(RelativeTable { baseline: baseline.to_string(), metrics: metrics.to_vec(), rows })
+        Ok(RelativeTable {
+            baseline: baseline.to_string(),
+            metrics: metrics.to_vec(),
+            rows,
+        })
     }
 }
 
@@ -533,7 +571,10 @@ mod tests {
             let mine: Vec<_> = recs.iter().filter(|r| r.agent == a.agent).collect();
             assert_eq!(a.episodes, mine.len() as u64);
             let coll = mine.iter().filter(|r| r.metrics.collision).count() as u64;
-            assert_eq!((a.collision.numerator, a.collision.denominator), (coll, mine.len() as u64));
+            assert_eq!(
+                (a.collision.numerator, a.collision.denominator),
+                (coll, mine.len() as u64)
+            );
             let stuck_n = mine.iter().filter(|r| r.metrics.stuck.is_some()).count() as u64;
             let stuck_k = mine.iter().filter(|r| r.metrics.stuck == Some(true)).count() as u64;
             assert_eq!((a.stuck.numerator, a.stuck.denominator), (stuck_k, stuck_n));
@@ -558,7 +599,10 @@ mod tests {
     fn inconsistent_agent_keys_are_an_error() {
         let mut recs = records();
         recs[0].agent_index = 7;
-        assert!(matches!(SummaryTable::from_records(&recs), Err(ReportError::Records(_))));
+        assert!(matches!(
+            SummaryTable::from_records(&recs),
+            Err(ReportError::Records(_))
+        ));
     }
 
     #[test]

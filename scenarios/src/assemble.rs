@@ -6,7 +6,7 @@
 //! sorted tags). All randomness comes from one ChaCha stream seeded by
 //! `mix(&[seed, index])`, consumed in a fixed order.
 
-use crate::draw::{int_in, unit, uniform, weighted};
+use crate::draw::{chance, int_in, unit, uniform, weighted};
 use crate::events::{self, EventKind, Timing};
 use crate::freeway::{self, RoadSpec};
 use crate::intersection;
@@ -22,6 +22,8 @@ use harness_core::DT;
 pub const MAX_OBJECTS: usize = 128;
 /// Route extension beyond the end of the log, m.
 pub const ROUTE_EXTENSION: f64 = 50.0;
+/// Share of scenes without an event whose SDC starts behind a leader.
+const LEADER_PROBABILITY: f64 = 0.92;
 /// The SDC must move at least this far over the log, m.
 const SDC_MIN_TRAVEL: f64 = 5.0;
 /// A leader closer than this at the current index counts as interaction, m.
@@ -31,6 +33,26 @@ const INTERACTION_GAP: f64 = 40.0;
 /// the same arguments give a bitwise identical scene. Parameters are
 /// expected to pass `validate()`; out-of-range values are clamped.
 pub fn generate_scene(params: &ProceduralParams, seed: u64, index: u64) -> Scene {
+    let sim = simulate(params, seed, index, None);
+    build_scene(&sim.road, &sim.vehicles, &sim.logged, sim.sdc_vehicle, sim.current_index, sim.num_steps, sim.burn_in, seed, index, sim.tags)
+}
+
+/// A simulated scene before conversion (kept for white-box tests).
+pub(crate) struct Simulated {
+    pub road: Road,
+    pub vehicles: Vec<Vehicle>,
+    pub logged: Vec<usize>,
+    pub sdc_vehicle: usize,
+    pub current_index: usize,
+    pub num_steps: usize,
+    pub burn_in: usize,
+    pub tags: Vec<String>,
+}
+
+/// Observer called after each simulated step (white-box tests).
+pub(crate) type StepHook<'a> = &'a mut dyn FnMut(usize, &Traffic);
+
+pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hook: Option<StepHook>) -> Simulated {
     let mut rng = rng_from_seed(mix(&[seed, index]));
     let num_steps = params.num_steps.clamp(2, MAX_STEPS) as usize;
     let current_index = params.current_index.clamp(0, num_steps as i64 - 1) as usize;
@@ -104,6 +126,15 @@ pub fn generate_scene(params: &ProceduralParams, seed: u64, index: u64) -> Scene
         reserved.extend(setup.reserved);
         event = Some(kind);
     }
+    // Most scenes without an event start the SDC behind a leader.
+    if event.is_none() && chance(&mut rng, LEADER_PROBABILITY)
+        && let Some((mut leader, r)) = events::place_leader(&road, &vehicles[0], &mut rng, truck_fraction)
+    {
+        // It stays in lane so the interaction survives burn-in.
+        leader.mobil = false;
+        vehicles.push(leader);
+        reserved.push(r);
+    }
     let fixed = vehicles.len();
     populate(&road, &mut rng, density, truck_fraction, &mut vehicles, &reserved, MAX_OBJECTS);
     assign_speeds(&road, &mut vehicles, fixed);
@@ -122,6 +153,9 @@ pub fn generate_scene(params: &ProceduralParams, seed: u64, index: u64) -> Scene
             break;
         }
         traffic.step(t);
+        if let Some(h) = hook.as_mut() {
+            h(t, &traffic);
+        }
         if t == current_step {
             gap_at_current = traffic.vehicles.iter().map(|v| v.last_gap).collect();
             changes_at_current = traffic.vehicles.iter().map(|v| v.lane_changes).collect();
@@ -177,7 +211,50 @@ pub fn generate_scene(params: &ProceduralParams, seed: u64, index: u64) -> Scene
     tags.sort();
     tags.dedup();
 
-    build_scene(&road, &vehicles, &logged, sdc_vehicle, current_index, num_steps, burn_in, seed, index, tags)
+    Simulated { road, vehicles, logged, sdc_vehicle, current_index, num_steps, burn_in, tags }
+}
+
+/// Extends the route `ROUTE_EXTENSION` metres along the SDC's lanes from
+/// its last logged position. A dead-end lane (acceleration lane) hands over
+/// to its left neighbour with a smooth lateral blend, as a merge would.
+fn extend_route(road: &Road, v: &Vehicle, route: &mut Vec<[f64; 2]>) {
+    const BLEND: f64 = 30.0;
+    let mut s = v.at.s;
+    let mut pos = v.pos;
+    let mut hint = v.at.seg;
+    let lanes = &road.lanes;
+    let mut extended = 0.0;
+    while extended < ROUTE_EXTENSION {
+        s += 1.0;
+        extended += 1.0;
+        let lane = &lanes[v.route[pos] as usize];
+        let path = &lane.path;
+        if lane.dead_end && pos + 1 == v.route.len() {
+            if let Some(left) = lane.left {
+                let target = &lanes[left as usize];
+                let p_here = path.point_at(s, hint);
+                let h = (hint as i64 + lane.ref_index0 - target.ref_index0).max(0) as usize;
+                let on = target.path.project(p_here, h);
+                let w = (extended / BLEND).min(1.0);
+                let w = w * w * (3.0 - 2.0 * w);
+                let p_target = target.path.point_at(on.s, on.seg);
+                route.push([p_here[0] + w * (p_target[0] - p_here[0]), p_here[1] + w * (p_target[1] - p_here[1])]);
+                hint = path.segment_at(s, hint);
+                continue;
+            }
+        }
+        if s > path.length() {
+            if pos + 1 < v.route.len() {
+                s -= path.length();
+                pos += 1;
+                hint = 0;
+                continue;
+            }
+            break;
+        }
+        hint = path.segment_at(s, hint);
+        route.push(path.point_at(s, hint));
+    }
 }
 
 fn finite_clamp(v: f64, lo: f64, hi: f64, fallback: f64) -> f64 {
@@ -237,26 +314,7 @@ fn build_scene(
     let v = &vehicles[sdc_vehicle];
     let mut route: Vec<[f64; 2]> = v.log[current_index.min(v.log.len() - 1)..].iter().map(|s| [s.x, s.y]).collect();
     if v.log.len() == num_steps {
-        let mut s = v.at.s;
-        let mut pos = v.pos;
-        let mut hint = v.at.seg;
-        let mut extended = 0.0;
-        while extended < ROUTE_EXTENSION {
-            s += 1.0;
-            extended += 1.0;
-            let path = &road.lanes[v.route[pos] as usize].path;
-            if s > path.length() {
-                if pos + 1 < v.route.len() {
-                    s -= path.length();
-                    pos += 1;
-                    hint = 0;
-                    continue;
-                }
-                break;
-            }
-            hint = path.segment_at(s, hint);
-            route.push(path.point_at(s, hint));
-        }
+        extend_route(road, v, &mut route);
     }
 
     Scene {
@@ -270,5 +328,36 @@ fn build_scene(
         traffic_lights,
         route,
         tags,
+    }
+}
+
+#[cfg(test)]
+mod debug {
+    use super::*;
+    use crate::params::FamilyWeights;
+
+    /// `FAM=2 IDX=1 A=26 B=27 cargo test --release -p harness-scenarios --lib trace -- --ignored --nocapture`
+    /// traces two logged objects (indices in the scene) through the simulation.
+    #[test]
+    #[ignore]
+    fn trace() {
+        let var = |k: &str| std::env::var(k).unwrap().parse::<usize>().unwrap();
+        let mut p = ProceduralParams::default();
+        let mut w = [0.0; 4];
+        w[var("FAM")] = 1.0;
+        p.families = FamilyWeights { straight: w[0], curved: w[1], merge: w[2], intersection: w[3] };
+        let sim = simulate(&p, 21, var("IDX") as u64, None);
+        let (a, b) = (sim.logged[var("A")], sim.logged[var("B")]);
+        let mut hook = |t: usize, tr: &Traffic| {
+            for i in [a, b] {
+                let v = &tr.vehicles[i];
+                print!("t={t:3} v{i:2} lane {:2} s {:7.2} lat {:+.2} v {:5.2} leaving {:?} | ", v.lane(), v.at.s, v.at.lateral, v.state.speed(), v.leaving.map(|l| l.0));
+            }
+            println!();
+        };
+        simulate(&p, 21, var("IDX") as u64, Some(&mut hook));
+        for (k, l) in sim.road.lanes.iter().enumerate() {
+            println!("lane {k}: len {:.1} left {:?} right {:?} succ {:?} dead {}", l.path.length(), l.left, l.right, l.successors, l.dead_end);
+        }
     }
 }

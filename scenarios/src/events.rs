@@ -45,6 +45,31 @@ pub struct Timing {
     pub total_steps: usize,
 }
 
+/// A leader for the SDC on its route at a car-following gap (interaction
+/// in scenes without an event, and the hard-braking vehicle). None when it
+/// would start beyond a signal ahead of the SDC or past the route's end.
+pub fn place_leader(
+    road: &Road,
+    sdc: &Vehicle,
+    rng: &mut HarnessRng,
+    truck_fraction: f64,
+) -> Option<(Vehicle, Reserved)> {
+    let body = draw_body(rng, truck_fraction);
+    let mut driver = draw_driver(rng, &body);
+    driver.speed_factor = sdc.driver.speed_factor * uniform(rng, 0.9, 1.0);
+    let sdc_speed = sdc.state.speed();
+    let gap = (2.0 + sdc_speed * uniform(rng, 0.9, 1.6)).max(8.0);
+    let s = sdc.at.s + 0.5 * (sdc.length + body.length) + gap;
+    let route = sdc.route[sdc.pos..].to_vec();
+    let (pos, s_on) = normalize(road, &route, s)?;
+    if route[..=pos].iter().skip(1).any(|&l| road.lanes[l as usize].signal.is_some()) {
+        return None;
+    }
+    let v = make_vehicle(road, body, driver, route, pos, s_on, sdc_speed);
+    let reserved = Reserved { lane: sdc.lane(), s_lo: sdc.at.s - 8.0, s_hi: s + 0.5 * body.length + 8.0 };
+    Some((v, reserved))
+}
+
 /// Plans `kind` around `sdc` (vehicle 0). None when the road cannot host it
 /// (no adjacent lane for a cut-in, no room ahead, a signal in the way).
 pub fn plan(
@@ -63,24 +88,11 @@ pub fn plan(
     let fire = (timing.current_step as i64 + int_in(rng, 5, 40)).min(latest as i64).max(timing.current_step as i64) as usize;
     match kind {
         EventKind::HardBrake => {
-            let body = draw_body(rng, truck_fraction * 0.5);
-            let mut driver = draw_driver(rng, &body);
-            driver.speed_factor = sdc.driver.speed_factor * uniform(rng, 0.93, 1.0);
-            let gap = (2.0 + sdc_speed * uniform(rng, 0.9, 1.6)).max(8.0);
-            let s = sdc.at.s + 0.5 * (sdc.length + body.length) + gap;
-            let route = sdc.route[sdc.pos..].to_vec();
-            let (pos, s_on) = normalize(road, &route, s)?;
-            // Do not start it past a signal the SDC has not reached.
-            if route[..=pos].iter().skip(1).any(|&l| road.lanes[l as usize].signal.is_some()) {
-                return None;
-            }
-            let mut v = make_vehicle(road, body, driver, route, pos, s_on, sdc_speed);
+            let (mut v, reserved) = place_leader(road, sdc, rng, truck_fraction * 0.5)?;
             v.mobil = false;
             let duration = int_in(rng, 15, 35) as usize;
             v.control = Control::Brake { from: fire, until: fire + duration, decel: uniform(rng, 4.0, 6.0) };
-            let reserved =
-                vec![Reserved { lane: sdc_lane, s_lo: sdc.at.s - 8.0, s_hi: sdc.at.s + 0.5 * sdc.length + gap + body.length + 8.0 }];
-            Some(EventSetup { vehicles: vec![v], reserved, sdc_mobil: false })
+            Some(EventSetup { vehicles: vec![v], reserved: vec![reserved], sdc_mobil: false })
         }
         EventKind::CutIn => {
             let lane = &road.lanes[sdc_lane as usize];
@@ -122,7 +134,8 @@ pub fn plan(
             });
             let reserved = vec![
                 Reserved { lane: sdc_lane, s_lo: sdc.at.s - 8.0, s_hi: sdc.at.s + 90.0 },
-                Reserved { lane: cutter_lane, s_lo: at.s - 25.0, s_hi: at.s + 40.0 },
+                // Room for the cutter to overtake: it is faster than the traffic ahead of it.
+                Reserved { lane: cutter_lane, s_lo: at.s - 25.0, s_hi: at.s + 60.0 + (dv + 0.3 * speed) * t_fire },
             ];
             Some(EventSetup { vehicles: vec![v], reserved, sdc_mobil: false })
         }

@@ -84,7 +84,6 @@ fn eval_profile(pts: &[(f64, f64)], s: f64) -> f64 {
 struct Section {
     width: f64,
     median_shoulder: f64,
-    n: usize,
 }
 
 impl Section {
@@ -99,7 +98,7 @@ impl Section {
 /// Builds a straight, curved or merge road.
 pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
     let n = spec.lanes.max(1);
-    let sec = Section { width: uniform(rng, 3.5, 3.8), median_shoulder: uniform(rng, 0.6, 1.8), n };
+    let sec = Section { width: uniform(rng, 3.5, 3.8), median_shoulder: uniform(rng, 0.6, 1.8) };
     let right_shoulder = uniform(rng, 0.6, 2.0);
     let limit = spec.speed_limit;
     let origin = [uniform(rng, -300.0, 300.0), uniform(rng, -300.0, 300.0)];
@@ -295,5 +294,25 @@ mod tests {
                 assert!(lane.path.max_abs_curvature < 0.05);
             }
         }
+    }
+}
+#[cfg(test)]
+mod debug_tests {
+    use super::*;
+    use harness_core::rng::rng_from_seed;
+    #[test]
+    fn debug_merge() {
+        let mut rng = rng_from_seed(4);
+        let road = build(Family::Merge, &mut rng, &RoadSpec { lanes: 3, speed_limit: 29.0, t_current: 6.0, t_total: 14.0 });
+        let q = [-69.75698468571426, -4.576130899898936];
+        for f in &road.features {
+            if !f.kind.is_road_edge() { continue; }
+            let (k, d) = f.points.iter().enumerate().map(|(k, p)| (k, (p[0]-q[0]).hypot(p[1]-q[1]))).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+            println!("edge {} {:?} n={} nearest k={k} d={d:.2} p={:?} next={:?}", f.id, f.kind, f.points.len(), f.points[k], f.points.get(k+1));
+        }
+        let l = &road.lanes[2].path;
+        let pos = l.project(q, 0);
+        println!("lane2 s={} len={}", pos.s, l.length());
+        println!("ramp len {} aux len {}", road.lanes[3].path.length(), road.lanes[4].path.length());
     }
 }

@@ -48,7 +48,9 @@ impl Curve {
 
     /// A circular arc of signed radius direction: `turn` > 0 turns left.
     pub fn arc(center: [f64; 2], radius: f64, angle0: f64, turn: f64) -> Self {
-        let n = ((radius * turn.abs()) / SPACING).ceil().max(2.0) as usize;
+        // Fine in angle too: the offroad sign at a convex vertex is only
+        // reliable when the turn at each vertex is well below 90 degrees.
+        let n = ((radius * turn.abs()) / SPACING).ceil().max((turn.abs() / 0.2).ceil()).max(2.0) as usize;
         let mut c = Curve::default();
         let sign = turn.signum();
         for k in 0..=n {

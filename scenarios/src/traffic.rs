@@ -112,6 +112,8 @@ const DIVERGE_OVERLAP: f64 = 14.0;
 const FREE_DECEL: f64 = 2.0;
 /// Deceleration used to look ahead for curves, m/s^2.
 const CURVE_DECEL: f64 = 1.5;
+/// Paved room past the end of a dead-end lane usable to finish a lane change, m.
+const TAPER_ROOM: f64 = 30.0;
 /// Steps between MOBIL evaluations of one vehicle.
 const MOBIL_PERIOD: usize = 5;
 /// Steps after a lane change before the next.
@@ -217,6 +219,7 @@ impl<'r> Traffic<'r> {
         pos: usize,
         s: f64,
         t: Option<usize>,
+        leaving: Option<(u32, LanePos)>,
     ) -> (f64, Option<(u32, bool)>, Option<f64>) {
         let v = &self.vehicles[me];
         let speed = v.state.speed();
@@ -292,6 +295,19 @@ impl<'r> Traffic<'r> {
                 break;
             }
         }
+        // Mid lane change the vehicle still occupies the lane it leaves: it
+        // must not pass through that lane's leader or its dead end.
+        if let Some((lane_i, at)) = leaving {
+            if let Some((j, sj)) = self.leader_in(lane_i, at.s, me) {
+                let o = &self.vehicles[j];
+                acc.consider(sj - at.s - half - 0.5 * o.length, o.state.speed());
+            }
+            let lane = self.lane(lane_i);
+            if lane.dead_end {
+                // The taper after a dead end is paved: room to finish the change.
+                acc.consider((lane.path.length() + TAPER_ROOM - at.s - half).max(0.1), 0.0);
+            }
+        }
         (acc.accel(), yellow, acc.nearest)
     }
 
@@ -334,10 +350,10 @@ impl<'r> Traffic<'r> {
         match v.control {
             Control::Stalled => (-MAX_ACCEL, None, None),
             Control::Brake { from, until, decel } if t >= from && t < until => {
-                let (_, y, g) = self.idm_on_route(i, &v.route, v.pos, v.at.s, Some(t));
+                let (_, y, g) = self.idm_on_route(i, &v.route, v.pos, v.at.s, Some(t), v.leaving);
                 (-decel, y, g)
             }
-            _ => self.idm_on_route(i, &v.route, v.pos, v.at.s, Some(t)),
+            _ => self.idm_on_route(i, &v.route, v.pos, v.at.s, Some(t), v.leaving),
         }
     }
 
@@ -379,10 +395,11 @@ impl<'r> Traffic<'r> {
             }
             return;
         }
-        if !v.mobil || !lane.changes_out || speed < 3.0 {
+        // Lateral motion needs speed, except when the lane ends anyway.
+        if !v.mobil || !lane.changes_out || (speed < 3.0 && !lane.dead_end) {
             return;
         }
-        let (a_me, _, _) = self.idm_on_route(i, &v.route, v.pos, v.at.s, None);
+        let (a_me, _, _) = self.idm_on_route(i, &v.route, v.pos, v.at.s, None, None);
         // Old follower: with me ahead now, with my leader ahead after I leave.
         let old = self.follower(cur, v.at.s, i);
         let (mut a_old, mut a_old_after) = (0.0, 0.0);
@@ -422,7 +439,7 @@ impl<'r> Traffic<'r> {
                 continue;
             }
             let route = [target];
-            let (a_me_after, _, _) = self.idm_on_route(i, &route, 0, at.s, None);
+            let (a_me_after, _, _) = self.idm_on_route(i, &route, 0, at.s, None, None);
             let mut follower_gain = 0.0;
             if let Some((j, sj)) = self.follower(target, at.s, i) {
                 let n = &self.vehicles[j];

@@ -1,1 +1,12 @@
-//! placeholder
+//! harness: the top layer. It owns suites (YAML parsed strictly, then
+//! resolved), the parallel deterministic runner, the writing of a run's
+//! outputs (episode tables, reports, gate results) and the `harness`
+//! command line. It reads every crate below it and nothing reads it.
+
+pub mod output;
+pub mod runner;
+pub mod suite;
+
+pub use output::{RunOutputs, write_outputs};
+pub use runner::{RunOptions, run_suite};
+pub use suite::{Overrides, Suite, SuiteError, load_suite, parse_suite};

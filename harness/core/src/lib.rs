@@ -7,6 +7,7 @@
 //! else in the workspace sits on top of it.
 
 pub mod agent;
+pub mod contract;
 pub mod dynamics;
 pub mod episode;
 pub mod geometry;
@@ -16,6 +17,7 @@ pub mod rng;
 pub mod roadgraph;
 pub mod scene;
 pub mod sim;
+pub mod synthetic;
 
 pub use dynamics::{BicycleAction, ObjectState};
 pub use episode::{EpisodeMetrics, EpisodeRecord, StepRecord};
@@ -25,3 +27,6 @@ pub use scene::{MapFeatureKind, MapPolyline, ObjectInfo, ObjectType, Scene, Sign
 pub const DT: f64 = 0.1;
 /// Steps between policy decisions (2 Hz decisions, as in the paper).
 pub const DEFAULT_ACTION_REPEAT: usize = 5;
+
+pub use agent::{Action, Agent, AgentError, AgentMemory, Decision, Observation};
+pub use sim::{MetricScope, OtherAgents, SceneGeometry, SimConfig, Simulation};

@@ -1,0 +1,57 @@
+//! Every registered agent passes the agent contract, and the expert
+//! reproduces bicycle-consistent logs.
+
+use harness_agents::{build_agent, registry};
+use harness_core::contract::check_agent;
+use harness_core::synthetic::{SyntheticVehicle, straight_road_scene};
+use harness_core::{Action, AgentMemory, Decision, SceneGeometry, SimConfig, Simulation};
+
+fn scenes() -> Vec<harness_core::Scene> {
+    let mut out = Vec::new();
+    for k in 0..3 {
+        let mut s = straight_road_scene(
+            2,
+            400.0,
+            1.0,
+            &[
+                SyntheticVehicle { lane: 0, x: 0.0, speed: 10.0 + k as f64, accel: 0.3 },
+                SyntheticVehicle { lane: 0, x: 30.0, speed: 6.0, accel: -0.5 },
+                SyntheticVehicle { lane: 1, x: 10.0, speed: 12.0, accel: 0.0 },
+            ],
+        );
+        s.id = format!("synthetic/{k}");
+        out.push(s);
+    }
+    for k in 0..4 {
+        out.push(harness_scenarios::generate_scene(&Default::default(), 3, k));
+    }
+    out
+}
+
+#[test]
+fn every_registered_agent_passes_the_contract() {
+    let scenes = scenes();
+    for kind in registry() {
+        let agent = build_agent(kind.kind, kind.kind, &serde_json::Value::Null).unwrap();
+        check_agent(agent.as_ref(), &scenes).unwrap();
+    }
+}
+
+#[test]
+fn expert_reproduces_bicycle_logs() {
+    let agent = build_agent("expert", "expert", &serde_json::Value::Null).unwrap();
+    for scene in scenes() {
+        let geo = SceneGeometry::new(&scene);
+        let mut sim = Simulation::new(&scene, &geo, SimConfig::default());
+        let mut rng = harness_core::rng::derive_rng(0, &scene.id, 0, "agent");
+        let mut mem: AgentMemory = agent.begin_episode(&sim.observation());
+        while !sim.done() {
+            let a: Vec<Action> =
+                agent.act(&mut [Decision { obs: sim.observation(), rng: &mut rng, memory: &mut mem }]).unwrap();
+            sim.apply(&a[0]);
+        }
+        let (m, _) = sim.finish();
+        assert!(m.log_ade.unwrap() < 1e-6, "{}: ade {:?}", scene.id, m.log_ade);
+        assert!(!m.kinematic_infeasible, "{}", scene.id);
+    }
+}

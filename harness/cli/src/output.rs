@@ -1,0 +1,76 @@
+//! What a run leaves behind in its output folder, and what it prints:
+//! episodes.parquet/.csv (one row per episode), steps.parquet (per-step ego
+//! states, when asked), summary.json, report.md with every table of the
+//! suite (the paper's values beside ours where the table names a paper),
+//! and gates.xml (JUnit) when the suite has gates. Everything written is a
+//! pure function of the sorted records, so it is byte-identical across
+//! thread counts and runs.
+
+use crate::suite::Suite;
+use anyhow::{Context, Result};
+use harness_core::EpisodeRecord;
+use harness_reports::render::{Format, render_tables};
+use harness_reports::{GateResult, SummaryJson, SummaryTable, TableSpec, evaluate_gates, junit_xml, load_summary_json};
+use std::path::Path;
+
+/// What a run produced, for the CLI to print and to decide its exit code.
+pub struct RunOutputs {
+    pub summary: SummaryTable,
+    /// The tables rendered for a terminal.
+    pub terminal: String,
+    pub gates: Vec<GateResult>,
+}
+
+/// The tables a suite reports (a full summary when it names none).
+pub fn suite_tables(suite: &Suite) -> Vec<TableSpec> {
+    if suite.tables.is_empty() { vec![TableSpec::summary("summary")] } else { suite.tables.clone() }
+}
+
+/// The Markdown report of a run.
+pub fn markdown_report(suite: &Suite, summary: &SummaryTable, gates: &[GateResult]) -> Result<String> {
+    let mut md = format!("# {}\n\n", suite.name);
+    if let Some(d) = &suite.description {
+        md.push_str(d.trim());
+        md.push_str("\n\n");
+    }
+    md.push_str(&format!(
+        "{} scenes x {} agents x {} episode(s), seed {}, action repeat {}.\n\n",
+        suite.num_scenes(),
+        suite.agents.len(),
+        suite.episodes,
+        suite.seed,
+        suite.sim.action_repeat
+    ));
+    md.push_str(&render_tables(summary, &suite_tables(suite), Format::Markdown)?);
+    if !gates.is_empty() {
+        md.push_str("\n## Gates\n\n");
+        for g in gates {
+            md.push_str(&format!("- {} {}\n", if g.passed { "PASS" } else { "FAIL" }, g.message));
+        }
+    }
+    Ok(md)
+}
+
+/// Writes every output of a run into `out_dir` and evaluates the gates.
+pub fn write_outputs(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path) -> Result<RunOutputs> {
+    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+    let episodes = harness_reports::episodes_frame(records)?;
+    harness_reports::write_parquet(&episodes, out_dir.join("episodes.parquet"))?;
+    harness_reports::write_csv(&episodes, out_dir.join("episodes.csv"))?;
+    if suite.export_steps {
+        let steps = harness_reports::steps_frame(records)?;
+        harness_reports::write_parquet(&steps, out_dir.join("steps.parquet"))?;
+    }
+    let summary = SummaryTable::from_records(records)?;
+    SummaryJson::from_summary(&summary).write(out_dir.join("summary.json"))?;
+    let suite_dir = suite.path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let gates = evaluate_gates(&summary, &suite.gates, |p| load_summary_json(suite_dir.join(p)));
+    if !suite.gates.is_empty() {
+        std::fs::write(out_dir.join("gates.xml"), junit_xml(&suite.name, &gates))
+            .with_context(|| format!("cannot write {}", out_dir.join("gates.xml").display()))?;
+    }
+    let md = markdown_report(suite, &summary, &gates)?;
+    std::fs::write(out_dir.join("report.md"), md).with_context(|| format!("cannot write report.md in {}", out_dir.display()))?;
+    let terminal = render_tables(&summary, &suite_tables(suite), Format::Terminal)?;
+    Ok(RunOutputs { summary, terminal, gates })
+}

@@ -1,0 +1,130 @@
+//! The runner: every (scene, agent, episode) of a suite, in parallel across
+//! scenes with rayon and in lock-step batches within a worker, so that
+//! batched agents see many decisions at once. Work is cut into fixed-size
+//! scene chunks that do not depend on the thread count, every RNG stream is
+//! derived from (seed, scene id, episode), and the records are sorted
+//! before anything is reported: output is byte-identical at any thread
+//! count.
+
+use crate::suite::Suite;
+use harness_core::rng::derive_rng;
+use harness_core::{AgentMemory, Decision, EpisodeRecord, SceneGeometry, Simulation};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+
+/// Scenes per work chunk (and the largest agent batch).
+pub const SCENES_PER_CHUNK: usize = 8;
+
+/// How to run.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Worker threads; 0 = all cores.
+    pub threads: usize,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("cannot start {threads} worker threads: {message}")]
+    Threads { threads: usize, message: String },
+    #[error("{0}")]
+    Agent(#[from] harness_core::AgentError),
+    #[error("scene {id} is malformed: {message}")]
+    Scene { id: String, message: String },
+}
+
+/// Runs the suite and returns its episode records in report order.
+pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>, RunError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads)
+        .build()
+        .map_err(|e| RunError::Threads { threads: opts.threads, message: e.to_string() })?;
+    // (source, index within source, suite-wide scenario index)
+    let mut work = Vec::new();
+    let mut scenario_index = 0u32;
+    for (si, src) in suite.sources.iter().enumerate() {
+        for i in 0..src.count() {
+            work.push((si, i, scenario_index));
+            scenario_index += 1;
+        }
+    }
+    let total = work.len() as u64 * suite.agents.len() as u64 * suite.episodes as u64;
+    let bar = if opts.progress { ProgressBar::new(total) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({per_sec}, eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_prefix(suite.name.clone());
+    let chunks: Vec<&[(usize, u64, u32)]> = work.chunks(SCENES_PER_CHUNK).collect();
+    let results: Result<Vec<Vec<EpisodeRecord>>, RunError> =
+        pool.install(|| chunks.par_iter().map(|chunk| run_chunk(suite, chunk, &bar)).collect());
+    bar.finish_and_clear();
+    let mut records: Vec<EpisodeRecord> = results?.into_iter().flatten().collect();
+    records.sort_by(|a, b| a.sort_key().cmp(&b.sort_key()));
+    Ok(records)
+}
+
+fn run_chunk(suite: &Suite, chunk: &[(usize, u64, u32)], bar: &ProgressBar) -> Result<Vec<EpisodeRecord>, RunError> {
+    let scenes: Vec<harness_core::Scene> = chunk.iter().map(|&(si, i, _)| suite.sources[si].scene(i)).collect();
+    for s in &scenes {
+        s.validate().map_err(|message| RunError::Scene { id: s.id.clone(), message })?;
+    }
+    let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
+    let mut out = Vec::with_capacity(scenes.len() * suite.agents.len() * suite.episodes as usize);
+    for (agent_index, sa) in suite.agents.iter().enumerate() {
+        for episode in 0..suite.episodes {
+            let mut sims: Vec<Simulation> =
+                scenes.iter().zip(&geos).map(|(s, g)| Simulation::new(s, g, suite.sim)).collect();
+            let mut rngs: Vec<_> =
+                scenes.iter().map(|s| derive_rng(suite.seed, &s.id, episode as u64, "agent")).collect();
+            let mut memories: Vec<AgentMemory> = sims.iter().map(|s| sa.agent.begin_episode(&s.observation())).collect();
+            loop {
+                let live: Vec<usize> = (0..sims.len()).filter(|&k| !sims[k].done()).collect();
+                if live.is_empty() {
+                    break;
+                }
+                let actions = {
+                    let mut decisions: Vec<Decision> = sims
+                        .iter()
+                        .zip(rngs.iter_mut())
+                        .zip(memories.iter_mut())
+                        .filter(|((s, _), _)| !s.done())
+                        .map(|((s, rng), memory)| Decision { obs: s.observation(), rng, memory })
+                        .collect();
+                    sa.agent.act(&mut decisions)?
+                };
+                if actions.len() != live.len() {
+                    return Err(harness_core::AgentError::WrongCount {
+                        agent: sa.name.clone(),
+                        expected: live.len(),
+                        got: actions.len(),
+                    }
+                    .into());
+                }
+                for (a, &k) in actions.iter().zip(&live) {
+                    sims[k].apply(a);
+                }
+            }
+            for ((sim, scene), &(_, _, scenario_index)) in sims.into_iter().zip(&scenes).zip(chunk) {
+                let (metrics, steps) = sim.finish();
+                let mut tags = scene.tags.clone();
+                tags.sort();
+                out.push(EpisodeRecord {
+                    scenario_index,
+                    scenario_id: scene.id.clone(),
+                    source: scene.source.clone(),
+                    agent: sa.name.clone(),
+                    agent_index: agent_index as u32,
+                    episode,
+                    seed: suite.seed,
+                    tags,
+                    metrics,
+                    steps,
+                });
+            }
+            bar.inc(scenes.len() as u64);
+        }
+    }
+    Ok(out)
+}

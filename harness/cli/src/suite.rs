@@ -1,0 +1,355 @@
+//! Suites: the declarative YAML a user writes, in two tiers (the ripgrep
+//! LowArgs/HiArgs idea). `RawSuite` is exactly the YAML, parsed strictly
+//! (unknown keys are errors with file:line:column); `Suite` is the resolved
+//! form, with every agent built, every scenario source's parameters checked
+//! and every table and gate validated against the agent names, before a
+//! single episode runs.
+
+use harness_core::sim::{MetricScope, OtherAgents, SimConfig};
+use harness_core::{Agent, DEFAULT_ACTION_REPEAT};
+use harness_reports::{GateSpec, TableSpec};
+use harness_scenarios::ProceduralParams;
+use serde::Deserialize;
+use serde_saphyr::Spanned;
+use std::path::{Path, PathBuf};
+
+/// A position in a suite file.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SourcePos {
+    pub line: u64,
+    pub column: u64,
+}
+
+/// Errors of reading and resolving a suite; all name the file, and the
+/// line and column where the YAML says where.
+#[derive(Debug, thiserror::Error)]
+pub enum SuiteError {
+    #[error("{path}: cannot read: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}:{line}:{column}: {message}")]
+    At { path: String, line: u64, column: u64, message: String },
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+fn default_episodes() -> u32 {
+    1
+}
+
+/// The suite as written.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSuite {
+    /// Suite name (output folder, report titles).
+    pub name: String,
+    #[serde(default)]
+    pub description: Option<String>,
+    /// Root seed every RNG stream of the run derives from.
+    #[serde(default)]
+    pub seed: u64,
+    /// Episodes per (scene, agent); more than 1 only matters for stochastic agents.
+    #[serde(default = "default_episodes")]
+    pub episodes: u32,
+    #[serde(default)]
+    pub sim: RawSim,
+    pub scenarios: Vec<RawSource>,
+    pub agents: Vec<RawAgent>,
+    #[serde(default)]
+    pub tables: Vec<TableSpec>,
+    #[serde(default)]
+    pub gates: Vec<GateSpec>,
+    #[serde(default)]
+    pub output: RawOutput,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RawSim {
+    /// Steps between decisions (5 = 2 Hz decisions).
+    pub action_repeat: usize,
+    /// `log_playback` (default) or `{idm: {...}}` for reactive objects.
+    pub other_agents: OtherAgents,
+}
+
+impl Default for RawSim {
+    fn default() -> Self {
+        Self { action_repeat: DEFAULT_ACTION_REPEAT, other_agents: OtherAgents::LogPlayback }
+    }
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RawOutput {
+    /// Also write steps.parquet with the ego state of every simulated step.
+    pub steps: bool,
+}
+
+/// One scenario source as written.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSource {
+    /// Source name (reports break results down by it); defaults to the kind.
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Source kind: `procedural`.
+    pub kind: Spanned<String>,
+    /// Number of scenes.
+    pub count: Spanned<u64>,
+    /// Seed of the source; defaults to the suite seed.
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Kind-specific parameters.
+    #[serde(default)]
+    pub params: Option<Spanned<serde_json::Value>>,
+}
+
+/// One agent as written.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawAgent {
+    /// Row name in reports; defaults to the kind. Unique within the suite.
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Registry kind (`harness agents` lists them).
+    pub kind: Spanned<String>,
+    #[serde(default)]
+    pub params: Option<Spanned<serde_json::Value>>,
+}
+
+/// A resolved scenario source.
+#[derive(Clone, Debug)]
+pub enum Source {
+    Procedural { name: String, count: u64, seed: u64, params: ProceduralParams },
+}
+
+impl Source {
+    pub fn name(&self) -> &str {
+        match self {
+            Source::Procedural { name, .. } => name,
+        }
+    }
+
+    pub fn count(&self) -> u64 {
+        match self {
+            Source::Procedural { count, .. } => *count,
+        }
+    }
+
+    /// Scene `index` of this source (deterministic).
+    pub fn scene(&self, index: u64) -> harness_core::Scene {
+        match self {
+            Source::Procedural { seed, params, name, .. } => {
+                let mut s = harness_scenarios::generate_scene(params, *seed, index);
+                s.source = name.clone();
+                s
+            }
+        }
+    }
+}
+
+/// A resolved agent.
+pub struct SuiteAgent {
+    pub name: String,
+    pub kind: String,
+    pub agent: Box<dyn Agent>,
+}
+
+/// A suite ready to run.
+pub struct Suite {
+    pub name: String,
+    pub description: Option<String>,
+    pub path: PathBuf,
+    pub seed: u64,
+    pub episodes: u32,
+    pub sim: SimConfig,
+    pub sources: Vec<Source>,
+    pub agents: Vec<SuiteAgent>,
+    pub tables: Vec<TableSpec>,
+    pub gates: Vec<GateSpec>,
+    pub export_steps: bool,
+    /// The suite file's text, for hashing and error positions.
+    pub text: String,
+}
+
+impl Suite {
+    /// Total scenes over all sources.
+    pub fn num_scenes(&self) -> u64 {
+        self.sources.iter().map(|s| s.count()).sum()
+    }
+
+    pub fn agent_names(&self) -> Vec<String> {
+        self.agents.iter().map(|a| a.name.clone()).collect()
+    }
+}
+
+/// Options that override the suite file.
+#[derive(Clone, Debug, Default)]
+pub struct Overrides {
+    pub seed: Option<u64>,
+}
+
+/// Reads, parses and resolves a suite file.
+pub fn load_suite(path: &Path, overrides: &Overrides) -> Result<Suite, SuiteError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Io { path: path.display().to_string(), source })?;
+    parse_suite(&text, path, overrides)
+}
+
+/// Parses and resolves suite text (`path` names it in errors).
+pub fn parse_suite(text: &str, path: &Path, overrides: &Overrides) -> Result<Suite, SuiteError> {
+    let p = path.display().to_string();
+    let raw: RawSuite = serde_saphyr::from_str(text).map_err(|e| yaml_error(&p, &e))?;
+    resolve(raw, text, path, overrides)
+}
+
+fn yaml_error(path: &str, e: &serde_saphyr::Error) -> SuiteError {
+    let message = e.without_snippet().to_string();
+    // The message may already carry "line N column M"; keep it whole.
+    match e.location() {
+        Some(loc) => SuiteError::At { path: path.to_string(), line: loc.line(), column: loc.column(), message },
+        None => SuiteError::Invalid { path: path.to_string(), message },
+    }
+}
+
+/// Error at a spanned value; for serde "unknown field `x`" messages inside a
+/// params mapping, point at the key itself when it can be found.
+fn at<T>(path: &str, text: &str, span: &Spanned<T>, message: String) -> SuiteError {
+    let (mut line, mut column) = (span.referenced.line(), span.referenced.column());
+    if let Some(field) = message.split('`').nth(1).filter(|_| message.starts_with("unknown field"))
+        && let Some((l, c)) = find_key_after(text, field, line)
+    {
+        (line, column) = (l, c);
+    }
+    SuiteError::At { path: path.to_string(), line, column, message }
+}
+
+fn find_key_after(text: &str, key: &str, from_line: u64) -> Option<(u64, u64)> {
+    for (i, l) in text.lines().enumerate().skip(from_line.saturating_sub(1) as usize) {
+        for pat in [format!("{key}:"), format!("\"{key}\":")] {
+            if let Some(c) = l.find(&pat) {
+                let before = &l[..c];
+                if before.chars().last().is_none_or(|ch| !ch.is_alphanumeric() && ch != '_') {
+                    return Some((i as u64 + 1, c as u64 + 1));
+                }
+            }
+        }
+    }
+    None
+}
+
+fn params_value(p: &Option<Spanned<serde_json::Value>>) -> serde_json::Value {
+    p.as_ref().map_or(serde_json::Value::Null, |s| s.value.clone())
+}
+
+fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Result<Suite, SuiteError> {
+    let p = path.display().to_string();
+    let invalid = |message: String| SuiteError::Invalid { path: p.clone(), message };
+    if raw.name.trim().is_empty() {
+        return Err(invalid("`name` must not be empty".into()));
+    }
+    if raw.episodes == 0 {
+        return Err(invalid("`episodes` must be at least 1".into()));
+    }
+    if raw.sim.action_repeat == 0 || raw.sim.action_repeat > 80 {
+        return Err(invalid(format!("`sim.action_repeat` must be in 1..=80, got {}", raw.sim.action_repeat)));
+    }
+    let seed = overrides.seed.unwrap_or(raw.seed);
+    if raw.scenarios.is_empty() {
+        return Err(invalid("`scenarios` lists no source".into()));
+    }
+    let mut sources = Vec::new();
+    for s in &raw.scenarios {
+        let name = s.name.clone().unwrap_or_else(|| s.kind.value.clone());
+        if s.count.value == 0 {
+            return Err(at(&p, text, &s.count, "`count` must be at least 1".into()));
+        }
+        match s.kind.value.as_str() {
+            "procedural" => {
+                let params: ProceduralParams = match &s.params {
+                    None => ProceduralParams::default(),
+                    Some(v) if v.value.is_null() => ProceduralParams::default(),
+                    Some(v) => serde_json::from_value(v.value.clone()).map_err(|e| at(&p, text, v, e.to_string()))?,
+                };
+                if let Err(e) = params.validate() {
+                    let span = s.params.as_ref().map_or(&s.kind as &dyn HasSpan, |v| v as &dyn HasSpan);
+                    return Err(span.error(&p, e.to_string()));
+                }
+                sources.push(Source::Procedural { name, count: s.count.value, seed: s.seed.unwrap_or(seed), params });
+            }
+            other => {
+                return Err(at(&p, text, &s.kind, format!("unknown scenario kind `{other}`; known kinds: procedural")));
+            }
+        }
+    }
+    let mut names = std::collections::BTreeSet::new();
+    if sources.iter().any(|s| !names.insert(s.name().to_string())) {
+        return Err(invalid("scenario source names must be unique (set `name:`)".into()));
+    }
+    if raw.agents.is_empty() {
+        return Err(invalid("`agents` lists no agent".into()));
+    }
+    let mut agents = Vec::new();
+    let mut agent_names = std::collections::BTreeSet::new();
+    for a in &raw.agents {
+        let name = a.name.clone().unwrap_or_else(|| a.kind.value.clone());
+        if !agent_names.insert(name.clone()) {
+            return Err(at(&p, text, &a.kind, format!("agent name `{name}` is used twice (set `name:`)")));
+        }
+        let agent = harness_agents::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|e| match (&e, &a.params) {
+            (harness_agents::RegistryError::BadParams { message, .. }, Some(ps)) => at(&p, text, ps, format!("{e}")).with_field_of(message, text),
+            _ => at(&p, text, &a.kind, e.to_string()),
+        })?;
+        agents.push(SuiteAgent { name, kind: a.kind.value.clone(), agent });
+    }
+    let names: Vec<String> = agents.iter().map(|a| a.name.clone()).collect();
+    for t in &raw.tables {
+        t.validate(&names).map_err(|e| invalid(format!("table: {e}")))?;
+    }
+    for g in &raw.gates {
+        g.validate(&names).map_err(|e| invalid(format!("gate: {e}")))?;
+    }
+    Ok(Suite {
+        name: raw.name,
+        description: raw.description,
+        path: path.to_path_buf(),
+        seed,
+        episodes: raw.episodes,
+        sim: SimConfig {
+            action_repeat: raw.sim.action_repeat,
+            other_agents: raw.sim.other_agents,
+            metric_scope: MetricScope::Ego,
+            record_steps: raw.output.steps,
+        },
+        sources,
+        agents,
+        tables: raw.tables,
+        gates: raw.gates,
+        export_steps: raw.output.steps,
+        text: text.to_string(),
+    })
+}
+
+trait HasSpan {
+    fn error(&self, path: &str, message: String) -> SuiteError;
+}
+
+impl<T> HasSpan for Spanned<T> {
+    fn error(&self, path: &str, message: String) -> SuiteError {
+        SuiteError::At { path: path.to_string(), line: self.referenced.line(), column: self.referenced.column(), message }
+    }
+}
+
+impl SuiteError {
+    /// Moves an error inside a params mapping onto the offending key.
+    fn with_field_of(self, inner: &str, text: &str) -> SuiteError {
+        match self {
+            SuiteError::At { path, line, column, message } => {
+                let field = inner.split('`').nth(1).filter(|_| inner.starts_with("unknown field"));
+                match field.and_then(|f| find_key_after(text, f, line)) {
+                    Some((l, c)) => SuiteError::At { path, line: l, column: c, message },
+                    None => SuiteError::At { path, line, column, message },
+                }
+            }
+            other => other,
+        }
+    }
+}

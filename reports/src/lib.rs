@@ -18,10 +18,16 @@ pub mod summary;
 #[cfg(test)]
 pub(crate) mod fixtures;
 
+pub use breakdown::{BreakdownRow, BreakdownTable, breakdown_by_tag};
 pub use error::{ReportError, Result};
-pub use frames::{episodes_frame, steps_frame, write_csv, write_parquet};
-pub use gates::{GateResult, evaluate_gates, junit_xml};
+pub use frames::{csv_bytes, episodes_frame, parquet_bytes, steps_frame, write_csv, write_parquet};
+pub use gates::{GateResult, all_passed, evaluate_gates, junit_xml};
 pub use paper::{PaperRow, PaperTable};
-pub use render::{SummaryJson, load_summary_json};
-pub use spec::{GateCheck, GateSpec, SpecError, TableKind, TableSpec};
-pub use summary::{AgentSummary, Interval, MeanStat, Metric, MetricKind, RateStat, RelativeTable, SummaryTable};
+pub use render::{
+    Format, SummaryJson, load_summary_json, markdown, render_table, render_tables, summary_json, terminal,
+};
+pub use spec::{GateCheck, GateSpec, SpecError, TableKind, TableSpec, validate_gates};
+pub use summary::{
+    AgentSummary, Interval, MeanStat, Metric, MetricKind, RateStat, RelativeRow, RelativeTable, Stat, SummaryTable,
+    Z95, wilson_interval,
+};

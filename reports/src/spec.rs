@@ -481,6 +481,59 @@ mod tests {
     }
 
     #[test]
+    fn yaml_shapes() {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Report {
+            tables: Vec<TableSpec>,
+            gates: Vec<GateSpec>,
+        }
+        let yaml = r#"
+tables:
+  - name: waymax
+    kind: summary
+    metrics: [log_ade, collision, offroad]
+    paper: waymax
+    paper_rows:
+      bc: MTR (highest prob)
+      cimrl: CIMRL
+  - name: inhouse
+    kind: relative
+    metrics: [collision, stuck]
+    baseline: bc
+    paper: inhouse
+    paper_rows: { bc: BC, cimrl: "CIMRL (BC+Heuristics)" }
+gates:
+  - { name: cv-collision, agent: constant_velocity, metric: collision, max: 0.25 }
+  - { agent: cimrl, metric: progress_ratio, min: 0.8 }
+  - { agent: cimrl, metric: collision, below_agent: bc }
+  - { agent: cimrl, metric: offroad, baseline_file: baselines/smoke.json, max_increase: 0.02 }
+"#;
+        let r: Report = serde_saphyr::from_str(yaml).unwrap();
+        for t in &r.tables {
+            t.validate(&agents()).unwrap();
+        }
+        validate_gates(&r.gates, &agents()).unwrap();
+        assert_eq!(r.tables[1].paper_rows["cimrl"], "CIMRL (BC+Heuristics)");
+        assert_eq!(
+            r.gates[3].check,
+            GateCheck::Baseline {
+                file: "baselines/smoke.json".into(),
+                max_increase: 0.02
+            }
+        );
+
+        let bad = "- { agent: bc, metric: collision, max: 25 }\n";
+        let e = serde_saphyr::from_str::<Vec<GateSpec>>(bad).unwrap_err().to_string();
+        assert!(e.contains("did you mean 0.25"), "{e}");
+        let bad = "name: x\nkind: summary\nmetric: [collision]\n";
+        let e = serde_saphyr::from_str::<TableSpec>(bad).unwrap_err().to_string();
+        assert!(e.contains("metric"), "{e}");
+        let bad = "name: x\nkind: sumary\n";
+        assert!(serde_saphyr::from_str::<TableSpec>(bad).is_err());
+    }
+
+    #[test]
     fn gate_errors() {
         let parse = |s: &str| serde_json::from_str::<GateSpec>(s).map_err(|e| e.to_string());
         let e = parse(r#"{"agent":"bc","metric":"collision"}"#).unwrap_err();

@@ -97,6 +97,7 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
     let (pos, s) = normalize(&road, &plan.route, plan.s).unwrap_or((0, 1.0));
     driver.speed_factor = (plan.speed / road.lanes[plan.route[pos] as usize].speed_limit).clamp(0.7, 1.15);
     let mut vehicles = vec![make_vehicle(&road, body, driver, plan.route.clone(), pos, s, plan.speed)];
+    vehicles[0].mobil_from = current_step;
     let sdc_speed = plan.speed;
     let mut reserved = vec![Reserved {
         lane: vehicles[0].lane(),

@@ -19,6 +19,10 @@ use std::f64::consts::{FRAC_PI_2, PI};
 /// Straight length before and after each turning arc (m).
 const TURN_STRAIGHT: f64 = 1.5;
 const YELLOW: f64 = 3.0;
+/// Incoming traffic starts within this distance of the stop line, m.
+const INCOMING_TRAFFIC: f64 = 110.0;
+/// Outgoing traffic starts within this distance of the box, m.
+const OUTGOING_TRAFFIC: f64 = 70.0;
 const ALL_RED: f64 = 2.0;
 
 #[inline]
@@ -251,10 +255,14 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
     let mut spawn = Vec::new();
     for leg in 0..4 {
         for i in 0..lanes_of(leg) {
+            // Traffic near the box only: far away it would never interact.
             let li = incoming[leg][i];
-            spawn.push(SpawnZone { lane: li, s_lo: 3.0, s_hi: lanes[li as usize].path.length() - 4.0 });
+            let len = lanes[li as usize].path.length();
+            let reach = if leg == sdc_leg { sdc_dist + 60.0 } else { INCOMING_TRAFFIC };
+            spawn.push(SpawnZone { lane: li, s_lo: (len - reach).max(3.0), s_hi: len - 4.0 });
             let lo = outgoing[leg][i];
-            spawn.push(SpawnZone { lane: lo, s_lo: 3.0, s_hi: lanes[lo as usize].path.length() - 30.0 });
+            let len = lanes[lo as usize].path.length();
+            spawn.push(SpawnZone { lane: lo, s_lo: 3.0, s_hi: OUTGOING_TRAFFIC.min(len - 30.0) });
         }
     }
     let approach = incoming[sdc_leg][sdc_lane_i];

@@ -122,6 +122,7 @@ pub fn make_vehicle(road: &Road, body: Body, driver: Driver, route: Vec<u32>, po
         leaving: None,
         cooldown: 0,
         mobil: true,
+        mobil_from: 0,
         active: true,
         control: Control::Idm,
         forced_change: None,

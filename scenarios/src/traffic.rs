@@ -80,6 +80,9 @@ pub struct Vehicle {
     /// Steps before another lane change may start.
     pub cooldown: u32,
     pub mobil: bool,
+    /// MOBIL only from this sim step on (the SDC keeps its lane during
+    /// burn-in so the planned interaction is still there at the current step).
+    pub mobil_from: usize,
     pub active: bool,
     pub control: Control,
     pub forced_change: Option<ForcedChange>,
@@ -396,7 +399,7 @@ impl<'r> Traffic<'r> {
             return;
         }
         // Lateral motion needs speed, except when the lane ends anyway.
-        if !v.mobil || !lane.changes_out || (speed < 3.0 && !lane.dead_end) {
+        if !v.mobil || t < v.mobil_from || !lane.changes_out || (speed < 3.0 && !lane.dead_end) {
             return;
         }
         let (a_me, _, _) = self.idm_on_route(i, &v.route, v.pos, v.at.s, None, None);

@@ -198,6 +198,8 @@ fn sdc_moves_and_interacts() {
         let special = s.tags.iter().any(|t| t.starts_with("event:") || t.starts_with("maneuver:"));
         if near || special {
             interacting += 1;
+        } else if std::env::var("SHOW").is_ok() {
+            println!("no interaction: {} {:?} objects {}", s.id, s.tags, s.num_objects());
         }
     }
     println!("sdc interacting: {interacting}/{n}");

@@ -1,1 +1,8 @@
+//! One integration-test binary (ripgrep's habit), with one module per
+//! contract: thread-count determinism, the quick suite's report snapshot,
+//! suite errors, closed-loop behaviour on hand-built scenes.
 
+mod determinism;
+mod quick_suite;
+mod sim_closed_loop;
+mod suite_errors;

@@ -122,6 +122,8 @@ struct Accum {
     replaced: u32,
     clipped: u32,
     progress: f64,
+    /// Objects the ego has touched so far (fault is judged at first contact).
+    contacted: Vec<usize>,
     steps: u32,
 }
 
@@ -350,13 +352,23 @@ impl<'a> Simulation<'a> {
             self.acc.last_div = Some(d);
         }
         let hit = first_overlap(&ego_box, &self.boxes, &self.valid, ego);
-        if let Some(j) = hit {
+        if hit.is_some() {
             if !self.acc.collision {
                 self.acc.first_collision = Some(self.acc.steps);
             }
             self.acc.collision = true;
-            let other_speed = self.traj.state(j, t1).speed();
-            self.acc.at_fault |= ego_at_fault(&ego_box, &self.boxes[j], other_speed);
+            // Fault is judged when the ego first touches each object: a log
+            // car that rear-ends the ego keeps driving through it afterwards.
+            for j in 0..scene.num_objects() {
+                if j == ego || !self.valid[j] || self.acc.contacted.contains(&j) {
+                    continue;
+                }
+                if crate::geometry::boxes_overlap(&ego_box, &self.boxes[j]) {
+                    self.acc.contacted.push(j);
+                    let other_speed = self.traj.state(j, t1).speed();
+                    self.acc.at_fault |= ego_at_fault(&ego_box, &self.boxes[j], other_speed);
+                }
+            }
         }
         let edge_distance = max_corner_edge_distance(&self.geo.edges, &ego_box);
         let offroad = edge_distance.is_some_and(|d| d > 0.0);

@@ -1,0 +1,32 @@
+//! The quick suite, end to end: the table a new user sees, pinned as an
+//! insta snapshot, and the claims the foundation must show (expert tracks
+//! the log; constant velocity collides and leaves the road more often).
+
+use harness_reports::Metric;
+use harness_tests::{load_repo_suite, run_into};
+
+#[test]
+fn quick_suite_report_and_claims() {
+    let suite = load_repo_suite("quick.yaml");
+    let out = run_into(&suite, 2, "quick");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    insta::assert_snapshot!("quick_report", report);
+
+    let records = harness::run_suite(&suite, &harness::RunOptions { threads: 2, progress: false }).unwrap();
+    let summary = harness_reports::SummaryTable::from_records(&records).unwrap();
+    let v = |agent: &str, m: Metric| summary.agent(agent).and_then(|a| a.value(m)).unwrap();
+    assert!(v("expert", Metric::LogAde) < 0.05);
+    assert!(v("constant_velocity", Metric::Collision) > v("expert", Metric::Collision));
+    assert!(v("constant_velocity", Metric::Offroad) > v("expert", Metric::Offroad));
+    assert!(v("idm", Metric::Collision) < v("constant_velocity", Metric::Collision));
+}
+
+#[test]
+fn every_repository_suite_resolves() {
+    for entry in std::fs::read_dir(harness_tests::repo_root().join("suites")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "yaml") {
+            harness::load_suite(&path, &harness::Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+}

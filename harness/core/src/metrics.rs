@@ -19,10 +19,10 @@ pub fn max_corner_edge_distance(edges: &RoadEdgeIndex, b: &OrientedBox) -> Optio
     best
 }
 
-/// Offroad iff any corner is strictly off the road.
+/// Offroad iff any corner is strictly off the road (stops at the first).
 #[inline]
 pub fn is_offroad(edges: &RoadEdgeIndex, b: &OrientedBox) -> bool {
-    max_corner_edge_distance(edges, b).is_some_and(|d| d > 0.0)
+    b.corners().into_iter().any(|c| edges.signed_distance(c).is_some_and(|d| d > 0.0))
 }
 
 /// Index of the first object whose box overlaps `ego` (objects with

@@ -8,12 +8,125 @@ use crate::scene::MapPolyline;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
 /// Road-edge points with their polyline directions, indexed for nearest
-/// point queries. Built once per scene.
+/// point queries. Built once per scene. Queries first search a uniform
+/// grid ring by ring (exact: a ring search stops only when no unscanned
+/// cell can hold a closer point), which is several times faster than the
+/// k-d tree for the typical query a few metres from an edge; the k-d tree
+/// answers the rare query far from every edge or outside the grid.
 pub struct RoadEdgeIndex {
     points: Vec<[f64; 2]>,
     dirs: Vec<[f64; 2]>,
     polyline: Vec<u32>,
     tree: Option<ImmutableKdTree<f64, 2>>,
+    grid: Option<PointGrid>,
+}
+
+/// Points bucketed in square cells (compressed rows: `start[c]..start[c+1]`
+/// indexes `items`, which hold point indices in increasing order).
+struct PointGrid {
+    origin: [f64; 2],
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+/// Rings searched in the grid before falling back to the k-d tree.
+const MAX_RINGS: i64 = 10;
+
+impl PointGrid {
+    fn new(points: &[[f64; 2]]) -> Option<Self> {
+        const CELL: f64 = 4.0;
+        const MAX_CELLS: usize = 4_000_000;
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for p in points {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let margin = CELL * MAX_RINGS as f64;
+        let origin = [lo[0] - margin, lo[1] - margin];
+        let mut cell = CELL;
+        let (mut nx, mut ny);
+        loop {
+            nx = ((hi[0] + margin - origin[0]) / cell).ceil() as usize + 1;
+            ny = ((hi[1] + margin - origin[1]) / cell).ceil() as usize + 1;
+            if nx.saturating_mul(ny) <= MAX_CELLS {
+                break;
+            }
+            cell *= 2.0;
+        }
+        let cell_of = |p: &[f64; 2]| {
+            let cx = ((p[0] - origin[0]) / cell) as usize;
+            let cy = ((p[1] - origin[1]) / cell) as usize;
+            cy * nx + cx
+        };
+        let mut counts = vec![0u32; nx * ny + 1];
+        for p in points {
+            counts[cell_of(p) + 1] += 1;
+        }
+        for c in 0..nx * ny {
+            counts[c + 1] += counts[c];
+        }
+        let start = counts.clone();
+        let mut fill = counts;
+        let mut items = vec![0u32; points.len()];
+        for (i, p) in points.iter().enumerate() {
+            let c = cell_of(p);
+            items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        Some(Self { origin, cell, nx, ny, start, items })
+    }
+
+    /// Exact nearest point (lowest index among equals), or None when the
+    /// answer may lie beyond the searched rings.
+    #[inline]
+    fn nearest(&self, points: &[[f64; 2]], q: [f64; 2]) -> Option<usize> {
+        let fx = (q[0] - self.origin[0]) / self.cell;
+        let fy = (q[1] - self.origin[1]) / self.cell;
+        if !(fx >= 0.0 && fy >= 0.0) {
+            return None;
+        }
+        let (cx, cy) = (fx as i64, fy as i64);
+        if cx >= self.nx as i64 || cy >= self.ny as i64 {
+            return None;
+        }
+        // Distance from q to the border of its own cell bounds what lies
+        // outside ring r: at least r * cell + that margin.
+        let inner = (fx - cx as f64).min(1.0 - (fx - cx as f64)).min(fy - cy as f64).min(1.0 - (fy - cy as f64))
+            * self.cell;
+        let (mut best_d2, mut best_i) = (f64::INFINITY, usize::MAX);
+        for r in 0..=MAX_RINGS {
+            let (y0, y1) = ((cy - r).max(0), (cy + r).min(self.ny as i64 - 1));
+            for y in y0..=y1 {
+                let on_edge_row = y == cy - r || y == cy + r;
+                let row = y as usize * self.nx;
+                let mut x = (cx - r).max(0);
+                let x1 = (cx + r).min(self.nx as i64 - 1);
+                while x <= x1 {
+                    let c = row + x as usize;
+                    for &i in &self.items[self.start[c] as usize..self.start[c + 1] as usize] {
+                        let p = points[i as usize];
+                        let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+                        let d2 = dx * dx + dy * dy;
+                        if d2 < best_d2 || (d2 == best_d2 && (i as usize) < best_i) {
+                            (best_d2, best_i) = (d2, i as usize);
+                        }
+                    }
+                    // Inside the ring only the two border columns are new.
+                    x = if on_edge_row || x == x1 { x + 1 } else { x1 };
+                }
+            }
+            let reach = r as f64 * self.cell + inner;
+            if best_d2 < reach * reach {
+                return Some(best_i);
+            }
+        }
+        None
+    }
 }
 
 impl RoadEdgeIndex {
@@ -39,11 +152,22 @@ impl RoadEdgeIndex {
             }
         }
         let tree = if points.is_empty() { None } else { ImmutableKdTree::new_from_slice(&points).ok() };
-        Self { points, dirs, polyline, tree }
+        let grid = if points.is_empty() { None } else { PointGrid::new(&points) };
+        Self { points, dirs, polyline, tree, grid }
     }
 
     pub fn num_points(&self) -> usize {
         self.points.len()
+    }
+
+    /// Index of the nearest road-edge point.
+    #[inline]
+    pub fn nearest_point(&self, q: [f64; 2]) -> Option<usize> {
+        if let Some(i) = self.grid.as_ref().and_then(|g| g.nearest(&self.points, q)) {
+            return Some(i);
+        }
+        let tree = self.tree.as_ref()?;
+        Some(tree.query(&q).nearest_one::<SquaredEuclidean<f64>>().execute().item as usize)
     }
 
     /// Signed distance from `q` to the nearest road-edge point: positive is
@@ -51,9 +175,10 @@ impl RoadEdgeIndex {
     /// point p, or at the previous point of the same polyline when that one
     /// gives a smaller |cross|. `None` when the map has no road edges.
     pub fn signed_distance(&self, q: [f64; 2]) -> Option<f64> {
-        let tree = self.tree.as_ref()?;
-        let nn = tree.query(&q).nearest_one::<SquaredEuclidean<f64>>().execute();
-        let i = nn.item as usize;
+        if !(q[0].is_finite() && q[1].is_finite()) {
+            return None;
+        }
+        let i = self.nearest_point(q)?;
         let p = self.points[i];
         let to_q = [q[0] - p[0], q[1] - p[1]];
         let mut c = cross(to_q, self.dirs[i]);
@@ -191,6 +316,33 @@ mod tests {
         assert!(inside < 0.0 && (inside + 1.0).abs() < 0.2);
         assert!(idx.signed_distance([5.3, -2.5]).unwrap() > 0.0);
         assert!(idx.signed_distance([5.3, 2.5]).unwrap() > 0.0);
+    }
+
+    proptest::proptest! {
+        /// The grid answer is the brute-force argmin (lowest index on ties),
+        /// near the edges, far from them and outside the grid.
+        #[test]
+        fn nearest_point_is_exact(
+            pts in proptest::collection::vec((-60.0..60.0f64, -60.0..60.0f64), 2..80),
+            queries in proptest::collection::vec((-150.0..150.0f64, -150.0..150.0f64), 1..40),
+        ) {
+            let line: Vec<[f64; 2]> = pts.iter().map(|&(x, y)| [x, y]).collect();
+            let idx = RoadEdgeIndex::new(&[MapPolyline::new(1, MapFeatureKind::RoadEdgeBoundary, line.clone())]);
+            for (x, y) in queries {
+                let q = [x, y];
+                let brute = (0..line.len())
+                    .min_by(|&a, &b| {
+                        let da = (line[a][0] - q[0]).powi(2) + (line[a][1] - q[1]).powi(2);
+                        let db = (line[b][0] - q[0]).powi(2) + (line[b][1] - q[1]).powi(2);
+                        da.total_cmp(&db).then(a.cmp(&b))
+                    })
+                    .unwrap();
+                let got = idx.nearest_point(q).unwrap();
+                let d = |i: usize| (line[i][0] - q[0]).powi(2) + (line[i][1] - q[1]).powi(2);
+                // The k-d tree fallback may break exact ties differently.
+                proptest::prop_assert!(got == brute || d(got) == d(brute));
+            }
+        }
     }
 
     #[test]

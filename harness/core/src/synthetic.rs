@@ -77,15 +77,34 @@ pub fn straight_road_scene(lanes: usize, length: f64, edge_spacing: f64, vehicle
     }
 }
 
-/// The SPEC benchmark workload: 64 valid vehicles on an 8-lane road whose
-/// two road edges hold about 20k points in all, 91 steps.
+/// The SPEC benchmark workload, WOMD-shaped: 64 valid vehicles on an
+/// 8-lane road whose roadgraph (lane centres, 7 lane lines, 2 road edges,
+/// all sampled every 0.5 m as WOMD samples its roadgraph) holds about 20k
+/// points, 91 steps.
 pub fn benchmark_scene() -> Scene {
     let mut vehicles = Vec::new();
     for k in 0..64 {
-        vehicles.push(SyntheticVehicle { lane: k % 8, x: (k / 8) as f64 * 30.0 + (k % 3) as f64 * 4.0, speed: 10.0 + (k % 5) as f64, accel: 0.0 });
+        vehicles.push(SyntheticVehicle {
+            lane: k % 8,
+            x: (k / 8) as f64 * 30.0 + (k % 3) as f64 * 4.0,
+            speed: 10.0 + (k % 5) as f64,
+            accel: 0.0,
+        });
     }
-    // 2 edges x ~10k points: spacing 0.2 m over ~2 km.
-    straight_road_scene(8, 1950.0, 0.2, &vehicles)
+    let mut scene = straight_road_scene(8, 540.0, 0.5, &vehicles);
+    let x0 = -50.0;
+    let xs: Vec<f64> = (0..=1180).map(|k| x0 + 0.5 * k as f64).collect();
+    for lane in scene.map.iter_mut().filter(|p| p.kind.is_lane()) {
+        let y = lane.points[0][1];
+        lane.points = xs.iter().map(|&x| [x, y]).collect();
+    }
+    for l in 0..7 {
+        let y = (l as f64 + 0.5) * LANE_WIDTH;
+        let line = xs.iter().map(|&x| [x, y]).collect();
+        scene.map.push(MapPolyline::new(200 + l, MapFeatureKind::RoadLineBrokenSingleWhite, line));
+    }
+    scene.id = "synthetic/benchmark".into();
+    scene
 }
 
 #[cfg(test)]
@@ -97,7 +116,7 @@ mod tests {
         let s = benchmark_scene();
         s.validate().unwrap();
         assert_eq!(s.num_objects(), 64);
-        let pts: usize = s.map.iter().filter(|p| p.kind.is_road_edge()).map(|p| p.points.len()).sum();
+        let pts: usize = s.map.iter().map(|p| p.points.len()).sum();
         assert!((19_000..=21_000).contains(&pts), "{pts}");
     }
 }

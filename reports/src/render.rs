@@ -108,7 +108,9 @@ fn paper_row_cell(spec: &TableSpec, paper: PaperTable, agent: &str) -> String {
 
 fn build_grid(summary: &SummaryTable, spec: &TableSpec) -> Result<Grid> {
     let metrics = spec.effective_metrics();
-    let paper = spec.paper;
+    // Paper columns only when some agent maps to a paper row; the paper's
+    // own table follows in any case (see render_table).
+    let paper = spec.paper.filter(|_| !spec.paper_rows.is_empty());
     let has_paper = |m: Metric| paper.is_some_and(|p| p.metrics().contains(&m));
     let mut headers = vec!["Agent".to_string()];
     let mut align = vec![Align::Left];
@@ -290,13 +292,46 @@ pub(crate) fn layout(
     }
 }
 
-/// Render one table of the summary per `spec`.
+/// Render one table of the summary per `spec`; a table that names a paper
+/// is followed by the paper's own table, every row, so the published
+/// numbers stand beside ours even for methods we do not run.
 pub fn render_table(summary: &SummaryTable, spec: &TableSpec, format: Format) -> Result<String> {
     let grid = build_grid(summary, spec)?;
-    Ok(match format {
+    let mut out = match format {
         Format::Terminal => layout_terminal(&grid),
         Format::Markdown => layout_markdown(&grid),
-    })
+    };
+    if let Some(paper) = spec.paper {
+        out.push('\n');
+        out.push_str(&paper_reference(paper, format));
+    }
+    Ok(out)
+}
+
+/// The paper's table as published (all rows, its own columns and units).
+pub fn paper_reference(paper: crate::PaperTable, format: Format) -> String {
+    let metrics = paper.metrics();
+    let (title, unit_note) = match paper {
+        crate::PaperTable::Waymax => ("The paper's Waymax table (CIMRL, closed loop on WOMD)", None),
+        crate::PaperTable::Inhouse => {
+            ("The paper's in-house table (CIMRL, Nuro's fleet scenes)", Some("relative to BC = 100".to_string()))
+        }
+    };
+    let mut headers = vec!["Method".to_string()];
+    headers.extend(metrics.iter().map(|m| match paper {
+        crate::PaperTable::Waymax => header(*m),
+        crate::PaperTable::Inhouse => format!("{} (rel)", m.label()),
+    }));
+    let rows = paper
+        .rows()
+        .iter()
+        .map(|r| {
+            let mut cells = vec![r.method.to_string()];
+            cells.extend(metrics.iter().map(|m| r.value(*m).map_or(NO_PAPER.to_string(), |v| format!("{v:.2}"))));
+            cells
+        })
+        .collect();
+    layout(title, unit_note, headers, 1, rows, format)
 }
 
 /// The aligned terminal table of `spec`.

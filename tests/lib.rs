@@ -8,7 +8,10 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 /// The workspace root (where suites/ lives).
 pub fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
 }
 
 /// A fresh, empty temporary folder unique to this process and call.
@@ -36,7 +39,14 @@ pub fn load_repo_suite(name: &str) -> harness::Suite {
 /// Runs a suite with `threads` workers into a new folder; returns the folder.
 pub fn run_into(suite: &harness::Suite, threads: usize, tag: &str) -> PathBuf {
     let out = temp_dir(tag);
-    let records = harness::run_suite(suite, &harness::RunOptions { threads, progress: false }).expect("run");
+    let records = harness::run_suite(
+        suite,
+        &harness::RunOptions {
+            threads,
+            progress: false,
+        },
+    )
+    .expect("run");
     harness::write_outputs(suite, &records, &out).expect("write outputs");
     out
 }

@@ -20,6 +20,9 @@ impl Agent for ConstantVelocityAgent {
     }
 
     fn act(&self, batch: &mut [Decision<'_>]) -> Result<Vec<Action>, AgentError> {
-        Ok(batch.iter().map(|_| Action::Bicycle(BicycleAction::new(0.0, 0.0))).collect())
+        Ok(batch
+            .iter()
+            .map(|_| Action::Bicycle(BicycleAction::new(0.0, 0.0)))
+            .collect())
     }
 }

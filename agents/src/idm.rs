@@ -63,7 +63,10 @@ struct RouteLeader {
 
 impl IdmAgent {
     pub fn new(name: &str, params: IdmAgentParams) -> Self {
-        Self { name: name.to_string(), params }
+        Self {
+            name: name.to_string(),
+            params,
+        }
     }
 
     fn desired_speed(&self, obs: &Observation<'_>, ego: &ObjectState) -> f64 {
@@ -111,7 +114,9 @@ impl IdmAgent {
         if self.params.obey_traffic_lights {
             for light in &scene.traffic_lights {
                 let state = light.states.get(obs.step).copied().unwrap_or(SignalState::Unknown);
-                let Some(p) = route.project(light.stop_point) else { continue };
+                let Some(p) = route.project(light.stop_point) else {
+                    continue;
+                };
                 if p.lateral.abs() > 2.5 || p.s < ego_front_s - 0.5 {
                     continue;
                 }
@@ -177,7 +182,11 @@ impl IdmAgent {
 fn point_segment_distance(q: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     let d = [b[0] - a[0], b[1] - a[1]];
     let len2 = d[0] * d[0] + d[1] * d[1];
-    let t = if len2 > 0.0 { (((q[0] - a[0]) * d[0] + (q[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if len2 > 0.0 {
+        (((q[0] - a[0]) * d[0] + (q[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     (q[0] - a[0] - t * d[0]).hypot(q[1] - a[1] - t * d[1])
 }
 

@@ -31,7 +31,11 @@ pub struct AgentKind {
 }
 
 fn params<T: DeserializeOwned + Default>(v: &serde_json::Value) -> Result<T, String> {
-    if v.is_null() { Ok(T::default()) } else { serde_json::from_value(v.clone()).map_err(|e| e.to_string()) }
+    if v.is_null() {
+        Ok(T::default())
+    } else {
+        serde_json::from_value(v.clone()).map_err(|e| e.to_string())
+    }
 }
 
 fn no_params(v: &serde_json::Value) -> Result<(), String> {
@@ -72,11 +76,17 @@ pub fn registry() -> &'static [AgentKind] {
 
 /// Builds the agent of `kind`, named `name` (its row in reports).
 pub fn build_agent(kind: &str, name: &str, params: &serde_json::Value) -> Result<Box<dyn Agent>, RegistryError> {
-    let entry = registry().iter().find(|k| k.kind == kind).ok_or_else(|| RegistryError::UnknownKind {
+    let entry = registry()
+        .iter()
+        .find(|k| k.kind == kind)
+        .ok_or_else(|| RegistryError::UnknownKind {
+            kind: kind.to_string(),
+            known: registry().iter().map(|k| k.kind).collect::<Vec<_>>().join(", "),
+        })?;
+    (entry.build)(name, params).map_err(|message| RegistryError::BadParams {
         kind: kind.to_string(),
-        known: registry().iter().map(|k| k.kind).collect::<Vec<_>>().join(", "),
-    })?;
-    (entry.build)(name, params).map_err(|message| RegistryError::BadParams { kind: kind.to_string(), message })
+        message,
+    })
 }
 
 #[cfg(test)]
@@ -85,13 +95,22 @@ mod tests {
 
     #[test]
     fn unknown_kind_lists_known_ones() {
-        let err = build_agent("mtr", "x", &serde_json::Value::Null).err().unwrap().to_string();
-        assert!(err.contains("unknown agent kind `mtr`") && err.contains("expert, constant_velocity, idm"), "{err}");
+        let err = build_agent("mtr", "x", &serde_json::Value::Null)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("unknown agent kind `mtr`") && err.contains("expert, constant_velocity, idm"),
+            "{err}"
+        );
     }
 
     #[test]
     fn unknown_param_is_an_error() {
-        let err = build_agent("idm", "x", &serde_json::json!({"desired_sped": 3})).err().unwrap().to_string();
+        let err = build_agent("idm", "x", &serde_json::json!({"desired_sped": 3}))
+            .err()
+            .unwrap()
+            .to_string();
         assert!(err.contains("desired_sped"), "{err}");
         assert!(build_agent("expert", "x", &serde_json::json!({"a": 1})).is_err());
     }

@@ -14,9 +14,24 @@ fn scenes() -> Vec<harness_core::Scene> {
             400.0,
             1.0,
             &[
-                SyntheticVehicle { lane: 0, x: 0.0, speed: 10.0 + k as f64, accel: 0.3 },
-                SyntheticVehicle { lane: 0, x: 30.0, speed: 6.0, accel: -0.5 },
-                SyntheticVehicle { lane: 1, x: 10.0, speed: 12.0, accel: 0.0 },
+                SyntheticVehicle {
+                    lane: 0,
+                    x: 0.0,
+                    speed: 10.0 + k as f64,
+                    accel: 0.3,
+                },
+                SyntheticVehicle {
+                    lane: 0,
+                    x: 30.0,
+                    speed: 6.0,
+                    accel: -0.5,
+                },
+                SyntheticVehicle {
+                    lane: 1,
+                    x: 10.0,
+                    speed: 12.0,
+                    accel: 0.0,
+                },
             ],
         );
         s.id = format!("synthetic/{k}");
@@ -46,8 +61,13 @@ fn expert_reproduces_bicycle_logs() {
         let mut rng = harness_core::rng::derive_rng(0, &scene.id, 0, "agent");
         let mut mem: AgentMemory = agent.begin_episode(&sim.observation());
         while !sim.done() {
-            let a: Vec<Action> =
-                agent.act(&mut [Decision { obs: sim.observation(), rng: &mut rng, memory: &mut mem }]).unwrap();
+            let a: Vec<Action> = agent
+                .act(&mut [Decision {
+                    obs: sim.observation(),
+                    rng: &mut rng,
+                    memory: &mut mem,
+                }])
+                .unwrap();
             sim.apply(&a[0]);
         }
         let (m, _) = sim.finish();

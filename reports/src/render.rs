@@ -313,9 +313,10 @@ pub fn paper_reference(paper: crate::PaperTable, format: Format) -> String {
     let metrics = paper.metrics();
     let (title, unit_note) = match paper {
         crate::PaperTable::Waymax => ("The paper's Waymax table (CIMRL, closed loop on WOMD)", None),
-        crate::PaperTable::Inhouse => {
-            ("The paper's in-house table (CIMRL, Nuro's fleet scenes)", Some("relative to BC = 100".to_string()))
-        }
+        crate::PaperTable::Inhouse => (
+            "The paper's in-house table (CIMRL, Nuro's fleet scenes)",
+            Some("relative to BC = 100".to_string()),
+        ),
     };
     let mut headers = vec!["Method".to_string()];
     headers.extend(metrics.iter().map(|m| match paper {
@@ -327,7 +328,11 @@ pub fn paper_reference(paper: crate::PaperTable, format: Format) -> String {
         .iter()
         .map(|r| {
             let mut cells = vec![r.method.to_string()];
-            cells.extend(metrics.iter().map(|m| r.value(*m).map_or(NO_PAPER.to_string(), |v| format!("{v:.2}"))));
+            cells.extend(
+                metrics
+                    .iter()
+                    .map(|m| r.value(*m).map_or(NO_PAPER.to_string(), |v| format!("{v:.2}"))),
+            );
             cells
         })
         .collect();

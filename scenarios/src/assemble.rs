@@ -6,7 +6,7 @@
 //! sorted tags). All randomness comes from one ChaCha stream seeded by
 //! `mix(&[seed, index])`, consumed in a fixed order.
 
-use crate::draw::{chance, int_in, unit, uniform, weighted};
+use crate::draw::{chance, int_in, uniform, unit, weighted};
 use crate::events::{self, EventKind, Timing};
 use crate::freeway::{self, RoadSpec};
 use crate::intersection;
@@ -14,9 +14,9 @@ use crate::params::{MAX_LANES, MAX_STEPS, ProceduralParams};
 use crate::road::{Family, Road};
 use crate::spawn::{Reserved, assign_speeds, draw_body, draw_driver, make_vehicle, normalize, populate};
 use crate::traffic::{Control, Traffic, Vehicle};
+use harness_core::DT;
 use harness_core::rng::{mix, rng_from_seed};
 use harness_core::scene::{MapPolyline, ObjectInfo, Scene, TrafficLight, Trajectories};
-use harness_core::DT;
 
 /// WOMD scenes hold at most 128 objects.
 pub const MAX_OBJECTS: usize = 128;
@@ -34,7 +34,18 @@ const INTERACTION_GAP: f64 = 40.0;
 /// expected to pass `validate()`; out-of-range values are clamped.
 pub fn generate_scene(params: &ProceduralParams, seed: u64, index: u64) -> Scene {
     let sim = simulate(params, seed, index, None);
-    build_scene(&sim.road, &sim.vehicles, &sim.logged, sim.sdc_vehicle, sim.current_index, sim.num_steps, sim.burn_in, seed, index, sim.tags)
+    build_scene(
+        &sim.road,
+        &sim.vehicles,
+        &sim.logged,
+        sim.sdc_vehicle,
+        sim.current_index,
+        sim.num_steps,
+        sim.burn_in,
+        seed,
+        index,
+        sim.tags,
+    )
 }
 
 /// A simulated scene before conversion (kept for white-box tests).
@@ -47,6 +58,8 @@ pub(crate) struct Simulated {
     pub num_steps: usize,
     pub burn_in: usize,
     pub tags: Vec<String>,
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub event: Option<EventKind>,
 }
 
 /// Observer called after each simulated step (white-box tests).
@@ -61,8 +74,10 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
     let current_step = burn_in + current_index;
 
     let f = &params.families;
-    let weights: Vec<f64> =
-        [f.straight, f.curved, f.merge, f.intersection].iter().map(|w| if w.is_finite() { w.max(0.0) } else { 0.0 }).collect();
+    let weights: Vec<f64> = [f.straight, f.curved, f.merge, f.intersection]
+        .iter()
+        .map(|w| if w.is_finite() { w.max(0.0) } else { 0.0 })
+        .collect();
     let family = if weights.iter().sum::<f64>() > 0.0 {
         [Family::Straight, Family::Curved, Family::Merge, Family::Intersection][weighted(&mut rng, &weights)]
     } else {
@@ -72,10 +87,17 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
     let lanes_hi = params.lanes.max.clamp(lanes_lo, MAX_LANES);
     let lanes = int_in(&mut rng, lanes_lo, lanes_hi) as usize;
     let street = family == Family::Intersection;
-    let limit_range = if street { params.street_speed_limit } else { params.freeway_speed_limit };
+    let limit_range = if street {
+        params.street_speed_limit
+    } else {
+        params.freeway_speed_limit
+    };
     let speed_limit = finite_clamp(uniform(&mut rng, limit_range.min, limit_range.max), 3.0, 45.0, 13.0);
     let truck_fraction = finite_clamp(params.truck_fraction, 0.0, 1.0, 0.0) * if street { 0.5 } else { 1.0 };
-    let density = (finite_clamp(params.density.min, 0.0, 120.0, 0.0), finite_clamp(params.density.max, 0.0, 120.0, 0.0));
+    let density = (
+        finite_clamp(params.density.min, 0.0, 120.0, 0.0),
+        finite_clamp(params.density.max, 0.0, 120.0, 0.0),
+    );
     let spec = RoadSpec {
         lanes,
         speed_limit,
@@ -94,9 +116,19 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
     let plan = &road.sdc;
     let body = draw_body(&mut rng, 0.0);
     let mut driver = draw_driver(&mut rng, &body);
+    // A short headway keeps a planned leader within ~40 m at freeway speed.
+    driver.idm.headway = driver.idm.headway.min(1.0 + 0.5 * unit(&mut rng));
     let (pos, s) = normalize(&road, &plan.route, plan.s).unwrap_or((0, 1.0));
     driver.speed_factor = (plan.speed / road.lanes[plan.route[pos] as usize].speed_limit).clamp(0.7, 1.15);
-    let mut vehicles = vec![make_vehicle(&road, body, driver, plan.route.clone(), pos, s, plan.speed)];
+    let mut vehicles = vec![make_vehicle(
+        &road,
+        body,
+        driver,
+        plan.route.clone(),
+        pos,
+        s,
+        plan.speed,
+    )];
     vehicles[0].mobil_from = current_step;
     let sdc_speed = plan.speed;
     let mut reserved = vec![Reserved {
@@ -117,7 +149,10 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
     } else {
         None
     };
-    let timing = Timing { current_step, total_steps };
+    let timing = Timing {
+        current_step,
+        total_steps,
+    };
     let mut event = None;
     if let Some(kind) = kind
         && let Some(setup) = events::plan(kind, &road, &vehicles[0], &mut rng, timing, truck_fraction)
@@ -128,7 +163,8 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
         event = Some(kind);
     }
     // Most scenes without an event start the SDC behind a leader.
-    if event.is_none() && chance(&mut rng, LEADER_PROBABILITY)
+    if event.is_none()
+        && chance(&mut rng, LEADER_PROBABILITY)
         && let Some((mut leader, r)) = events::place_leader(&road, &vehicles[0], &mut rng, truck_fraction)
     {
         // It stays in lane so the interaction survives burn-in.
@@ -137,10 +173,21 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
         reserved.push(r);
     }
     let fixed = vehicles.len();
-    populate(&road, &mut rng, density, truck_fraction, &mut vehicles, &reserved, MAX_OBJECTS);
+    populate(
+        &road,
+        &mut rng,
+        density,
+        truck_fraction,
+        &mut vehicles,
+        &reserved,
+        MAX_OBJECTS,
+    );
     assign_speeds(&road, &mut vehicles, fixed);
 
     // Burn-in, then the logged steps.
+    for v in &mut vehicles {
+        v.log.reserve_exact(num_steps);
+    }
     let mut traffic = Traffic::new(&road, vehicles);
     let mut gap_at_current = Vec::new();
     let mut changes_at_current = Vec::new();
@@ -182,7 +229,9 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
         let candidates: Vec<usize> = logged
             .iter()
             .copied()
-            .filter(|&i| full(&vehicles[i]) && travelled(&vehicles[i]) >= SDC_MIN_TRAVEL && vehicles[i].control == Control::Idm)
+            .filter(|&i| {
+                full(&vehicles[i]) && travelled(&vehicles[i]) >= SDC_MIN_TRAVEL && vehicles[i].control == Control::Idm
+            })
             .collect();
         candidates
             .iter()
@@ -191,7 +240,11 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
             .or(candidates.first().copied())
             .unwrap_or(0)
     };
-    let sdc_vehicle = if vehicles[sdc_vehicle].log.is_empty() { logged.first().copied().unwrap_or(0) } else { sdc_vehicle };
+    let sdc_vehicle = if vehicles[sdc_vehicle].log.is_empty() {
+        logged.first().copied().unwrap_or(0)
+    } else {
+        sdc_vehicle
+    };
 
     let mut tags = vec![family.tag().to_string()];
     if sdc_vehicle == 0 {
@@ -212,7 +265,17 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
     tags.sort();
     tags.dedup();
 
-    Simulated { road, vehicles, logged, sdc_vehicle, current_index, num_steps, burn_in, tags }
+    Simulated {
+        road,
+        vehicles,
+        logged,
+        sdc_vehicle,
+        current_index,
+        num_steps,
+        burn_in,
+        tags,
+        event,
+    }
 }
 
 /// Extends the route `ROUTE_EXTENSION` metres along the SDC's lanes from
@@ -230,19 +293,23 @@ fn extend_route(road: &Road, v: &Vehicle, route: &mut Vec<[f64; 2]>) {
         extended += 1.0;
         let lane = &lanes[v.route[pos] as usize];
         let path = &lane.path;
-        if lane.dead_end && pos + 1 == v.route.len() {
-            if let Some(left) = lane.left {
-                let target = &lanes[left as usize];
-                let p_here = path.point_at(s, hint);
-                let h = (hint as i64 + lane.ref_index0 - target.ref_index0).max(0) as usize;
-                let on = target.path.project(p_here, h);
-                let w = (extended / BLEND).min(1.0);
-                let w = w * w * (3.0 - 2.0 * w);
-                let p_target = target.path.point_at(on.s, on.seg);
-                route.push([p_here[0] + w * (p_target[0] - p_here[0]), p_here[1] + w * (p_target[1] - p_here[1])]);
-                hint = path.segment_at(s, hint);
-                continue;
-            }
+        if lane.dead_end
+            && pos + 1 == v.route.len()
+            && let Some(left) = lane.left
+        {
+            let target = &lanes[left as usize];
+            let p_here = path.point_at(s, hint);
+            let h = (hint as i64 + lane.ref_index0 - target.ref_index0).max(0) as usize;
+            let on = target.path.project(p_here, h);
+            let w = (extended / BLEND).min(1.0);
+            let w = w * w * (3.0 - 2.0 * w);
+            let p_target = target.path.point_at(on.s, on.seg);
+            route.push([
+                p_here[0] + w * (p_target[0] - p_here[0]),
+                p_here[1] + w * (p_target[1] - p_here[1]),
+            ]);
+            hint = path.segment_at(s, hint);
+            continue;
         }
         if s > path.length() {
             if pos + 1 < v.route.len() {
@@ -283,7 +350,13 @@ fn build_scene(
         if i == sdc_vehicle {
             sdc = k;
         }
-        objects.push(ObjectInfo { id: k as i64 + 1, kind: v.kind, length: v.length, width: v.width, height: v.height });
+        objects.push(ObjectInfo {
+            id: k as i64 + 1,
+            kind: v.kind,
+            length: v.length,
+            width: v.width,
+            height: v.height,
+        });
         for (t, st) in v.log.iter().enumerate() {
             log.set(k, t, *st);
         }
@@ -313,7 +386,10 @@ fn build_scene(
 
     // Route: logged xy from the current index on, then along the lane graph.
     let v = &vehicles[sdc_vehicle];
-    let mut route: Vec<[f64; 2]> = v.log[current_index.min(v.log.len() - 1)..].iter().map(|s| [s.x, s.y]).collect();
+    let mut route: Vec<[f64; 2]> = v.log[current_index.min(v.log.len() - 1)..]
+        .iter()
+        .map(|s| [s.x, s.y])
+        .collect();
     if v.log.len() == num_steps {
         extend_route(road, v, &mut route);
     }
@@ -329,36 +405,5 @@ fn build_scene(
         traffic_lights,
         route,
         tags,
-    }
-}
-
-#[cfg(test)]
-mod debug {
-    use super::*;
-    use crate::params::FamilyWeights;
-
-    /// `FAM=2 IDX=1 A=26 B=27 cargo test --release -p harness-scenarios --lib trace -- --ignored --nocapture`
-    /// traces two logged objects (indices in the scene) through the simulation.
-    #[test]
-    #[ignore]
-    fn trace() {
-        let var = |k: &str| std::env::var(k).unwrap().parse::<usize>().unwrap();
-        let mut p = ProceduralParams::default();
-        let mut w = [0.0; 4];
-        w[var("FAM")] = 1.0;
-        p.families = FamilyWeights { straight: w[0], curved: w[1], merge: w[2], intersection: w[3] };
-        let sim = simulate(&p, 21, var("IDX") as u64, None);
-        let (a, b) = (sim.logged[var("A")], sim.logged[var("B")]);
-        let mut hook = |t: usize, tr: &Traffic| {
-            for i in [a, b] {
-                let v = &tr.vehicles[i];
-                print!("t={t:3} v{i:2} lane {:2} s {:7.2} lat {:+.2} v {:5.2} leaving {:?} | ", v.lane(), v.at.s, v.at.lateral, v.state.speed(), v.leaving.map(|l| l.0));
-            }
-            println!();
-        };
-        simulate(&p, 21, var("IDX") as u64, Some(&mut hook));
-        for (k, l) in sim.road.lanes.iter().enumerate() {
-            println!("lane {k}: len {:.1} left {:?} right {:?} succ {:?} dead {}", l.path.length(), l.left, l.right, l.successors, l.dead_end);
-        }
     }
 }

@@ -9,8 +9,8 @@ use crate::draw::{int_in, uniform};
 use crate::road::Road;
 use crate::spawn::{Reserved, draw_body, draw_driver, make_vehicle, normalize};
 use crate::traffic::{Control, ForcedChange, Vehicle};
-use harness_core::rng::HarnessRng;
 use harness_core::DT;
+use harness_core::rng::HarnessRng;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EventKind {
@@ -62,11 +62,19 @@ pub fn place_leader(
     let s = sdc.at.s + 0.5 * (sdc.length + body.length) + gap;
     let route = sdc.route[sdc.pos..].to_vec();
     let (pos, s_on) = normalize(road, &route, s)?;
-    if route[..=pos].iter().skip(1).any(|&l| road.lanes[l as usize].signal.is_some()) {
+    if route[..=pos]
+        .iter()
+        .skip(1)
+        .any(|&l| road.lanes[l as usize].signal.is_some())
+    {
         return None;
     }
     let v = make_vehicle(road, body, driver, route, pos, s_on, sdc_speed);
-    let reserved = Reserved { lane: sdc.lane(), s_lo: sdc.at.s - 8.0, s_hi: s + 0.5 * body.length + 8.0 };
+    let reserved = Reserved {
+        lane: sdc.lane(),
+        s_lo: sdc.at.s - 8.0,
+        s_hi: s + 0.5 * body.length + 8.0,
+    };
     Some((v, reserved))
 }
 
@@ -85,14 +93,24 @@ pub fn plan(
     let limit = road.lanes[sdc_lane as usize].speed_limit;
     // The event fires 0.5-4 s into the logged future.
     let latest = timing.total_steps.saturating_sub(15);
-    let fire = (timing.current_step as i64 + int_in(rng, 5, 40)).min(latest as i64).max(timing.current_step as i64) as usize;
+    let fire = (timing.current_step as i64 + int_in(rng, 5, 40))
+        .min(latest as i64)
+        .max(timing.current_step as i64) as usize;
     match kind {
         EventKind::HardBrake => {
             let (mut v, reserved) = place_leader(road, sdc, rng, truck_fraction * 0.5)?;
             v.mobil = false;
             let duration = int_in(rng, 15, 35) as usize;
-            v.control = Control::Brake { from: fire, until: fire + duration, decel: uniform(rng, 4.0, 6.0) };
-            Some(EventSetup { vehicles: vec![v], reserved: vec![reserved], sdc_mobil: false })
+            v.control = Control::Brake {
+                from: fire,
+                until: fire + duration,
+                decel: uniform(rng, 4.0, 6.0),
+            };
+            Some(EventSetup {
+                vehicles: vec![v],
+                reserved: vec![reserved],
+                sdc_mobil: false,
+            })
         }
         EventKind::CutIn => {
             let lane = &road.lanes[sdc_lane as usize];
@@ -108,20 +126,23 @@ pub fn plan(
             let cutter_lane = usable(lane.left).or(usable(lane.right))?;
             let body = draw_body(rng, 0.0);
             let mut driver = draw_driver(rng, &body);
-            let dv = uniform(rng, 2.0, 5.0);
-            let gap = uniform(rng, 2.0, 7.0);
+            // Slightly ahead in the next lane and a little faster, so that the
+            // gap at the firing step barely depends on the traffic around.
+            let dv = uniform(rng, 0.0, 1.0);
+            let gap = uniform(rng, 2.0, 8.0);
             let t_fire = fire as f64 * DT;
-            let s_along = sdc.at.s + 0.5 * (sdc.length + body.length) + gap - dv * t_fire;
+            let s_along = sdc.at.s + 0.5 * (sdc.length + body.length) + gap - 0.5 * dv * t_fire;
             let cl = &road.lanes[cutter_lane as usize];
             // Same arc length on the neighbour, through the shared reference samples.
             let p = lane.path.point_at(s_along, sdc.at.seg);
-            let hint = (lane.path.segment_at(s_along, sdc.at.seg) as i64 + lane.ref_index0 - cl.ref_index0).max(0) as usize;
+            let hint =
+                (lane.path.segment_at(s_along, sdc.at.seg) as i64 + lane.ref_index0 - cl.ref_index0).max(0) as usize;
             let at = cl.path.project(p, hint);
             if at.s < 5.0 || at.s > cl.path.length() - 80.0 {
                 return None;
             }
             let speed = sdc_speed + dv;
-            driver.speed_factor = speed / limit;
+            driver.speed_factor = sdc.driver.speed_factor * (1.0 + dv / sdc_speed.max(1.0));
             let mut v = make_vehicle(road, body, driver, vec![cutter_lane], 0, at.s, speed);
             v.mobil = false;
             v.forced_change = Some(ForcedChange {
@@ -129,15 +150,27 @@ pub fn plan(
                 earliest: fire.saturating_sub(5),
                 deadline: fire + 30,
                 min_gap: 1.5,
-                max_gap: gap + 3.0,
+                max_gap: gap + 10.0,
                 speed_factor_after: (sdc_speed - uniform(rng, 1.0, 4.0)).max(3.0) / limit,
             });
             let reserved = vec![
-                Reserved { lane: sdc_lane, s_lo: sdc.at.s - 8.0, s_hi: sdc.at.s + 90.0 },
+                Reserved {
+                    lane: sdc_lane,
+                    s_lo: sdc.at.s - 8.0,
+                    s_hi: sdc.at.s + 90.0,
+                },
                 // Room for the cutter to overtake: it is faster than the traffic ahead of it.
-                Reserved { lane: cutter_lane, s_lo: at.s - 25.0, s_hi: at.s + 60.0 + (dv + 0.3 * speed) * t_fire },
+                Reserved {
+                    lane: cutter_lane,
+                    s_lo: at.s - 25.0,
+                    s_hi: at.s + 80.0 + 0.8 * speed * t_fire,
+                },
             ];
-            Some(EventSetup { vehicles: vec![v], reserved, sdc_mobil: false })
+            Some(EventSetup {
+                vehicles: vec![v],
+                reserved,
+                sdc_mobil: false,
+            })
         }
         EventKind::Stalled => {
             if road.street || sdc.route.len() != 1 || road.lanes[sdc_lane as usize].dead_end {
@@ -154,8 +187,16 @@ pub fn plan(
             let mut v = make_vehicle(road, body, driver, vec![sdc_lane], 0, s, 0.0);
             v.mobil = false;
             v.control = Control::Stalled;
-            let reserved = vec![Reserved { lane: sdc_lane, s_lo: s - 45.0, s_hi: s + 10.0 }];
-            Some(EventSetup { vehicles: vec![v], reserved, sdc_mobil: true })
+            let reserved = vec![Reserved {
+                lane: sdc_lane,
+                s_lo: s - 45.0,
+                s_hi: s + 10.0,
+            }];
+            Some(EventSetup {
+                vehicles: vec![v],
+                reserved,
+                sdc_mobil: true,
+            })
         }
     }
 }

@@ -9,7 +9,7 @@
 
 use crate::draw::{chance, int_in, uniform};
 use crate::path::{Curve, LanePath, reversed};
-use crate::road::{FeatureBuilder, Family, Lane, Road, SdcPlan, SpawnZone};
+use crate::road::{Family, FeatureBuilder, Lane, Road, SdcPlan, SpawnZone};
 use harness_core::rng::HarnessRng;
 use harness_core::scene::MapFeatureKind as K;
 use std::f64::consts::PI;
@@ -60,7 +60,11 @@ fn curvature_profile(rng: &mut HarnessRng, length: f64) -> Vec<(f64, f64)> {
         };
         s += transition;
         pts.push((s, next));
-        s += if next == 0.0 { uniform(rng, 40.0, 200.0) } else { uniform(rng, 60.0, 260.0) };
+        s += if next == 0.0 {
+            uniform(rng, 40.0, 200.0)
+        } else {
+            uniform(rng, 60.0, 260.0)
+        };
         pts.push((s, next));
         kappa = next;
     }
@@ -98,7 +102,10 @@ impl Section {
 /// Builds a straight, curved or merge road.
 pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
     let n = spec.lanes.max(1);
-    let sec = Section { width: uniform(rng, 3.5, 3.8), median_shoulder: uniform(rng, 0.6, 1.8) };
+    let sec = Section {
+        width: uniform(rng, 3.5, 3.8),
+        median_shoulder: uniform(rng, 0.6, 1.8),
+    };
     let right_shoulder = uniform(rng, 0.6, 2.0);
     let limit = spec.speed_limit;
     let origin = [uniform(rng, -300.0, 300.0), uniform(rng, -300.0, 300.0)];
@@ -122,7 +129,11 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
             sdc_lane = n; // the ramp, see below
             sdc_s = (ramp_len - ramp_speed * lead).clamp(5.0, ramp_len + aux_len - 60.0);
         } else {
-            sdc_lane = if chance(rng, 0.7) { n - 1 } else { int_in(rng, 0, n as i64 - 1) as usize };
+            sdc_lane = if chance(rng, 0.7) {
+                n - 1
+            } else {
+                int_in(rng, 0, n as i64 - 1) as usize
+            };
             sdc_s = (aux_start - sdc_speed * lead).max(TRAFFIC_BEHIND.min(aux_start * 0.5));
         }
     } else {
@@ -179,7 +190,11 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
         ramp.ref_index0 = i0 as i64;
         ramp.changes_in = false;
         ramp.changes_out = false;
-        let mut aux = Lane::new(LanePath::new(&reference.offset(ia..ib + 1, |_| aux_center)), kind, limit);
+        let mut aux = Lane::new(
+            LanePath::new(&reference.offset(ia..ib + 1, |_| aux_center)),
+            kind,
+            limit,
+        );
         aux.ref_index0 = ia as i64;
         aux.dead_end = true;
         aux.changes_in = false;
@@ -201,8 +216,14 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
     fb.push(K::RoadEdgeMedian, reversed(reference.offset(0..npts, |_| 0.0)));
     match merge_idx {
         None => {
-            fb.push(K::RoadLineSolidSingleWhite, reference.offset(0..npts, |_| right_boundary));
-            fb.push(K::RoadEdgeBoundary, reference.offset(0..npts, |_| right_boundary - right_shoulder));
+            fb.push(
+                K::RoadLineSolidSingleWhite,
+                reference.offset(0..npts, |_| right_boundary),
+            );
+            fb.push(
+                K::RoadEdgeBoundary,
+                reference.offset(0..npts, |_| right_boundary - right_shoulder),
+            );
         }
         Some((i0, ia, ib, dev)) => {
             let taper = ((60.0 / length) * (npts - 1) as f64).round() as usize;
@@ -222,7 +243,8 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
             let center = [p[0] - o * sh, p[1] + o * ch];
             let nose_arc = Curve::arc(center, half, h + 0.5 * PI, -PI);
             gore.pts.extend_from_slice(&nose_arc.pts[1..nose_arc.pts.len() - 1]);
-            gore.pts.extend(reversed(reference.offset(i0..nose + 1, |j| main_edge - dev(j))));
+            gore.pts
+                .extend(reversed(reference.offset(i0..nose + 1, |j| main_edge - dev(j))));
             fb.push(K::RoadEdgeBoundary, gore.pts);
             // Outer edge: ramp right edge, acceleration lane, taper, main road.
             let aux_w = |j: usize| {
@@ -238,10 +260,22 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
                 K::RoadEdgeBoundary,
                 reference.offset(i0..npts, |j| right_boundary - aux_w(j) - dev(j) - right_shoulder),
             );
-            fb.push(K::RoadLineSolidSingleWhite, reference.offset(0..nose + 1, |_| right_boundary));
-            fb.push(K::RoadLineBrokenSingleWhite, reference.offset(ia..ib + 1, |_| right_boundary));
-            fb.push(K::RoadLineSolidSingleWhite, reference.offset(i0..ic + 1, |j| right_boundary - aux_w(j) - dev(j)));
-            fb.push(K::RoadLineSolidSingleWhite, reference.offset(ic..npts, |_| right_boundary));
+            fb.push(
+                K::RoadLineSolidSingleWhite,
+                reference.offset(0..nose + 1, |_| right_boundary),
+            );
+            fb.push(
+                K::RoadLineBrokenSingleWhite,
+                reference.offset(ia..ib + 1, |_| right_boundary),
+            );
+            fb.push(
+                K::RoadLineSolidSingleWhite,
+                reference.offset(i0..ic + 1, |j| right_boundary - aux_w(j) - dev(j)),
+            );
+            fb.push(
+                K::RoadLineSolidSingleWhite,
+                reference.offset(ic..npts, |_| right_boundary),
+            );
         }
     }
 
@@ -255,8 +289,16 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
     let mut tags = Vec::new();
     let route = if family == Family::Merge {
         let ramp_len = lanes[n].path.length();
-        spawn.push(SpawnZone { lane: n as u32, s_lo: 3.0, s_hi: ramp_len - 3.0 });
-        spawn.push(SpawnZone { lane: n as u32 + 1, s_lo: 0.0, s_hi: lanes[n + 1].path.length() - 50.0 });
+        spawn.push(SpawnZone {
+            lane: n as u32,
+            s_lo: 3.0,
+            s_hi: ramp_len - 3.0,
+        });
+        spawn.push(SpawnZone {
+            lane: n as u32 + 1,
+            s_lo: 0.0,
+            s_hi: lanes[n + 1].path.length() - 50.0,
+        });
         if on_ramp {
             tags.push("maneuver:merge");
             vec![n as u32, n as u32 + 1]
@@ -266,23 +308,46 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
     } else {
         vec![sdc_lane as u32]
     };
-    let sdc = SdcPlan { route, s: sdc_s, speed: sdc_speed, tags };
-    Road { family, lanes, features: fb.features, signals: Vec::new(), spawn, sdc, street: false }
+    let sdc = SdcPlan {
+        route,
+        s: sdc_s,
+        speed: sdc_speed,
+        tags,
+    };
+    Road {
+        family,
+        lanes,
+        features: fb.features,
+        signals: Vec::new(),
+        spawn,
+        sdc,
+        street: false,
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use harness_core::roadgraph::RoadEdgeIndex;
     use harness_core::rng::rng_from_seed;
+    use harness_core::roadgraph::RoadEdgeIndex;
 
     fn spec(lanes: usize) -> RoadSpec {
-        RoadSpec { lanes, speed_limit: 29.0, t_current: 6.0, t_total: 14.0 }
+        RoadSpec {
+            lanes,
+            speed_limit: 29.0,
+            t_current: 6.0,
+            t_total: 14.0,
+        }
     }
 
     #[test]
     fn lane_centres_are_on_road_and_edges_oriented() {
-        for (seed, family) in [(1, Family::Straight), (2, Family::Curved), (3, Family::Merge), (4, Family::Merge)] {
+        for (seed, family) in [
+            (1, Family::Straight),
+            (2, Family::Curved),
+            (3, Family::Merge),
+            (4, Family::Merge),
+        ] {
             let mut rng = rng_from_seed(seed);
             let road = build(family, &mut rng, &spec(3));
             let edges = RoadEdgeIndex::new(&road.features);
@@ -294,25 +359,5 @@ mod tests {
                 assert!(lane.path.max_abs_curvature < 0.05);
             }
         }
-    }
-}
-#[cfg(test)]
-mod debug_tests {
-    use super::*;
-    use harness_core::rng::rng_from_seed;
-    #[test]
-    fn debug_merge() {
-        let mut rng = rng_from_seed(4);
-        let road = build(Family::Merge, &mut rng, &RoadSpec { lanes: 3, speed_limit: 29.0, t_current: 6.0, t_total: 14.0 });
-        let q = [-69.75698468571426, -4.576130899898936];
-        for f in &road.features {
-            if !f.kind.is_road_edge() { continue; }
-            let (k, d) = f.points.iter().enumerate().map(|(k, p)| (k, (p[0]-q[0]).hypot(p[1]-q[1]))).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
-            println!("edge {} {:?} n={} nearest k={k} d={d:.2} p={:?} next={:?}", f.id, f.kind, f.points.len(), f.points[k], f.points.get(k+1));
-        }
-        let l = &road.lanes[2].path;
-        let pos = l.project(q, 0);
-        println!("lane2 s={} len={}", pos.s, l.length());
-        println!("ramp len {} aux len {}", road.lanes[3].path.length(), road.lanes[4].path.length());
     }
 }

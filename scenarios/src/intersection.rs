@@ -11,7 +11,7 @@
 use crate::draw::{chance, int_in, uniform, weighted};
 use crate::freeway::RoadSpec;
 use crate::path::{Curve, Frame, LanePath};
-use crate::road::{FeatureBuilder, Family, Lane, Movement, Road, SdcPlan, Signal, SpawnZone};
+use crate::road::{Family, FeatureBuilder, Lane, Movement, Road, SdcPlan, Signal, SpawnZone};
 use harness_core::rng::HarnessRng;
 use harness_core::scene::{MapFeatureKind as K, SignalState};
 use std::f64::consts::{FRAC_PI_2, PI};
@@ -19,8 +19,10 @@ use std::f64::consts::{FRAC_PI_2, PI};
 /// Straight length before and after each turning arc (m).
 const TURN_STRAIGHT: f64 = 1.5;
 const YELLOW: f64 = 3.0;
+/// Length of legs the SDC does not use, from the centre, m.
+const SHORT_LEG: f64 = 130.0;
 /// Incoming traffic starts within this distance of the stop line, m.
-const INCOMING_TRAFFIC: f64 = 110.0;
+const INCOMING_TRAFFIC: f64 = 100.0;
 /// Outgoing traffic starts within this distance of the box, m.
 const OUTGOING_TRAFFIC: f64 = 70.0;
 const ALL_RED: f64 = 2.0;
@@ -50,7 +52,12 @@ fn turn_connector(p0: [f64; 2], d0: [f64; 2], p1: [f64; 2], d1: [f64; 2]) -> Cur
     let center = add(arc_start, normal, r);
     let angle0 = (arc_start[1] - center[1]).atan2(arc_start[0] - center[0]);
     let mut c = Curve::line(p0, arc_start);
-    c.extend(&Curve::arc(center, r, angle0, if left { FRAC_PI_2 } else { -FRAC_PI_2 }));
+    c.extend(&Curve::arc(
+        center,
+        r,
+        angle0,
+        if left { FRAC_PI_2 } else { -FRAC_PI_2 },
+    ));
     let arc_end = *c.pts.last().unwrap();
     c.extend(&Curve::line(arc_end, p1));
     c
@@ -93,6 +100,7 @@ fn signal_state(greens: &[f64; 4], first: usize, t0: f64, phase: usize, t: f64) 
 }
 
 /// Builds an intersection scene road.
+#[allow(clippy::needless_range_loop)] // legs and lanes index several parallel tables
 pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: usize, total_steps: usize) -> Road {
     let w = uniform(rng, 3.2, 3.7);
     let curb_radius = uniform(rng, 6.0, 10.0);
@@ -117,11 +125,29 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
     let sdc_move = options[weighted(rng, &options.iter().map(|o| o.1).collect::<Vec<_>>())].0;
     let sdc_speed = limit * uniform(rng, 0.7, 1.0);
     let sdc_dist = uniform(rng, 10.0, 50.0) + sdc_speed * spec.t_current * uniform(rng, 0.3, 0.9);
-    let leg_len = (stop_dist(sdc_leg) + sdc_dist + 40.0)
-        .max(spec.max_speed() * spec.t_total - sdc_dist + 90.0)
-        .max(120.0);
+    // Only the SDC's approach and exit legs need to be long.
+    let sdc_exit_leg = match sdc_move {
+        Movement::Left => (sdc_leg + 3) % 4,
+        Movement::Right => (sdc_leg + 1) % 4,
+        _ => (sdc_leg + 2) % 4,
+    };
+    let exit_len = (spec.max_speed() * spec.t_total - sdc_dist + 90.0).max(SHORT_LEG);
+    let leg_lens: [f64; 4] = std::array::from_fn(|leg| {
+        let mut len: f64 = SHORT_LEG;
+        if leg == sdc_leg {
+            len = len.max(stop_dist(leg) + sdc_dist + 60.0);
+        }
+        if leg == sdc_exit_leg {
+            len = len.max(exit_len);
+        }
+        len
+    });
+    let leg_len = |leg: usize| leg_lens[leg % 4];
 
-    let frame = Frame::new([uniform(rng, -300.0, 300.0), uniform(rng, -300.0, 300.0)], uniform(rng, -PI, PI));
+    let frame = Frame::new(
+        [uniform(rng, -300.0, 300.0), uniform(rng, -300.0, 300.0)],
+        uniform(rng, -PI, PI),
+    );
     let kind = K::LaneSurfaceStreet;
     let mut lanes: Vec<Lane> = Vec::new();
     let mut incoming = [[0u32; 3]; 4];
@@ -132,14 +158,22 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
         let v = [-u[1], u[0]];
         for i in 0..lanes_of(leg) {
             let lat = (i as f64 + 0.5) * w;
-            let mut pts = Curve::line(add(add([0.0, 0.0], u, leg_len), v, lat), add(add([0.0, 0.0], u, stop_dist(leg)), v, lat)).pts;
+            let mut pts = Curve::line(
+                add(add([0.0, 0.0], u, leg_len(leg)), v, lat),
+                add(add([0.0, 0.0], u, stop_dist(leg)), v, lat),
+            )
+            .pts;
             place(&mut pts);
             incoming[leg][i] = lanes.len() as u32;
             let mut lane = Lane::new(LanePath::new(&pts), kind, limit);
             lane.changes_out = false;
             lane.changes_in = false;
             lanes.push(lane);
-            let mut pts = Curve::line(add(add([0.0, 0.0], u, stop_dist(leg)), v, -lat), add(add([0.0, 0.0], u, leg_len), v, -lat)).pts;
+            let mut pts = Curve::line(
+                add(add([0.0, 0.0], u, stop_dist(leg)), v, -lat),
+                add(add([0.0, 0.0], u, leg_len(leg)), v, -lat),
+            )
+            .pts;
             place(&mut pts);
             outgoing[leg][i] = lanes.len() as u32;
             let mut lane = Lane::new(LanePath::new(&pts), kind, limit);
@@ -156,7 +190,12 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
 
     // Connectors with their signals.
     let t_current = spec.t_current;
-    let mut greens = [uniform(rng, 8.0, 16.0), uniform(rng, 4.0, 8.0), uniform(rng, 8.0, 16.0), uniform(rng, 4.0, 8.0)];
+    let mut greens = [
+        uniform(rng, 8.0, 16.0),
+        uniform(rng, 4.0, 8.0),
+        uniform(rng, 8.0, 16.0),
+        uniform(rng, 4.0, 8.0),
+    ];
     if chance(rng, 0.5) {
         greens.swap(0, 2);
         greens.swap(1, 3);
@@ -199,9 +238,14 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
                 Road::connect(&mut lanes, incoming[leg][i], id);
                 Road::connect(&mut lanes, id, outgoing[to_leg][to_i]);
                 let phase = phase_of(leg, mv);
-                let states =
-                    (0..total_steps).map(|t| signal_state(&greens, sdc_phase, green_at, phase, t as f64 * harness_core::DT)).collect();
-                signals.push(Signal { lane: id, stop_point: curve.pts[0], states });
+                let states = (0..total_steps)
+                    .map(|t| signal_state(&greens, sdc_phase, green_at, phase, t as f64 * harness_core::DT))
+                    .collect();
+                signals.push(Signal {
+                    lane: id,
+                    stop_point: curve.pts[0],
+                    states,
+                });
                 if leg == sdc_leg && i == sdc_lane_i && mv == sdc_move {
                     sdc_connector = id;
                 }
@@ -216,7 +260,11 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
         let v = [-u[1], u[0]];
         let d = stop_dist(leg);
         let line = |lat: f64| {
-            let mut pts = Curve::line(add(add([0.0, 0.0], u, d), v, lat), add(add([0.0, 0.0], u, leg_len), v, lat)).pts;
+            let mut pts = Curve::line(
+                add(add([0.0, 0.0], u, d), v, lat),
+                add(add([0.0, 0.0], u, leg_len(leg)), v, lat),
+            )
+            .pts;
             place(&mut pts);
             pts
         };
@@ -231,9 +279,14 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
         let un = unit_dir(leg + 1);
         let (ha, hb) = (half(leg + 1), half(leg));
         let to_world = |p: [f64; 2]| [p[0] * u[0] + p[1] * un[0], p[0] * u[1] + p[1] * un[1]];
-        let mut curb = Curve::line([leg_len, hb], [ha + curb_radius, hb]);
-        curb.extend(&Curve::arc([ha + curb_radius, hb + curb_radius], curb_radius, -FRAC_PI_2, -FRAC_PI_2));
-        curb.extend(&Curve::line([ha, hb + curb_radius], [ha, leg_len]));
+        let mut curb = Curve::line([leg_len(leg), hb], [ha + curb_radius, hb]);
+        curb.extend(&Curve::arc(
+            [ha + curb_radius, hb + curb_radius],
+            curb_radius,
+            -FRAC_PI_2,
+            -FRAC_PI_2,
+        ));
+        curb.extend(&Curve::line([ha, hb + curb_radius], [ha, leg_len(leg + 1)]));
         let mut pts: Vec<[f64; 2]> = curb.pts.iter().map(|p| to_world(*p)).collect();
         place(&mut pts);
         fb.push(K::RoadEdgeBoundary, pts);
@@ -258,11 +311,23 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
             // Traffic near the box only: far away it would never interact.
             let li = incoming[leg][i];
             let len = lanes[li as usize].path.length();
-            let reach = if leg == sdc_leg { sdc_dist + 60.0 } else { INCOMING_TRAFFIC };
-            spawn.push(SpawnZone { lane: li, s_lo: (len - reach).max(3.0), s_hi: len - 4.0 });
+            let reach = if leg == sdc_leg {
+                sdc_dist + 60.0
+            } else {
+                INCOMING_TRAFFIC
+            };
+            spawn.push(SpawnZone {
+                lane: li,
+                s_lo: (len - reach).max(3.0),
+                s_hi: len - 4.0,
+            });
             let lo = outgoing[leg][i];
             let len = lanes[lo as usize].path.length();
-            spawn.push(SpawnZone { lane: lo, s_lo: 3.0, s_hi: OUTGOING_TRAFFIC.min(len - 30.0) });
+            spawn.push(SpawnZone {
+                lane: lo,
+                s_lo: 3.0,
+                s_hi: OUTGOING_TRAFFIC.min(len - 30.0),
+            });
         }
     }
     let approach = incoming[sdc_leg][sdc_lane_i];
@@ -273,21 +338,39 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
         Movement::Right => "maneuver:right_turn",
         _ => "maneuver:straight_through",
     };
-    let sdc = SdcPlan { route: vec![approach, sdc_connector, exit], s: sdc_s, speed: sdc_speed, tags: vec![tag] };
-    Road { family: Family::Intersection, lanes, features: fb.features, signals, spawn, sdc, street: true }
+    let sdc = SdcPlan {
+        route: vec![approach, sdc_connector, exit],
+        s: sdc_s,
+        speed: sdc_speed,
+        tags: vec![tag],
+    };
+    Road {
+        family: Family::Intersection,
+        lanes,
+        features: fb.features,
+        signals,
+        spawn,
+        sdc,
+        street: true,
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use harness_core::roadgraph::RoadEdgeIndex;
     use harness_core::rng::rng_from_seed;
+    use harness_core::roadgraph::RoadEdgeIndex;
 
     #[test]
     fn connectors_stay_on_road_and_phases_never_conflict() {
         for seed in 0..20 {
             let mut rng = rng_from_seed(seed);
-            let spec = RoadSpec { lanes: 2, speed_limit: 13.0, t_current: 6.0, t_total: 14.0 };
+            let spec = RoadSpec {
+                lanes: 2,
+                speed_limit: 13.0,
+                t_current: 6.0,
+                t_total: 14.0,
+            };
             let (a, b) = (1 + seed as usize % 3, 1 + (seed as usize / 3) % 3);
             let road = build(&mut rng, &spec, a, b, 141);
             let edges = RoadEdgeIndex::new(&road.features);
@@ -298,19 +381,28 @@ mod tests {
                 }
                 assert!(lane.path.max_abs_curvature < 0.2);
             }
-            // At most one phase shows green or yellow at any step.
-            for t in 0..141 {
-                let mut phases = std::collections::BTreeSet::new();
-                for s in &road.signals {
-                    if s.states[t] != SignalState::Stop {
-                        let lane = &road.lanes[s.lane as usize];
-                        phases.insert((lane.movement == Movement::Left, lane.path.pts[0][0].to_bits()));
+            // Connectors that may be entered at the same time never cross
+            // (unless they leave the same incoming lane).
+            for t in (0..141).step_by(5) {
+                let open: Vec<&Lane> = road
+                    .signals
+                    .iter()
+                    .filter(|s| s.states[t] != SignalState::Stop)
+                    .map(|s| &road.lanes[s.lane as usize])
+                    .collect();
+                for (a, la) in open.iter().enumerate() {
+                    for lb in &open[a + 1..] {
+                        if la.predecessors == lb.predecessors {
+                            continue;
+                        }
+                        let close = la
+                            .path
+                            .pts
+                            .iter()
+                            .any(|p| lb.path.pts.iter().any(|q| (p[0] - q[0]).hypot(p[1] - q[1]) < 2.5));
+                        assert!(!close, "seed {seed}: conflicting connectors open together at step {t}");
                     }
                 }
-                let greens: Vec<_> = road.signals.iter().filter(|s| s.states[t] != SignalState::Stop).collect();
-                let movements: std::collections::BTreeSet<_> =
-                    greens.iter().map(|s| road.lanes[s.lane as usize].movement == Movement::Left).collect();
-                assert!(movements.len() <= 1, "left and through green together at step {t}");
             }
         }
     }

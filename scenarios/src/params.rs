@@ -49,7 +49,9 @@ impl<'de, T: Deserialize<'de> + Copy> Deserialize<'de> for Range<T> {
         match RangeRepr::<T>::deserialize(d) {
             Ok(RangeRepr::Fixed(v)) => Ok(Range::fixed(v)),
             Ok(RangeRepr::Bounds(b)) => Ok(Range::new(b.min, b.max)),
-            Err(_) => Err(serde::de::Error::custom("expected a number or a map `{min: <number>, max: <number>}`")),
+            Err(_) => Err(serde::de::Error::custom(
+                "expected a number or a map `{min: <number>, max: <number>}`",
+            )),
         }
     }
 }
@@ -74,7 +76,12 @@ pub struct FamilyWeights {
 
 impl Default for FamilyWeights {
     fn default() -> Self {
-        Self { straight: 1.0, curved: 1.0, merge: 1.0, intersection: 1.0 }
+        Self {
+            straight: 1.0,
+            curved: 1.0,
+            merge: 1.0,
+            intersection: 1.0,
+        }
     }
 }
 
@@ -97,7 +104,11 @@ pub struct EventProbabilities {
 
 impl Default for EventProbabilities {
     fn default() -> Self {
-        Self { hard_brake: 0.1, cut_in: 0.1, stalled: 0.05 }
+        Self {
+            hard_brake: 0.1,
+            cut_in: 0.1,
+            stalled: 0.05,
+        }
     }
 }
 
@@ -153,9 +164,18 @@ pub enum ParamError {
     #[error("`{key}` must be a finite number, got {value}")]
     NotFinite { key: &'static str, value: f64 },
     #[error("`{key}` must be between {lo} and {hi}, got {value}")]
-    OutOfRange { key: &'static str, value: String, lo: String, hi: String },
+    OutOfRange {
+        key: &'static str,
+        value: String,
+        lo: String,
+        hi: String,
+    },
     #[error("`{key}`: min ({min}) is larger than max ({max})")]
-    InvertedRange { key: &'static str, min: String, max: String },
+    InvertedRange {
+        key: &'static str,
+        min: String,
+        max: String,
+    },
     #[error("`families`: at least one family weight must be positive")]
     NoFamily,
     #[error("`event_probability`: the probabilities sum to {sum}, more than 1 (a scene has at most one event)")]
@@ -177,7 +197,12 @@ pub const MIN_SPEED_LIMIT: f64 = 3.0;
 
 fn check<T: PartialOrd + Display + Copy>(key: &'static str, v: T, lo: T, hi: T) -> Result<(), ParamError> {
     if v < lo || v > hi {
-        return Err(ParamError::OutOfRange { key, value: v.to_string(), lo: lo.to_string(), hi: hi.to_string() });
+        return Err(ParamError::OutOfRange {
+            key,
+            value: v.to_string(),
+            lo: lo.to_string(),
+            hi: hi.to_string(),
+        });
     }
     Ok(())
 }
@@ -193,7 +218,11 @@ fn check_range_f(key: &'static str, r: &Range<f64>, lo: f64, hi: f64) -> Result<
     check_f(key, r.min, lo, hi)?;
     check_f(key, r.max, lo, hi)?;
     if r.min > r.max {
-        return Err(ParamError::InvertedRange { key, min: r.min.to_string(), max: r.max.to_string() });
+        return Err(ParamError::InvertedRange {
+            key,
+            min: r.min.to_string(),
+            max: r.max.to_string(),
+        });
     }
     Ok(())
 }
@@ -223,8 +252,18 @@ impl ProceduralParams {
             });
         }
         check_range_f("density", &self.density, 0.0, MAX_DENSITY)?;
-        check_range_f("freeway_speed_limit", &self.freeway_speed_limit, MIN_SPEED_LIMIT, MAX_SPEED_LIMIT)?;
-        check_range_f("street_speed_limit", &self.street_speed_limit, MIN_SPEED_LIMIT, MAX_SPEED_LIMIT)?;
+        check_range_f(
+            "freeway_speed_limit",
+            &self.freeway_speed_limit,
+            MIN_SPEED_LIMIT,
+            MAX_SPEED_LIMIT,
+        )?;
+        check_range_f(
+            "street_speed_limit",
+            &self.street_speed_limit,
+            MIN_SPEED_LIMIT,
+            MAX_SPEED_LIMIT,
+        )?;
         check_f("truck_fraction", self.truck_fraction, 0.0, 1.0)?;
         let e = &self.event_probability;
         for (key, p) in [
@@ -262,22 +301,48 @@ mod tests {
 
     #[test]
     fn errors_name_the_key() {
-        let mut p = ProceduralParams { num_steps: 10, ..Default::default() };
+        let mut p = ProceduralParams {
+            num_steps: 10,
+            ..Default::default()
+        };
         assert!(p.validate().unwrap_err().to_string().contains("current_index"));
-        p = ProceduralParams { burn_in_steps: -1, ..Default::default() };
+        p = ProceduralParams {
+            burn_in_steps: -1,
+            ..Default::default()
+        };
         assert!(p.validate().unwrap_err().to_string().contains("burn_in_steps"));
-        p = ProceduralParams { lanes: Range::new(3, 2), ..Default::default() };
+        p = ProceduralParams {
+            lanes: Range::new(3, 2),
+            ..Default::default()
+        };
         assert!(p.validate().unwrap_err().to_string().contains("lanes"));
-        p = ProceduralParams { lanes: Range::new(-1, 2), ..Default::default() };
+        p = ProceduralParams {
+            lanes: Range::new(-1, 2),
+            ..Default::default()
+        };
         assert!(p.validate().unwrap_err().to_string().contains("lanes"));
         p = ProceduralParams::default();
         p.event_probability.cut_in = 1.5;
-        assert!(p.validate().unwrap_err().to_string().contains("event_probability.cut_in"));
+        assert!(
+            p.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("event_probability.cut_in")
+        );
         p = ProceduralParams::default();
-        p.event_probability = EventProbabilities { hard_brake: 0.5, cut_in: 0.4, stalled: 0.3 };
+        p.event_probability = EventProbabilities {
+            hard_brake: 0.5,
+            cut_in: 0.4,
+            stalled: 0.3,
+        };
         assert!(matches!(p.validate(), Err(ParamError::EventSumAboveOne { .. })));
         p = ProceduralParams::default();
-        p.families = FamilyWeights { straight: 0.0, curved: 0.0, merge: 0.0, intersection: 0.0 };
+        p.families = FamilyWeights {
+            straight: 0.0,
+            curved: 0.0,
+            merge: 0.0,
+            intersection: 0.0,
+        };
         assert_eq!(p.validate(), Err(ParamError::NoFamily));
         p = ProceduralParams::default();
         p.density.max = f64::NAN;

@@ -18,6 +18,8 @@ pub struct Curve {
     pub pts: Vec<[f64; 2]>,
     pub heading: Vec<f64>,
     pub curvature: Vec<f64>,
+    /// Left unit normal at each point, computed on first `offset` use.
+    normals: std::cell::OnceCell<Vec<[f64; 2]>>,
 }
 
 impl Curve {
@@ -50,7 +52,10 @@ impl Curve {
     pub fn arc(center: [f64; 2], radius: f64, angle0: f64, turn: f64) -> Self {
         // Fine in angle too: the offroad sign at a convex vertex is only
         // reliable when the turn at each vertex is well below 90 degrees.
-        let n = ((radius * turn.abs()) / SPACING).ceil().max((turn.abs() / 0.2).ceil()).max(2.0) as usize;
+        let n = ((radius * turn.abs()) / SPACING)
+            .ceil()
+            .max((turn.abs() / 0.2).ceil())
+            .max(2.0) as usize;
         let mut c = Curve::default();
         let sign = turn.signum();
         for k in 0..=n {
@@ -83,6 +88,7 @@ impl Curve {
             (Some(a), Some(b)) => usize::from((a[0] - b[0]).hypot(a[1] - b[1]) < 1e-6),
             _ => 0,
         };
+        self.normals = Default::default();
         self.pts.extend_from_slice(&other.pts[skip..]);
         self.heading.extend_from_slice(&other.heading[skip..]);
         self.curvature.extend_from_slice(&other.curvature[skip..]);
@@ -91,11 +97,19 @@ impl Curve {
     /// The points `offset(k)` metres to the left of sample k, for k in
     /// `range`. Offsetting keeps the headings and scales the curvature.
     pub fn offset(&self, range: std::ops::Range<usize>, offset: impl Fn(usize) -> f64) -> Vec<[f64; 2]> {
+        let normals = self.normals.get_or_init(|| {
+            self.heading
+                .iter()
+                .map(|h| {
+                    let (s, c) = h.sin_cos();
+                    [-s, c]
+                })
+                .collect()
+        });
         range
             .map(|k| {
                 let o = offset(k);
-                let (s, c) = self.heading[k].sin_cos();
-                [self.pts[k][0] - o * s, self.pts[k][1] + o * c]
+                [self.pts[k][0] + o * normals[k][0], self.pts[k][1] + o * normals[k][1]]
             })
             .collect()
     }
@@ -132,7 +146,10 @@ impl Frame {
 
     #[inline]
     pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
-        [self.origin[0] + self.cos * p[0] - self.sin * p[1], self.origin[1] + self.sin * p[0] + self.cos * p[1]]
+        [
+            self.origin[0] + self.cos * p[0] - self.sin * p[1],
+            self.origin[1] + self.sin * p[0] + self.cos * p[1],
+        ]
     }
 
     pub fn apply_all(&self, pts: &mut [[f64; 2]]) {
@@ -169,7 +186,12 @@ pub struct LanePath {
     /// Largest |curvature| along the lane (skips curve-speed look-ahead on
     /// straight lanes).
     pub max_abs_curvature: f64,
+    /// Largest |curvature| in each `CURVATURE_BIN` of arc length.
+    pub curvature_bins: Vec<f64>,
 }
+
+/// Bin length of `LanePath::curvature_bins`, m.
+pub const CURVATURE_BIN: f64 = 5.0;
 
 impl LanePath {
     /// Builds from points; consecutive duplicates are dropped. Needs at
@@ -177,7 +199,10 @@ impl LanePath {
     pub fn new(raw: &[[f64; 2]]) -> Self {
         let mut pts: Vec<[f64; 2]> = Vec::with_capacity(raw.len());
         for p in raw {
-            if pts.last().is_none_or(|l: &[f64; 2]| (p[0] - l[0]).hypot(p[1] - l[1]) > 1e-6) {
+            if pts
+                .last()
+                .is_none_or(|l: &[f64; 2]| (p[0] - l[0]).hypot(p[1] - l[1]) > 1e-6)
+            {
                 pts.push(*p);
             }
         }
@@ -209,7 +234,21 @@ impl LanePath {
             curvature[nseg] = curvature[nseg - 1];
         }
         let max_abs_curvature = curvature.iter().fold(0.0f64, |m, c| m.max(c.abs()));
-        Self { pts, s, dir, heading, curvature, max_abs_curvature }
+        let length = s[nseg];
+        let mut curvature_bins = vec![0.0f64; (length / CURVATURE_BIN) as usize + 1];
+        for k in 0..pts.len() {
+            let b = ((s[k] / CURVATURE_BIN) as usize).min(curvature_bins.len() - 1);
+            curvature_bins[b] = curvature_bins[b].max(curvature[k].abs());
+        }
+        Self {
+            pts,
+            s,
+            dir,
+            heading,
+            curvature,
+            max_abs_curvature,
+            curvature_bins,
+        }
     }
 
     #[inline]
@@ -248,7 +287,11 @@ impl LanePath {
         let a = self.pts[k];
         let d = self.dir[k];
         let lateral = d[0] * (q[1] - a[1]) - d[1] * (q[0] - a[0]);
-        LanePos { s: self.s[k] + t, lateral, seg: k }
+        LanePos {
+            s: self.s[k] + t,
+            lateral,
+            seg: k,
+        }
     }
 
     /// Segment containing arc length `s`, searching from `hint`.

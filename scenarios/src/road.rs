@@ -153,7 +153,10 @@ pub struct FeatureBuilder {
 
 impl FeatureBuilder {
     pub fn new(num_lanes: usize) -> Self {
-        Self { next_id: num_lanes as i64 + 1, features: Vec::new() }
+        Self {
+            next_id: num_lanes as i64 + 1,
+            features: Vec::new(),
+        }
     }
 
     pub fn push(&mut self, kind: MapFeatureKind, points: Vec<[f64; 2]>) {

@@ -58,7 +58,11 @@ pub fn draw_driver(rng: &mut HarnessRng, body: &Body) -> Driver {
         desired_speed: 30.0,
         min_gap: uniform(rng, 1.5, 3.0),
         headway: uniform(rng, 1.0, 1.9) + if heavy { 0.4 } else { 0.0 },
-        max_accel: if heavy { uniform(rng, 0.7, 1.2) } else { uniform(rng, 1.2, 2.3) },
+        max_accel: if heavy {
+            uniform(rng, 0.7, 1.2)
+        } else {
+            uniform(rng, 1.2, 2.3)
+        },
         comfort_decel: uniform(rng, 1.8, 3.0),
         delta: 4.0,
     };
@@ -96,15 +100,31 @@ pub fn random_route(road: &Road, lane: u32, rng: &mut HarnessRng) -> Vec<u32> {
         if succ.is_empty() {
             break;
         }
-        let weights: Vec<f64> =
-            succ.iter().map(|&m| if road.lanes[m as usize].movement == Movement::Straight { 2.0 } else { 1.0 }).collect();
+        let weights: Vec<f64> = succ
+            .iter()
+            .map(|&m| {
+                if road.lanes[m as usize].movement == Movement::Straight {
+                    2.0
+                } else {
+                    1.0
+                }
+            })
+            .collect();
         route.push(succ[weighted(rng, &weights)]);
     }
     route
 }
 
 /// A vehicle on the centre of `route[pos]` at arc length `s`, heading along the lane.
-pub fn make_vehicle(road: &Road, body: Body, driver: Driver, route: Vec<u32>, pos: usize, s: f64, speed: f64) -> Vehicle {
+pub fn make_vehicle(
+    road: &Road,
+    body: Body,
+    driver: Driver,
+    route: Vec<u32>,
+    pos: usize,
+    s: f64,
+    speed: f64,
+) -> Vehicle {
     let path = &road.lanes[route[pos] as usize].path;
     let seg = path.segment_at(s, 0);
     let p = path.point_at(s, seg);
@@ -196,7 +216,10 @@ pub fn assign_speeds(road: &Road, vehicles: &mut [Vehicle], fixed: usize) {
     // Front to back within each lane.
     order.sort_by(|&a, &b| {
         let (va, vb) = (&vehicles[a], &vehicles[b]);
-        va.lane().cmp(&vb.lane()).then(vb.at.s.total_cmp(&va.at.s)).then(a.cmp(&b))
+        va.lane()
+            .cmp(&vb.lane())
+            .then(vb.at.s.total_cmp(&va.at.s))
+            .then(a.cmp(&b))
     });
     let mut prev: Option<usize> = None;
     for &i in &order {
@@ -211,7 +234,9 @@ pub fn assign_speeds(road: &Road, vehicles: &mut [Vehicle], fixed: usize) {
         let to_end = lane.path.length() - v.at.s - half;
         let next = v.route.get(v.pos + 1).map(|&n| &road.lanes[n as usize]);
         let stop_ahead = lane.dead_end
-            || next.and_then(|n| n.signal).is_some_and(|sig| road.signals[sig as usize].states[0] != SignalState::Go);
+            || next
+                .and_then(|n| n.signal)
+                .is_some_and(|sig| road.signals[sig as usize].states[0] != SignalState::Go);
         if stop_ahead {
             speed = speed.min((2.0 * 2.0 * (to_end - 2.0).max(0.0)).sqrt());
         }

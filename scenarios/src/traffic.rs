@@ -9,13 +9,13 @@
 //! curvature zeroed where inverse dynamics cannot observe it (below
 //! `LOW_SPEED`), so logs are exactly bicycle-consistent.
 
-use crate::path::LanePos;
+use crate::path::{CURVATURE_BIN, LanePos};
 use crate::road::{Lane, Road};
+use harness_core::DT;
 use harness_core::dynamics::{BicycleAction, LOW_SPEED, MAX_ACCEL, MAX_CURVATURE, ObjectState, bicycle_step};
 use harness_core::geometry::wrap_angle;
 use harness_core::idm::{IdmParams, Leader, idm_accel};
 use harness_core::scene::{ObjectType, SignalState};
-use harness_core::DT;
 
 /// A driver's personality, drawn per vehicle.
 #[derive(Clone, Copy, Debug)]
@@ -44,7 +44,11 @@ pub enum Control {
     /// Stopped for good (stalled vehicle).
     Stalled,
     /// Brakes at `decel` during sim steps [from, until), IDM otherwise.
-    Brake { from: usize, until: usize, decel: f64 },
+    Brake {
+        from: usize,
+        until: usize,
+        decel: f64,
+    },
 }
 
 /// A scripted lane change into `target` once the gap from this vehicle's
@@ -118,34 +122,51 @@ const CURVE_DECEL: f64 = 1.5;
 /// Paved room past the end of a dead-end lane usable to finish a lane change, m.
 const TAPER_ROOM: f64 = 30.0;
 /// Steps between MOBIL evaluations of one vehicle.
-const MOBIL_PERIOD: usize = 5;
+const MOBIL_PERIOD: usize = 10;
+/// Vehicles with no obstacle closer than this do not consider lane changes, m.
+const FREE_ROAD_GAP: f64 = 80.0;
 /// Steps after a lane change before the next.
 const CHANGE_COOLDOWN: u32 = 40;
 
-/// IDM against several obstacles: the free-road term once (decelerating
-/// at most `FREE_DECEL` above the desired speed) plus the most negative
-/// interaction term over the obstacles, each from `idm_accel`.
+/// IDM against several obstacles: the free-road term (decelerating at most
+/// `FREE_DECEL` above the desired speed) plus the interaction term of the
+/// most constraining obstacle, both from `idm_accel`. Obstacles are ranked
+/// by IDM's own (s*/s)^2 so `idm_accel` runs twice per vehicle and step,
+/// not once per obstacle.
 struct Obstacles {
     p: IdmParams,
     speed: f64,
-    free: f64,
-    interaction: f64,
+    worst: Option<(f64, Leader)>,
     nearest: Option<f64>,
 }
 
 impl Obstacles {
     fn new(p: IdmParams, speed: f64) -> Self {
-        Self { p, speed, free: idm_accel(&p, speed, None), interaction: 0.0, nearest: None }
+        Self {
+            p,
+            speed,
+            worst: None,
+            nearest: None,
+        }
     }
 
     fn consider(&mut self, gap: f64, lead_speed: f64) {
-        let a = idm_accel(&self.p, self.speed, Some(Leader { gap, speed: lead_speed })) - self.free;
-        self.interaction = self.interaction.min(a);
+        let (p, v) = (&self.p, self.speed.max(0.0));
+        let s_star = p.min_gap
+            + (v * p.headway + v * (v - lead_speed) / (2.0 * (p.max_accel * p.comfort_decel).sqrt())).max(0.0);
+        let ratio = s_star / gap.max(0.1);
+        if self.worst.is_none_or(|w| ratio > w.0) {
+            self.worst = Some((ratio, Leader { gap, speed: lead_speed }));
+        }
         self.nearest = Some(self.nearest.map_or(gap, |n| n.min(gap)));
     }
 
     fn accel(&self) -> f64 {
-        self.free.max(-FREE_DECEL).min(self.p.max_accel) + self.interaction
+        let free = idm_accel(&self.p, self.speed, None);
+        let interaction = self
+            .worst
+            .map_or(0.0, |(_, l)| idm_accel(&self.p, self.speed, Some(l)) - free);
+        free.max(-FREE_DECEL).min(self.p.max_accel) + interaction
     }
 }
 
@@ -161,7 +182,12 @@ pub struct Traffic<'r> {
 impl<'r> Traffic<'r> {
     pub fn new(road: &'r Road, vehicles: Vec<Vehicle>) -> Self {
         let n = vehicles.len();
-        Self { road, vehicles, buckets: vec![Vec::new(); road.lanes.len()], accel: vec![0.0; n] }
+        Self {
+            road,
+            vehicles,
+            buckets: vec![Vec::new(); road.lanes.len()],
+            accel: vec![0.0; n],
+        }
     }
 
     #[inline]
@@ -191,7 +217,9 @@ impl<'r> Traffic<'r> {
     pub fn step(&mut self, t: usize) {
         self.rebuild_buckets();
         for i in 0..self.vehicles.len() {
-            if self.vehicles[i].active && (t + i) % MOBIL_PERIOD == 0 {
+            // Scripted cut-ins check their gap every step: the window is short.
+            let v = &self.vehicles[i];
+            if v.active && ((t + i).is_multiple_of(MOBIL_PERIOD) || v.forced_change.is_some()) {
                 self.consider_lane_change(i, t);
             }
         }
@@ -329,15 +357,15 @@ impl<'r> Traffic<'r> {
             let lane = self.lane(li);
             let len = lane.path.length();
             if lane.path.max_abs_curvature > threshold {
-                let mut ds = (-base).max(0.0);
-                let mut hint = 0;
-                while ds < len && base + ds < horizon {
-                    hint = lane.path.segment_at(ds, hint);
-                    let kappa = lane.path.curvature_at(ds, hint).abs().max(1e-6);
-                    let v_curve2 = d.lateral_accel / kappa;
-                    let dist = (base + ds).max(0.0);
-                    v0 = v0.min((v_curve2 + 2.0 * CURVE_DECEL * dist).sqrt());
-                    ds += 3.0;
+                // Binned curvature maxima: conservative and cheap.
+                let bins = &lane.path.curvature_bins;
+                let first = ((-base).max(0.0) / CURVATURE_BIN) as usize;
+                let last = (((horizon - base) / CURVATURE_BIN) as usize + 1).min(bins.len());
+                for (b, kappa) in bins.iter().enumerate().take(last).skip(first) {
+                    if *kappa > threshold {
+                        let dist = (base + b as f64 * CURVATURE_BIN).max(0.0);
+                        v0 = v0.min((d.lateral_accel / kappa + 2.0 * CURVE_DECEL * dist).sqrt());
+                    }
                 }
             }
             base += len;
@@ -386,7 +414,7 @@ impl<'r> Traffic<'r> {
                     let b = &self.vehicles[fc.behind];
                     let gap = (at.s - 0.5 * v.length) - (b.at.s + 0.5 * b.length);
                     let ok = gap >= fc.min_gap && (gap <= fc.max_gap || t >= fc.deadline);
-                    if ok && self.gap_ahead_on(target, at.s, i) > 2.0 {
+                    if ok && self.gap_ahead_on(target, at.s, i) >= fc.min_gap {
                         let rate = v.driver.lane_change_rate;
                         self.start_change(i, target, at);
                         let v = &mut self.vehicles[i];
@@ -402,6 +430,10 @@ impl<'r> Traffic<'r> {
         if !v.mobil || t < v.mobil_from || !lane.changes_out || (speed < 3.0 && !lane.dead_end) {
             return;
         }
+        // Nothing ahead to escape from: no incentive worth evaluating.
+        if !lane.dead_end && v.last_gap.is_none_or(|g| g > FREE_ROAD_GAP) {
+            return;
+        }
         let (a_me, _, _) = self.idm_on_route(i, &v.route, v.pos, v.at.s, None, None);
         // Old follower: with me ahead now, with my leader ahead after I leave.
         let old = self.follower(cur, v.at.s, i);
@@ -414,7 +446,14 @@ impl<'r> Traffic<'r> {
                 Some((k, sk)) => {
                     let l = &self.vehicles[k];
                     let gap = sk - sj - 0.5 * (l.length + o.length);
-                    idm_accel(&o.driver.idm, o.state.speed(), Some(Leader { gap, speed: l.state.speed() }))
+                    idm_accel(
+                        &o.driver.idm,
+                        o.state.speed(),
+                        Some(Leader {
+                            gap,
+                            speed: l.state.speed(),
+                        }),
+                    )
                 }
                 None => idm_accel(&o.driver.idm, o.state.speed(), None),
             };
@@ -459,7 +498,14 @@ impl<'r> Traffic<'r> {
                     Some((k, sk)) => {
                         let l = &self.vehicles[k];
                         let gap = sk - sj - 0.5 * (l.length + n.length);
-                        idm_accel(&n.driver.idm, n.state.speed(), Some(Leader { gap, speed: l.state.speed() }))
+                        idm_accel(
+                            &n.driver.idm,
+                            n.state.speed(),
+                            Some(Leader {
+                                gap,
+                                speed: l.state.speed(),
+                            }),
+                        )
                     }
                     None => idm_accel(&n.driver.idm, n.state.speed(), None),
                 };
@@ -480,7 +526,10 @@ impl<'r> Traffic<'r> {
 
     /// First vehicle ahead of `s` on `lane` (not `me`).
     fn leader_in(&self, lane: u32, s: f64, me: usize) -> Option<(usize, f64)> {
-        self.buckets[lane as usize].iter().find(|(sj, j)| *sj > s && *j as usize != me).map(|(sj, j)| (*j as usize, *sj))
+        self.buckets[lane as usize]
+            .iter()
+            .find(|(sj, j)| *sj > s && *j as usize != me)
+            .map(|(sj, j)| (*j as usize, *sj))
     }
 
     /// Bumper gap from `me` (at arc length s of `lane`) to the next vehicle
@@ -495,7 +544,10 @@ impl<'r> Traffic<'r> {
             gap = gap.min(s - sj - 0.5 * (v.length + self.vehicles[j].length));
         }
         // Side by side at the same arc length.
-        if self.buckets[lane as usize].iter().any(|(sj, j)| *sj == s && *j as usize != me) {
+        if self.buckets[lane as usize]
+            .iter()
+            .any(|(sj, j)| *sj == s && *j as usize != me)
+        {
             gap = 0.0;
         }
         gap
@@ -537,13 +589,23 @@ impl<'r> Traffic<'r> {
         // Heading loop length ~0.4 s of travel; lateral loop 4x longer (critical damping).
         let l_heading = (0.4 * speed).max(2.0);
         let l_lateral = 4.0 * l_heading;
-        let max_rel_heading =
-            if v.leaving.is_some() { (v.driver.lane_change_rate / speed.max(1.0)).atan().min(0.25) } else { 0.25 };
+        let max_rel_heading = if v.leaving.is_some() {
+            (v.driver.lane_change_rate / speed.max(1.0)).atan().min(0.25)
+        } else {
+            0.25
+        };
         let desired_rel = (-v.at.lateral / l_lateral).clamp(-max_rel_heading, max_rel_heading);
         let seg = lane.segment_at(v.at.s, v.at.seg);
-        let rel_heading = wrap_angle(v.state.yaw - lane.heading[seg]);
         let feed_forward = lane.curvature_at(v.at.s + 0.5 * travel_ds, seg);
-        let mut curvature = (feed_forward + (desired_rel - rel_heading) / l_heading).clamp(-MAX_CURVATURE, MAX_CURVATURE);
+        // A bicycle step moves along the yaw at the start of the step, so
+        // compare it with the lane tangent half a step ahead (the segment
+        // heading is the tangent at the segment's middle); otherwise the
+        // vehicle settles outside every curve.
+        let seg_middle = 0.5 * (lane.s[seg] + lane.s[seg + 1]);
+        let lane_heading = lane.heading[seg] + feed_forward * (v.at.s + 0.5 * travel_ds - seg_middle);
+        let rel_heading = wrap_angle(v.state.yaw - lane_heading);
+        let mut curvature =
+            (feed_forward + (desired_rel - rel_heading) / l_heading).clamp(-MAX_CURVATURE, MAX_CURVATURE);
         // Curvature is unobservable by inverse dynamics at low speed: do not use it there.
         let effective_accel = accel.clamp(-MAX_ACCEL, MAX_ACCEL).max(-speed / DT);
         let next_speed = speed + effective_accel * DT;
@@ -583,5 +645,83 @@ impl<'r> Traffic<'r> {
                 Some((lane_i, at))
             };
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::path::{Curve, LanePath};
+    use crate::road::{Family, SdcPlan};
+    use crate::spawn::{Body, draw_driver, make_vehicle};
+    use harness_core::rng::rng_from_seed;
+    use harness_core::scene::MapFeatureKind;
+
+    fn one_lane_road(path: LanePath, dead_end: bool) -> Road {
+        let mut lane = Lane::new(path, MapFeatureKind::LaneFreeway, 20.0);
+        lane.dead_end = dead_end;
+        Road {
+            family: Family::Straight,
+            lanes: vec![lane],
+            features: Vec::new(),
+            signals: Vec::new(),
+            spawn: Vec::new(),
+            sdc: SdcPlan {
+                route: vec![0],
+                s: 0.0,
+                speed: 0.0,
+                tags: Vec::new(),
+            },
+            street: false,
+        }
+    }
+
+    fn car() -> Body {
+        Body {
+            kind: ObjectType::Vehicle,
+            length: 4.5,
+            width: 1.9,
+            height: 1.5,
+            truck: false,
+        }
+    }
+
+    #[test]
+    fn stops_before_a_dead_end() {
+        let road = one_lane_road(LanePath::new(&Curve::line([0.0, 0.0], [200.0, 0.0]).pts), true);
+        let driver = draw_driver(&mut rng_from_seed(1), &car());
+        let v = make_vehicle(&road, car(), driver, vec![0], 0, 10.0, 18.0);
+        let mut traffic = Traffic::new(&road, vec![v]);
+        for t in 0..400 {
+            traffic.step(t);
+        }
+        let v = &traffic.vehicles[0];
+        assert!(v.active && v.state.speed() < 0.1, "speed {}", v.state.speed());
+        assert!(
+            v.state.x + 0.5 * v.length < 200.0 && v.state.x > 185.0,
+            "stopped at {}",
+            v.state.x
+        );
+    }
+
+    #[test]
+    fn tracks_a_tight_curve_with_feed_forward() {
+        // Radius 25 m arc after a straight, as a turning connector would be.
+        let mut c = Curve::line([-30.0, -25.0], [0.0, -25.0]);
+        c.extend(&Curve::arc([0.0, 0.0], 25.0, -0.5 * std::f64::consts::PI, 2.5));
+        let road = one_lane_road(LanePath::new(&c.pts), false);
+        let driver = draw_driver(&mut rng_from_seed(2), &car());
+        let mut v = make_vehicle(&road, car(), driver, vec![0], 0, 2.0, 7.0);
+        v.state.y += 0.4; // start off-centre
+        let mut traffic = Traffic::new(&road, vec![v]);
+        let mut worst: f64 = 0.0;
+        for t in 0..100 {
+            traffic.step(t);
+            let v = &traffic.vehicles[0];
+            if t > 60 && v.active {
+                worst = worst.max(v.at.lateral.abs());
+            }
+        }
+        assert!(worst < 0.03, "lateral tracking error {worst}");
     }
 }

@@ -4,19 +4,20 @@
 
 use harness_core::dynamics::{ObjectState, bicycle_step, inverse_from_states, track_waypoint};
 use harness_core::geometry::boxes_overlap;
-use harness_core::roadgraph::RoadEdgeIndex;
+use harness_core::roadgraph::{ArcPolyline, RoadEdgeIndex};
 use harness_core::{DT, Scene};
 use harness_scenarios::{FamilyWeights, ProceduralParams, generate_scene};
 
 fn only(family: &str) -> ProceduralParams {
-    let mut p = ProceduralParams::default();
-    p.families = FamilyWeights {
-        straight: (family == "straight") as u8 as f64,
-        curved: (family == "curved") as u8 as f64,
-        merge: (family == "merge") as u8 as f64,
-        intersection: (family == "intersection") as u8 as f64,
-    };
-    p
+    ProceduralParams {
+        families: FamilyWeights {
+            straight: (family == "straight") as u8 as f64,
+            curved: (family == "curved") as u8 as f64,
+            merge: (family == "merge") as u8 as f64,
+            intersection: (family == "intersection") as u8 as f64,
+        },
+        ..Default::default()
+    }
 }
 
 const FAMILIES: [&str; 4] = ["straight", "curved", "merge", "intersection"];
@@ -41,7 +42,11 @@ fn any_offroad_object(scene: &Scene, edges: &RoadEdgeIndex) -> usize {
         .filter(|&i| {
             (0..scene.num_steps()).any(|t| {
                 scene.log.is_valid(i, t)
-                    && scene.log_box(i, t).corners().iter().any(|c| edges.signed_distance(*c).unwrap_or(-1.0) > 0.0)
+                    && scene
+                        .log_box(i, t)
+                        .corners()
+                        .iter()
+                        .any(|c| edges.signed_distance(*c).unwrap_or(-1.0) > 0.0)
             })
         })
         .count()
@@ -91,9 +96,16 @@ fn scenes_validate_and_look_like_their_family() {
             let mut sorted = s.tags.clone();
             sorted.sort();
             assert_eq!(sorted, s.tags);
-            assert!((0..91).all(|t| s.log.is_valid(s.sdc, t)), "{}: sdc not valid throughout", s.id);
+            assert!(
+                (0..91).all(|t| s.log.is_valid(s.sdc, t)),
+                "{}: sdc not valid throughout",
+                s.id
+            );
             assert!(s.route.len() >= 81 + 40, "{}: short route {}", s.id, s.route.len());
-            assert_eq!(s.route[0], [s.log.x[s.log.idx(s.sdc, 10)], s.log.y[s.log.idx(s.sdc, 10)]]);
+            assert_eq!(
+                s.route[0],
+                [s.log.x[s.log.idx(s.sdc, 10)], s.log.y[s.log.idx(s.sdc, 10)]]
+            );
             if fam == "intersection" {
                 assert!(!s.traffic_lights.is_empty() && s.traffic_lights.iter().all(|l| l.states.len() == 91));
             }
@@ -185,17 +197,30 @@ fn sdc_moves_and_interacts() {
         let a = s.log.state(s.sdc, 0);
         let b = s.log.state(s.sdc, 90);
         assert!((a.x - b.x).hypot(a.y - b.y) >= 5.0, "{}: sdc does not move", s.id);
+        // A leader: an object ahead on the SDC's route, in its lane.
+        let route = ArcPolyline::new(&s.route);
+        // (The route bends on curves; a lane change right after the current
+        // step bends it away from the leader, so also look straight ahead.)
         let c = s.log_box(s.sdc, 10);
+        // Within 45 m or a 2.5 s time headway (centre to centre).
+        let reach = 45f64.max(2.5 * s.log.state(s.sdc, 10).speed());
         let near = (0..s.num_objects()).any(|o| {
-            o != s.sdc && s.log.is_valid(o, 10) && {
-                let q = s.log_box(o, 10);
-                let rel = [q.x - c.x, q.y - c.y];
-                let ahead = rel[0] * c.yaw.cos() + rel[1] * c.yaw.sin();
-                let side = -rel[0] * c.yaw.sin() + rel[1] * c.yaw.cos();
-                ahead > 0.0 && ahead < 45.0 && side.abs() < 2.0
+            if o == s.sdc || !s.log.is_valid(o, 10) {
+                return false;
             }
+            let q = [s.log.x[s.log.idx(o, 10)], s.log.y[s.log.idx(o, 10)]];
+            let on_route = route
+                .project(q)
+                .is_some_and(|p| p.s > 0.0 && p.s < 45.0 && p.lateral.abs() < 1.8);
+            let rel = [q[0] - c.x, q[1] - c.y];
+            let ahead = rel[0] * c.yaw.cos() + rel[1] * c.yaw.sin();
+            let side = -rel[0] * c.yaw.sin() + rel[1] * c.yaw.cos();
+            on_route || (ahead > 0.0 && ahead < reach && side.abs() < 1.8)
         });
-        let special = s.tags.iter().any(|t| t.starts_with("event:") || t.starts_with("maneuver:"));
+        let special = s
+            .tags
+            .iter()
+            .any(|t| t.starts_with("event:") || t.starts_with("maneuver:"));
         if near || special {
             interacting += 1;
         } else if std::env::var("SHOW").is_ok() {
@@ -203,7 +228,7 @@ fn sdc_moves_and_interacts() {
         }
     }
     println!("sdc interacting: {interacting}/{n}");
-    assert!(interacting as f64 >= 0.8 * n as f64);
+    assert!(interacting as f64 >= 0.9 * n as f64);
 }
 
 #[test]
@@ -223,7 +248,10 @@ fn events_are_injected_at_their_rates() {
             }
         }
     }
-    println!("events over {n} scenes: hard_brake {}, cut_in {}, stalled {}", counts[0], counts[1], counts[2]);
+    println!(
+        "events over {n} scenes: hard_brake {}, cut_in {}, stalled {}",
+        counts[0], counts[1], counts[2]
+    );
     assert!(counts.iter().all(|&c| c as f64 > 0.15 * n as f64));
 }
 
@@ -237,7 +265,11 @@ fn generation_rate() {
         objects += generate_scene(&p, 1, i).num_objects();
     }
     let secs = start.elapsed().as_secs_f64();
-    println!("generated {n} scenes in {secs:.2} s: {:.0} scenes/s, {:.1} objects/scene", n as f64 / secs, objects as f64 / n as f64);
+    println!(
+        "generated {n} scenes in {secs:.2} s: {:.0} scenes/s, {:.1} objects/scene",
+        n as f64 / secs,
+        objects as f64 / n as f64
+    );
 }
 
 #[test]
@@ -248,7 +280,10 @@ fn yaml_keys_parse() {
     assert_eq!(p.density.min, 20.0);
     assert_eq!(p.density.max, 20.0);
     assert_eq!(p.event_probability.cut_in, 0.2);
-    assert_eq!(p.event_probability.hard_brake, ProceduralParams::default().event_probability.hard_brake);
+    assert_eq!(
+        p.event_probability.hard_brake,
+        ProceduralParams::default().event_probability.hard_brake
+    );
     p.validate().unwrap();
     assert!(serde_saphyr::from_str::<ProceduralParams>("lanez: 3\n").is_err());
     let bad: ProceduralParams = serde_saphyr::from_str("lanes: {min: 0, max: 3}\n").unwrap();

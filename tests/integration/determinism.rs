@@ -3,7 +3,14 @@
 
 use harness_tests::{file_hash, load_repo_suite, run_into};
 
-const OUTPUTS: &[&str] = &["episodes.parquet", "episodes.csv", "steps.parquet", "summary.json", "report.md", "gates.xml"];
+const OUTPUTS: &[&str] = &[
+    "episodes.parquet",
+    "episodes.csv",
+    "steps.parquet",
+    "summary.json",
+    "report.md",
+    "gates.xml",
+];
 
 #[test]
 fn thread_count_determinism() {

@@ -12,7 +12,14 @@ fn quick_suite_report_and_claims() {
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     insta::assert_snapshot!("quick_report", report);
 
-    let records = harness::run_suite(&suite, &harness::RunOptions { threads: 2, progress: false }).unwrap();
+    let records = harness::run_suite(
+        &suite,
+        &harness::RunOptions {
+            threads: 2,
+            progress: false,
+        },
+    )
+    .unwrap();
     let summary = harness_reports::SummaryTable::from_records(&records).unwrap();
     let v = |agent: &str, m: Metric| summary.agent(agent).and_then(|a| a.value(m)).unwrap();
     assert!(v("expert", Metric::LogAde) < 0.05);

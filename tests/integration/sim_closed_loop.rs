@@ -6,7 +6,11 @@
 use harness_core::synthetic::{SyntheticVehicle, straight_road_scene};
 use harness_core::{Action, BicycleAction, OtherAgents, SceneGeometry, SimConfig, Simulation};
 
-fn run(scene: &harness_core::Scene, cfg: SimConfig, mut policy: impl FnMut(&Simulation) -> Action) -> harness_core::EpisodeMetrics {
+fn run(
+    scene: &harness_core::Scene,
+    cfg: SimConfig,
+    mut policy: impl FnMut(&Simulation) -> Action,
+) -> harness_core::EpisodeMetrics {
     let geo = SceneGeometry::new(scene);
     let mut sim = Simulation::new(scene, &geo, cfg);
     while !sim.done() {
@@ -30,7 +34,20 @@ fn constant_velocity_hits_a_stalled_car_when_predicted() {
         1,
         300.0,
         1.0,
-        &[SyntheticVehicle { lane: 0, x: 0.0, speed: 10.0, accel: 0.0 }, SyntheticVehicle { lane: 0, x: 60.0, speed: 0.0, accel: 0.0 }],
+        &[
+            SyntheticVehicle {
+                lane: 0,
+                x: 0.0,
+                speed: 10.0,
+                accel: 0.0,
+            },
+            SyntheticVehicle {
+                lane: 0,
+                x: 60.0,
+                speed: 0.0,
+                accel: 0.0,
+            },
+        ],
     );
     let m = run(&scene, SimConfig::default(), cv);
     assert!(m.collision && m.at_fault_collision);
@@ -41,13 +58,35 @@ fn constant_velocity_hits_a_stalled_car_when_predicted() {
 
 #[test]
 fn braking_to_a_stop_is_stuck() {
-    let scene = straight_road_scene(1, 300.0, 1.0, &[SyntheticVehicle { lane: 0, x: 0.0, speed: 8.0, accel: 0.0 }]);
-    let m = run(&scene, SimConfig::default(), |_| Action::Bicycle(BicycleAction::new(-6.0, 0.0)));
+    let scene = straight_road_scene(
+        1,
+        300.0,
+        1.0,
+        &[SyntheticVehicle {
+            lane: 0,
+            x: 0.0,
+            speed: 8.0,
+            accel: 0.0,
+        }],
+    );
+    let m = run(&scene, SimConfig::default(), |_| {
+        Action::Bicycle(BicycleAction::new(-6.0, 0.0))
+    });
     assert_eq!(m.stuck, Some(true));
     assert!(m.progress_ratio.unwrap() < 0.2);
     assert!(!m.collision);
     // A parked log excludes the scene from the stuck denominator.
-    let parked = straight_road_scene(1, 300.0, 1.0, &[SyntheticVehicle { lane: 0, x: 0.0, speed: 0.0, accel: 0.0 }]);
+    let parked = straight_road_scene(
+        1,
+        300.0,
+        1.0,
+        &[SyntheticVehicle {
+            lane: 0,
+            x: 0.0,
+            speed: 0.0,
+            accel: 0.0,
+        }],
+    );
     let m = run(&parked, SimConfig::default(), cv);
     assert_eq!(m.stuck, None);
     assert_eq!(m.progress_ratio, None);
@@ -60,9 +99,24 @@ fn rear_ended_by_the_log_is_not_at_fault() {
         1,
         300.0,
         1.0,
-        &[SyntheticVehicle { lane: 0, x: 0.0, speed: 5.0, accel: 0.0 }, SyntheticVehicle { lane: 0, x: -20.0, speed: 12.0, accel: 0.0 }],
+        &[
+            SyntheticVehicle {
+                lane: 0,
+                x: 0.0,
+                speed: 5.0,
+                accel: 0.0,
+            },
+            SyntheticVehicle {
+                lane: 0,
+                x: -20.0,
+                speed: 12.0,
+                accel: 0.0,
+            },
+        ],
     );
-    let m = run(&scene, SimConfig::default(), |_| Action::Bicycle(BicycleAction::new(-6.0, 0.0)));
+    let m = run(&scene, SimConfig::default(), |_| {
+        Action::Bicycle(BicycleAction::new(-6.0, 0.0))
+    });
     assert!(m.collision);
     assert!(!m.at_fault_collision);
 }
@@ -73,35 +127,78 @@ fn reactive_traffic_brakes_behind_a_stopped_ego() {
         1,
         300.0,
         1.0,
-        &[SyntheticVehicle { lane: 0, x: 0.0, speed: 5.0, accel: 0.0 }, SyntheticVehicle { lane: 0, x: -40.0, speed: 12.0, accel: 0.0 }],
+        &[
+            SyntheticVehicle {
+                lane: 0,
+                x: 0.0,
+                speed: 5.0,
+                accel: 0.0,
+            },
+            SyntheticVehicle {
+                lane: 0,
+                x: -40.0,
+                speed: 12.0,
+                accel: 0.0,
+            },
+        ],
     );
     // Non-reactive, the car behind drives into the stopped ego.
     let stop = |_: &Simulation| Action::Bicycle(BicycleAction::new(-6.0, 0.0));
     assert!(run(&scene, SimConfig::default(), stop).collision);
-    let cfg = SimConfig { other_agents: OtherAgents::Idm(Default::default()), ..SimConfig::default() };
+    let cfg = SimConfig {
+        other_agents: OtherAgents::Idm(Default::default()),
+        ..SimConfig::default()
+    };
     let m = run(&scene, cfg, stop);
     assert!(!m.collision, "IDM follower should stop behind the ego");
 }
 
 #[test]
 fn bad_actions_never_crash_and_are_flagged() {
-    let scene = straight_road_scene(2, 300.0, 1.0, &[SyntheticVehicle { lane: 0, x: 0.0, speed: 10.0, accel: 0.0 }]);
-    let m = run(&scene, SimConfig::default(), |_| Action::Bicycle(BicycleAction::new(f64::NAN, f64::INFINITY)));
+    let scene = straight_road_scene(
+        2,
+        300.0,
+        1.0,
+        &[SyntheticVehicle {
+            lane: 0,
+            x: 0.0,
+            speed: 10.0,
+            accel: 0.0,
+        }],
+    );
+    let m = run(&scene, SimConfig::default(), |_| {
+        Action::Bicycle(BicycleAction::new(f64::NAN, f64::INFINITY))
+    });
     assert_eq!(m.replaced_actions, 16);
     assert!(m.log_ade.unwrap() < 1e-9, "the fallback is constant velocity");
     let m = run(&scene, SimConfig::default(), |_| Action::Trajectory(vec![]));
     assert_eq!(m.replaced_actions, 16);
-    let m = run(&scene, SimConfig::default(), |_| Action::Trajectory(vec![[f64::NAN, 0.0, 0.0]; 5]));
+    let m = run(&scene, SimConfig::default(), |_| {
+        Action::Trajectory(vec![[f64::NAN, 0.0, 0.0]; 5])
+    });
     assert_eq!(m.replaced_actions, 16);
-    let m = run(&scene, SimConfig::default(), |_| Action::Bicycle(BicycleAction::new(100.0, -5.0)));
+    let m = run(&scene, SimConfig::default(), |_| {
+        Action::Bicycle(BicycleAction::new(100.0, -5.0))
+    });
     assert_eq!(m.clipped_actions, 80);
     assert!(!m.kinematic_infeasible, "clipped actions are feasible");
 }
 
 #[test]
 fn offroad_when_steering_off_a_straight_road() {
-    let scene = straight_road_scene(1, 300.0, 1.0, &[SyntheticVehicle { lane: 0, x: 0.0, speed: 10.0, accel: 0.0 }]);
-    let m = run(&scene, SimConfig::default(), |_| Action::Bicycle(BicycleAction::new(0.0, 0.1)));
+    let scene = straight_road_scene(
+        1,
+        300.0,
+        1.0,
+        &[SyntheticVehicle {
+            lane: 0,
+            x: 0.0,
+            speed: 10.0,
+            accel: 0.0,
+        }],
+    );
+    let m = run(&scene, SimConfig::default(), |_| {
+        Action::Bicycle(BicycleAction::new(0.0, 0.1))
+    });
     assert!(m.offroad && m.max_offroad_distance > 0.0);
 }
-

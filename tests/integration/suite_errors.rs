@@ -90,11 +90,17 @@ fn malformed_yaml() {
 
 #[test]
 fn tables_and_gates_name_real_agents_and_metrics() {
-    let e = err(&format!("{GOOD}gates:\n  - {{ agent: bc, metric: collision, max: 0.1 }}\n"));
+    let e = err(&format!(
+        "{GOOD}gates:\n  - {{ agent: bc, metric: collision, max: 0.1 }}\n"
+    ));
     assert!(e.to_string().contains("bc"), "{e}");
-    let e = err(&format!("{GOOD}tables:\n  - {{ name: x, kind: summary, metrics: [colision] }}\n"));
+    let e = err(&format!(
+        "{GOOD}tables:\n  - {{ name: x, kind: summary, metrics: [colision] }}\n"
+    ));
     assert!(e.to_string().contains("colision"), "{e}");
-    let e = err(&format!("{GOOD}tables:\n  - {{ name: x, kind: relative, metrics: [collision] }}\n"));
+    let e = err(&format!(
+        "{GOOD}tables:\n  - {{ name: x, kind: relative, metrics: [collision] }}\n"
+    ));
     assert!(e.to_string().contains("baseline"), "{e}");
 }
 

@@ -18,16 +18,30 @@ use std::time::Duration;
 const EPISODES: usize = 16;
 const STEPS: u64 = 80;
 
-fn run_episodes(scene: &harness_core::Scene, geo: &SceneGeometry, agent: &dyn harness_core::Agent, scope: MetricScope) -> u32 {
+fn run_episodes(
+    scene: &harness_core::Scene,
+    geo: &SceneGeometry,
+    agent: &dyn harness_core::Agent,
+    scope: MetricScope,
+) -> u32 {
     (0..EPISODES)
         .into_par_iter()
         .map(|e| {
-            let cfg = SimConfig { metric_scope: scope, ..SimConfig::default() };
+            let cfg = SimConfig {
+                metric_scope: scope,
+                ..SimConfig::default()
+            };
             let mut sim = Simulation::new(scene, geo, cfg);
             let mut rng = harness_core::rng::derive_rng(0, &scene.id, e as u64, "agent");
             let mut memory: AgentMemory = None;
             while !sim.done() {
-                let a = agent.act(&mut [Decision { obs: sim.observation(), rng: &mut rng, memory: &mut memory }]).unwrap();
+                let a = agent
+                    .act(&mut [Decision {
+                        obs: sim.observation(),
+                        rng: &mut rng,
+                        memory: &mut memory,
+                    }])
+                    .unwrap();
                 sim.apply(&a[0]);
             }
             sim.object_counts().overlapping + sim.finish().0.num_steps
@@ -42,7 +56,10 @@ fn sim_benches(c: &mut Criterion) {
     let objects = scene.num_objects() as u64;
     for (group_name, per_step) in [("sim_agent_steps", objects), ("sim_scenario_steps", 1)] {
         let mut group = c.benchmark_group(group_name);
-        group.sample_size(10).measurement_time(Duration::from_secs(4)).warm_up_time(Duration::from_secs(1));
+        group
+            .sample_size(10)
+            .measurement_time(Duration::from_secs(4))
+            .warm_up_time(Duration::from_secs(1));
         group.throughput(Throughput::Elements(EPISODES as u64 * STEPS * per_step));
         for threads in [1usize, 2] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
@@ -66,7 +83,14 @@ fn suite_bench(c: &mut Criterion) {
     group.throughput(Throughput::Elements(episodes));
     group.bench_function("quick_end_to_end", |b| {
         b.iter(|| {
-            let records = harness::run_suite(&suite, &harness::RunOptions { threads: 0, progress: false }).unwrap();
+            let records = harness::run_suite(
+                &suite,
+                &harness::RunOptions {
+                    threads: 0,
+                    progress: false,
+                },
+            )
+            .unwrap();
             harness::write_outputs(&suite, &records, &out).unwrap();
         })
     });

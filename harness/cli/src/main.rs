@@ -10,7 +10,11 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(name = "harness", version, about = "Closed-loop benchmark and training harness for driving planners")]
+#[command(
+    name = "harness",
+    version,
+    about = "Closed-loop benchmark and training harness for driving planners"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -39,9 +43,7 @@ enum Command {
         quiet: bool,
     },
     /// Parse and resolve a suite without running it.
-    Check {
-        suite: PathBuf,
-    },
+    Check { suite: PathBuf },
     /// List the agent kinds a suite can use.
     Agents,
 }
@@ -78,7 +80,14 @@ fn real_main() -> Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
-        Command::Run { suite, threads, out, seed, steps, quiet } => {
+        Command::Run {
+            suite,
+            threads,
+            out,
+            seed,
+            steps,
+            quiet,
+        } => {
             let mut s = load_suite(&suite, &Overrides { seed })?;
             if steps {
                 s.export_steps = true;
@@ -86,7 +95,13 @@ fn real_main() -> Result<ExitCode> {
             }
             let out_dir = out.unwrap_or_else(|| PathBuf::from("out").join(&s.name));
             let started = Instant::now();
-            let records = run_suite(&s, &RunOptions { threads, progress: !quiet })?;
+            let records = run_suite(
+                &s,
+                &RunOptions {
+                    threads,
+                    progress: !quiet,
+                },
+            )?;
             let elapsed = started.elapsed();
             let outputs = write_outputs(&s, &records, &out_dir)?;
             println!("{}", outputs.terminal);
@@ -97,10 +112,18 @@ fn real_main() -> Result<ExitCode> {
                 "{} episodes in {:.2} s ({} threads); outputs in {}",
                 records.len(),
                 elapsed.as_secs_f64(),
-                if threads == 0 { rayon::current_num_threads() } else { threads },
+                if threads == 0 {
+                    rayon::current_num_threads()
+                } else {
+                    threads
+                },
                 out_dir.display()
             );
-            if outputs.gates.iter().all(|g| g.passed) { Ok(ExitCode::SUCCESS) } else { Ok(ExitCode::from(1)) }
+            if outputs.gates.iter().all(|g| g.passed) {
+                Ok(ExitCode::SUCCESS)
+            } else {
+                Ok(ExitCode::from(1))
+            }
         }
     }
 }

@@ -23,7 +23,11 @@ pub struct RunOutputs {
 
 /// The tables a suite reports (a full summary when it names none).
 pub fn suite_tables(suite: &Suite) -> Vec<TableSpec> {
-    if suite.tables.is_empty() { vec![TableSpec::summary("summary")] } else { suite.tables.clone() }
+    if suite.tables.is_empty() {
+        vec![TableSpec::summary("summary")]
+    } else {
+        suite.tables.clone()
+    }
 }
 
 /// The Markdown report of a run.
@@ -70,7 +74,12 @@ pub fn write_outputs(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path) -
             .with_context(|| format!("cannot write {}", out_dir.join("gates.xml").display()))?;
     }
     let md = markdown_report(suite, &summary, &gates)?;
-    std::fs::write(out_dir.join("report.md"), md).with_context(|| format!("cannot write report.md in {}", out_dir.display()))?;
+    std::fs::write(out_dir.join("report.md"), md)
+        .with_context(|| format!("cannot write report.md in {}", out_dir.display()))?;
     let terminal = render_tables(&summary, &suite_tables(suite), Format::Terminal)?;
-    Ok(RunOutputs { summary, terminal, gates })
+    Ok(RunOutputs {
+        summary,
+        terminal,
+        gates,
+    })
 }

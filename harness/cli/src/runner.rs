@@ -8,7 +8,8 @@
 
 use crate::suite::Suite;
 use harness_core::rng::derive_rng;
-use harness_core::{AgentMemory, Decision, EpisodeRecord, SceneGeometry, Simulation};
+use harness_core::sim::run_lockstep;
+use harness_core::{EpisodeRecord, SceneGeometry, Simulation};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
@@ -39,7 +40,10 @@ pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>,
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads)
         .build()
-        .map_err(|e| RunError::Threads { threads: opts.threads, message: e.to_string() })?;
+        .map_err(|e| RunError::Threads {
+            threads: opts.threads,
+            message: e.to_string(),
+        })?;
     // (source, index within source, suite-wide scenario index)
     let mut work = Vec::new();
     let mut scenario_index = 0u32;
@@ -50,10 +54,16 @@ pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>,
         }
     }
     let total = work.len() as u64 * suite.agents.len() as u64 * suite.episodes as u64;
-    let bar = if opts.progress { ProgressBar::new(total) } else { ProgressBar::hidden() };
+    let bar = if opts.progress {
+        ProgressBar::new(total)
+    } else {
+        ProgressBar::hidden()
+    };
     bar.set_style(
-        ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({per_sec}, eta {eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({per_sec}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_prefix(suite.name.clone());
     let chunks: Vec<&[(usize, u64, u32)]> = work.chunks(SCENES_PER_CHUNK).collect();
@@ -68,44 +78,25 @@ pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>,
 fn run_chunk(suite: &Suite, chunk: &[(usize, u64, u32)], bar: &ProgressBar) -> Result<Vec<EpisodeRecord>, RunError> {
     let scenes: Vec<harness_core::Scene> = chunk.iter().map(|&(si, i, _)| suite.sources[si].scene(i)).collect();
     for s in &scenes {
-        s.validate().map_err(|message| RunError::Scene { id: s.id.clone(), message })?;
+        s.validate().map_err(|message| RunError::Scene {
+            id: s.id.clone(),
+            message,
+        })?;
     }
     let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
     let mut out = Vec::with_capacity(scenes.len() * suite.agents.len() * suite.episodes as usize);
     for (agent_index, sa) in suite.agents.iter().enumerate() {
         for episode in 0..suite.episodes {
-            let mut sims: Vec<Simulation> =
-                scenes.iter().zip(&geos).map(|(s, g)| Simulation::new(s, g, suite.sim)).collect();
-            let mut rngs: Vec<_> =
-                scenes.iter().map(|s| derive_rng(suite.seed, &s.id, episode as u64, "agent")).collect();
-            let mut memories: Vec<AgentMemory> = sims.iter().map(|s| sa.agent.begin_episode(&s.observation())).collect();
-            loop {
-                let live: Vec<usize> = (0..sims.len()).filter(|&k| !sims[k].done()).collect();
-                if live.is_empty() {
-                    break;
-                }
-                let actions = {
-                    let mut decisions: Vec<Decision> = sims
-                        .iter()
-                        .zip(rngs.iter_mut())
-                        .zip(memories.iter_mut())
-                        .filter(|((s, _), _)| !s.done())
-                        .map(|((s, rng), memory)| Decision { obs: s.observation(), rng, memory })
-                        .collect();
-                    sa.agent.act(&mut decisions)?
-                };
-                if actions.len() != live.len() {
-                    return Err(harness_core::AgentError::WrongCount {
-                        agent: sa.name.clone(),
-                        expected: live.len(),
-                        got: actions.len(),
-                    }
-                    .into());
-                }
-                for (a, &k) in actions.iter().zip(&live) {
-                    sims[k].apply(a);
-                }
-            }
+            let mut sims: Vec<Simulation> = scenes
+                .iter()
+                .zip(&geos)
+                .map(|(s, g)| Simulation::new(s, g, suite.sim))
+                .collect();
+            let mut rngs: Vec<_> = scenes
+                .iter()
+                .map(|s| derive_rng(suite.seed, &s.id, episode as u64, "agent"))
+                .collect();
+            run_lockstep(sa.agent.as_ref(), &mut sims, &mut rngs, |_, _| Ok(()))?;
             for ((sim, scene), &(_, _, scenario_index)) in sims.into_iter().zip(&scenes).zip(chunk) {
                 let (metrics, steps) = sim.finish();
                 let mut tags = scene.tags.clone();

@@ -27,7 +27,12 @@ pub enum SuiteError {
     #[error("{path}: cannot read: {source}")]
     Io { path: String, source: std::io::Error },
     #[error("{path}:{line}:{column}: {message}")]
-    At { path: String, line: u64, column: u64, message: String },
+    At {
+        path: String,
+        line: u64,
+        column: u64,
+        message: String,
+    },
     #[error("{path}: {message}")]
     Invalid { path: String, message: String },
 }
@@ -73,7 +78,10 @@ pub struct RawSim {
 
 impl Default for RawSim {
     fn default() -> Self {
-        Self { action_repeat: DEFAULT_ACTION_REPEAT, other_agents: OtherAgents::LogPlayback }
+        Self {
+            action_repeat: DEFAULT_ACTION_REPEAT,
+            other_agents: OtherAgents::LogPlayback,
+        }
     }
 }
 
@@ -119,7 +127,12 @@ pub struct RawAgent {
 /// A resolved scenario source.
 #[derive(Clone, Debug)]
 pub enum Source {
-    Procedural { name: String, count: u64, seed: u64, params: ProceduralParams },
+    Procedural {
+        name: String,
+        count: u64,
+        seed: u64,
+        params: ProceduralParams,
+    },
 }
 
 impl Source {
@@ -190,7 +203,10 @@ pub struct Overrides {
 
 /// Reads, parses and resolves a suite file.
 pub fn load_suite(path: &Path, overrides: &Overrides) -> Result<Suite, SuiteError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Io { path: path.display().to_string(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
     parse_suite(&text, path, overrides)
 }
 
@@ -205,8 +221,16 @@ fn yaml_error(path: &str, e: &serde_saphyr::Error) -> SuiteError {
     let message = e.without_snippet().to_string();
     // The message may already carry "line N column M"; keep it whole.
     match e.location() {
-        Some(loc) => SuiteError::At { path: path.to_string(), line: loc.line(), column: loc.column(), message },
-        None => SuiteError::Invalid { path: path.to_string(), message },
+        Some(loc) => SuiteError::At {
+            path: path.to_string(),
+            line: loc.line(),
+            column: loc.column(),
+            message,
+        },
+        None => SuiteError::Invalid {
+            path: path.to_string(),
+            message,
+        },
     }
 }
 
@@ -214,12 +238,20 @@ fn yaml_error(path: &str, e: &serde_saphyr::Error) -> SuiteError {
 /// params mapping, point at the key itself when it can be found.
 fn at<T>(path: &str, text: &str, span: &Spanned<T>, message: String) -> SuiteError {
     let (mut line, mut column) = (span.referenced.line(), span.referenced.column());
-    if let Some(field) = message.split('`').nth(1).filter(|_| message.starts_with("unknown field"))
+    if let Some(field) = message
+        .split('`')
+        .nth(1)
+        .filter(|_| message.starts_with("unknown field"))
         && let Some((l, c)) = find_key_after(text, field, line)
     {
         (line, column) = (l, c);
     }
-    SuiteError::At { path: path.to_string(), line, column, message }
+    SuiteError::At {
+        path: path.to_string(),
+        line,
+        column,
+        message,
+    }
 }
 
 fn find_key_after(text: &str, key: &str, from_line: u64) -> Option<(u64, u64)> {
@@ -227,7 +259,11 @@ fn find_key_after(text: &str, key: &str, from_line: u64) -> Option<(u64, u64)> {
         for pat in [format!("{key}:"), format!("\"{key}\":")] {
             if let Some(c) = l.find(&pat) {
                 let before = &l[..c];
-                if before.chars().last().is_none_or(|ch| !ch.is_alphanumeric() && ch != '_') {
+                if before
+                    .chars()
+                    .last()
+                    .is_none_or(|ch| !ch.is_alphanumeric() && ch != '_')
+                {
                     return Some((i as u64 + 1, c as u64 + 1));
                 }
             }
@@ -242,7 +278,10 @@ fn params_value(p: &Option<Spanned<serde_json::Value>>) -> serde_json::Value {
 
 fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Result<Suite, SuiteError> {
     let p = path.display().to_string();
-    let invalid = |message: String| SuiteError::Invalid { path: p.clone(), message };
+    let invalid = |message: String| SuiteError::Invalid {
+        path: p.clone(),
+        message,
+    };
     if raw.name.trim().is_empty() {
         return Err(invalid("`name` must not be empty".into()));
     }
@@ -250,7 +289,10 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         return Err(invalid("`episodes` must be at least 1".into()));
     }
     if raw.sim.action_repeat == 0 || raw.sim.action_repeat > 80 {
-        return Err(invalid(format!("`sim.action_repeat` must be in 1..=80, got {}", raw.sim.action_repeat)));
+        return Err(invalid(format!(
+            "`sim.action_repeat` must be in 1..=80, got {}",
+            raw.sim.action_repeat
+        )));
     }
     let seed = overrides.seed.unwrap_or(raw.seed);
     if raw.scenarios.is_empty() {
@@ -273,10 +315,20 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                     let span = s.params.as_ref().map_or(&s.kind as &dyn HasSpan, |v| v as &dyn HasSpan);
                     return Err(span.error(&p, e.to_string()));
                 }
-                sources.push(Source::Procedural { name, count: s.count.value, seed: s.seed.unwrap_or(seed), params });
+                sources.push(Source::Procedural {
+                    name,
+                    count: s.count.value,
+                    seed: s.seed.unwrap_or(seed),
+                    params,
+                });
             }
             other => {
-                return Err(at(&p, text, &s.kind, format!("unknown scenario kind `{other}`; known kinds: procedural")));
+                return Err(at(
+                    &p,
+                    text,
+                    &s.kind,
+                    format!("unknown scenario kind `{other}`; known kinds: procedural"),
+                ));
             }
         }
     }
@@ -292,13 +344,27 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
     for a in &raw.agents {
         let name = a.name.clone().unwrap_or_else(|| a.kind.value.clone());
         if !agent_names.insert(name.clone()) {
-            return Err(at(&p, text, &a.kind, format!("agent name `{name}` is used twice (set `name:`)")));
+            return Err(at(
+                &p,
+                text,
+                &a.kind,
+                format!("agent name `{name}` is used twice (set `name:`)"),
+            ));
         }
-        let agent = harness_agents::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|e| match (&e, &a.params) {
-            (harness_agents::RegistryError::BadParams { message, .. }, Some(ps)) => at(&p, text, ps, format!("{e}")).with_field_of(message, text),
-            _ => at(&p, text, &a.kind, e.to_string()),
-        })?;
-        agents.push(SuiteAgent { name, kind: a.kind.value.clone(), agent });
+        let agent =
+            harness_agents::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|e| {
+                match (&e, &a.params) {
+                    (harness_agents::RegistryError::BadParams { message, .. }, Some(ps)) => {
+                        at(&p, text, ps, format!("{e}")).with_field_of(message, text)
+                    }
+                    _ => at(&p, text, &a.kind, e.to_string()),
+                }
+            })?;
+        agents.push(SuiteAgent {
+            name,
+            kind: a.kind.value.clone(),
+            agent,
+        });
     }
     let names: Vec<String> = agents.iter().map(|a| a.name.clone()).collect();
     for t in &raw.tables {
@@ -334,7 +400,12 @@ trait HasSpan {
 
 impl<T> HasSpan for Spanned<T> {
     fn error(&self, path: &str, message: String) -> SuiteError {
-        SuiteError::At { path: path.to_string(), line: self.referenced.line(), column: self.referenced.column(), message }
+        SuiteError::At {
+            path: path.to_string(),
+            line: self.referenced.line(),
+            column: self.referenced.column(),
+            message,
+        }
     }
 }
 
@@ -342,11 +413,26 @@ impl SuiteError {
     /// Moves an error inside a params mapping onto the offending key.
     fn with_field_of(self, inner: &str, text: &str) -> SuiteError {
         match self {
-            SuiteError::At { path, line, column, message } => {
+            SuiteError::At {
+                path,
+                line,
+                column,
+                message,
+            } => {
                 let field = inner.split('`').nth(1).filter(|_| inner.starts_with("unknown field"));
                 match field.and_then(|f| find_key_after(text, f, line)) {
-                    Some((l, c)) => SuiteError::At { path, line: l, column: c, message },
-                    None => SuiteError::At { path, line, column, message },
+                    Some((l, c)) => SuiteError::At {
+                        path,
+                        line: l,
+                        column: c,
+                        message,
+                    },
+                    None => SuiteError::At {
+                        path,
+                        line,
+                        column,
+                        message,
+                    },
                 }
             }
             other => other,

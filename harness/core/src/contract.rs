@@ -4,22 +4,28 @@
 //! acting one decision at a time; actions are finite; a whole episode runs.
 //! Agent crates call `check_agent` in their tests on a few scenes.
 
-use crate::agent::{Action, Agent, AgentMemory, Decision};
+use crate::agent::{Action, Agent};
 use crate::rng::derive_rng;
 use crate::scene::Scene;
-use crate::sim::{SceneGeometry, SimConfig, Simulation};
+use crate::sim::{SceneGeometry, SimConfig, Simulation, run_lockstep};
 
 /// Why an agent broke the contract.
 #[derive(Debug, thiserror::Error)]
 pub enum ContractViolation {
     #[error("agent {agent} on {scene}: {message}")]
-    Broken { agent: String, scene: String, message: String },
+    Broken {
+        agent: String,
+        scene: String,
+        message: String,
+    },
 }
 
 fn action_bits(a: &Action) -> Vec<u64> {
     match a {
         Action::Bicycle(b) => vec![0, b.accel.to_bits(), b.curvature.to_bits()],
-        Action::Trajectory(w) => std::iter::once(1).chain(w.iter().flat_map(|p| p.map(f64::to_bits))).collect(),
+        Action::Trajectory(w) => std::iter::once(1)
+            .chain(w.iter().flat_map(|p| p.map(f64::to_bits)))
+            .collect(),
     }
 }
 
@@ -40,46 +46,29 @@ pub fn check_agent(agent: &dyn Agent, scenes: &[Scene]) -> Result<(), ContractVi
         message,
     };
     let run = |batch: &[usize]| -> Result<Vec<Vec<Vec<u64>>>, ContractViolation> {
-        let cfg = SimConfig::default();
-        let mut sims: Vec<Simulation> = batch.iter().map(|&i| Simulation::new(&scenes[i], &geos[i], cfg)).collect();
-        let mut rngs: Vec<_> = batch.iter().map(|&i| derive_rng(1, &scenes[i].id, 0, "agent")).collect();
-        let mut mems: Vec<AgentMemory> = sims.iter().map(|s| agent.begin_episode(&s.observation())).collect();
+        let mut sims: Vec<Simulation> = batch
+            .iter()
+            .map(|&i| Simulation::new(&scenes[i], &geos[i], SimConfig::default()))
+            .collect();
+        let mut rngs: Vec<_> = batch
+            .iter()
+            .map(|&i| derive_rng(1, &scenes[i].id, 0, "agent"))
+            .collect();
         let mut out = vec![Vec::new(); batch.len()];
-        loop {
-            let live: Vec<usize> = (0..sims.len()).filter(|&k| !sims[k].done()).collect();
-            if live.is_empty() {
-                break;
+        let mut bad: Option<(usize, String)> = None;
+        run_lockstep(agent, &mut sims, &mut rngs, |k, a| {
+            if !is_finite(a) && bad.is_none() {
+                bad = Some((k, format!("non-finite or empty action {a:?}")));
             }
-            let actions = {
-                let mut decisions: Vec<Decision> = Vec::new();
-                let mut rng_it = rngs.iter_mut().enumerate();
-                let mut mem_it = mems.iter_mut();
-                for k in 0..sims.len() {
-                    let (_, rng) = rng_it.next().unwrap();
-                    let mem = mem_it.next().unwrap();
-                    if live.contains(&k) {
-                        decisions.push(Decision { obs: sims[k].observation(), rng, memory: mem });
-                    }
-                }
-                agent.act(&mut decisions).map_err(|e| broken(&scenes[batch[live[0]]].id, e.to_string()))?
-            };
-            if actions.len() != live.len() {
-                return Err(broken(
-                    &scenes[batch[live[0]]].id,
-                    format!("{} actions for {} decisions", actions.len(), live.len()),
-                ));
-            }
-            for (a, &k) in actions.iter().zip(&live) {
-                if !is_finite(a) {
-                    return Err(broken(&scenes[batch[k]].id, format!("non-finite or empty action {a:?}")));
-                }
-                out[k].push(action_bits(a));
-                sims[k].apply(a);
-            }
+            out[k].push(action_bits(a));
+            Ok(())
+        })
+        .map_err(|e| broken(&scenes[batch[0]].id, e.to_string()))?;
+        if let Some((k, message)) = bad {
+            return Err(broken(&scenes[batch[k]].id, message));
         }
         for (k, sim) in sims.into_iter().enumerate() {
-            let (m, _) = sim.finish();
-            if m.num_steps == 0 {
+            if sim.finish().0.num_steps == 0 {
                 return Err(broken(&scenes[batch[k]].id, "episode ran no step".into()));
             }
         }

@@ -37,7 +37,13 @@ impl ObjectState {
     /// A state moving at `speed` along `yaw`.
     pub fn along(x: f64, y: f64, yaw: f64, speed: f64) -> Self {
         let (s, c) = yaw.sin_cos();
-        Self { x, y, yaw, vx: speed * c, vy: speed * s }
+        Self {
+            x,
+            y,
+            yaw,
+            vx: speed * c,
+            vy: speed * s,
+        }
     }
 }
 
@@ -97,7 +103,13 @@ pub fn bicycle_step(s: &ObjectState, a: BicycleAction, dt: f64) -> ObjectState {
     let yaw = wrap_angle(s.yaw + a.curvature * (speed * dt + 0.5 * accel * dt * dt));
     let v = (speed + accel * dt).max(0.0);
     let (sn, cn) = yaw.sin_cos();
-    ObjectState { x, y, yaw, vx: v * cn, vy: v * sn }
+    ObjectState {
+        x,
+        y,
+        yaw,
+        vx: v * cn,
+        vy: v * sn,
+    }
 }
 
 /// Inverse dynamics from two consecutive states (Waymax compute_inverse with
@@ -111,7 +123,11 @@ pub fn inverse_from_states(s0: &ObjectState, s1: &ObjectState, dt: f64) -> Bicyc
     let new_yaw = if v1 <= LOW_SPEED { s1.yaw } else { s1.vy.atan2(s1.vx) };
     let dyaw = wrap_angle(new_yaw - s0.yaw);
     let denom = v0 * dt + 0.5 * accel * dt * dt;
-    let curvature = if v0 < LOW_SPEED || v1 < LOW_SPEED || denom.abs() < 1e-9 { 0.0 } else { dyaw / denom };
+    let curvature = if v0 < LOW_SPEED || v1 < LOW_SPEED || denom.abs() < 1e-9 {
+        0.0
+    } else {
+        dyaw / denom
+    };
     BicycleAction::new(accel, curvature).sanitize().0
 }
 
@@ -125,7 +141,9 @@ pub fn track_waypoint(s: &ObjectState, target: [f64; 3], dt: f64) -> BicycleActi
     // Advance along the heading not explained by the current velocity.
     let ex = target[0] - s.x - s.vx * dt;
     let ey = target[1] - s.y - s.vy * dt;
-    let accel = (2.0 * (ex * cy + ey * sy) / (dt * dt)).clamp(-MAX_ACCEL, MAX_ACCEL).max(-speed / dt);
+    let accel = (2.0 * (ex * cy + ey * sy) / (dt * dt))
+        .clamp(-MAX_ACCEL, MAX_ACCEL)
+        .max(-speed / dt);
     let travel = speed * dt + 0.5 * accel * dt * dt;
     let dyaw = wrap_angle(target[2] - s.yaw);
     let curvature = if travel.abs() < 1e-6 { 0.0 } else { dyaw / travel };

@@ -31,7 +31,13 @@ pub struct OrientedBox {
 
 impl OrientedBox {
     pub fn new(x: f64, y: f64, length: f64, width: f64, yaw: f64) -> Self {
-        Self { x, y, length, width, yaw }
+        Self {
+            x,
+            y,
+            length,
+            width,
+            yaw,
+        }
     }
 
     /// Corners counter-clockwise from front-left: FL, RL, RR, FR.
@@ -81,7 +87,12 @@ pub fn boxes_overlap(a: &OrientedBox, b: &OrientedBox) -> bool {
 /// For each box, whether it overlaps any other box (only entries with
 /// `valid[i]` take part). Sweep-and-prune on x over circumscribed circles,
 /// then the exact SAT. `out` is cleared and filled, one flag per box.
-pub fn any_overlap_per_box(boxes: &[OrientedBox], valid: &[bool], scratch: &mut Vec<(f64, f64, usize)>, out: &mut Vec<bool>) {
+pub fn any_overlap_per_box(
+    boxes: &[OrientedBox],
+    valid: &[bool],
+    scratch: &mut Vec<(f64, f64, usize)>,
+    out: &mut Vec<bool>,
+) {
     out.clear();
     out.resize(boxes.len(), false);
     scratch.clear();
@@ -196,8 +207,14 @@ mod tests {
                 let ax = [t.cos(), t.sin()];
                 let pa: Vec<f64> = ca.iter().map(|p| p[0] * ax[0] + p[1] * ax[1]).collect();
                 let pb: Vec<f64> = cb.iter().map(|p| p[0] * ax[0] + p[1] * ax[1]).collect();
-                let (amin, amax) = (pa.iter().cloned().fold(f64::MAX, f64::min), pa.iter().cloned().fold(f64::MIN, f64::max));
-                let (bmin, bmax) = (pb.iter().cloned().fold(f64::MAX, f64::min), pb.iter().cloned().fold(f64::MIN, f64::max));
+                let (amin, amax) = (
+                    pa.iter().cloned().fold(f64::MAX, f64::min),
+                    pa.iter().cloned().fold(f64::MIN, f64::max),
+                );
+                let (bmin, bmax) = (
+                    pb.iter().cloned().fold(f64::MAX, f64::min),
+                    pb.iter().cloned().fold(f64::MIN, f64::max),
+                );
                 (bmin - amax).max(amin - bmax)
             })
             .fold(f64::MIN, f64::max)
@@ -211,6 +228,8 @@ mod tests {
         let sb = Cuboid::new(Vector::new((b.length / 2.0) as f32, (b.width / 2.0) as f32));
         let pa = Pose::new(Vector::new(a.x as f32, a.y as f32), a.yaw as f32);
         let pb = Pose::new(Vector::new(b.x as f32, b.y as f32), b.yaw as f32);
-        intersection_test(&pa, &sa, &pb, &sb).map(|r| r.intersecting).unwrap_or(false)
+        intersection_test(&pa, &sa, &pb, &sb)
+            .map(|r| r.intersecting)
+            .unwrap_or(false)
     }
 }

@@ -24,7 +24,14 @@ pub struct IdmParams {
 
 impl Default for IdmParams {
     fn default() -> Self {
-        Self { desired_speed: 30.0, min_gap: 2.0, headway: 2.0, max_accel: 2.0, comfort_decel: 4.0, delta: 4.0 }
+        Self {
+            desired_speed: 30.0,
+            min_gap: 2.0,
+            headway: 2.0,
+            max_accel: 2.0,
+            comfort_decel: 4.0,
+            delta: 4.0,
+        }
     }
 }
 
@@ -42,11 +49,20 @@ pub struct Leader {
 pub fn idm_accel(p: &IdmParams, speed: f64, leader: Option<Leader>) -> f64 {
     let v = speed.max(0.0);
     let v0 = p.desired_speed.max(0.1);
-    let free = 1.0 - (v / v0).powf(p.delta);
+    let ratio = v / v0;
+    // delta = 4 (the default) without powf: the generator calls this for
+    // every vehicle every step.
+    let free = 1.0
+        - if p.delta == 4.0 {
+            (ratio * ratio) * (ratio * ratio)
+        } else {
+            ratio.powf(p.delta)
+        };
     let interaction = match leader {
         None => 0.0,
         Some(l) => {
-            let s_star = p.min_gap + (v * p.headway + v * (v - l.speed) / (2.0 * (p.max_accel * p.comfort_decel).sqrt())).max(0.0);
+            let s_star = p.min_gap
+                + (v * p.headway + v * (v - l.speed) / (2.0 * (p.max_accel * p.comfort_decel).sqrt())).max(0.0);
             let s = l.gap.max(0.1);
             (s_star / s).powi(2)
         }

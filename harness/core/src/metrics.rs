@@ -22,7 +22,9 @@ pub fn max_corner_edge_distance(edges: &RoadEdgeIndex, b: &OrientedBox) -> Optio
 /// Offroad iff any corner is strictly off the road (stops at the first).
 #[inline]
 pub fn is_offroad(edges: &RoadEdgeIndex, b: &OrientedBox) -> bool {
-    b.corners().into_iter().any(|c| edges.signed_distance(c).is_some_and(|d| d > 0.0))
+    b.corners()
+        .into_iter()
+        .any(|c| edges.signed_distance(c).is_some_and(|d| d > 0.0))
 }
 
 /// Index of the first object whose box overlaps `ego` (objects with
@@ -90,20 +92,6 @@ pub fn all_object_step(
     counts
 }
 
-/// Wilson score interval of k successes in n trials at 95%.
-pub fn wilson_interval(k: u64, n: u64) -> Option<(f64, f64)> {
-    if n == 0 {
-        return None;
-    }
-    let z = 1.959_963_984_540_054_f64;
-    let n_f = n as f64;
-    let p = k as f64 / n_f;
-    let denom = 1.0 + z * z / n_f;
-    let centre = (p + z * z / (2.0 * n_f)) / denom;
-    let half = z * (p * (1.0 - p) / n_f + z * z / (4.0 * n_f * n_f)).sqrt() / denom;
-    Some(((centre - half).max(0.0), (centre + half).min(1.0)))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -168,15 +156,14 @@ mod tests {
             OrientedBox::new(40.0, 5.0, 4.0, 2.0, 0.0),
         ];
         let c = all_object_step(&edges, &boxes, &[true, true, true], &mut AllObjectScratch::default());
-        assert_eq!(c, ObjectStepCounts { valid: 3, overlapping: 2, offroad: 1, infeasible: 0 });
-    }
-
-    #[test]
-    fn wilson_hand_values() {
-        assert_eq!(wilson_interval(0, 0), None);
-        let (lo, hi) = wilson_interval(0, 10).unwrap();
-        assert!(lo == 0.0 && (hi - 0.2775).abs() < 1e-4);
-        let (lo, hi) = wilson_interval(5, 10).unwrap();
-        assert!((lo - 0.2366).abs() < 1e-4 && (hi - 0.7634).abs() < 1e-4);
+        assert_eq!(
+            c,
+            ObjectStepCounts {
+                valid: 3,
+                overlapping: 2,
+                offroad: 1,
+                infeasible: 0
+            }
+        );
     }
 }

@@ -30,13 +30,20 @@ pub fn stable_hash(s: &str) -> u64 {
 
 /// Combines seed material into one 64-bit seed.
 pub fn mix(parts: &[u64]) -> u64 {
-    parts.iter().fold(0x5EED_0F_4A55_u64, |acc, p| splitmix64(acc ^ splitmix64(*p)))
+    parts
+        .iter()
+        .fold(0x5EED_0F_4A55_u64, |acc, p| splitmix64(acc ^ splitmix64(*p)))
 }
 
 /// The RNG of one (suite seed, scenario, episode) for one purpose
 /// (e.g. "agent", "scene"): independent streams that never overlap in use.
 pub fn derive_rng(suite_seed: u64, scenario_key: &str, episode: u64, purpose: &str) -> HarnessRng {
-    HarnessRng::seed_from_u64(mix(&[suite_seed, stable_hash(scenario_key), episode, stable_hash(purpose)]))
+    HarnessRng::seed_from_u64(mix(&[
+        suite_seed,
+        stable_hash(scenario_key),
+        episode,
+        stable_hash(purpose),
+    ]))
 }
 
 /// An RNG from a plain 64-bit seed (generators keyed by (seed, index)).

@@ -78,7 +78,14 @@ impl PointGrid {
             items[fill[c] as usize] = i as u32;
             fill[c] += 1;
         }
-        Some(Self { origin, cell, nx, ny, start, items })
+        Some(Self {
+            origin,
+            cell,
+            nx,
+            ny,
+            start,
+            items,
+        })
     }
 
     /// Exact nearest point (lowest index among equals), or None when the
@@ -96,7 +103,10 @@ impl PointGrid {
         }
         // Distance from q to the border of its own cell bounds what lies
         // outside ring r: at least r * cell + that margin.
-        let inner = (fx - cx as f64).min(1.0 - (fx - cx as f64)).min(fy - cy as f64).min(1.0 - (fy - cy as f64))
+        let inner = (fx - cx as f64)
+            .min(1.0 - (fx - cx as f64))
+            .min(fy - cy as f64)
+            .min(1.0 - (fy - cy as f64))
             * self.cell;
         let (mut best_d2, mut best_i) = (f64::INFINITY, usize::MAX);
         for r in 0..=MAX_RINGS {
@@ -138,12 +148,21 @@ impl RoadEdgeIndex {
         let mut dirs = Vec::new();
         let mut polyline = Vec::new();
         for (pi, pl) in map.iter().enumerate().filter(|(_, p)| p.kind.is_road_edge()) {
-            let pts: Vec<[f64; 2]> = pl.points.iter().copied().filter(|p| p[0].is_finite() && p[1].is_finite()).collect();
+            let pts: Vec<[f64; 2]> = pl
+                .points
+                .iter()
+                .copied()
+                .filter(|p| p[0].is_finite() && p[1].is_finite())
+                .collect();
             if pts.len() < 2 {
                 continue;
             }
             for k in 0..pts.len() {
-                let (a, b) = if k + 1 < pts.len() { (pts[k], pts[k + 1]) } else { (pts[k - 1], pts[k]) };
+                let (a, b) = if k + 1 < pts.len() {
+                    (pts[k], pts[k + 1])
+                } else {
+                    (pts[k - 1], pts[k])
+                };
                 let d = [b[0] - a[0], b[1] - a[1]];
                 let n = d[0].hypot(d[1]);
                 dirs.push(if n > 0.0 { [d[0] / n, d[1] / n] } else { [0.0, 0.0] });
@@ -151,9 +170,23 @@ impl RoadEdgeIndex {
                 polyline.push(pi as u32);
             }
         }
-        let tree = if points.is_empty() { None } else { ImmutableKdTree::new_from_slice(&points).ok() };
-        let grid = if points.is_empty() { None } else { PointGrid::new(&points) };
-        Self { points, dirs, polyline, tree, grid }
+        let tree = if points.is_empty() {
+            None
+        } else {
+            ImmutableKdTree::new_from_slice(&points).ok()
+        };
+        let grid = if points.is_empty() {
+            None
+        } else {
+            PointGrid::new(&points)
+        };
+        Self {
+            points,
+            dirs,
+            polyline,
+            tree,
+            grid,
+        }
     }
 
     pub fn num_points(&self) -> usize {
@@ -189,7 +222,13 @@ impl RoadEdgeIndex {
             }
         }
         let dist = to_q[0].hypot(to_q[1]);
-        Some(if c > 0.0 { dist } else if c < 0.0 { -dist } else { 0.0 })
+        Some(if c > 0.0 {
+            dist
+        } else if c < 0.0 {
+            -dist
+        } else {
+            0.0
+        })
     }
 }
 
@@ -270,7 +309,14 @@ impl ArcPolyline {
             if best.as_ref().is_none_or(|(bd, _)| dist2 < *bd) {
                 let len = len2.sqrt();
                 let lateral = cross(d, [q[0] - a[0], q[1] - a[1]]) / len;
-                best = Some((dist2, Projection { s: self.s[k] + t * len, lateral, segment: k }));
+                best = Some((
+                    dist2,
+                    Projection {
+                        s: self.s[k] + t * len,
+                        lateral,
+                        segment: k,
+                    },
+                ));
             }
         }
         best.map(|(_, p)| p)
@@ -290,7 +336,10 @@ impl ArcPolyline {
         let b = self.points[k + 1];
         let seg = self.s[k + 1] - self.s[k];
         let t = if seg > 0.0 { (s - self.s[k]) / seg } else { 0.0 };
-        ([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])], (b[1] - a[1]).atan2(b[0] - a[0]))
+        (
+            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])],
+            (b[1] - a[1]).atan2(b[0] - a[0]),
+        )
     }
 }
 

@@ -83,7 +83,13 @@ impl Trajectories {
     #[inline]
     pub fn state(&self, object: usize, step: usize) -> crate::ObjectState {
         let i = self.idx(object, step);
-        crate::ObjectState { x: self.x[i], y: self.y[i], yaw: self.yaw[i], vx: self.vx[i], vy: self.vy[i] }
+        crate::ObjectState {
+            x: self.x[i],
+            y: self.y[i],
+            yaw: self.yaw[i],
+            vx: self.vx[i],
+            vy: self.vy[i],
+        }
     }
 
     /// Writes a valid state.
@@ -174,7 +180,10 @@ impl MapFeatureKind {
     }
 
     pub fn is_lane(self) -> bool {
-        matches!(self, MapFeatureKind::LaneFreeway | MapFeatureKind::LaneSurfaceStreet | MapFeatureKind::LaneBikeLane)
+        matches!(
+            self,
+            MapFeatureKind::LaneFreeway | MapFeatureKind::LaneSurfaceStreet | MapFeatureKind::LaneBikeLane
+        )
     }
 
     /// Road edges are what the offroad metric measures against.

@@ -6,7 +6,7 @@
 //! fails: non-finite actions are replaced by constant velocity and
 //! out-of-range ones clipped, and the episode counts both.
 
-use crate::agent::{Action, Observation};
+use crate::agent::{Action, Agent, AgentError, AgentMemory, Decision, Observation};
 use crate::dynamics::{BicycleAction, ObjectState, bicycle_step, is_kinematically_infeasible, track_waypoint};
 use crate::episode::{EpisodeMetrics, StepRecord};
 use crate::geometry::OrientedBox;
@@ -14,6 +14,7 @@ use crate::idm::{IdmParams, Leader, idm_accel};
 use crate::metrics::{
     AllObjectScratch, ObjectStepCounts, all_object_step, ego_at_fault, first_overlap, max_corner_edge_distance,
 };
+use crate::rng::HarnessRng;
 use crate::roadgraph::{ArcPolyline, RoadEdgeIndex};
 use crate::scene::{Scene, Trajectories};
 use crate::{DEFAULT_ACTION_REPEAT, DT};
@@ -95,7 +96,13 @@ impl SceneGeometry {
             }
         }
         let log_progress = s_of(xy(last)) - log_start_s;
-        Self { edges, route, log_start_s, log_progress, log_path_length: path }
+        Self {
+            edges,
+            route,
+            log_start_s,
+            log_progress,
+            log_path_length: path,
+        }
     }
 }
 
@@ -156,7 +163,10 @@ impl<'a> Simulation<'a> {
         let mut sim = Self {
             scene,
             geo,
-            cfg: SimConfig { action_repeat: cfg.action_repeat.max(1), ..cfg },
+            cfg: SimConfig {
+                action_repeat: cfg.action_repeat.max(1),
+                ..cfg
+            },
             step: t0,
             traj,
             boxes: Vec::with_capacity(n),
@@ -190,8 +200,10 @@ impl<'a> Simulation<'a> {
                 continue;
             }
             let log = &scene.log;
-            let mut pts: Vec<[f64; 2]> =
-                (t0..log.num_steps).filter(|&t| log.is_valid(i, t)).map(|t| [log.x[log.idx(i, t)], log.y[log.idx(i, t)]]).collect();
+            let mut pts: Vec<[f64; 2]> = (t0..log.num_steps)
+                .filter(|&t| log.is_valid(i, t))
+                .map(|t| [log.x[log.idx(i, t)], log.y[log.idx(i, t)]])
+                .collect();
             // Extend along the last heading so an object may drive past its log.
             let last = log.state(i, (t0..log.num_steps).rev().find(|&t| log.is_valid(i, t)).unwrap_or(t0));
             let (sy, cy) = last.yaw.sin_cos();
@@ -242,7 +254,9 @@ impl<'a> Simulation<'a> {
             }
             Action::Trajectory(wps) => {
                 let usable = wps.len().min(repeat);
-                if wps[..usable].iter().any(|w| !(w[0].is_finite() && w[1].is_finite() && w[2].is_finite()))
+                if wps[..usable]
+                    .iter()
+                    .any(|w| !(w[0].is_finite() && w[1].is_finite() && w[2].is_finite()))
                     || wps.is_empty()
                 {
                     self.acc.replaced += 1;
@@ -274,7 +288,13 @@ impl<'a> Simulation<'a> {
         self.valid.clear();
         for (i, o) in self.scene.objects.iter().enumerate() {
             let k = self.traj.idx(i, t);
-            self.boxes.push(OrientedBox::new(self.traj.x[k], self.traj.y[k], o.length, o.width, self.traj.yaw[k]));
+            self.boxes.push(OrientedBox::new(
+                self.traj.x[k],
+                self.traj.y[k],
+                o.length,
+                o.width,
+                self.traj.yaw[k],
+            ));
             self.valid.push(self.traj.valid[k]);
         }
     }
@@ -306,7 +326,10 @@ impl<'a> Simulation<'a> {
                 let gap = long - 0.5 * (oi.length + oj.length);
                 let speed_along = other.vx * cy + other.vy * sy;
                 if leader.is_none_or(|l| gap < l.gap) {
-                    leader = Some(Leader { gap, speed: speed_along });
+                    leader = Some(Leader {
+                        gap,
+                        speed: speed_along,
+                    });
                 }
             }
             let v = r.v[i];
@@ -378,7 +401,11 @@ impl<'a> Simulation<'a> {
         }
         let infeasible = is_kinematically_infeasible(&prev, &next, DT);
         self.acc.infeasible |= infeasible;
-        let progress = self.geo.route.project([next.x, next.y]).map_or(0.0, |p| p.s - self.geo.log_start_s);
+        let progress = self
+            .geo
+            .route
+            .project([next.x, next.y])
+            .map_or(0.0, |p| p.s - self.geo.log_start_s);
         self.acc.progress = progress;
 
         if self.cfg.metric_scope == MetricScope::AllObjects {
@@ -451,5 +478,49 @@ impl<'a> Simulation<'a> {
             clipped_actions: a.clipped,
         };
         (metrics, self.records)
+    }
+}
+
+/// Runs episodes to their end in lock-step: each round collects the
+/// decisions of every live episode, asks `agent` for all of them in one
+/// batched `act`, hands each action to `on_action(episode, action)` and
+/// applies it. `rngs[k]` is episode k's agent stream.
+pub fn run_lockstep(
+    agent: &dyn Agent,
+    sims: &mut [Simulation<'_>],
+    rngs: &mut [HarnessRng],
+    mut on_action: impl FnMut(usize, &Action) -> Result<(), AgentError>,
+) -> Result<(), AgentError> {
+    let mut memories: Vec<AgentMemory> = sims.iter().map(|s| agent.begin_episode(&s.observation())).collect();
+    loop {
+        let live: Vec<usize> = (0..sims.len()).filter(|&k| !sims[k].done()).collect();
+        if live.is_empty() {
+            return Ok(());
+        }
+        let actions = {
+            let mut decisions: Vec<Decision> = sims
+                .iter()
+                .zip(rngs.iter_mut())
+                .zip(memories.iter_mut())
+                .filter(|((s, _), _)| !s.done())
+                .map(|((s, rng), memory)| Decision {
+                    obs: s.observation(),
+                    rng,
+                    memory,
+                })
+                .collect();
+            agent.act(&mut decisions)?
+        };
+        if actions.len() != live.len() {
+            return Err(AgentError::WrongCount {
+                agent: agent.name().to_string(),
+                expected: live.len(),
+                got: actions.len(),
+            });
+        }
+        for (a, &k) in actions.iter().zip(&live) {
+            on_action(k, a)?;
+            sims[k].apply(a);
+        }
     }
 }

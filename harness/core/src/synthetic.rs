@@ -4,9 +4,9 @@
 //! benchmark uses `benchmark_scene`, the SPEC workload (64 valid vehicles,
 //! about 20k roadgraph points, 91 steps).
 
+use crate::DT;
 use crate::dynamics::{BicycleAction, ObjectState, bicycle_step};
 use crate::scene::{MapFeatureKind, MapPolyline, ObjectInfo, ObjectType, Scene, Trajectories};
-use crate::DT;
 
 /// Width of one lane, m.
 pub const LANE_WIDTH: f64 = 3.7;
@@ -35,13 +35,24 @@ pub fn straight_road_scene(lanes: usize, length: f64, edge_spacing: f64, vehicle
     let n_pts = ((length - x0) / edge_spacing).ceil() as usize + 1;
     let xs: Vec<f64> = (0..n_pts).map(|k| x0 + k as f64 * edge_spacing).collect();
     let mut map = vec![
-        MapPolyline::new(1, MapFeatureKind::RoadEdgeBoundary, xs.iter().map(|&x| [x, y_right]).collect()),
-        MapPolyline::new(2, MapFeatureKind::RoadEdgeBoundary, xs.iter().rev().map(|&x| [x, y_left]).collect()),
+        MapPolyline::new(
+            1,
+            MapFeatureKind::RoadEdgeBoundary,
+            xs.iter().map(|&x| [x, y_right]).collect(),
+        ),
+        MapPolyline::new(
+            2,
+            MapFeatureKind::RoadEdgeBoundary,
+            xs.iter().rev().map(|&x| [x, y_left]).collect(),
+        ),
     ];
     for l in 0..lanes {
         let y = l as f64 * LANE_WIDTH;
-        let mut lane =
-            MapPolyline::new(100 + l as i64, MapFeatureKind::LaneSurfaceStreet, vec![[x0, y], [length, y]]);
+        let mut lane = MapPolyline::new(
+            100 + l as i64,
+            MapFeatureKind::LaneSurfaceStreet,
+            vec![[x0, y], [length, y]],
+        );
         lane.speed_limit = Some(15.0);
         if l > 0 {
             lane.right_neighbors.push(100 + l as i64 - 1);
@@ -54,7 +65,13 @@ pub fn straight_road_scene(lanes: usize, length: f64, edge_spacing: f64, vehicle
     let mut log = Trajectories::new(vehicles.len(), num_steps);
     let mut objects = Vec::new();
     for (i, v) in vehicles.iter().enumerate() {
-        objects.push(ObjectInfo { id: i as i64, kind: ObjectType::Vehicle, length: 4.5, width: 1.9, height: 1.6 });
+        objects.push(ObjectInfo {
+            id: i as i64,
+            kind: ObjectType::Vehicle,
+            length: 4.5,
+            width: 1.9,
+            height: 1.6,
+        });
         let mut s = ObjectState::along(v.x, (v.lane.min(lanes - 1)) as f64 * LANE_WIDTH, 0.0, v.speed);
         for t in 0..num_steps {
             log.set(i, t, s);
@@ -62,7 +79,9 @@ pub fn straight_road_scene(lanes: usize, length: f64, edge_spacing: f64, vehicle
         }
     }
     let ego_y = log.y[log.idx(0, 10)];
-    let route = (0..=20).map(|k| [log.x[log.idx(0, 10)] + 10.0 * k as f64, ego_y]).collect();
+    let route = (0..=20)
+        .map(|k| [log.x[log.idx(0, 10)] + 10.0 * k as f64, ego_y])
+        .collect();
     Scene {
         id: "synthetic/straight".into(),
         source: "synthetic".into(),
@@ -101,7 +120,11 @@ pub fn benchmark_scene() -> Scene {
     for l in 0..7 {
         let y = (l as f64 + 0.5) * LANE_WIDTH;
         let line = xs.iter().map(|&x| [x, y]).collect();
-        scene.map.push(MapPolyline::new(200 + l, MapFeatureKind::RoadLineBrokenSingleWhite, line));
+        scene.map.push(MapPolyline::new(
+            200 + l,
+            MapFeatureKind::RoadLineBrokenSingleWhite,
+            line,
+        ));
     }
     scene.id = "synthetic/benchmark".into();
     scene

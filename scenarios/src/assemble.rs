@@ -58,7 +58,8 @@ pub(crate) struct Simulated {
     pub num_steps: usize,
     pub burn_in: usize,
     pub tags: Vec<String>,
-    #[cfg_attr(not(test), allow(dead_code))]
+    /// The event that fired, if any (tests and future per-event reports).
+    #[allow(dead_code)]
     pub event: Option<EventKind>,
 }
 

@@ -36,8 +36,10 @@ pub mod intersection;
 pub mod params;
 pub mod path;
 pub mod road;
+pub mod source;
 pub mod spawn;
 pub mod traffic;
 
 pub use assemble::generate_scene;
 pub use params::{EventProbabilities, FamilyWeights, ParamError, ProceduralParams, Range};
+pub use source::{ScenarioSource, SourceContext, SourceError, build_source};

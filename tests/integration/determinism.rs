@@ -34,7 +34,10 @@ fn seed_changes_the_corpus() {
     let a = load_repo_suite("quick.yaml");
     let b = harness::load_suite(
         &harness_tests::repo_root().join("suites/quick.yaml"),
-        &harness::Overrides { seed: Some(a.seed + 1) },
+        &harness::Overrides {
+            seed: Some(a.seed + 1),
+            ..Default::default()
+        },
     )
     .unwrap();
     let da = run_into(&a, 2, "seed-a");

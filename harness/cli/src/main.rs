@@ -35,6 +35,9 @@ enum Command {
         /// Override the suite seed.
         #[arg(long)]
         seed: Option<u64>,
+        /// Root folder of dataset sources (overrides their data_root).
+        #[arg(long, env = "HARNESS_DATA_ROOT")]
+        data_root: Option<PathBuf>,
         /// Also export per-step ego states (steps.parquet).
         #[arg(long)]
         steps: bool,
@@ -43,7 +46,12 @@ enum Command {
         quiet: bool,
     },
     /// Parse and resolve a suite without running it.
-    Check { suite: PathBuf },
+    Check {
+        suite: PathBuf,
+        /// Root folder of dataset sources (overrides their data_root).
+        #[arg(long, env = "HARNESS_DATA_ROOT")]
+        data_root: Option<PathBuf>,
+    },
     /// List the agent kinds a suite can use.
     Agents,
 }
@@ -67,8 +75,14 @@ fn real_main() -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Check { suite } => {
-            let s = load_suite(&suite, &Overrides::default())?;
+        Command::Check { suite, data_root } => {
+            let s = load_suite(
+                &suite,
+                &Overrides {
+                    data_root,
+                    ..Overrides::default()
+                },
+            )?;
             println!(
                 "{}: ok ({} scenes from {} source(s), {} agents, {} tables, {} gates)",
                 suite.display(),
@@ -85,10 +99,11 @@ fn real_main() -> Result<ExitCode> {
             threads,
             out,
             seed,
+            data_root,
             steps,
             quiet,
         } => {
-            let mut s = load_suite(&suite, &Overrides { seed })?;
+            let mut s = load_suite(&suite, &Overrides { seed, data_root })?;
             if steps {
                 s.export_steps = true;
                 s.sim.record_steps = true;

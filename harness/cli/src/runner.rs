@@ -76,12 +76,18 @@ pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>,
 }
 
 fn run_chunk(suite: &Suite, chunk: &[(usize, u64, u32)], bar: &ProgressBar) -> Result<Vec<EpisodeRecord>, RunError> {
-    let scenes: Vec<harness_core::Scene> = chunk.iter().map(|&(si, i, _)| suite.sources[si].scene(i)).collect();
-    for s in &scenes {
+    let mut scenes = Vec::with_capacity(chunk.len());
+    for &(si, i, _) in chunk {
+        let src = &suite.sources[si];
+        let s = src.scene(i).map_err(|e| RunError::Scene {
+            id: format!("{}[{i}]", src.name),
+            message: e.to_string(),
+        })?;
         s.validate().map_err(|message| RunError::Scene {
             id: s.id.clone(),
             message,
         })?;
+        scenes.push(s);
     }
     let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
     let mut out = Vec::with_capacity(scenes.len() * suite.agents.len() * suite.episodes as usize);

@@ -8,7 +8,7 @@
 use harness_core::sim::{MetricScope, OtherAgents, SimConfig};
 use harness_core::{Agent, DEFAULT_ACTION_REPEAT};
 use harness_reports::{GateSpec, TableSpec};
-use harness_scenarios::ProceduralParams;
+use harness_scenarios::{ScenarioSource, SourceContext, SourceError, build_source};
 use serde::Deserialize;
 use serde_saphyr::Spanned;
 use std::path::{Path, PathBuf};
@@ -99,10 +99,11 @@ pub struct RawSource {
     /// Source name (reports break results down by it); defaults to the kind.
     #[serde(default)]
     pub name: Option<String>,
-    /// Source kind: `procedural`.
+    /// Source kind (`procedural`; see `harness_scenarios::source::SOURCE_KINDS`).
     pub kind: Spanned<String>,
-    /// Number of scenes.
-    pub count: Spanned<u64>,
+    /// Number of scenes (for dataset kinds: at most this many).
+    #[serde(default)]
+    pub count: Option<Spanned<u64>>,
     /// Seed of the source; defaults to the suite seed.
     #[serde(default)]
     pub seed: Option<u64>,
@@ -125,38 +126,26 @@ pub struct RawAgent {
 }
 
 /// A resolved scenario source.
-#[derive(Clone, Debug)]
-pub enum Source {
-    Procedural {
-        name: String,
-        count: u64,
-        seed: u64,
-        params: ProceduralParams,
-    },
+pub struct Source {
+    pub name: String,
+    pub kind: String,
+    pub scenes: Box<dyn ScenarioSource>,
 }
 
 impl Source {
     pub fn name(&self) -> &str {
-        match self {
-            Source::Procedural { name, .. } => name,
-        }
+        &self.name
     }
 
     pub fn count(&self) -> u64 {
-        match self {
-            Source::Procedural { count, .. } => *count,
-        }
+        self.scenes.len()
     }
 
-    /// Scene `index` of this source (deterministic).
-    pub fn scene(&self, index: u64) -> harness_core::Scene {
-        match self {
-            Source::Procedural { seed, params, name, .. } => {
-                let mut s = harness_scenarios::generate_scene(params, *seed, index);
-                s.source = name.clone();
-                s
-            }
-        }
+    /// Scene `index` of this source (deterministic), tagged with the source name.
+    pub fn scene(&self, index: u64) -> Result<harness_core::Scene, harness_scenarios::SourceError> {
+        let mut s = self.scenes.scene(index)?;
+        s.source = self.name.clone();
+        Ok(s)
     }
 }
 
@@ -199,6 +188,8 @@ impl Suite {
 #[derive(Clone, Debug, Default)]
 pub struct Overrides {
     pub seed: Option<u64>,
+    /// Root folder for dataset sources (overrides their `data_root`).
+    pub data_root: Option<PathBuf>,
 }
 
 /// Reads, parses and resolves a suite file.
@@ -298,39 +289,45 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
     if raw.scenarios.is_empty() {
         return Err(invalid("`scenarios` lists no source".into()));
     }
+    let suite_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut sources = Vec::new();
     for s in &raw.scenarios {
         let name = s.name.clone().unwrap_or_else(|| s.kind.value.clone());
-        if s.count.value == 0 {
-            return Err(at(&p, text, &s.count, "`count` must be at least 1".into()));
+        if let Some(c) = &s.count
+            && c.value == 0
+        {
+            return Err(at(&p, text, c, "`count` must be at least 1".into()));
         }
-        match s.kind.value.as_str() {
-            "procedural" => {
-                let params: ProceduralParams = match &s.params {
-                    None => ProceduralParams::default(),
-                    Some(v) if v.value.is_null() => ProceduralParams::default(),
-                    Some(v) => serde_json::from_value(v.value.clone()).map_err(|e| at(&p, text, v, e.to_string()))?,
-                };
-                if let Err(e) = params.validate() {
-                    let span = s.params.as_ref().map_or(&s.kind as &dyn HasSpan, |v| v as &dyn HasSpan);
-                    return Err(span.error(&p, e.to_string()));
+        let ctx = SourceContext {
+            seed: s.seed.unwrap_or(seed),
+            suite_dir: suite_dir.clone(),
+            data_root: overrides.data_root.clone(),
+        };
+        let scenes = build_source(
+            &s.kind.value,
+            s.count.as_ref().map(|c| c.value),
+            &params_value(&s.params),
+            &ctx,
+        )
+        .map_err(|e| match (&e, &s.params) {
+            (SourceError::UnknownKind { .. }, _) => at(&p, text, &s.kind, e.to_string()),
+            (SourceError::BadParams { field: Some(f), .. }, _) if f == "count" => at(&p, text, &s.kind, e.to_string()),
+            (SourceError::BadParams { field, .. }, Some(ps)) => {
+                let mut err = at(&p, text, ps, e.to_string());
+                if let (Some(f), SuiteError::At { line, column, .. }) = (field, &mut err)
+                    && let Some((l, c)) = find_key_after(text, f, *line)
+                {
+                    (*line, *column) = (l, c);
                 }
-                sources.push(Source::Procedural {
-                    name,
-                    count: s.count.value,
-                    seed: s.seed.unwrap_or(seed),
-                    params,
-                });
+                err
             }
-            other => {
-                return Err(at(
-                    &p,
-                    text,
-                    &s.kind,
-                    format!("unknown scenario kind `{other}`; known kinds: procedural"),
-                ));
-            }
-        }
+            _ => at(&p, text, &s.kind, e.to_string()),
+        })?;
+        sources.push(Source {
+            name,
+            kind: s.kind.value.clone(),
+            scenes,
+        });
     }
     let mut names = std::collections::BTreeSet::new();
     if sources.iter().any(|s| !names.insert(s.name().to_string())) {
@@ -392,21 +389,6 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         export_steps: raw.output.steps,
         text: text.to_string(),
     })
-}
-
-trait HasSpan {
-    fn error(&self, path: &str, message: String) -> SuiteError;
-}
-
-impl<T> HasSpan for Spanned<T> {
-    fn error(&self, path: &str, message: String) -> SuiteError {
-        SuiteError::At {
-            path: path.to_string(),
-            line: self.referenced.line(),
-            column: self.referenced.column(),
-            message,
-        }
-    }
 }
 
 impl SuiteError {

@@ -44,6 +44,7 @@ pub fn run_into(suite: &harness::Suite, threads: usize, tag: &str) -> PathBuf {
         &harness::RunOptions {
             threads,
             progress: false,
+            shard: None,
         },
     )
     .expect("run");

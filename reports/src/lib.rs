@@ -11,6 +11,7 @@ mod error;
 pub mod frames;
 pub mod gates;
 pub mod paper;
+pub mod readback;
 pub mod render;
 pub mod spec;
 pub mod summary;
@@ -23,6 +24,7 @@ pub use error::{ReportError, Result};
 pub use frames::{csv_bytes, episodes_frame, parquet_bytes, steps_frame, write_csv, write_parquet};
 pub use gates::{GateResult, all_passed, evaluate_gates, junit_xml};
 pub use paper::{PaperRow, PaperTable};
+pub use readback::records_from_parquet;
 pub use render::{
     Format, SummaryJson, load_summary_json, markdown, render_table, render_tables, summary_json, terminal,
 };

@@ -4,5 +4,6 @@
 
 mod determinism;
 mod quick_suite;
+mod sharding;
 mod sim_closed_loop;
 mod suite_errors;

@@ -17,6 +17,7 @@ fn quick_suite_report_and_claims() {
         &harness::RunOptions {
             threads: 2,
             progress: false,
+            shard: None,
         },
     )
     .unwrap();

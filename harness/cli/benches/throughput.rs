@@ -88,6 +88,7 @@ fn suite_bench(c: &mut Criterion) {
                 &harness::RunOptions {
                     threads: 0,
                     progress: false,
+                    shard: None,
                 },
             )
             .unwrap();

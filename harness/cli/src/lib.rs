@@ -5,6 +5,7 @@
 
 pub mod output;
 pub mod runner;
+pub mod shard;
 pub mod suite;
 
 pub use output::{RunOutputs, write_outputs};

@@ -1,20 +1,18 @@
-//! The `harness` command line: run a suite, check one without running it,
-//! list the agents. Exit codes mean something: 0 ok, 1 a gate failed,
-//! 2 an error (bad suite, bad input, I/O).
+//! The `harness` command line: run a suite (whole or one shard), merge
+//! shards, check a suite without running it, list the agents. Exit codes
+//! mean something: 0 ok, 1 a gate failed, 2 an error (bad suite, bad
+//! input, I/O).
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use harness::{Overrides, RunOptions, load_suite, run_suite, write_outputs};
+use harness::shard::{Shard, merge_shards, shard_from_env, write_shard};
+use harness::{Overrides, RunOptions, RunOutputs, load_suite, run_suite, write_outputs};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(
-    name = "harness",
-    version,
-    about = "Closed-loop benchmark and training harness for driving planners"
-)]
+#[command(name = "harness", version, about = "Closed-loop benchmark and training harness for driving planners")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -29,7 +27,7 @@ enum Command {
         /// Worker threads (0 = all cores). Results do not depend on it.
         #[arg(long, default_value_t = 0)]
         threads: usize,
-        /// Output folder (default: out/<suite name>).
+        /// Output folder (default: out/<suite name>, or out/<suite name>/shard-K-of-N).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Override the suite seed.
@@ -38,12 +36,29 @@ enum Command {
         /// Root folder of dataset sources (overrides their data_root).
         #[arg(long, env = "HARNESS_DATA_ROOT")]
         data_root: Option<PathBuf>,
+        /// Run one shard K/N of the work and write episodes + manifest only
+        /// (`harness merge` makes the reports). Without it, the shard comes
+        /// from JOB_COMPLETION_INDEX + HARNESS_SHARD_COUNT (Kubernetes) or
+        /// SLURM_ARRAY_TASK_ID/COUNT/MIN (Slurm) when those are set.
+        #[arg(long)]
+        shard: Option<Shard>,
         /// Also export per-step ego states (steps.parquet).
         #[arg(long)]
         steps: bool,
         /// No progress bar.
         #[arg(long, short)]
         quiet: bool,
+    },
+    /// Merge shard folders into the reports of the whole run.
+    Merge {
+        /// Output folder of the merged reports.
+        out: PathBuf,
+        /// Every shard's output folder.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// Root folder of dataset sources, if the suite reads datasets.
+        #[arg(long, env = "HARNESS_DATA_ROOT")]
+        data_root: Option<PathBuf>,
     },
     /// Parse and resolve a suite without running it.
     Check {
@@ -66,6 +81,15 @@ fn main() -> ExitCode {
     }
 }
 
+/// Prints the tables and gates; exit 1 when a gate failed.
+fn report(outputs: &RunOutputs) -> ExitCode {
+    println!("{}", outputs.terminal);
+    for g in &outputs.gates {
+        println!("{} {}", if g.passed { "PASS" } else { "FAIL" }, g.message);
+    }
+    if outputs.gates.iter().all(|g| g.passed) { ExitCode::SUCCESS } else { ExitCode::from(1) }
+}
+
 fn real_main() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
@@ -76,13 +100,7 @@ fn real_main() -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Check { suite, data_root } => {
-            let s = load_suite(
-                &suite,
-                &Overrides {
-                    data_root,
-                    ..Overrides::default()
-                },
-            )?;
+            let s = load_suite(&suite, &Overrides { data_root, ..Overrides::default() })?;
             println!(
                 "{}: ok ({} scenes from {} source(s), {} agents, {} tables, {} gates)",
                 suite.display(),
@@ -94,51 +112,50 @@ fn real_main() -> Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
-        Command::Run {
-            suite,
-            threads,
-            out,
-            seed,
-            data_root,
-            steps,
-            quiet,
-        } => {
+        Command::Merge { out, shards, data_root } => {
+            let merged = merge_shards(&shards, &Overrides { data_root, ..Overrides::default() })?;
+            let outputs = write_outputs(&merged.suite, &merged.records, &out)?;
+            eprintln!("merged {} shards, {} episodes; outputs in {}", shards.len(), merged.records.len(), out.display());
+            Ok(report(&outputs))
+        }
+        Command::Run { suite, threads, out, seed, data_root, shard, steps, quiet } => {
             let mut s = load_suite(&suite, &Overrides { seed, data_root })?;
             if steps {
                 s.export_steps = true;
                 s.sim.record_steps = true;
             }
-            let out_dir = out.unwrap_or_else(|| PathBuf::from("out").join(&s.name));
+            let shard = match shard {
+                Some(sh) => Some(sh),
+                None => shard_from_env(|k| std::env::var(k).ok())?,
+            };
+            let default_out = PathBuf::from("out").join(&s.name);
             let started = Instant::now();
-            let records = run_suite(
-                &s,
-                &RunOptions {
-                    threads,
-                    progress: !quiet,
-                },
-            )?;
+            let records = run_suite(&s, &RunOptions { threads, progress: !quiet, shard })?;
             let elapsed = started.elapsed();
-            let outputs = write_outputs(&s, &records, &out_dir)?;
-            println!("{}", outputs.terminal);
-            for g in &outputs.gates {
-                println!("{} {}", if g.passed { "PASS" } else { "FAIL" }, g.message);
+            let threads = if threads == 0 { rayon::current_num_threads() } else { threads };
+            if let Some(sh) = shard {
+                let out_dir = out.unwrap_or_else(|| default_out.join(format!("shard-{}-of-{}", sh.index, sh.count)));
+                let m = write_shard(&s, sh, &records, &out_dir)?;
+                eprintln!(
+                    "shard {}/{}: {} of {} episodes in {:.2} s ({threads} threads); outputs in {}",
+                    sh.index,
+                    sh.count,
+                    m.episodes,
+                    m.total_episodes,
+                    elapsed.as_secs_f64(),
+                    out_dir.display()
+                );
+                return Ok(ExitCode::SUCCESS);
             }
+            let out_dir = out.unwrap_or(default_out);
+            let outputs = write_outputs(&s, &records, &out_dir)?;
             eprintln!(
-                "{} episodes in {:.2} s ({} threads); outputs in {}",
+                "{} episodes in {:.2} s ({threads} threads); outputs in {}",
                 records.len(),
                 elapsed.as_secs_f64(),
-                if threads == 0 {
-                    rayon::current_num_threads()
-                } else {
-                    threads
-                },
                 out_dir.display()
             );
-            if outputs.gates.iter().all(|g| g.passed) {
-                Ok(ExitCode::SUCCESS)
-            } else {
-                Ok(ExitCode::from(1))
-            }
+            Ok(report(&outputs))
         }
     }
 }

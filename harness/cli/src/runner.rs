@@ -23,6 +23,8 @@ pub struct RunOptions {
     pub threads: usize,
     /// Show a progress bar on stderr.
     pub progress: bool,
+    /// Run only this shard's (scene, agent, episode) units.
+    pub shard: Option<crate::shard::Shard>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -53,7 +55,15 @@ pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>,
             scenario_index += 1;
         }
     }
-    let total = work.len() as u64 * suite.agents.len() as u64 * suite.episodes as u64;
+    let owned = |si: usize, i: u64, agent: &str, episode: u32| {
+        opts.shard.is_none_or(|sh| sh.owns(suite.sources[si].name(), i, agent, episode))
+    };
+    let mut total = 0u64;
+    for &(si, i, _) in &work {
+        for a in &suite.agents {
+            total += (0..suite.episodes).filter(|&e| owned(si, i, &a.name, e)).count() as u64;
+        }
+    }
     let bar = if opts.progress {
         ProgressBar::new(total)
     } else {
@@ -68,47 +78,50 @@ pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>,
     bar.set_prefix(suite.name.clone());
     let chunks: Vec<&[(usize, u64, u32)]> = work.chunks(SCENES_PER_CHUNK).collect();
     let results: Result<Vec<Vec<EpisodeRecord>>, RunError> =
-        pool.install(|| chunks.par_iter().map(|chunk| run_chunk(suite, chunk, &bar)).collect());
+        pool.install(|| chunks.par_iter().map(|chunk| run_chunk(suite, chunk, &owned, &bar)).collect());
     bar.finish_and_clear();
     let mut records: Vec<EpisodeRecord> = results?.into_iter().flatten().collect();
     records.sort_by(|a, b| a.sort_key().cmp(&b.sort_key()));
     Ok(records)
 }
 
-fn run_chunk(suite: &Suite, chunk: &[(usize, u64, u32)], bar: &ProgressBar) -> Result<Vec<EpisodeRecord>, RunError> {
-    let mut scenes = Vec::with_capacity(chunk.len());
-    for &(si, i, _) in chunk {
+fn run_chunk(
+    suite: &Suite,
+    chunk: &[(usize, u64, u32)],
+    owned: &(dyn Fn(usize, u64, &str, u32) -> bool + Sync),
+    bar: &ProgressBar,
+) -> Result<Vec<EpisodeRecord>, RunError> {
+    // Only scenes with at least one unit of this shard are generated or read.
+    let needed: Vec<(usize, u64, u32)> = chunk
+        .iter()
+        .copied()
+        .filter(|&(si, i, _)| suite.agents.iter().any(|a| (0..suite.episodes).any(|e| owned(si, i, &a.name, e))))
+        .collect();
+    let mut scenes = Vec::with_capacity(needed.len());
+    for &(si, i, _) in &needed {
         let src = &suite.sources[si];
-        let s = src.scene(i).map_err(|e| RunError::Scene {
-            id: format!("{}[{i}]", src.name),
-            message: e.to_string(),
-        })?;
-        s.validate().map_err(|message| RunError::Scene {
-            id: s.id.clone(),
-            message,
-        })?;
+        let s = src.scene(i).map_err(|e| RunError::Scene { id: format!("{}[{i}]", src.name), message: e.to_string() })?;
+        s.validate().map_err(|message| RunError::Scene { id: s.id.clone(), message })?;
         scenes.push(s);
     }
     let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
     let mut out = Vec::with_capacity(scenes.len() * suite.agents.len() * suite.episodes as usize);
     for (agent_index, sa) in suite.agents.iter().enumerate() {
         for episode in 0..suite.episodes {
-            let mut sims: Vec<Simulation> = scenes
-                .iter()
-                .zip(&geos)
-                .map(|(s, g)| Simulation::new(s, g, suite.sim))
-                .collect();
-            let mut rngs: Vec<_> = scenes
-                .iter()
-                .map(|s| derive_rng(suite.seed, &s.id, episode as u64, "agent"))
-                .collect();
+            let batch: Vec<usize> =
+                (0..needed.len()).filter(|&k| owned(needed[k].0, needed[k].1, &sa.name, episode)).collect();
+            let mut sims: Vec<Simulation> =
+                batch.iter().map(|&k| Simulation::new(&scenes[k], &geos[k], suite.sim)).collect();
+            let mut rngs: Vec<_> =
+                batch.iter().map(|&k| derive_rng(suite.seed, &scenes[k].id, episode as u64, "agent")).collect();
             run_lockstep(sa.agent.as_ref(), &mut sims, &mut rngs, |_, _| Ok(()))?;
-            for ((sim, scene), &(_, _, scenario_index)) in sims.into_iter().zip(&scenes).zip(chunk) {
+            for (sim, &k) in sims.into_iter().zip(&batch) {
+                let scene = &scenes[k];
                 let (metrics, steps) = sim.finish();
                 let mut tags = scene.tags.clone();
                 tags.sort();
                 out.push(EpisodeRecord {
-                    scenario_index,
+                    scenario_index: needed[k].2,
                     scenario_id: scene.id.clone(),
                     source: scene.source.clone(),
                     agent: sa.name.clone(),
@@ -120,7 +133,7 @@ fn run_chunk(suite: &Suite, chunk: &[(usize, u64, u32)], bar: &ProgressBar) -> R
                     steps,
                 });
             }
-            bar.inc(scenes.len() as u64);
+            bar.inc(batch.len() as u64);
         }
     }
     Ok(out)

@@ -6,13 +6,24 @@ use harness::shard::{Shard, merge_shards, write_shard};
 use harness_tests::{file_hash, load_repo_suite, run_into, temp_dir};
 use std::path::PathBuf;
 
-const OUTPUTS: &[&str] = &["episodes.parquet", "episodes.csv", "steps.parquet", "summary.json", "report.md", "gates.xml"];
+const OUTPUTS: &[&str] = &[
+    "episodes.parquet",
+    "episodes.csv",
+    "steps.parquet",
+    "summary.json",
+    "report.md",
+    "gates.xml",
+];
 
 fn shard_dirs(suite: &harness::Suite, n: u32, tag: &str) -> Vec<PathBuf> {
     (0..n)
         .map(|k| {
             let shard = Shard::new(k, n).unwrap();
-            let opts = harness::RunOptions { threads: 2, progress: false, shard: Some(shard) };
+            let opts = harness::RunOptions {
+                threads: 2,
+                progress: false,
+                shard: Some(shard),
+            };
             let records = harness::run_suite(suite, &opts).unwrap();
             let dir = temp_dir(&format!("{tag}-{k}-of-{n}"));
             write_shard(suite, shard, &records, &dir).unwrap();
@@ -40,7 +51,11 @@ fn merged_shards_are_byte_identical_to_the_plain_run() {
         let out = temp_dir(&format!("merged-{n}"));
         harness::write_outputs(&merged.suite, &merged.records, &out).unwrap();
         for f in OUTPUTS {
-            assert_eq!(file_hash(&plain.join(f)), file_hash(&out.join(f)), "{f} with {n} shards");
+            assert_eq!(
+                file_hash(&plain.join(f)),
+                file_hash(&out.join(f)),
+                "{f} with {n} shards"
+            );
         }
     }
 }

@@ -5,14 +5,18 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use harness::shard::{Shard, merge_shards, shard_from_env, write_shard};
+use harness::shard::{Shard, merge_shards, shard_from_env, wait_for_manifests, write_shard};
 use harness::{Overrides, RunOptions, RunOutputs, load_suite, run_suite, write_outputs};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(name = "harness", version, about = "Closed-loop benchmark and training harness for driving planners")]
+#[command(
+    name = "harness",
+    version,
+    about = "Closed-loop benchmark and training harness for driving planners"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -59,6 +63,10 @@ enum Command {
         /// Root folder of dataset sources, if the suite reads datasets.
         #[arg(long, env = "HARNESS_DATA_ROOT")]
         data_root: Option<PathBuf>,
+        /// Wait up to this many seconds for shards still running (polls for
+        /// their manifests), instead of failing at once.
+        #[arg(long, default_value_t = 0)]
+        wait: u64,
     },
     /// Parse and resolve a suite without running it.
     Check {
@@ -87,7 +95,11 @@ fn report(outputs: &RunOutputs) -> ExitCode {
     for g in &outputs.gates {
         println!("{} {}", if g.passed { "PASS" } else { "FAIL" }, g.message);
     }
-    if outputs.gates.iter().all(|g| g.passed) { ExitCode::SUCCESS } else { ExitCode::from(1) }
+    if outputs.gates.iter().all(|g| g.passed) {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
 }
 
 fn real_main() -> Result<ExitCode> {
@@ -100,7 +112,13 @@ fn real_main() -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Check { suite, data_root } => {
-            let s = load_suite(&suite, &Overrides { data_root, ..Overrides::default() })?;
+            let s = load_suite(
+                &suite,
+                &Overrides {
+                    data_root,
+                    ..Overrides::default()
+                },
+            )?;
             println!(
                 "{}: ok ({} scenes from {} source(s), {} agents, {} tables, {} gates)",
                 suite.display(),
@@ -112,13 +130,41 @@ fn real_main() -> Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
-        Command::Merge { out, shards, data_root } => {
-            let merged = merge_shards(&shards, &Overrides { data_root, ..Overrides::default() })?;
+        Command::Merge {
+            out,
+            shards,
+            data_root,
+            wait,
+        } => {
+            if wait > 0 {
+                wait_for_manifests(&shards, std::time::Duration::from_secs(wait))?;
+            }
+            let merged = merge_shards(
+                &shards,
+                &Overrides {
+                    data_root,
+                    ..Overrides::default()
+                },
+            )?;
             let outputs = write_outputs(&merged.suite, &merged.records, &out)?;
-            eprintln!("merged {} shards, {} episodes; outputs in {}", shards.len(), merged.records.len(), out.display());
+            eprintln!(
+                "merged {} shards, {} episodes; outputs in {}",
+                shards.len(),
+                merged.records.len(),
+                out.display()
+            );
             Ok(report(&outputs))
         }
-        Command::Run { suite, threads, out, seed, data_root, shard, steps, quiet } => {
+        Command::Run {
+            suite,
+            threads,
+            out,
+            seed,
+            data_root,
+            shard,
+            steps,
+            quiet,
+        } => {
             let mut s = load_suite(&suite, &Overrides { seed, data_root })?;
             if steps {
                 s.export_steps = true;
@@ -130,9 +176,20 @@ fn real_main() -> Result<ExitCode> {
             };
             let default_out = PathBuf::from("out").join(&s.name);
             let started = Instant::now();
-            let records = run_suite(&s, &RunOptions { threads, progress: !quiet, shard })?;
+            let records = run_suite(
+                &s,
+                &RunOptions {
+                    threads,
+                    progress: !quiet,
+                    shard,
+                },
+            )?;
             let elapsed = started.elapsed();
-            let threads = if threads == 0 { rayon::current_num_threads() } else { threads };
+            let threads = if threads == 0 {
+                rayon::current_num_threads()
+            } else {
+                threads
+            };
             if let Some(sh) = shard {
                 let out_dir = out.unwrap_or_else(|| default_out.join(format!("shard-{}-of-{}", sh.index, sh.count)));
                 let m = write_shard(&s, sh, &records, &out_dir)?;

@@ -56,7 +56,8 @@ pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>,
         }
     }
     let owned = |si: usize, i: u64, agent: &str, episode: u32| {
-        opts.shard.is_none_or(|sh| sh.owns(suite.sources[si].name(), i, agent, episode))
+        opts.shard
+            .is_none_or(|sh| sh.owns(suite.sources[si].name(), i, agent, episode))
     };
     let mut total = 0u64;
     for &(si, i, _) in &work {
@@ -77,8 +78,12 @@ pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>,
     );
     bar.set_prefix(suite.name.clone());
     let chunks: Vec<&[(usize, u64, u32)]> = work.chunks(SCENES_PER_CHUNK).collect();
-    let results: Result<Vec<Vec<EpisodeRecord>>, RunError> =
-        pool.install(|| chunks.par_iter().map(|chunk| run_chunk(suite, chunk, &owned, &bar)).collect());
+    let results: Result<Vec<Vec<EpisodeRecord>>, RunError> = pool.install(|| {
+        chunks
+            .par_iter()
+            .map(|chunk| run_chunk(suite, chunk, &owned, &bar))
+            .collect()
+    });
     bar.finish_and_clear();
     let mut records: Vec<EpisodeRecord> = results?.into_iter().flatten().collect();
     records.sort_by(|a, b| a.sort_key().cmp(&b.sort_key()));
@@ -95,25 +100,41 @@ fn run_chunk(
     let needed: Vec<(usize, u64, u32)> = chunk
         .iter()
         .copied()
-        .filter(|&(si, i, _)| suite.agents.iter().any(|a| (0..suite.episodes).any(|e| owned(si, i, &a.name, e))))
+        .filter(|&(si, i, _)| {
+            suite
+                .agents
+                .iter()
+                .any(|a| (0..suite.episodes).any(|e| owned(si, i, &a.name, e)))
+        })
         .collect();
     let mut scenes = Vec::with_capacity(needed.len());
     for &(si, i, _) in &needed {
         let src = &suite.sources[si];
-        let s = src.scene(i).map_err(|e| RunError::Scene { id: format!("{}[{i}]", src.name), message: e.to_string() })?;
-        s.validate().map_err(|message| RunError::Scene { id: s.id.clone(), message })?;
+        let s = src.scene(i).map_err(|e| RunError::Scene {
+            id: format!("{}[{i}]", src.name),
+            message: e.to_string(),
+        })?;
+        s.validate().map_err(|message| RunError::Scene {
+            id: s.id.clone(),
+            message,
+        })?;
         scenes.push(s);
     }
     let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
     let mut out = Vec::with_capacity(scenes.len() * suite.agents.len() * suite.episodes as usize);
     for (agent_index, sa) in suite.agents.iter().enumerate() {
         for episode in 0..suite.episodes {
-            let batch: Vec<usize> =
-                (0..needed.len()).filter(|&k| owned(needed[k].0, needed[k].1, &sa.name, episode)).collect();
-            let mut sims: Vec<Simulation> =
-                batch.iter().map(|&k| Simulation::new(&scenes[k], &geos[k], suite.sim)).collect();
-            let mut rngs: Vec<_> =
-                batch.iter().map(|&k| derive_rng(suite.seed, &scenes[k].id, episode as u64, "agent")).collect();
+            let batch: Vec<usize> = (0..needed.len())
+                .filter(|&k| owned(needed[k].0, needed[k].1, &sa.name, episode))
+                .collect();
+            let mut sims: Vec<Simulation> = batch
+                .iter()
+                .map(|&k| Simulation::new(&scenes[k], &geos[k], suite.sim))
+                .collect();
+            let mut rngs: Vec<_> = batch
+                .iter()
+                .map(|&k| derive_rng(suite.seed, &scenes[k].id, episode as u64, "agent"))
+                .collect();
             run_lockstep(sa.agent.as_ref(), &mut sims, &mut rngs, |_, _| Ok(()))?;
             for (sim, &k) in sims.into_iter().zip(&batch) {
                 let scene = &scenes[k];

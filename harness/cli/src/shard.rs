@@ -29,8 +29,14 @@ impl std::str::FromStr for Shard {
     /// "K/N" with 0 <= K < N.
     fn from_str(s: &str) -> Result<Self, String> {
         let (k, n) = s.split_once('/').ok_or_else(|| format!("shard `{s}` is not K/N"))?;
-        let index: u32 = k.trim().parse().map_err(|_| format!("shard index `{k}` is not a number"))?;
-        let count: u32 = n.trim().parse().map_err(|_| format!("shard count `{n}` is not a number"))?;
+        let index: u32 = k
+            .trim()
+            .parse()
+            .map_err(|_| format!("shard index `{k}` is not a number"))?;
+        let count: u32 = n
+            .trim()
+            .parse()
+            .map_err(|_| format!("shard count `{n}` is not a number"))?;
         Shard::new(index, count)
     }
 }
@@ -63,20 +69,31 @@ pub fn shard_from_env(get: impl Fn(&str) -> Option<String>) -> Result<Option<Sha
     let num = |name: &str| -> Result<Option<u32>> {
         match get(name) {
             None => Ok(None),
-            Some(v) => v.trim().parse().map(Some).map_err(|_| anyhow!("{name}={v} is not a whole number")),
+            Some(v) => v
+                .trim()
+                .parse()
+                .map(Some)
+                .map_err(|_| anyhow!("{name}={v} is not a whole number")),
         }
     };
     if let Some(index) = num("JOB_COMPLETION_INDEX")? {
-        let count = num("HARNESS_SHARD_COUNT")?
-            .ok_or_else(|| anyhow!("JOB_COMPLETION_INDEX is set but HARNESS_SHARD_COUNT (the Job's completions) is not"))?;
-        return Shard::new(index, count).map(Some).map_err(|e| anyhow!("Kubernetes shard: {e}"));
+        let count = num("HARNESS_SHARD_COUNT")?.ok_or_else(|| {
+            anyhow!("JOB_COMPLETION_INDEX is set but HARNESS_SHARD_COUNT (the Job's completions) is not")
+        })?;
+        return Shard::new(index, count)
+            .map(Some)
+            .map_err(|e| anyhow!("Kubernetes shard: {e}"));
     }
     if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
-        let count =
-            num("SLURM_ARRAY_TASK_COUNT")?.ok_or_else(|| anyhow!("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not"))?;
+        let count = num("SLURM_ARRAY_TASK_COUNT")?
+            .ok_or_else(|| anyhow!("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not"))?;
         let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
-        let index = id.checked_sub(min).ok_or_else(|| anyhow!("SLURM_ARRAY_TASK_ID {id} < SLURM_ARRAY_TASK_MIN {min}"))?;
-        return Shard::new(index, count).map(Some).map_err(|e| anyhow!("Slurm shard: {e} (use a contiguous --array)"));
+        let index = id
+            .checked_sub(min)
+            .ok_or_else(|| anyhow!("SLURM_ARRAY_TASK_ID {id} < SLURM_ARRAY_TASK_MIN {min}"))?;
+        return Shard::new(index, count)
+            .map(Some)
+            .map_err(|e| anyhow!("Slurm shard: {e} (use a contiguous --array)"));
     }
     Ok(None)
 }
@@ -86,7 +103,13 @@ pub const MANIFEST_FORMAT: &str = "harness-shard/1";
 
 /// The code version recorded in manifests: merge refuses to mix versions.
 pub fn code_version() -> String {
-    format!("{}{}", env!("CARGO_PKG_VERSION"), option_env!("HARNESS_GIT_SHA").map(|s| format!("+{s}")).unwrap_or_default())
+    format!(
+        "{}{}",
+        env!("CARGO_PKG_VERSION"),
+        option_env!("HARNESS_GIT_SHA")
+            .map(|s| format!("+{s}"))
+            .unwrap_or_default()
+    )
 }
 
 /// What a shard writes beside its episodes.
@@ -117,7 +140,13 @@ pub struct ShardManifest {
 pub fn suite_hash(suite: &Suite) -> String {
     let mut h = Sha256::new();
     h.update(suite.text.as_bytes());
-    h.update(format!("\nseed={} episodes={} steps={}", suite.seed, suite.episodes, suite.export_steps).as_bytes());
+    h.update(
+        format!(
+            "\nseed={} episodes={} steps={}",
+            suite.seed, suite.episodes, suite.export_steps
+        )
+        .as_bytes(),
+    );
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
@@ -129,7 +158,10 @@ pub fn total_episodes(suite: &Suite) -> u64 {
 /// Writes a shard's episodes (and steps) and its manifest into `out_dir`.
 pub fn write_shard(suite: &Suite, shard: Shard, records: &[EpisodeRecord], out_dir: &Path) -> Result<ShardManifest> {
     std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
-    harness_reports::write_parquet(&harness_reports::episodes_frame(records)?, out_dir.join("episodes.parquet"))?;
+    harness_reports::write_parquet(
+        &harness_reports::episodes_frame(records)?,
+        out_dir.join("episodes.parquet"),
+    )?;
     if suite.export_steps {
         harness_reports::write_parquet(&harness_reports::steps_frame(records)?, out_dir.join("steps.parquet"))?;
     }
@@ -147,8 +179,12 @@ pub fn write_shard(suite: &Suite, shard: Shard, records: &[EpisodeRecord], out_d
         suite_file: suite.path.display().to_string(),
         suite_text: suite.text.clone(),
     };
+    // Written last and atomically: a manifest means the shard is complete,
+    // which is what `merge --wait` polls for.
     let text = serde_json::to_string_pretty(&manifest)? + "\n";
-    std::fs::write(out_dir.join("manifest.json"), text)
+    let tmp = out_dir.join("manifest.json.tmp");
+    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, out_dir.join("manifest.json"))
         .with_context(|| format!("cannot write {}", out_dir.join("manifest.json").display()))?;
     Ok(manifest)
 }
@@ -157,11 +193,37 @@ pub fn write_shard(suite: &Suite, shard: Shard, records: &[EpisodeRecord], out_d
 pub fn read_manifest(dir: &Path) -> Result<ShardManifest> {
     let path = dir.join("manifest.json");
     let text = std::fs::read_to_string(&path).with_context(|| format!("{}: no shard manifest", path.display()))?;
-    let m: ShardManifest = serde_json::from_str(&text).with_context(|| format!("{}: not a shard manifest", path.display()))?;
+    let m: ShardManifest =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a shard manifest", path.display()))?;
     if m.format != MANIFEST_FORMAT {
-        bail!("{}: manifest format `{}`, expected `{MANIFEST_FORMAT}`", path.display(), m.format);
+        bail!(
+            "{}: manifest format `{}`, expected `{MANIFEST_FORMAT}`",
+            path.display(),
+            m.format
+        );
     }
     Ok(m)
+}
+
+/// Waits until every folder holds a shard manifest, polling once a second,
+/// for at most `timeout`; then names the folders still missing one.
+pub fn wait_for_manifests(dirs: &[PathBuf], timeout: std::time::Duration) -> Result<()> {
+    let start = std::time::Instant::now();
+    loop {
+        let missing: Vec<&PathBuf> = dirs.iter().filter(|d| !d.join("manifest.json").exists()).collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        if start.elapsed() >= timeout {
+            let names: Vec<String> = missing.iter().map(|d| d.display().to_string()).collect();
+            bail!(
+                "after {} s still no manifest in: {}",
+                timeout.as_secs(),
+                names.join(", ")
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_secs(1).min(timeout));
+    }
 }
 
 /// A merged run: the resolved suite and every record, in report order.
@@ -184,22 +246,39 @@ pub fn merge_shards(dirs: &[PathBuf], overrides: &Overrides) -> Result<Merged> {
             ("code version", &m.code_version, &first.code_version),
         ] {
             if a != b {
-                bail!("{}: {what} {a} differs from {} ({b}): shards of different runs", d.display(), dirs[0].display());
+                bail!(
+                    "{}: {what} {a} differs from {} ({b}): shards of different runs",
+                    d.display(),
+                    dirs[0].display()
+                );
             }
         }
         if m.shard_count != first.shard_count {
-            bail!("{}: shard count {} differs from {}", d.display(), m.shard_count, first.shard_count);
+            bail!(
+                "{}: shard count {} differs from {}",
+                d.display(),
+                m.shard_count,
+                first.shard_count
+            );
         }
     }
     let n = first.shard_count;
     let mut seen: Vec<Option<&Path>> = vec![None; n as usize];
     for (d, m) in dirs.iter().zip(&manifests) {
         if let Some(prev) = seen[m.shard_index as usize] {
-            bail!("shard {}/{n} appears twice: {} and {}", m.shard_index, prev.display(), d.display());
+            bail!(
+                "shard {}/{n} appears twice: {} and {}",
+                m.shard_index,
+                prev.display(),
+                d.display()
+            );
         }
         seen[m.shard_index as usize] = Some(d);
     }
-    let missing: Vec<String> = (0..n).filter(|k| seen[*k as usize].is_none()).map(|k| format!("{k}/{n}")).collect();
+    let missing: Vec<String> = (0..n)
+        .filter(|k| seen[*k as usize].is_none())
+        .map(|k| format!("{k}/{n}"))
+        .collect();
     if !missing.is_empty() {
         bail!("missing shard(s) {}: rerun them with --shard K/{n}", missing.join(", "));
     }
@@ -209,18 +288,35 @@ pub fn merge_shards(dirs: &[PathBuf], overrides: &Overrides) -> Result<Merged> {
         let mut r = harness_reports::records_from_parquet(&d.join("episodes.parquet"), steps.as_deref())
             .with_context(|| format!("reading shard {}", d.display()))?;
         if r.len() as u64 != m.episodes {
-            bail!("{}: manifest says {} episodes, episodes.parquet holds {}", d.display(), m.episodes, r.len());
+            bail!(
+                "{}: manifest says {} episodes, episodes.parquet holds {}",
+                d.display(),
+                m.episodes,
+                r.len()
+            );
         }
         records.append(&mut r);
     }
     if records.len() as u64 != first.total_episodes {
-        bail!("shards hold {} episodes, the suite has {}", records.len(), first.total_episodes);
+        bail!(
+            "shards hold {} episodes, the suite has {}",
+            records.len(),
+            first.total_episodes
+        );
     }
     records.sort_by(|a, b| a.sort_key().cmp(&b.sort_key()));
     if let Some(w) = records.windows(2).find(|w| w[0].sort_key() == w[1].sort_key()) {
-        bail!("episode {}/{} episode {} appears twice", w[0].agent, w[0].scenario_id, w[0].episode);
+        bail!(
+            "episode {}/{} episode {} appears twice",
+            w[0].agent,
+            w[0].scenario_id,
+            w[0].episode
+        );
     }
-    let overrides = Overrides { seed: Some(first.seed), ..overrides.clone() };
+    let overrides = Overrides {
+        seed: Some(first.seed),
+        ..overrides.clone()
+    };
     let mut suite = parse_suite(&first.suite_text, Path::new(&first.suite_file), &overrides)
         .map_err(|e| anyhow!("rebuilding the suite from the manifest: {e}"))?;
     suite.export_steps = first.steps;
@@ -247,7 +343,11 @@ mod tests {
         let k8s = env(&[("JOB_COMPLETION_INDEX", "3"), ("HARNESS_SHARD_COUNT", "5")]);
         assert_eq!(shard_from_env(k8s).unwrap(), Some(Shard { index: 3, count: 5 }));
         assert!(shard_from_env(env(&[("JOB_COMPLETION_INDEX", "3")])).is_err());
-        let slurm = env(&[("SLURM_ARRAY_TASK_ID", "4"), ("SLURM_ARRAY_TASK_COUNT", "4"), ("SLURM_ARRAY_TASK_MIN", "1")]);
+        let slurm = env(&[
+            ("SLURM_ARRAY_TASK_ID", "4"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+        ]);
         assert_eq!(shard_from_env(slurm).unwrap(), Some(Shard { index: 3, count: 4 }));
         assert!(shard_from_env(env(&[("SLURM_ARRAY_TASK_ID", "x"), ("SLURM_ARRAY_TASK_COUNT", "4")])).is_err());
     }
@@ -256,7 +356,9 @@ mod tests {
     fn every_unit_has_exactly_one_owner() {
         for n in [1u32, 3, 7] {
             for i in 0..50u64 {
-                let owners: Vec<u32> = (0..n).filter(|&k| Shard { index: k, count: n }.owns("procedural", i, "idm", 0)).collect();
+                let owners: Vec<u32> = (0..n)
+                    .filter(|&k| Shard { index: k, count: n }.owns("procedural", i, "idm", 0))
+                    .collect();
                 assert_eq!(owners.len(), 1);
             }
         }

@@ -107,3 +107,134 @@ fn check_and_agents() {
         "{s}"
     );
 }
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
+}
+
+fn bin_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_harness"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn plain_report(dir: &std::path::Path, suite: &std::path::Path) -> Vec<u8> {
+    let out = harness()
+        .arg("run")
+        .arg(suite)
+        .args(["--quiet", "--out"])
+        .arg(dir.join("plain"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::read(dir.join("plain/report.md")).unwrap()
+}
+
+/// The Kubernetes manifest's own pod script, run as 3 concurrent "pods"
+/// with the env the Job controller sets, merges into the plain run's report.
+#[test]
+fn kubernetes_indexed_job_script_runs_and_merges() {
+    let dir = temp("k8s");
+    let text = std::fs::read_to_string(repo().join("deploy/k8s/indexed-job.yaml")).unwrap();
+    let job: serde_json::Value = serde_saphyr::from_str(&text).unwrap();
+    let spec = &job["spec"];
+    assert_eq!(spec["completionMode"], "Indexed");
+    let completions = spec["completions"].as_u64().unwrap();
+    let container = &spec["template"]["spec"]["containers"][0];
+    let env = container["env"].as_array().unwrap();
+    let count = env.iter().find(|e| e["name"] == "HARNESS_SHARD_COUNT").unwrap()["value"]
+        .as_str()
+        .unwrap();
+    assert_eq!(
+        count,
+        completions.to_string(),
+        "HARNESS_SHARD_COUNT must equal spec.completions"
+    );
+    let script = container["command"][2].as_str().unwrap().to_string();
+    let suite = repo().join("suites/quick.yaml");
+    let expected = plain_report(&dir, &suite);
+    let n = 3;
+    let path = format!("{}:{}", bin_dir().display(), std::env::var("PATH").unwrap_or_default());
+    let pods: Vec<_> = (0..n)
+        .map(|k| {
+            Command::new("sh")
+                .arg("-c")
+                .arg(&script)
+                .env("PATH", &path)
+                .env("JOB_COMPLETION_INDEX", k.to_string())
+                .env("HARNESS_SHARD_COUNT", n.to_string())
+                .env("SUITE", &suite)
+                .env("RESULTS", dir.join("results"))
+                .spawn_piped()
+        })
+        .collect();
+    for (k, p) in pods.into_iter().enumerate() {
+        let out = p.wait_with_output().unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "pod {k}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    assert_eq!(std::fs::read(dir.join("results/merged/report.md")).unwrap(), expected);
+}
+
+/// The sbatch script, run as the 4 tasks of `--array=1-4`, merges into the
+/// plain run's report.
+#[test]
+fn slurm_array_script_runs_and_merges() {
+    let dir = temp("slurm");
+    let script = repo().join("deploy/slurm/run-suite.sbatch");
+    let text = std::fs::read_to_string(&script).unwrap();
+    assert!(text.contains("#SBATCH --array="), "the script declares its array");
+    let suite = repo().join("suites/quick.yaml");
+    let expected = plain_report(&dir, &suite);
+    let path = format!("{}:{}", bin_dir().display(), std::env::var("PATH").unwrap_or_default());
+    let tasks: Vec<_> = (1..=4)
+        .map(|id| {
+            Command::new("bash")
+                .arg(&script)
+                .arg(&suite)
+                .current_dir(&dir)
+                .env("PATH", &path)
+                .env("SLURM_ARRAY_JOB_ID", "77")
+                .env("SLURM_ARRAY_TASK_ID", id.to_string())
+                .env("SLURM_ARRAY_TASK_COUNT", "4")
+                .env("SLURM_ARRAY_TASK_MIN", "1")
+                .env("SLURM_ARRAY_TASK_MAX", "4")
+                .env("SLURM_CPUS_PER_TASK", "1")
+                .spawn_piped()
+        })
+        .collect();
+    for (k, t) in tasks.into_iter().enumerate() {
+        let out = t.wait_with_output().unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "task {k}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    assert_eq!(
+        std::fs::read(dir.join("results/77/merged/report.md")).unwrap(),
+        expected
+    );
+}
+
+trait SpawnPiped {
+    fn spawn_piped(&mut self) -> std::process::Child;
+}
+
+impl SpawnPiped for Command {
+    fn spawn_piped(&mut self) -> std::process::Child {
+        self.stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    }
+}

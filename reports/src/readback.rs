@@ -11,7 +11,10 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 fn read_frame(path: &Path) -> Result<DataFrame> {
-    let file = std::fs::File::open(path).map_err(|source| ReportError::Io { path: path.to_path_buf(), source })?;
+    let file = std::fs::File::open(path).map_err(|source| ReportError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     Ok(ParquetReader::new(file).finish()?)
 }
 
@@ -27,33 +30,53 @@ struct Cols<'a> {
 
 impl<'a> Cols<'a> {
     fn series(&self, name: &str) -> Result<&'a Series> {
-        Ok(self.df.column(name).map_err(|_| bad(self.path, &format!("missing column `{name}`")))?.as_materialized_series())
+        Ok(self
+            .df
+            .column(name)
+            .map_err(|_| bad(self.path, &format!("missing column `{name}`")))?
+            .as_materialized_series())
     }
     fn str(&self, name: &str) -> Result<Vec<String>> {
         let s = self.series(name)?.str()?;
-        s.iter().map(|v| v.map(str::to_string).ok_or_else(|| bad(self.path, &format!("null in `{name}`")))).collect()
+        s.iter()
+            .map(|v| {
+                v.map(str::to_string)
+                    .ok_or_else(|| bad(self.path, &format!("null in `{name}`")))
+            })
+            .collect()
     }
     fn u32(&self, name: &str) -> Result<Vec<Option<u32>>> {
         Ok(self.series(name)?.u32()?.iter().collect())
     }
     fn u32_req(&self, name: &str) -> Result<Vec<u32>> {
-        self.u32(name)?.into_iter().map(|v| v.ok_or_else(|| bad(self.path, &format!("null in `{name}`")))).collect()
+        self.u32(name)?
+            .into_iter()
+            .map(|v| v.ok_or_else(|| bad(self.path, &format!("null in `{name}`"))))
+            .collect()
     }
     fn u64_req(&self, name: &str) -> Result<Vec<u64>> {
         let s = self.series(name)?.u64()?;
-        s.iter().map(|v| v.ok_or_else(|| bad(self.path, &format!("null in `{name}`")))).collect()
+        s.iter()
+            .map(|v| v.ok_or_else(|| bad(self.path, &format!("null in `{name}`"))))
+            .collect()
     }
     fn f64(&self, name: &str) -> Result<Vec<Option<f64>>> {
         Ok(self.series(name)?.f64()?.iter().collect())
     }
     fn f64_req(&self, name: &str) -> Result<Vec<f64>> {
-        self.f64(name)?.into_iter().map(|v| v.ok_or_else(|| bad(self.path, &format!("null in `{name}`")))).collect()
+        self.f64(name)?
+            .into_iter()
+            .map(|v| v.ok_or_else(|| bad(self.path, &format!("null in `{name}`"))))
+            .collect()
     }
     fn bool(&self, name: &str) -> Result<Vec<Option<bool>>> {
         Ok(self.series(name)?.bool()?.iter().collect())
     }
     fn bool_req(&self, name: &str) -> Result<Vec<bool>> {
-        self.bool(name)?.into_iter().map(|v| v.ok_or_else(|| bad(self.path, &format!("null in `{name}`")))).collect()
+        self.bool(name)?
+            .into_iter()
+            .map(|v| v.ok_or_else(|| bad(self.path, &format!("null in `{name}`"))))
+            .collect()
     }
 }
 
@@ -61,9 +84,18 @@ impl<'a> Cols<'a> {
 /// the same run. Row order is kept.
 pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec<EpisodeRecord>> {
     let df = read_frame(episodes)?;
-    let c = Cols { df: &df, path: episodes };
-    let (agent, agent_index, scenario_index) = (c.str("agent")?, c.u32_req("agent_index")?, c.u32_req("scenario_index")?);
-    let (scenario_id, source, episode, seed) = (c.str("scenario_id")?, c.str("source")?, c.u32_req("episode")?, c.u64_req("seed")?);
+    let c = Cols {
+        df: &df,
+        path: episodes,
+    };
+    let (agent, agent_index, scenario_index) =
+        (c.str("agent")?, c.u32_req("agent_index")?, c.u32_req("scenario_index")?);
+    let (scenario_id, source, episode, seed) = (
+        c.str("scenario_id")?,
+        c.str("source")?,
+        c.u32_req("episode")?,
+        c.u64_req("seed")?,
+    );
     let tags = c.str("tags")?;
     let num_steps = c.u32_req("num_steps")?;
     let (log_ade, log_fde) = (c.f64("log_ade")?, c.f64("log_fde")?);
@@ -71,7 +103,11 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
     let first_collision = c.u32("first_collision_step")?;
     let (offroad, max_off) = (c.bool_req("offroad")?, c.f64_req("max_offroad_distance")?);
     let infeasible = c.bool_req("kinematic_infeasible")?;
-    let (progress, log_progress, ratio) = (c.f64_req("progress")?, c.f64_req("log_progress")?, c.f64("progress_ratio")?);
+    let (progress, log_progress, ratio) = (
+        c.f64_req("progress")?,
+        c.f64_req("log_progress")?,
+        c.f64("progress_ratio")?,
+    );
     let stuck = c.bool("stuck")?;
     let (replaced, clipped) = (c.u32_req("replaced_actions")?, c.u32_req("clipped_actions")?);
 
@@ -79,12 +115,31 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
     if let Some(sp) = steps {
         let sdf = read_frame(sp)?;
         let s = Cols { df: &sdf, path: sp };
-        let (ai, si, ep, st) = (s.u32_req("agent_index")?, s.u32_req("scenario_index")?, s.u32_req("episode")?, s.u32_req("step")?);
-        let (x, y, yaw, vx, vy) = (s.f64_req("x")?, s.f64_req("y")?, s.f64_req("yaw")?, s.f64_req("vx")?, s.f64_req("vy")?);
+        let (ai, si, ep, st) = (
+            s.u32_req("agent_index")?,
+            s.u32_req("scenario_index")?,
+            s.u32_req("episode")?,
+            s.u32_req("step")?,
+        );
+        let (x, y, yaw, vx, vy) = (
+            s.f64_req("x")?,
+            s.f64_req("y")?,
+            s.f64_req("yaw")?,
+            s.f64_req("vx")?,
+            s.f64_req("vy")?,
+        );
         let (accel, curvature) = (s.f64_req("accel")?, s.f64_req("curvature")?);
-        let (log_valid, divergence, overlap) = (s.bool_req("log_valid")?, s.f64("log_divergence")?, s.bool_req("overlap")?);
-        let (edge, off, inf, prog) =
-            (s.f64("edge_distance")?, s.bool_req("offroad")?, s.bool_req("infeasible")?, s.f64_req("progress")?);
+        let (log_valid, divergence, overlap) = (
+            s.bool_req("log_valid")?,
+            s.f64("log_divergence")?,
+            s.bool_req("overlap")?,
+        );
+        let (edge, off, inf, prog) = (
+            s.f64("edge_distance")?,
+            s.bool_req("offroad")?,
+            s.bool_req("infeasible")?,
+            s.f64_req("progress")?,
+        );
         for k in 0..sdf.height() {
             step_map.entry((ai[k], si[k], ep[k])).or_default().push(StepRecord {
                 step: st[k],
@@ -115,7 +170,11 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
             agent_index: agent_index[k],
             episode: episode[k],
             seed: seed[k],
-            tags: if tags[k].is_empty() { Vec::new() } else { tags[k].split(',').map(str::to_string).collect() },
+            tags: if tags[k].is_empty() {
+                Vec::new()
+            } else {
+                tags[k].split(',').map(str::to_string).collect()
+            },
             metrics: EpisodeMetrics {
                 num_steps: num_steps[k],
                 log_ade: log_ade[k],
@@ -133,7 +192,9 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
                 replaced_actions: replaced[k],
                 clipped_actions: clipped[k],
             },
-            steps: step_map.remove(&(agent_index[k], scenario_index[k], episode[k])).unwrap_or_default(),
+            steps: step_map
+                .remove(&(agent_index[k], scenario_index[k], episode[k]))
+                .unwrap_or_default(),
         });
     }
     Ok(out)
@@ -148,8 +209,19 @@ mod tests {
     fn parquet_round_trip_is_exact() {
         let mut records = crate::fixtures::records();
         records[0].steps = vec![
-            StepRecord { step: 11, x: 1.0 / 3.0, log_divergence: Some(0.1), edge_distance: None, ..Default::default() },
-            StepRecord { step: 12, x: std::f64::consts::PI, overlap: true, ..Default::default() },
+            StepRecord {
+                step: 11,
+                x: 1.0 / 3.0,
+                log_divergence: Some(0.1),
+                edge_distance: None,
+                ..Default::default()
+            },
+            StepRecord {
+                step: 12,
+                x: std::f64::consts::PI,
+                overlap: true,
+                ..Default::default()
+            },
         ];
         records[1].tags = vec![];
         let dir = std::env::temp_dir().join(format!("harness-readback-{}", std::process::id()));

@@ -1,7 +1,8 @@
 # The paper's Waymax comparison (closed loop, log-playback traffic):
 # log ADE (m), collision (%), offroad (%) with 95% intervals, the paper's
 # values beside ours. Runs on the embedded procedural corpus, so it needs no
-# download. Learned agents (BC "highest prob" / "sample", SAC, CIMRL) join
+# download. heuristic-best picks among the heuristic lane-lattice priors
+# (a sanity row for the motion priors). Learned agents (BC "highest prob" / "sample", SAC, CIMRL) join
 # this table as they land; until then it holds the agents that exist.
 name: waymax
 description: >
@@ -17,6 +18,8 @@ agents:
   - kind: expert
   - kind: constant_velocity
   - kind: idm
+  - name: heuristic-best
+    kind: heuristic_best
 tables:
   - name: Waymax comparison
     kind: summary

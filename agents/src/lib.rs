@@ -5,14 +5,20 @@
 
 pub mod constant_velocity;
 pub mod expert;
+pub mod heuristic_best;
 pub mod idm;
+pub mod lattice;
+pub mod motion;
 
 use harness_core::Agent;
 use serde::de::DeserializeOwned;
 
 pub use constant_velocity::ConstantVelocityAgent;
 pub use expert::ExpertAgent;
+pub use heuristic_best::{HeuristicBestAgent, HeuristicBestParams};
 pub use idm::{IdmAgent, IdmAgentParams};
+pub use lattice::{LaneLattice, LatticeParams};
+pub use motion::{Candidate, MotionGenerator, UnionGenerator};
 
 /// Why an agent could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -69,6 +75,16 @@ pub fn registry() -> &'static [AgentKind] {
             kind: "idm",
             summary: "follows the route with pure pursuit, IDM speed behind the leader and red lights",
             build: |name, p| Ok(Box::new(IdmAgent::new(name, params::<IdmAgentParams>(p)?))),
+        },
+        AgentKind {
+            kind: "heuristic_best",
+            summary: "lane-lattice candidates (keep/left/right x stop/slow/keep/speed up/follow), lowest cost wins",
+            build: |name, p| {
+                Ok(Box::new(HeuristicBestAgent::new(
+                    name,
+                    params::<HeuristicBestParams>(p)?,
+                )?))
+            },
         },
     ];
     KINDS

@@ -32,7 +32,7 @@ pub fn stable_hash(s: &str) -> u64 {
 pub fn mix(parts: &[u64]) -> u64 {
     parts
         .iter()
-        .fold(0x5EED_0F_4A55_u64, |acc, p| splitmix64(acc ^ splitmix64(*p)))
+        .fold(0x005E_ED0F_4A55_u64, |acc, p| splitmix64(acc ^ splitmix64(*p)))
 }
 
 /// The RNG of one (suite seed, scenario, episode) for one purpose

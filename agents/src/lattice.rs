@@ -1,0 +1,326 @@
+//! The heuristic lane-lattice motion generator (the paper's heuristic
+//! priors): from the lane graph, the paths the ego can take (keep its lane
+//! through every successor at forks and turns, change to the left or right
+//! neighbour) crossed with speed profiles (stop, slow down, keep, speed up,
+//! follow the leader by IDM). Every candidate is a bicycle-model rollout,
+//! so all are kinematically feasible. Where the ego is on no lane the
+//! route stands in for the lane.
+
+use crate::motion::{Candidate, MotionGenerator, path_leader, rollout_on_path, to_ego_waypoints};
+use harness_core::geometry::wrap_angle;
+use harness_core::idm::{IdmParams, Leader, idm_accel};
+use harness_core::roadgraph::ArcPolyline;
+use harness_core::scene::MapPolyline;
+use harness_core::{AgentError, DT, Observation};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Settings of the lattice (suite `params:` of agents that use it).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LatticeParams {
+    /// Candidate length, s (at 0.1 s per waypoint).
+    pub horizon: f64,
+    /// Lane changes, off to leave them out.
+    pub lane_changes: bool,
+    /// Most successor branches followed at a fork.
+    pub max_branches: usize,
+    /// Speed added by the "speed up" profile, m/s.
+    pub speed_up: f64,
+    /// Target fraction of the current speed of the "slow" profile.
+    pub slow_factor: f64,
+    /// Deceleration of the "stop" profile, m/s^2.
+    pub stop_decel: f64,
+    /// Time over which a lane change moves across, s.
+    pub lane_change_time: f64,
+}
+
+impl Default for LatticeParams {
+    fn default() -> Self {
+        Self {
+            horizon: 3.0,
+            lane_changes: true,
+            max_branches: 3,
+            speed_up: 3.0,
+            slow_factor: 0.5,
+            stop_decel: 3.0,
+            lane_change_time: 3.5,
+        }
+    }
+}
+
+impl LatticeParams {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(0.5..=10.0).contains(&self.horizon) {
+            return Err(format!("horizon must be in [0.5, 10] s, got {}", self.horizon));
+        }
+        if self.max_branches == 0 || self.max_branches > 8 {
+            return Err("max_branches must be in 1..=8".into());
+        }
+        if !(0.0..=1.0).contains(&self.slow_factor) || self.stop_decel <= 0.0 || self.lane_change_time <= 0.0 {
+            return Err("slow_factor in [0, 1], stop_decel > 0 and lane_change_time > 0".into());
+        }
+        Ok(())
+    }
+}
+
+/// The speed profiles, in candidate order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SpeedProfile {
+    Stop,
+    Slow,
+    Keep,
+    SpeedUp,
+    Follow,
+}
+
+impl SpeedProfile {
+    pub const ALL: [SpeedProfile; 5] = [
+        SpeedProfile::Stop,
+        SpeedProfile::Slow,
+        SpeedProfile::Keep,
+        SpeedProfile::SpeedUp,
+        SpeedProfile::Follow,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SpeedProfile::Stop => "stop",
+            SpeedProfile::Slow => "slow",
+            SpeedProfile::Keep => "keep",
+            SpeedProfile::SpeedUp => "speed_up",
+            SpeedProfile::Follow => "follow",
+        }
+    }
+}
+
+/// The lane-lattice generator.
+pub struct LaneLattice {
+    pub params: LatticeParams,
+}
+
+/// A lateral option: its label and its path.
+pub struct LanePath {
+    pub label: String,
+    pub path: ArcPolyline,
+    pub speed_limit: Option<f64>,
+}
+
+fn lanes_by_id(map: &[MapPolyline]) -> BTreeMap<i64, &MapPolyline> {
+    map.iter()
+        .filter(|p| p.kind.is_lane() && p.points.len() >= 2)
+        .map(|p| (p.id, p))
+        .collect()
+}
+
+/// The lane the ego is on: nearest lane centre within 3 m whose direction
+/// is within 60 degrees of the ego's heading.
+fn ego_lane<'m>(lanes: &BTreeMap<i64, &'m MapPolyline>, x: f64, y: f64, yaw: f64) -> Option<&'m MapPolyline> {
+    let mut best: Option<(f64, &MapPolyline)> = None;
+    for lane in lanes.values() {
+        for w in lane.points.windows(2) {
+            let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
+            let len2 = d[0] * d[0] + d[1] * d[1];
+            if len2 <= 0.0 {
+                continue;
+            }
+            let t = (((x - w[0][0]) * d[0] + (y - w[0][1]) * d[1]) / len2).clamp(0.0, 1.0);
+            let dist = (x - w[0][0] - t * d[0]).hypot(y - w[0][1] - t * d[1]);
+            let heading_gap = wrap_angle(d[1].atan2(d[0]) - yaw).abs();
+            if dist < 3.0 && heading_gap < std::f64::consts::FRAC_PI_3 && best.is_none_or(|(bd, _)| dist < bd) {
+                best = Some((dist, lane));
+            }
+        }
+    }
+    best.map(|(_, l)| l)
+}
+
+/// Lane chains from `start`, following exit lanes until `length` metres of
+/// lane lie ahead of the point `(x, y)`, branching at forks (at most
+/// `max_branches` chains).
+fn chains<'m>(
+    lanes: &BTreeMap<i64, &'m MapPolyline>,
+    start: &'m MapPolyline,
+    from: [f64; 2],
+    length: f64,
+    max_branches: usize,
+) -> Vec<Vec<&'m MapPolyline>> {
+    let behind = ArcPolyline::new(&start.points)
+        .project(from)
+        .map_or(0.0, |p| p.s.max(0.0));
+    let length = length + behind;
+    let lane_len = |l: &MapPolyline| {
+        l.points
+            .windows(2)
+            .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+            .sum::<f64>()
+    };
+    let mut done = Vec::new();
+    let mut open = vec![(vec![start], lane_len(start))];
+    while let Some((chain, len)) = open.pop() {
+        let last = chain[chain.len() - 1];
+        let next: Vec<&MapPolyline> = last
+            .exit_lanes
+            .iter()
+            .filter_map(|id| lanes.get(id).copied())
+            .filter(|l| !chain.iter().any(|c| c.id == l.id))
+            .collect();
+        if len >= length || next.is_empty() || chain.len() >= 8 {
+            done.push(chain);
+        } else {
+            for n in next.into_iter().rev() {
+                let mut c = chain.clone();
+                c.push(n);
+                let l = len + lane_len(n);
+                open.push((c, l));
+            }
+        }
+        if done.len() + open.len() > 4 * max_branches {
+            done.extend(open.drain(..).map(|(c, _)| c));
+        }
+    }
+    done.truncate(max_branches);
+    done
+}
+
+fn chain_path(chain: &[&MapPolyline]) -> ArcPolyline {
+    let pts: Vec<[f64; 2]> = chain.iter().flat_map(|l| l.points.iter().copied()).collect();
+    ArcPolyline::new(&pts)
+}
+
+/// Blends from `from` (at the ego) into `to` over `distance` metres with a
+/// smoothstep, then follows `to`.
+fn blended_path(from: &ArcPolyline, to: &ArcPolyline, ego: [f64; 2], distance: f64, length: f64) -> ArcPolyline {
+    let s0 = from.project(ego).map_or(0.0, |p| p.s);
+    let t0 = to.project(ego).map_or(0.0, |p| p.s);
+    let mut pts = Vec::new();
+    let mut d = 0.0;
+    while d <= length {
+        let u = (d / distance).clamp(0.0, 1.0);
+        let w = u * u * (3.0 - 2.0 * u);
+        let (a, _) = from.at(s0 + d);
+        let (b, _) = to.at(t0 + d);
+        pts.push([(1.0 - w) * a[0] + w * b[0], (1.0 - w) * a[1] + w * b[1]]);
+        d += 1.0;
+    }
+    ArcPolyline::new(&pts)
+}
+
+impl LaneLattice {
+    pub fn new(params: LatticeParams) -> Self {
+        Self { params }
+    }
+
+    fn steps(&self) -> usize {
+        (self.params.horizon / DT).round() as usize
+    }
+
+    /// The lateral options at this observation.
+    pub fn lane_paths(&self, obs: &Observation<'_>) -> Vec<LanePath> {
+        let ego = obs.ego();
+        let v = ego.speed();
+        let length = (v + self.params.speed_up) * self.params.horizon + 40.0;
+        let lanes = lanes_by_id(&obs.scene.map);
+        let Some(lane) = ego_lane(&lanes, ego.x, ego.y, ego.yaw) else {
+            return if obs.geometry.route.is_empty() {
+                Vec::new()
+            } else {
+                vec![LanePath {
+                    label: "route".into(),
+                    path: obs.geometry.route.clone(),
+                    speed_limit: None,
+                }]
+            };
+        };
+        let mut out = Vec::new();
+        let keep: Vec<ArcPolyline> = chains(&lanes, lane, [ego.x, ego.y], length, self.params.max_branches)
+            .iter()
+            .map(|c| chain_path(c))
+            .collect();
+        for (k, p) in keep.iter().enumerate() {
+            if !p.is_empty() {
+                out.push(LanePath {
+                    label: format!("keep{k}"),
+                    path: p.clone(),
+                    speed_limit: lane.speed_limit,
+                });
+            }
+        }
+        if self.params.lane_changes && !keep.is_empty() && !keep[0].is_empty() {
+            let distance = (v * self.params.lane_change_time).max(15.0);
+            for (side, ids) in [("left", &lane.left_neighbors), ("right", &lane.right_neighbors)] {
+                if let Some(nb) = ids.iter().filter_map(|id| lanes.get(id)).next() {
+                    let target = chains(&lanes, nb, [ego.x, ego.y], length, 1)
+                        .first()
+                        .map(|c| chain_path(c))
+                        .unwrap_or_default();
+                    if !target.is_empty() {
+                        let path = blended_path(&keep[0], &target, [ego.x, ego.y], distance, length);
+                        if !path.is_empty() {
+                            out.push(LanePath {
+                                label: side.into(),
+                                path,
+                                speed_limit: nb.speed_limit,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn candidates(&self, obs: &Observation<'_>) -> Vec<Candidate> {
+        let ego = obs.ego();
+        let v = ego.speed();
+        let ego_len = obs.scene.objects[obs.scene.sdc].length;
+        let steps = self.steps();
+        let p = &self.params;
+        let mut out = Vec::new();
+        for lp in self.lane_paths(obs) {
+            let limit = lp.speed_limit.unwrap_or(v.max(10.0));
+            let ego_s = lp.path.project([ego.x, ego.y]).map_or(0.0, |pr| pr.s);
+            let leader = path_leader(obs, &lp.path, ego_s, 0.6, true, 3.0);
+            for profile in SpeedProfile::ALL {
+                let target = match profile {
+                    SpeedProfile::Stop => 0.0,
+                    SpeedProfile::Slow => p.slow_factor * v,
+                    SpeedProfile::Keep => v,
+                    SpeedProfile::SpeedUp => (v + p.speed_up).min(limit.max(v)),
+                    SpeedProfile::Follow => limit,
+                };
+                let idm = IdmParams {
+                    desired_speed: limit.max(1.0),
+                    ..IdmParams::default()
+                };
+                let states = rollout_on_path(ego, &lp.path, steps, |k, st, s| match profile {
+                    SpeedProfile::Stop => -p.stop_decel,
+                    SpeedProfile::Follow => {
+                        let lead = leader.map(|l| Leader {
+                            gap: l.rear_s + l.speed * k as f64 * DT - (s + 0.5 * ego_len),
+                            speed: l.speed,
+                        });
+                        idm_accel(&idm, st.speed(), lead)
+                    }
+                    _ => ((target - st.speed()) / 1.0).clamp(-3.0, 2.0),
+                });
+                out.push(Candidate {
+                    waypoints: to_ego_waypoints(&ego, &states),
+                    probability: None,
+                    label: format!("{}/{}", lp.label, profile.name()),
+                });
+            }
+        }
+        out
+    }
+}
+
+impl MotionGenerator for LaneLattice {
+    fn name(&self) -> &str {
+        "lane_lattice"
+    }
+
+    fn propose(&self, batch: &[Observation<'_>]) -> Result<Vec<Vec<Candidate>>, AgentError> {
+        Ok(batch.iter().map(|o| self.candidates(o)).collect())
+    }
+}

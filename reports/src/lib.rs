@@ -19,7 +19,7 @@ pub mod summary;
 #[cfg(test)]
 pub(crate) mod fixtures;
 
-pub use breakdown::{BreakdownRow, BreakdownTable, breakdown_by_tag};
+pub use breakdown::{BreakdownRow, BreakdownTable, breakdown_by_source, breakdown_by_tag};
 pub use error::{ReportError, Result};
 pub use frames::{csv_bytes, episodes_frame, parquet_bytes, steps_frame, write_csv, write_parquet};
 pub use gates::{GateResult, all_passed, evaluate_gates, junit_xml};

@@ -58,18 +58,27 @@ pub(crate) fn header(metric: Metric) -> String {
     }
 }
 
+/// `v` with `decimals` decimals, never "-0.00" (a tiny negative bound from
+/// rounding noise reads as zero).
+fn fixed(v: f64, decimals: usize) -> String {
+    let text = format!("{v:.decimals$}");
+    if text.starts_with('-') && text[1..].chars().all(|c| c == '0' || c == '.') { text[1..].to_string() } else { text }
+}
+
 fn fmt_rate(r: &RateStat) -> String {
     match (r.value, r.interval) {
-        (Some(v), Some(Interval { lo, hi })) => format!("{:.2} [{:.1}, {:.1}]", v * 100.0, lo * 100.0, hi * 100.0),
-        (Some(v), None) => format!("{:.2}", v * 100.0),
+        (Some(v), Some(Interval { lo, hi })) => {
+            format!("{} [{}, {}]", fixed(v * 100.0, 2), fixed(lo * 100.0, 1), fixed(hi * 100.0, 1))
+        }
+        (Some(v), None) => fixed(v * 100.0, 2),
         _ => NA.to_string(),
     }
 }
 
 fn fmt_mean(m: &MeanStat) -> String {
     match (m.mean, m.interval) {
-        (Some(v), Some(Interval { lo, hi })) => format!("{v:.2} [{lo:.2}, {hi:.2}]"),
-        (Some(v), None) => format!("{v:.2}"),
+        (Some(v), Some(Interval { lo, hi })) => format!("{} [{}, {}]", fixed(v, 2), fixed(lo, 2), fixed(hi, 2)),
+        (Some(v), None) => fixed(v, 2),
         _ => NA.to_string(),
     }
 }
@@ -86,7 +95,7 @@ pub(crate) fn fmt_stat_cell(a: &AgentSummary, metric: Metric) -> String {
 }
 
 fn fmt_opt(v: Option<f64>, missing: &str) -> String {
-    v.map(|v| format!("{v:.2}")).unwrap_or_else(|| missing.to_string())
+    v.map(|v| fixed(v, 2)).unwrap_or_else(|| missing.to_string())
 }
 
 fn paper_cell(spec: &TableSpec, paper: PaperTable, agent: &str, metric: Metric) -> String {
@@ -538,6 +547,17 @@ pub fn load_summary_json(path: impl AsRef<Path>) -> Result<SummaryJson> {
         source,
     })?;
     SummaryJson::parse(&text, Some(path))
+}
+
+#[cfg(test)]
+mod fixed_tests {
+    #[test]
+    fn no_negative_zero() {
+        assert_eq!(super::fixed(-1e-12, 2), "0.00");
+        assert_eq!(super::fixed(-0.004, 2), "0.00");
+        assert_eq!(super::fixed(-0.006, 2), "-0.01");
+        assert_eq!(super::fixed(3.14159, 1), "3.1");
+    }
 }
 
 #[cfg(test)]

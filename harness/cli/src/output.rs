@@ -30,8 +30,24 @@ pub fn suite_tables(suite: &Suite) -> Vec<TableSpec> {
     }
 }
 
+/// Rates per (source, agent) when a suite has several sources (sweeps,
+/// mined versus random sets), over the metrics of its first table.
+fn source_breakdown(suite: &Suite, records: &[EpisodeRecord], format: Format) -> Result<Option<String>> {
+    if suite.sources.len() < 2 {
+        return Ok(None);
+    }
+    let metrics = suite_tables(suite)[0].effective_metrics();
+    let table = harness_reports::breakdown_by_source(records)?;
+    Ok(Some(table.render_grouped("By source", "Source", &metrics, format)))
+}
+
 /// The Markdown report of a run.
-pub fn markdown_report(suite: &Suite, summary: &SummaryTable, gates: &[GateResult]) -> Result<String> {
+pub fn markdown_report(
+    suite: &Suite,
+    records: &[EpisodeRecord],
+    summary: &SummaryTable,
+    gates: &[GateResult],
+) -> Result<String> {
     let mut md = format!("# {}\n\n", suite.name);
     if let Some(d) = &suite.description {
         md.push_str(d.trim());
@@ -46,6 +62,10 @@ pub fn markdown_report(suite: &Suite, summary: &SummaryTable, gates: &[GateResul
         suite.sim.action_repeat
     ));
     md.push_str(&render_tables(summary, &suite_tables(suite), Format::Markdown)?);
+    if let Some(by_source) = source_breakdown(suite, records, Format::Markdown)? {
+        md.push('\n');
+        md.push_str(&by_source);
+    }
     if !gates.is_empty() {
         md.push_str("\n## Gates\n\n");
         for g in gates {
@@ -73,10 +93,14 @@ pub fn write_outputs(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path) -
         std::fs::write(out_dir.join("gates.xml"), junit_xml(&suite.name, &gates))
             .with_context(|| format!("cannot write {}", out_dir.join("gates.xml").display()))?;
     }
-    let md = markdown_report(suite, &summary, &gates)?;
+    let md = markdown_report(suite, records, &summary, &gates)?;
     std::fs::write(out_dir.join("report.md"), md)
         .with_context(|| format!("cannot write report.md in {}", out_dir.display()))?;
-    let terminal = render_tables(&summary, &suite_tables(suite), Format::Terminal)?;
+    let mut terminal = render_tables(&summary, &suite_tables(suite), Format::Terminal)?;
+    if let Some(by_source) = source_breakdown(suite, records, Format::Terminal)? {
+        terminal.push('\n');
+        terminal.push_str(&by_source);
+    }
     Ok(RunOutputs {
         summary,
         terminal,

@@ -3,8 +3,9 @@
 
 use harness_agents::{build_agent, registry};
 use harness_core::contract::check_agent;
+use harness_core::sim::run_episode;
 use harness_core::synthetic::{SyntheticVehicle, straight_road_scene};
-use harness_core::{Action, AgentMemory, Decision, SceneGeometry, SimConfig, Simulation};
+use harness_core::{SceneGeometry, SimConfig};
 
 fn scenes() -> Vec<harness_core::Scene> {
     let mut out = Vec::new();
@@ -57,20 +58,8 @@ fn expert_reproduces_bicycle_logs() {
     let agent = build_agent("expert", "expert", &serde_json::Value::Null).unwrap();
     for scene in scenes() {
         let geo = SceneGeometry::new(&scene);
-        let mut sim = Simulation::new(&scene, &geo, SimConfig::default());
-        let mut rng = harness_core::rng::derive_rng(0, &scene.id, 0, "agent");
-        let mut mem: AgentMemory = agent.begin_episode(&sim.observation());
-        while !sim.done() {
-            let a: Vec<Action> = agent
-                .act(&mut [Decision {
-                    obs: sim.observation(),
-                    rng: &mut rng,
-                    memory: &mut mem,
-                }])
-                .unwrap();
-            sim.apply(&a[0]);
-        }
-        let (m, _) = sim.finish();
+        let rng = harness_core::rng::derive_rng(0, &scene.id, 0, "agent");
+        let (m, _) = run_episode(agent.as_ref(), &scene, &geo, SimConfig::default(), rng).unwrap();
         assert!(m.log_ade.unwrap() < 1e-6, "{}: ade {:?}", scene.id, m.log_ade);
         assert!(!m.kinematic_infeasible, "{}", scene.id);
     }

@@ -3,14 +3,7 @@
 
 use harness_tests::{file_hash, load_repo_suite, run_into};
 
-const OUTPUTS: &[&str] = &[
-    "episodes.parquet",
-    "episodes.csv",
-    "steps.parquet",
-    "summary.json",
-    "report.md",
-    "gates.xml",
-];
+use harness::output::OUTPUT_FILES as OUTPUTS;
 
 #[test]
 fn thread_count_determinism() {

@@ -6,14 +6,7 @@ use harness::shard::{Shard, merge_shards, write_shard};
 use harness_tests::{file_hash, load_repo_suite, run_into, temp_dir};
 use std::path::PathBuf;
 
-const OUTPUTS: &[&str] = &[
-    "episodes.parquet",
-    "episodes.csv",
-    "steps.parquet",
-    "summary.json",
-    "report.md",
-    "gates.xml",
-];
+use harness::output::OUTPUT_FILES as OUTPUTS;
 
 fn shard_dirs(suite: &harness::Suite, n: u32, tag: &str) -> Vec<PathBuf> {
     (0..n)

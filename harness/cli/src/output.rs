@@ -13,6 +13,16 @@ use harness_reports::render::{Format, render_tables};
 use harness_reports::{GateResult, SummaryJson, SummaryTable, TableSpec, evaluate_gates, junit_xml, load_summary_json};
 use std::path::Path;
 
+/// Every file an unsharded run (or a merge) can write, in a fixed order.
+pub const OUTPUT_FILES: &[&str] = &[
+    "episodes.parquet",
+    "episodes.csv",
+    "steps.parquet",
+    "summary.json",
+    "report.md",
+    "gates.xml",
+];
+
 /// What a run produced, for the CLI to print and to decide its exit code.
 pub struct RunOutputs {
     pub summary: SummaryTable,

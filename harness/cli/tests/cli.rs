@@ -39,14 +39,7 @@ fn passing_run_exits_zero_and_writes_outputs() {
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("expert") && stdout.contains("PASS"), "{stdout}");
-    for f in [
-        "episodes.parquet",
-        "episodes.csv",
-        "steps.parquet",
-        "summary.json",
-        "report.md",
-        "gates.xml",
-    ] {
+    for f in harness::output::OUTPUT_FILES {
         assert!(dir.join("o").join(f).exists(), "{f} missing");
     }
     let junit = std::fs::read_to_string(dir.join("o/gates.xml")).unwrap();

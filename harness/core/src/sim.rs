@@ -524,3 +524,19 @@ pub fn run_lockstep(
         }
     }
 }
+
+/// Runs one episode of `agent` on `scene` to its end and returns its
+/// metrics and step records (`rng` is the episode's agent stream).
+pub fn run_episode(
+    agent: &dyn Agent,
+    scene: &Scene,
+    geo: &SceneGeometry,
+    cfg: SimConfig,
+    rng: HarnessRng,
+) -> Result<(EpisodeMetrics, Vec<StepRecord>), AgentError> {
+    let mut sims = [Simulation::new(scene, geo, cfg)];
+    let mut rngs = [rng];
+    run_lockstep(agent, &mut sims, &mut rngs, |_, _| Ok(()))?;
+    let [sim] = sims;
+    Ok(sim.finish())
+}

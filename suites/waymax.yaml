@@ -2,8 +2,11 @@
 # log ADE (m), collision (%), offroad (%) with 95% intervals, the paper's
 # values beside ours. Runs on the embedded procedural corpus, so it needs no
 # download. heuristic-best picks among the heuristic lane-lattice priors
-# (a sanity row for the motion priors). Learned agents (BC "highest prob" / "sample", SAC, CIMRL) join
-# this table as they land; until then it holds the agents that exist.
+# (a sanity row for the motion priors). bc-highest / bc-sample are the
+# learned BC generator (the paper's MTR rows), trained when the suite is
+# resolved on a disjoint procedural corpus (train.seed 7; about a minute on
+# 2 cores) or loaded from the checkpoint cache ($HARNESS_CACHE, default
+# target/harness-cache). SAC and CIMRL join as they land.
 name: waymax
 description: >
   Waymax-style closed-loop evaluation on 400 procedural WOMD-shaped scenes
@@ -20,11 +23,22 @@ agents:
   - kind: idm
   - name: heuristic-best
     kind: heuristic_best
+  - name: bc-highest
+    kind: bc_highest
+    params:
+      train: { scenes: 200, seed: 7, steps: 1500, batch: 64, lr: 0.001 }
+  - name: bc-sample
+    kind: bc_sample
+    params:
+      train: { scenes: 200, seed: 7, steps: 1500, batch: 64, lr: 0.001 }
 tables:
   - name: Waymax comparison
     kind: summary
     metrics: [log_ade, collision, offroad]
     paper: waymax
+    paper_rows:
+      bc-highest: MTR (highest prob)
+      bc-sample: MTR (sample)
   - name: All metrics
     kind: summary
     metrics: [log_ade, log_fde, collision, at_fault_collision, offroad, kinematic_infeasible, progress_ratio, stuck, flagged]

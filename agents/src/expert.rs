@@ -75,7 +75,14 @@ impl ExpertAgent {
             let n = log.idx(ego, t + 1);
             let logged_step = (log.x[n] - log.x[k]).hypot(log.y[n] - log.y[k]);
             if logged_step >= MIN_TRAVEL_STEP_M {
-                return (log.y[n] - from[1]).atan2(log.x[n] - from[0]);
+                let aim = (log.y[n] - from[1]).atan2(log.x[n] - from[0]);
+                // Equal up to rounding on bicycle logs: keep the logged yaw
+                // bit for bit there, so those replays stay exact.
+                return if wrap_angle(aim - log.yaw[k]).abs() < 1e-9 {
+                    log.yaw[k]
+                } else {
+                    aim
+                };
             }
         }
         log.yaw[k]

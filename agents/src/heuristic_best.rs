@@ -102,7 +102,11 @@ impl HeuristicBestAgent {
         let n = world.len() as f64;
         let (mut hit, mut close) = (false, false);
         let speed_at = |k: usize| {
-            let prev = if k == 0 { [ego.x, ego.y] } else { [world[k - 1][0], world[k - 1][1]] };
+            let prev = if k == 0 {
+                [ego.x, ego.y]
+            } else {
+                [world[k - 1][0], world[k - 1][1]]
+            };
             (world[k][0] - prev[0]).hypot(world[k][1] - prev[1]) / DT
         };
         for (k, w) in world.iter().enumerate() {

@@ -62,13 +62,22 @@ pub(crate) fn header(metric: Metric) -> String {
 /// rounding noise reads as zero).
 fn fixed(v: f64, decimals: usize) -> String {
     let text = format!("{v:.decimals$}");
-    if text.starts_with('-') && text[1..].chars().all(|c| c == '0' || c == '.') { text[1..].to_string() } else { text }
+    if text.starts_with('-') && text[1..].chars().all(|c| c == '0' || c == '.') {
+        text[1..].to_string()
+    } else {
+        text
+    }
 }
 
 fn fmt_rate(r: &RateStat) -> String {
     match (r.value, r.interval) {
         (Some(v), Some(Interval { lo, hi })) => {
-            format!("{} [{}, {}]", fixed(v * 100.0, 2), fixed(lo * 100.0, 1), fixed(hi * 100.0, 1))
+            format!(
+                "{} [{}, {}]",
+                fixed(v * 100.0, 2),
+                fixed(lo * 100.0, 1),
+                fixed(hi * 100.0, 1)
+            )
         }
         (Some(v), None) => fixed(v * 100.0, 2),
         _ => NA.to_string(),

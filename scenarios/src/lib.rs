@@ -31,10 +31,13 @@
 pub mod assemble;
 pub mod draw;
 pub mod events;
+pub mod families;
 pub mod freeway;
 pub mod intersection;
+pub mod mining;
 pub mod params;
 pub mod path;
+pub mod readers;
 pub mod road;
 pub mod source;
 pub mod spawn;

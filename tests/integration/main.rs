@@ -4,6 +4,7 @@
 
 mod determinism;
 mod quick_suite;
+mod real_logs;
 mod sharding;
 mod sim_closed_loop;
 mod suite_errors;

@@ -31,9 +31,18 @@ fn quick_suite_report_and_claims() {
 
 #[test]
 fn every_repository_suite_resolves() {
+    let data = harness_tests::repo_root().join("../shared/data");
     for entry in std::fs::read_dir(harness_tests::repo_root().join("suites")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "yaml") {
+            let text = std::fs::read_to_string(&path).unwrap();
+            if text.contains("kind: log_replay") && !data.exists() {
+                eprintln!(
+                    "notice: {} reads ../shared/data, which is absent here: skipped",
+                    path.display()
+                );
+                continue;
+            }
             harness::load_suite(&path, &harness::Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
         }
     }

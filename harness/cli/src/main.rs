@@ -77,6 +77,17 @@ enum Command {
     },
     /// List the agent kinds a suite can use.
     Agents,
+    /// Train (or load from the checkpoint cache) every learned agent of a
+    /// suite and print their validation metrics; `run` does the same first.
+    Train {
+        suite: PathBuf,
+        /// Train even when a cached checkpoint exists.
+        #[arg(long)]
+        retrain: bool,
+        /// Root folder of dataset sources (overrides their data_root).
+        #[arg(long, env = "HARNESS_DATA_ROOT")]
+        data_root: Option<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -109,6 +120,35 @@ fn real_main() -> Result<ExitCode> {
             for k in harness_agents::registry() {
                 println!("{:<20} {}", k.kind, k.summary);
             }
+            for (kind, summary) in harness_learn::KINDS {
+                println!("{kind:<20} {summary}");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Train {
+            suite,
+            retrain,
+            data_root,
+        } => {
+            harness_learn::set_force_retrain(retrain);
+            let started = Instant::now();
+            let s = load_suite(
+                &suite,
+                &Overrides {
+                    data_root,
+                    ..Overrides::default()
+                },
+            )?;
+            let learned = s
+                .agents
+                .iter()
+                .filter(|a| harness_learn::KINDS.iter().any(|(k, _)| *k == a.kind))
+                .count();
+            println!(
+                "{}: {learned} learned agent(s) ready in {:.1} s",
+                suite.display(),
+                started.elapsed().as_secs_f64()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Check { suite, data_root } => {

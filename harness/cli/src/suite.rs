@@ -348,15 +348,29 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                 format!("agent name `{name}` is used twice (set `name:`)"),
             ));
         }
-        let agent =
-            harness_agents::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|e| {
-                match (&e, &a.params) {
-                    (harness_agents::RegistryError::BadParams { message, .. }, Some(ps)) => {
-                        at(&p, text, ps, format!("{e}")).with_field_of(message, text)
-                    }
-                    _ => at(&p, text, &a.kind, e.to_string()),
+        // Learned kinds (harness-learn; may train or load a checkpoint) first,
+        // then the non-learned registry, whose error lists its kinds.
+        let learned =
+            harness_learn::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|message| {
+                let e = format!("bad params for agent kind `{}`: {message}", a.kind.value);
+                match &a.params {
+                    Some(ps) => at(&p, text, ps, e).with_field_of(&message, text),
+                    None => at(&p, text, &a.kind, e),
                 }
             })?;
+        let agent = match learned {
+            Some(agent) => agent,
+            None => {
+                harness_agents::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|e| {
+                    match (&e, &a.params) {
+                        (harness_agents::RegistryError::BadParams { message, .. }, Some(ps)) => {
+                            at(&p, text, ps, format!("{e}")).with_field_of(message, text)
+                        }
+                        _ => at(&p, text, &a.kind, e.to_string()),
+                    }
+                })?
+            }
+        };
         agents.push(SuiteAgent {
             name,
             kind: a.kind.value.clone(),

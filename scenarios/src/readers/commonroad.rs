@@ -1,0 +1,623 @@
+//! Reader of CommonRoad XML scenarios (version 2020a, and the 2018b files
+//! commonroad-io ships: `<obstacle>` with role `dynamic`, `<speedLimit>`
+//! per lanelet), such as the NGSIM recordings of the CommonRoad benchmark
+//! (SOURCES.md, `commonroad/`).
+//!
+//! - Dynamic obstacles become tracks: rectangle length/width, one state per
+//!   time step (initial state and trajectory) with position, orientation and
+//!   speed along the orientation; steps without a state are invalid. The
+//!   planning problem is not a recording (its vehicle has no log) and is
+//!   ignored: any recorded vehicle can be the ego (`log_replay`).
+//! - Time step from the file (`timeStepSize`); harness runs at 0.1 s, so any
+//!   other step is reported as unsupported. The scene has as many steps as
+//!   the latest state; the closed loop starts at step 10
+//!   (`NGSIM_CURRENT_INDEX`: one second of history, as WOMD's 1.1 s) and
+//!   runs to the scene's last step.
+//! - Lanelets become lane centres (the mean of their left and right bounds),
+//!   with predecessors / successors as entry / exit lanes, same-direction
+//!   adjacent lanelets as left / right neighbours, and the R2-1 speed-limit
+//!   sign (m/s) as speed limit. Bounds with markings become road lines.
+//! - Road edges are the outer boundary of the union of drivable lanelets:
+//!   a bound segment is outer when a probe just beyond it is inside no
+//!   lanelet. Right bounds keep their direction and left bounds are
+//!   reversed, so the road is on every edge's left (SPEC offroad rule),
+//!   and edges are resampled to 0.5 m like WOMD's road graph, because the
+//!   Waymax distance is measured to the nearest edge point.
+//! - Traffic lights with cycles become per-step states for the lanelets
+//!   that reference them, stopping at the lanelet's end.
+//! - Set-based scenarios (`_S-` files: occupancy sets instead of
+//!   trajectories) are `ReadError::Unsupported`.
+
+use super::route::connect_lanes_by_endpoints;
+use super::{ReadError, Recording};
+use harness_core::{
+    MapFeatureKind, MapPolyline, ObjectInfo, ObjectState, ObjectType, SignalState, TrafficLight, Trajectories,
+};
+use roxmltree::{Document, Node};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Closed-loop start of a CommonRoad scene: 10 steps (1 s) of history.
+pub const NGSIM_CURRENT_INDEX: usize = 10;
+/// The only time step harness simulates, s.
+const SUPPORTED_DT: f64 = 0.1;
+/// Scenes longer than this are refused (guards allocation on bad input).
+const MAX_STEPS: usize = 100_000;
+/// How far beyond a lanelet bound the road-edge probe looks, m.
+const EDGE_PROBE_M: f64 = 0.4;
+/// Spacing of road-edge points, m.
+const EDGE_SPACING_M: f64 = 0.5;
+
+/// Reads one file; without `with_map` only the tracks are converted (what
+/// indexing ego candidates needs).
+pub fn read_file(path: &Path, with_map: bool) -> Result<Recording, ReadError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ReadError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let name = path
+        .file_stem()
+        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    parse_str(&text, &name, &path.display().to_string(), with_map)
+}
+
+/// Parses the text of one file; `path` names it in errors.
+pub fn parse_str(text: &str, name: &str, path: &str, with_map: bool) -> Result<Recording, ReadError> {
+    let doc = Document::parse(text).map_err(|e| ReadError::Xml {
+        path: path.to_string(),
+        message: e.to_string(),
+    })?;
+    let invalid = |message: String| ReadError::Invalid {
+        path: path.to_string(),
+        message,
+    };
+    let root = doc.root_element();
+    if root.tag_name().name() != "commonRoad" {
+        return Err(invalid(format!(
+            "root element is <{}>, not <commonRoad>",
+            root.tag_name().name()
+        )));
+    }
+    let set_based =
+        dynamic_obstacles(root).any(|o| child(o, "occupancySet").is_some() && child(o, "trajectory").is_none());
+    if set_based || name.contains("_S-") {
+        return Err(ReadError::Unsupported {
+            path: path.to_string(),
+            message: "set-based CommonRoad scenario (occupancy sets, no recorded trajectories)".into(),
+        });
+    }
+    let dt: f64 = root
+        .attribute("timeStepSize")
+        .ok_or_else(|| invalid("<commonRoad> has no timeStepSize".into()))?
+        .trim()
+        .parse()
+        .map_err(|_| invalid("timeStepSize is not a number".into()))?;
+    if (dt - SUPPORTED_DT).abs() > 1e-9 {
+        return Err(ReadError::Unsupported {
+            path: path.to_string(),
+            message: format!("time step {dt} s (harness simulates at {SUPPORTED_DT} s)"),
+        });
+    }
+    let tracks = read_tracks(root).map_err(invalid)?;
+    if tracks.is_empty() {
+        return Err(invalid("the scenario has no recorded dynamic obstacle".into()));
+    }
+    let num_steps = tracks
+        .iter()
+        .flat_map(|t| t.states.iter().map(|s| s.0 + 1))
+        .max()
+        .unwrap_or(0);
+    if num_steps == 0 || num_steps > MAX_STEPS {
+        return Err(invalid(format!("{num_steps} time steps (1..={MAX_STEPS} supported)")));
+    }
+    let mut objects = Vec::with_capacity(tracks.len());
+    let mut log = Trajectories::new(tracks.len(), num_steps);
+    for (i, t) in tracks.iter().enumerate() {
+        objects.push(t.info.clone());
+        for &(step, s) in &t.states {
+            log.set(i, step, s);
+        }
+    }
+    let (map, traffic_lights) = if with_map {
+        read_map(root, num_steps).map_err(invalid)?
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    Ok(Recording {
+        name: name.to_string(),
+        objects,
+        log,
+        current_index: NGSIM_CURRENT_INDEX.min(num_steps - 1),
+        sdc: None,
+        map,
+        traffic_lights,
+        tags: vec!["commonroad".into()],
+    })
+}
+
+/// `<dynamicObstacle>` (2020a) and `<obstacle>` with role `dynamic` (2018b).
+fn dynamic_obstacles<'a, 'i>(root: Node<'a, 'i>) -> impl Iterator<Item = Node<'a, 'i>> {
+    root.children().filter(|c| {
+        c.is_element()
+            && match c.tag_name().name() {
+                "dynamicObstacle" => true,
+                "obstacle" => child(*c, "role").and_then(|r| r.text()).map(str::trim) == Some("dynamic"),
+                _ => false,
+            }
+    })
+}
+
+fn children<'a, 'i>(node: Node<'a, 'i>, tag: &'static str) -> impl Iterator<Item = Node<'a, 'i>> {
+    node.children()
+        .filter(move |c| c.is_element() && c.tag_name().name() == tag)
+}
+
+fn child<'a, 'i>(node: Node<'a, 'i>, tag: &'static str) -> Option<Node<'a, 'i>> {
+    children(node, tag).next()
+}
+
+fn number(node: Node<'_, '_>) -> Option<f64> {
+    node.text()
+        .and_then(|t| t.trim().parse::<f64>().ok())
+        .filter(|v| v.is_finite())
+}
+
+/// `<tag><exact>v</exact></tag>`, or the middle of an interval.
+fn exact_value(node: Node<'_, '_>, tag: &'static str) -> Option<f64> {
+    let n = child(node, tag)?;
+    if let Some(e) = child(n, "exact") {
+        return number(e);
+    }
+    let (a, b) = (number(child(n, "intervalStart")?)?, number(child(n, "intervalEnd")?)?);
+    Some(0.5 * (a + b))
+}
+
+fn point(node: Node<'_, '_>) -> Option<[f64; 2]> {
+    Some([number(child(node, "x")?)?, number(child(node, "y")?)?])
+}
+
+struct Track {
+    info: ObjectInfo,
+    states: Vec<(usize, ObjectState)>,
+}
+
+fn object_type(kind: &str) -> ObjectType {
+    match kind {
+        "car" | "truck" | "bus" | "motorcycle" | "priorityVehicle" | "taxi" | "parkedVehicle" | "constructionZone"
+        | "train" => ObjectType::Vehicle,
+        "bicycle" => ObjectType::Cyclist,
+        "pedestrian" => ObjectType::Pedestrian,
+        _ => ObjectType::Other,
+    }
+}
+
+fn read_tracks(root: Node<'_, '_>) -> Result<Vec<Track>, String> {
+    let mut tracks = Vec::new();
+    for o in dynamic_obstacles(root) {
+        let id: i64 = o
+            .attribute("id")
+            .and_then(|v| v.trim().parse().ok())
+            .ok_or_else(|| format!("a dynamicObstacle has no integer id (line {})", line_of(o)))?;
+        let what = |m: &str| format!("dynamicObstacle {id}: {m}");
+        let kind = child(o, "type")
+            .and_then(|t| t.text())
+            .unwrap_or("unknown")
+            .trim()
+            .to_string();
+        let rect = child(o, "shape")
+            .and_then(|s| child(s, "rectangle"))
+            .ok_or_else(|| what("no rectangle shape"))?;
+        let length = child(rect, "length")
+            .and_then(number)
+            .ok_or_else(|| what("no rectangle length"))?;
+        let width = child(rect, "width")
+            .and_then(number)
+            .ok_or_else(|| what("no rectangle width"))?;
+        if length <= 0.0 || width <= 0.0 {
+            return Err(what(&format!("size {length} x {width}")));
+        }
+        let mut states = Vec::new();
+        let initial = child(o, "initialState").ok_or_else(|| what("no initialState"))?;
+        let trajectory = child(o, "trajectory")
+            .map(|t| children(t, "state").collect::<Vec<_>>())
+            .unwrap_or_default();
+        for s in std::iter::once(initial).chain(trajectory) {
+            let time =
+                exact_value(s, "time").ok_or_else(|| what(&format!("a state without time (line {})", line_of(s))))?;
+            if time < 0.0 || time.fract() != 0.0 || time >= MAX_STEPS as f64 {
+                return Err(what(&format!("time step {time} (line {})", line_of(s))));
+            }
+            let p = child(s, "position")
+                .and_then(|p| child(p, "point"))
+                .and_then(point)
+                .ok_or_else(|| what(&format!("a state without a position point (line {})", line_of(s))))?;
+            let yaw = exact_value(s, "orientation").ok_or_else(|| what("a state without orientation"))?;
+            let speed = exact_value(s, "velocity").unwrap_or(0.0);
+            states.push((
+                time as usize,
+                ObjectState::along(p[0], p[1], harness_core::geometry::wrap_angle(yaw), speed),
+            ));
+        }
+        tracks.push(Track {
+            info: ObjectInfo {
+                id,
+                kind: object_type(&kind),
+                length,
+                width,
+                height: 0.0,
+            },
+            states,
+        });
+    }
+    Ok(tracks)
+}
+
+fn line_of(node: Node<'_, '_>) -> u32 {
+    node.document().text_pos_at(node.range().start).row
+}
+
+struct Lanelet {
+    id: i64,
+    left: Vec<[f64; 2]>,
+    right: Vec<[f64; 2]>,
+    left_marking: Option<String>,
+    right_marking: Option<String>,
+    predecessors: Vec<i64>,
+    successors: Vec<i64>,
+    left_same: Vec<i64>,
+    right_same: Vec<i64>,
+    drivable: bool,
+    kind: MapFeatureKind,
+    sign_refs: Vec<i64>,
+    light_refs: Vec<i64>,
+    /// 2018b's `<speedLimit>` element, m/s.
+    speed_limit: Option<f64>,
+}
+
+fn refs(node: Node<'_, '_>, tag: &'static str) -> Vec<i64> {
+    children(node, tag)
+        .filter_map(|c| c.attribute("ref").and_then(|r| r.trim().parse().ok()))
+        .collect()
+}
+
+fn bound(l: Node<'_, '_>, tag: &'static str, id: i64) -> Result<(Vec<[f64; 2]>, Option<String>), String> {
+    let b = child(l, tag).ok_or_else(|| format!("lanelet {id} has no <{tag}>"))?;
+    let pts: Vec<[f64; 2]> = children(b, "point").filter_map(point).collect();
+    if pts.len() < 2 {
+        return Err(format!("lanelet {id}: <{tag}> has fewer than two points"));
+    }
+    let marking = child(b, "lineMarking")
+        .and_then(|m| m.text())
+        .map(|t| t.trim().to_string());
+    Ok((pts, marking))
+}
+
+fn read_lanelets(root: Node<'_, '_>) -> Result<Vec<Lanelet>, String> {
+    let mut out = Vec::new();
+    for l in children(root, "lanelet") {
+        let id: i64 = l
+            .attribute("id")
+            .and_then(|v| v.trim().parse().ok())
+            .ok_or_else(|| format!("a lanelet has no integer id (line {})", line_of(l)))?;
+        let (left, left_marking) = bound(l, "leftBound", id)?;
+        let (right, right_marking) = bound(l, "rightBound", id)?;
+        let same = |tag: &'static str| -> Vec<i64> {
+            children(l, tag)
+                .filter(|a| a.attribute("drivingDir") == Some("same"))
+                .filter_map(|a| a.attribute("ref").and_then(|r| r.trim().parse().ok()))
+                .collect()
+        };
+        let types: Vec<String> = children(l, "laneletType")
+            .filter_map(|t| t.text().map(|s| s.trim().to_string()))
+            .collect();
+        let has = |t: &str| types.iter().any(|x| x == t);
+        let kind = if has("crosswalk") {
+            MapFeatureKind::Crosswalk
+        } else if has("bicycleLane") {
+            MapFeatureKind::LaneBikeLane
+        } else if has("highway") || has("interstate") {
+            MapFeatureKind::LaneFreeway
+        } else {
+            MapFeatureKind::LaneSurfaceStreet
+        };
+        let drivable = !(has("sidewalk") || has("crosswalk") || has("bicycleLane"));
+        out.push(Lanelet {
+            id,
+            left,
+            right,
+            left_marking,
+            right_marking,
+            predecessors: refs(l, "predecessor"),
+            successors: refs(l, "successor"),
+            left_same: same("adjacentLeft"),
+            right_same: same("adjacentRight"),
+            drivable,
+            kind,
+            sign_refs: refs(l, "trafficSignRef"),
+            light_refs: refs(l, "trafficLightRef"),
+            speed_limit: child(l, "speedLimit").and_then(number),
+        });
+    }
+    Ok(out)
+}
+
+/// `pts` resampled to `n` points at equal arc-length fractions.
+fn resample_count(pts: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
+    let mut s = vec![0.0];
+    for w in pts.windows(2) {
+        s.push(s.last().unwrap_or(&0.0) + (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]));
+    }
+    let total = *s.last().unwrap_or(&0.0);
+    if total <= 0.0 || n < 2 {
+        return vec![pts[0]; n.max(1)];
+    }
+    let mut out = Vec::with_capacity(n);
+    let mut k = 0;
+    for i in 0..n {
+        let target = total * i as f64 / (n - 1) as f64;
+        while k + 2 < s.len() && s[k + 1] < target {
+            k += 1;
+        }
+        let seg = s[k + 1] - s[k];
+        let t = if seg > 0.0 {
+            ((target - s[k]) / seg).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        out.push([
+            pts[k][0] + t * (pts[k + 1][0] - pts[k][0]),
+            pts[k][1] + t * (pts[k + 1][1] - pts[k][1]),
+        ]);
+    }
+    out
+}
+
+/// Points every `spacing` m along `pts` (ends kept).
+fn densify(pts: &[[f64; 2]], spacing: f64) -> Vec<[f64; 2]> {
+    let mut out = vec![pts[0]];
+    for w in pts.windows(2) {
+        let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+        let n = (len / spacing).ceil().max(1.0) as usize;
+        for i in 1..=n {
+            let t = i as f64 / n as f64;
+            out.push([w[0][0] + t * (w[1][0] - w[0][0]), w[0][1] + t * (w[1][1] - w[0][1])]);
+        }
+    }
+    out
+}
+
+/// A lanelet's area (left bound, then the right bound backwards) with its
+/// bounding box.
+struct Area {
+    ring: Vec<[f64; 2]>,
+    lo: [f64; 2],
+    hi: [f64; 2],
+}
+
+impl Area {
+    fn new(l: &Lanelet) -> Self {
+        let ring: Vec<[f64; 2]> = l.left.iter().chain(l.right.iter().rev()).copied().collect();
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        for p in &ring {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        Self { ring, lo, hi }
+    }
+
+    /// Even-odd point-in-polygon test.
+    fn contains(&self, q: [f64; 2]) -> bool {
+        if q[0] < self.lo[0] || q[0] > self.hi[0] || q[1] < self.lo[1] || q[1] > self.hi[1] {
+            return false;
+        }
+        let mut inside = false;
+        let n = self.ring.len();
+        for i in 0..n {
+            let (a, b) = (self.ring[i], self.ring[(i + 1) % n]);
+            if (a[1] > q[1]) != (b[1] > q[1]) {
+                let x = a[0] + (q[1] - a[1]) / (b[1] - a[1]) * (b[0] - a[0]);
+                if q[0] < x {
+                    inside = !inside;
+                }
+            }
+        }
+        inside
+    }
+}
+
+/// Outer boundary of the drivable lanelets as road-edge polylines, road on
+/// their left (see the module doc).
+fn road_edges(lanelets: &[Lanelet]) -> Vec<Vec<[f64; 2]>> {
+    let drivable: Vec<&Lanelet> = lanelets.iter().filter(|l| l.drivable).collect();
+    let areas: Vec<Area> = drivable.iter().map(|l| Area::new(l)).collect();
+    let covered = |q: [f64; 2]| areas.iter().any(|a| a.contains(q));
+    let mut edges = Vec::new();
+    for l in &drivable {
+        // Right bound: the lanelet is on its left going forward. Left
+        // bound: the lanelet is on its right, so it is walked backwards.
+        for (pts, outward_sign, reverse) in [(&l.right, -1.0, false), (&l.left, 1.0, true)] {
+            let mut run: Vec<[f64; 2]> = Vec::new();
+            let mut runs = Vec::new();
+            for w in pts.windows(2) {
+                let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
+                let len = d[0].hypot(d[1]);
+                let outer = len > 1e-9 && {
+                    // Left normal of the forward direction, flipped for the right bound.
+                    let n = [-d[1] / len * outward_sign, d[0] / len * outward_sign];
+                    let m = [0.5 * (w[0][0] + w[1][0]), 0.5 * (w[0][1] + w[1][1])];
+                    !covered([m[0] + EDGE_PROBE_M * n[0], m[1] + EDGE_PROBE_M * n[1]])
+                };
+                if outer {
+                    if run.is_empty() {
+                        run.push(w[0]);
+                    }
+                    run.push(w[1]);
+                } else if !run.is_empty() {
+                    runs.push(std::mem::take(&mut run));
+                }
+            }
+            if !run.is_empty() {
+                runs.push(run);
+            }
+            for mut r in runs {
+                if reverse {
+                    r.reverse();
+                }
+                edges.push(densify(&r, EDGE_SPACING_M));
+            }
+        }
+    }
+    edges
+}
+
+fn line_kind(marking: &str) -> Option<MapFeatureKind> {
+    match marking {
+        "dashed" => Some(MapFeatureKind::RoadLineBrokenSingleWhite),
+        "solid" => Some(MapFeatureKind::RoadLineSolidSingleWhite),
+        "broad_dashed" => Some(MapFeatureKind::RoadLineBrokenSingleWhite),
+        "broad_solid" => Some(MapFeatureKind::RoadLineSolidDoubleWhite),
+        _ => None,
+    }
+}
+
+fn signal_state(color: &str) -> SignalState {
+    match color {
+        "red" | "redYellow" => SignalState::Stop,
+        "yellow" => SignalState::Caution,
+        "green" => SignalState::Go,
+        _ => SignalState::Unknown,
+    }
+}
+
+/// Per-step states of one `<trafficLight>` (CommonRoad 2020a cycle
+/// semantics: the cycle starts at `timeOffset` and repeats).
+fn light_states(light: Node<'_, '_>, num_steps: usize) -> Option<Vec<SignalState>> {
+    if child(light, "active").and_then(|a| a.text()).map(str::trim) == Some("false") {
+        return None;
+    }
+    let cycle = child(light, "cycle")?;
+    let elements: Vec<(i64, SignalState)> = children(cycle, "cycleElement")
+        .filter_map(|e| {
+            let d = child(e, "duration").and_then(number)? as i64;
+            let c = child(e, "color").and_then(|c| c.text())?.trim().to_string();
+            Some((d, signal_state(&c)))
+        })
+        .filter(|(d, _)| *d > 0)
+        .collect();
+    let total: i64 = elements.iter().map(|e| e.0).sum();
+    if total <= 0 {
+        return None;
+    }
+    let offset = child(cycle, "timeOffset").and_then(number).unwrap_or(0.0) as i64;
+    Some(
+        (0..num_steps as i64)
+            .map(|t| {
+                let mut m = (t - offset).rem_euclid(total);
+                for &(d, s) in &elements {
+                    if m < d {
+                        return s;
+                    }
+                    m -= d;
+                }
+                SignalState::Unknown
+            })
+            .collect(),
+    )
+}
+
+type MapAndLights = (Vec<MapPolyline>, Vec<TrafficLight>);
+
+fn read_map(root: Node<'_, '_>, num_steps: usize) -> Result<MapAndLights, String> {
+    let lanelets = read_lanelets(root)?;
+    let speed_signs: BTreeMap<i64, f64> = children(root, "trafficSign")
+        .filter_map(|s| {
+            let id: i64 = s.attribute("id")?.trim().parse().ok()?;
+            let e = children(s, "trafficSignElement")
+                .find(|e| child(*e, "trafficSignID").and_then(|i| i.text()).map(str::trim) == Some("R2-1"))?;
+            Some((id, child(e, "additionalValue").and_then(number)?))
+        })
+        .collect();
+    let lights: BTreeMap<i64, (Vec<SignalState>, String)> = children(root, "trafficLight")
+        .filter_map(|l| {
+            let id: i64 = l.attribute("id")?.trim().parse().ok()?;
+            let direction = child(l, "direction")
+                .and_then(|d| d.text())
+                .unwrap_or("all")
+                .trim()
+                .to_string();
+            Some((id, (light_states(l, num_steps)?, direction)))
+        })
+        .collect();
+    let mut map = Vec::new();
+    let mut traffic_lights = Vec::new();
+    let mut lines_seen = std::collections::BTreeSet::new();
+    for l in &lanelets {
+        let n = l.left.len().max(l.right.len());
+        let (left, right) = if l.left.len() == l.right.len() {
+            (l.left.clone(), l.right.clone())
+        } else {
+            (resample_count(&l.left, n), resample_count(&l.right, n))
+        };
+        let centre: Vec<[f64; 2]> = left
+            .iter()
+            .zip(&right)
+            .map(|(a, b)| [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])])
+            .collect();
+        if l.kind == MapFeatureKind::Crosswalk {
+            let ring: Vec<[f64; 2]> = l.left.iter().chain(l.right.iter().rev()).copied().collect();
+            map.push(MapPolyline::new(l.id, MapFeatureKind::Crosswalk, ring));
+            continue;
+        }
+        let mut lane = MapPolyline::new(l.id, l.kind, centre.clone());
+        lane.entry_lanes = l.predecessors.clone();
+        lane.exit_lanes = l.successors.clone();
+        lane.left_neighbors = l.left_same.clone();
+        lane.right_neighbors = l.right_same.clone();
+        lane.speed_limit = l
+            .speed_limit
+            .or_else(|| l.sign_refs.iter().find_map(|r| speed_signs.get(r).copied()));
+        map.push(lane);
+        // Shared bounds appear in both neighbours: keep one line per bound.
+        for (pts, marking) in [(&l.left, &l.left_marking), (&l.right, &l.right_marking)] {
+            let Some(kind) = marking.as_deref().and_then(line_kind) else {
+                continue;
+            };
+            let (a, b) = (pts[0], pts[pts.len() - 1]);
+            let q = |p: [f64; 2]| ((p[0] * 100.0).round() as i64, (p[1] * 100.0).round() as i64);
+            let key = if q(a) <= q(b) { (q(a), q(b)) } else { (q(b), q(a)) };
+            if lines_seen.insert(key) {
+                map.push(MapPolyline::new(-1, kind, pts.clone()));
+            }
+        }
+        // The straight-ahead light of the lanelet when it has several.
+        let light = l
+            .light_refs
+            .iter()
+            .filter_map(|r| lights.get(r))
+            .min_by_key(|(_, dir)| !dir.to_lowercase().contains("straight") && dir != "all");
+        if let (Some((states, _)), Some(&stop_point)) = (light, centre.last()) {
+            traffic_lights.push(TrafficLight {
+                lane_id: l.id,
+                stop_point,
+                states: states.clone(),
+            });
+        }
+    }
+    // Ids: lanelets keep theirs; road lines and edges follow the largest.
+    let mut next_id = lanelets.iter().map(|l| l.id).max().unwrap_or(0) + 1;
+    for p in map.iter_mut().filter(|p| p.id == -1) {
+        p.id = next_id;
+        next_id += 1;
+    }
+    for edge in road_edges(&lanelets) {
+        map.push(MapPolyline::new(next_id, MapFeatureKind::RoadEdgeBoundary, edge));
+        next_id += 1;
+    }
+    // Files list successors explicitly; endpoint joins fill the gaps where
+    // a lanelet continues without a declared successor.
+    connect_lanes_by_endpoints(&mut map, 0.05);
+    Ok((map, traffic_lights))
+}

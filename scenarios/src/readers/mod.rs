@@ -1,0 +1,166 @@
+//! Readers of recorded driving logs: the GPUDrive/Nocturne JSON conversions
+//! of the Waymo Open Motion Dataset (`womd_json`) and CommonRoad XML
+//! scenarios such as the NGSIM recordings (`commonroad`). Each reader turns
+//! one file into a [`Recording`]: the objects, their logged states with a
+//! validity mask, the map in WOMD feature kinds (road edges oriented with
+//! the road on their left) and traffic lights. Which object becomes the ego
+//! is not the file's decision but the suite's (`ego:` of a `log_replay`
+//! source, see `log_replay`); [`Recording::into_scene`] makes the scene for
+//! one chosen ego, with its route (`route`).
+
+pub mod commonroad;
+pub mod log_replay;
+pub mod route;
+pub mod womd_json;
+
+use harness_core::{MapPolyline, ObjectInfo, Scene, TrafficLight, Trajectories};
+
+/// Why a log file could not be read. Every variant names the file; JSON
+/// errors carry serde_json's line and column.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    #[error("{path}: cannot read the file: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}:{column}: {message}")]
+    Json {
+        path: String,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{path}: malformed XML: {message}")]
+    Xml { path: String, message: String },
+    /// Well-formed but not a usable recording (inconsistent arrays, no
+    /// objects, missing elements).
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+    /// A valid file of a kind the reader does not replay (set-based
+    /// CommonRoad scenarios: occupancy sets instead of trajectories).
+    #[error("{path}: unsupported: {message}")]
+    Unsupported { path: String, message: String },
+}
+
+impl ReadError {
+    pub fn path(&self) -> &str {
+        match self {
+            ReadError::Io { path, .. }
+            | ReadError::Json { path, .. }
+            | ReadError::Xml { path, .. }
+            | ReadError::Invalid { path, .. }
+            | ReadError::Unsupported { path, .. } => path,
+        }
+    }
+}
+
+/// One recorded file, before an ego is chosen.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recording {
+    /// The file's stem (scene ids are built from it).
+    pub name: String,
+    pub objects: Vec<ObjectInfo>,
+    /// Logged states, shape (objects.len(), num_steps).
+    pub log: Trajectories,
+    /// Step at which the closed loop starts.
+    pub current_index: usize,
+    /// The recording's own self-driving car, when the file names one.
+    pub sdc: Option<usize>,
+    pub map: Vec<MapPolyline>,
+    pub traffic_lights: Vec<TrafficLight>,
+    /// Tags copied to every scene (format, schema variant).
+    pub tags: Vec<String>,
+}
+
+impl Recording {
+    pub fn num_steps(&self) -> usize {
+        self.log.num_steps
+    }
+
+    /// Valid steps of object `i` from the current index on (inclusive).
+    pub fn valid_future_steps(&self, i: usize) -> usize {
+        (self.current_index..self.log.num_steps)
+            .filter(|&t| self.log.is_valid(i, t))
+            .count()
+    }
+
+    /// Consecutive valid steps of object `i` from the current index on.
+    pub fn valid_run_from_current(&self, i: usize) -> usize {
+        (self.current_index..self.log.num_steps)
+            .take_while(|&t| self.log.is_valid(i, t))
+            .count()
+    }
+
+    /// Path length object `i` drives over its valid steps from the current index on.
+    pub fn future_path_length(&self, i: usize) -> f64 {
+        let log = &self.log;
+        let mut last: Option<[f64; 2]> = None;
+        let mut length = 0.0;
+        for t in self.current_index..log.num_steps {
+            if log.is_valid(i, t) {
+                let k = log.idx(i, t);
+                let p = [log.x[k], log.y[k]];
+                if let Some(l) = last {
+                    length += (p[0] - l[0]).hypot(p[1] - l[1]);
+                }
+                last = Some(p);
+            }
+        }
+        length
+    }
+
+    /// The scene with object `ego` as the SDC and its route, ending at the
+    /// ego's last logged step; validated.
+    pub fn into_scene(&self, ego: usize, id: String, source: String) -> Result<Scene, String> {
+        if ego >= self.objects.len() {
+            return Err(format!("ego index {ego} out of range ({} objects)", self.objects.len()));
+        }
+        let route = route::ego_route(&self.log, ego, self.current_index, &self.map, route::ROUTE_EXTENSION_M);
+        // The episode lasts while its ego is logged: past its last logged
+        // step (an NGSIM car leaving the recorded stretch) there is nothing
+        // to compare with, and a replayed ego would coast off the map.
+        let last = (self.current_index..self.log.num_steps)
+            .rev()
+            .find(|&t| self.log.is_valid(ego, t))
+            .unwrap_or(self.current_index);
+        let num_steps = (last + 1).max(self.current_index + 1);
+        let mut traffic_lights = self.traffic_lights.clone();
+        for light in &mut traffic_lights {
+            light.states.truncate(num_steps);
+        }
+        let scene = Scene {
+            id,
+            source,
+            objects: self.objects.clone(),
+            log: truncate_steps(&self.log, num_steps),
+            sdc: ego,
+            current_index: self.current_index,
+            map: self.map.clone(),
+            traffic_lights,
+            route,
+            tags: self.tags.clone(),
+        };
+        scene.validate()?;
+        Ok(scene)
+    }
+}
+
+/// The first `num_steps` steps of every object.
+fn truncate_steps(log: &Trajectories, num_steps: usize) -> Trajectories {
+    if num_steps >= log.num_steps {
+        return log.clone();
+    }
+    let mut out = Trajectories::new(log.num_objects, num_steps);
+    for i in 0..log.num_objects {
+        let (from, to) = (log.idx(i, 0), out.idx(i, 0));
+        out.x[to..to + num_steps].copy_from_slice(&log.x[from..from + num_steps]);
+        out.y[to..to + num_steps].copy_from_slice(&log.y[from..from + num_steps]);
+        out.yaw[to..to + num_steps].copy_from_slice(&log.yaw[from..from + num_steps]);
+        out.vx[to..to + num_steps].copy_from_slice(&log.vx[from..from + num_steps]);
+        out.vy[to..to + num_steps].copy_from_slice(&log.vy[from..from + num_steps]);
+        out.valid[to..to + num_steps].copy_from_slice(&log.valid[from..from + num_steps]);
+    }
+    out
+}

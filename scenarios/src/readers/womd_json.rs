@@ -1,0 +1,532 @@
+//! Reader of WOMD scenes converted to JSON by GPUDrive and Nocturne
+//! (SOURCES.md, `womd-json/`). It accepts the three shapes found in the
+//! wild: the GPUDrive schema (`metadata.sdc_track_index`, object and road
+//! `id`s, `map_element_id` WOMD codes, heading in radians), the older
+//! Nocturne schema (no metadata, ids or element codes; heading in degrees,
+//! unwrapped) and the columnar Nocturne file (`position` / `velocity` as
+//! `{x: [...], y: [...]}`, `tl_states` per lane). The heading unit is not
+//! trusted to the schema: it is decided per file by comparing both
+//! readings against the direction of the logged velocity. Steps holding
+//! the -10000 sentinel, or marked invalid, stay invalid (never zero-filled).
+//!
+//! Map: lanes (WOMD lane codes; undefined or missing codes read as surface
+//! street), road lines (WOMD codes; missing codes read as broken single
+//! white, the most common line), road edges (median where the code says
+//! 16, boundary otherwise), stop signs, crosswalks, speed bumps and
+//! driveways. Objects the Nocturne converter left with a 0 x 0 size get
+//! the typical size of their type (tag `imputed-sizes:N`). The files carry no lane connectivity, so lanes are connected
+//! where one ends at another's start. WOMD road edges are oriented with the
+//! road on their left (negative side of the offroad sign, Waymax); the
+//! reader checks this per edge polyline against the lane centres next to it
+//! and reverses an edge whose nearby lanes all lie on its right (see
+//! `orient_road_edges`; on the six sample files no edge needs it).
+
+use super::route::connect_lanes_by_endpoints;
+use super::{ReadError, Recording};
+use harness_core::geometry::wrap_angle;
+use harness_core::roadgraph::RoadEdgeIndex;
+use harness_core::{MapFeatureKind, MapPolyline, ObjectInfo, ObjectType, SignalState, TrafficLight, Trajectories};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The invalid-step marker of the converters.
+pub const SENTINEL: f64 = -10000.0;
+/// Current index of a 91-step WOMD scene (10 steps of history).
+pub const WOMD_CURRENT_INDEX: usize = 10;
+/// Lanes whose end and start are this close are connected, m.
+const LANE_JOIN_TOLERANCE_M: f64 = 0.5;
+
+#[derive(Deserialize)]
+struct RawFile {
+    objects: Vec<RawObject>,
+    roads: Vec<RawRoad>,
+    #[serde(default)]
+    tl_states: Option<BTreeMap<String, RawLight>>,
+    #[serde(default)]
+    metadata: Option<RawMetadata>,
+}
+
+#[derive(Deserialize)]
+struct RawMetadata {
+    #[serde(default)]
+    sdc_track_index: Option<i64>,
+}
+
+#[derive(Deserialize)]
+struct RawPoint {
+    x: f64,
+    y: f64,
+}
+
+/// A list of points, or the columnar `{x: [...], y: [...]}` form.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Series {
+    Points(Vec<RawPoint>),
+    Columns { x: Vec<f64>, y: Vec<f64> },
+}
+
+impl Series {
+    fn into_xy(self, what: &str) -> Result<Vec<[f64; 2]>, String> {
+        match self {
+            Series::Points(p) => Ok(p.into_iter().map(|p| [p.x, p.y]).collect()),
+            Series::Columns { x, y } => {
+                if x.len() != y.len() {
+                    return Err(format!("{what}: {} x values but {} y values", x.len(), y.len()));
+                }
+                Ok(x.into_iter().zip(y).map(|(x, y)| [x, y]).collect())
+            }
+        }
+    }
+}
+
+#[derive(Deserialize)]
+struct RawObject {
+    position: Series,
+    heading: Vec<f64>,
+    velocity: Series,
+    valid: Vec<bool>,
+    width: f64,
+    length: f64,
+    #[serde(default)]
+    height: Option<f64>,
+    #[serde(rename = "type", default)]
+    kind: Option<String>,
+    #[serde(default)]
+    id: Option<i64>,
+}
+
+#[derive(Deserialize)]
+struct RawRoad {
+    geometry: Series,
+    #[serde(rename = "type")]
+    kind: String,
+    #[serde(default)]
+    map_element_id: Option<i64>,
+    #[serde(default)]
+    id: Option<i64>,
+}
+
+/// One value for every step, or a list.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum OneOrMany {
+    One(f64),
+    Many(Vec<f64>),
+}
+
+impl OneOrMany {
+    fn get(&self, k: usize) -> Option<f64> {
+        match self {
+            OneOrMany::One(v) => Some(*v),
+            OneOrMany::Many(v) => v.get(k).copied(),
+        }
+    }
+}
+
+#[derive(Deserialize)]
+struct RawLight {
+    state: Vec<String>,
+    x: OneOrMany,
+    y: OneOrMany,
+    #[serde(default)]
+    time_index: Option<Vec<i64>>,
+}
+
+/// Which of the three shapes a file had.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Schema {
+    Gpudrive,
+    Nocturne,
+    NocturneColumnar,
+}
+
+impl Schema {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Schema::Gpudrive => "gpudrive",
+            Schema::Nocturne => "nocturne",
+            Schema::NocturneColumnar => "nocturne-columnar",
+        }
+    }
+}
+
+/// Reads one file.
+pub fn read_file(path: &Path) -> Result<Recording, ReadError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ReadError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let name = path
+        .file_stem()
+        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    parse_str(&text, &name, &path.display().to_string())
+}
+
+/// Parses the text of one file; `path` names it in errors.
+pub fn parse_str(text: &str, name: &str, path: &str) -> Result<Recording, ReadError> {
+    let raw: RawFile = serde_json::from_str(text).map_err(|e| ReadError::Json {
+        path: path.to_string(),
+        line: e.line(),
+        column: e.column(),
+        message: e.to_string(),
+    })?;
+    convert(raw, name).map_err(|message| ReadError::Invalid {
+        path: path.to_string(),
+        message,
+    })
+}
+
+fn is_value(v: f64) -> bool {
+    v.is_finite() && v != SENTINEL
+}
+
+fn object_type(kind: Option<&str>) -> ObjectType {
+    match kind {
+        Some("vehicle") => ObjectType::Vehicle,
+        Some("pedestrian") => ObjectType::Pedestrian,
+        Some("cyclist") => ObjectType::Cyclist,
+        _ => ObjectType::Other,
+    }
+}
+
+fn map_kind(kind: &str, code: Option<i64>) -> MapFeatureKind {
+    let code = code.and_then(|c| u8::try_from(c).ok());
+    match kind {
+        "lane" => match code {
+            Some(1) => MapFeatureKind::LaneFreeway,
+            Some(3) => MapFeatureKind::LaneBikeLane,
+            _ => MapFeatureKind::LaneSurfaceStreet,
+        },
+        "road_line" => match code.map(MapFeatureKind::from_womd_code) {
+            Some(
+                k @ (MapFeatureKind::RoadLineBrokenSingleWhite
+                | MapFeatureKind::RoadLineSolidSingleWhite
+                | MapFeatureKind::RoadLineSolidDoubleWhite
+                | MapFeatureKind::RoadLineBrokenSingleYellow
+                | MapFeatureKind::RoadLineBrokenDoubleYellow
+                | MapFeatureKind::RoadLineSolidSingleYellow
+                | MapFeatureKind::RoadLineSolidDoubleYellow
+                | MapFeatureKind::RoadLinePassingDoubleYellow),
+            ) => k,
+            _ => MapFeatureKind::RoadLineBrokenSingleWhite,
+        },
+        "road_edge" => match code {
+            Some(16) => MapFeatureKind::RoadEdgeMedian,
+            _ => MapFeatureKind::RoadEdgeBoundary,
+        },
+        "stop_sign" => MapFeatureKind::StopSign,
+        "crosswalk" => MapFeatureKind::Crosswalk,
+        "speed_bump" => MapFeatureKind::SpeedBump,
+        "driveway" => MapFeatureKind::Driveway,
+        _ => MapFeatureKind::Unknown,
+    }
+}
+
+fn signal_state(s: &str) -> SignalState {
+    // WOMD states: (arrow_|flashing_)stop / caution / go, and unknown.
+    if s.ends_with("stop") {
+        SignalState::Stop
+    } else if s.ends_with("caution") {
+        SignalState::Caution
+    } else if s.ends_with("go") {
+        SignalState::Go
+    } else {
+        SignalState::Unknown
+    }
+}
+
+/// Length and width (m) given to objects whose file size is zero.
+pub fn typical_size(kind: ObjectType) -> (f64, f64) {
+    match kind {
+        ObjectType::Vehicle => (4.5, 2.0),
+        ObjectType::Pedestrian => (0.8, 0.8),
+        ObjectType::Cyclist => (1.8, 0.7),
+        ObjectType::Other => (1.0, 1.0),
+    }
+}
+
+/// Per-object arrays after unpacking, before the heading unit is known.
+struct Unpacked {
+    xy: Vec<[f64; 2]>,
+    v: Vec<[f64; 2]>,
+    heading: Vec<f64>,
+    valid: Vec<bool>,
+}
+
+fn convert(raw: RawFile, name: &str) -> Result<Recording, String> {
+    if raw.objects.is_empty() {
+        return Err("the file lists no objects".into());
+    }
+    let columnar = raw.objects.iter().any(|o| matches!(o.position, Series::Columns { .. }));
+    let schema = if raw.metadata.is_some() {
+        Schema::Gpudrive
+    } else if columnar {
+        Schema::NocturneColumnar
+    } else {
+        Schema::Nocturne
+    };
+    let num_steps = raw.objects[0].valid.len();
+    if num_steps == 0 {
+        return Err("object 0 has no steps".into());
+    }
+    let mut objects = Vec::with_capacity(raw.objects.len());
+    let mut unpacked = Vec::with_capacity(raw.objects.len());
+    let mut imputed_sizes = 0usize;
+    for (i, o) in raw.objects.into_iter().enumerate() {
+        let xy = o.position.into_xy(&format!("object {i} position"))?;
+        let v = o.velocity.into_xy(&format!("object {i} velocity"))?;
+        for (what, len) in [
+            ("position", xy.len()),
+            ("velocity", v.len()),
+            ("heading", o.heading.len()),
+            ("valid", o.valid.len()),
+        ] {
+            if len != num_steps {
+                return Err(format!("object {i}: {what} has {len} steps, the scene {num_steps}"));
+            }
+        }
+        let valid: Vec<bool> = (0..num_steps)
+            .map(|t| {
+                o.valid[t]
+                    && is_value(xy[t][0])
+                    && is_value(xy[t][1])
+                    && is_value(o.heading[t])
+                    && is_value(v[t][0])
+                    && is_value(v[t][1])
+            })
+            .collect();
+        let ever_valid = valid.iter().any(|&b| b);
+        let kind = object_type(o.kind.as_deref());
+        let (mut length, mut width) = (o.length, o.width);
+        if ever_valid && !(length.is_finite() && width.is_finite() && length >= 0.0 && width >= 0.0) {
+            return Err(format!("object {i}: invalid size {length} x {width}"));
+        }
+        // The Nocturne converter lost the size of some objects (0 x 0); a
+        // zero box would be invisible to the overlap test, so such objects
+        // get the typical size of their type.
+        if ever_valid && (length == 0.0 || width == 0.0) {
+            (length, width) = typical_size(kind);
+            imputed_sizes += 1;
+        }
+        objects.push(ObjectInfo {
+            id: o.id.unwrap_or(i as i64),
+            kind,
+            length: length.max(0.0),
+            width: width.max(0.0),
+            height: o.height.filter(|h| is_value(*h)).unwrap_or(0.0),
+        });
+        unpacked.push(Unpacked {
+            xy,
+            v,
+            heading: o.heading,
+            valid,
+        });
+    }
+    let degrees = headings_in_degrees(&unpacked, schema);
+    let mut log = Trajectories::new(objects.len(), num_steps);
+    for (i, u) in unpacked.iter().enumerate() {
+        for t in 0..num_steps {
+            if u.valid[t] {
+                let h = if degrees {
+                    u.heading[t].to_radians()
+                } else {
+                    u.heading[t]
+                };
+                log.set(
+                    i,
+                    t,
+                    harness_core::ObjectState {
+                        x: u.xy[t][0],
+                        y: u.xy[t][1],
+                        yaw: wrap_angle(h),
+                        vx: u.v[t][0],
+                        vy: u.v[t][1],
+                    },
+                );
+            }
+        }
+    }
+    let sdc = match raw.metadata.and_then(|m| m.sdc_track_index) {
+        Some(k) if k >= 0 && (k as usize) < objects.len() => Some(k as usize),
+        Some(k) => {
+            return Err(format!(
+                "metadata.sdc_track_index {k} out of range ({} objects)",
+                objects.len()
+            ));
+        }
+        None => None,
+    };
+    let mut map = Vec::with_capacity(raw.roads.len());
+    for (r, road) in raw.roads.into_iter().enumerate() {
+        let points: Vec<[f64; 2]> = road
+            .geometry
+            .into_xy(&format!("road {r} geometry"))?
+            .into_iter()
+            .filter(|p| is_value(p[0]) && is_value(p[1]))
+            .collect();
+        if points.is_empty() {
+            continue;
+        }
+        map.push(MapPolyline::new(
+            road.id.unwrap_or(r as i64),
+            map_kind(&road.kind, road.map_element_id),
+            points,
+        ));
+    }
+    connect_lanes_by_endpoints(&mut map, LANE_JOIN_TOLERANCE_M);
+    let flipped = orient_road_edges(&mut map);
+    let mut traffic_lights = Vec::new();
+    for (lane, light) in raw.tl_states.unwrap_or_default() {
+        let lane_id: i64 = lane
+            .parse()
+            .map_err(|_| format!("tl_states: lane id `{lane}` is not an integer"))?;
+        let mut states = vec![SignalState::Unknown; num_steps];
+        let mut stop_point = None;
+        for (k, s) in light.state.iter().enumerate() {
+            let t = match &light.time_index {
+                Some(ti) => match ti.get(k) {
+                    Some(&t) if t >= 0 => t as usize,
+                    _ => continue,
+                },
+                None => k,
+            };
+            if t < num_steps {
+                states[t] = signal_state(s);
+            }
+            if stop_point.is_none()
+                && let (Some(x), Some(y)) = (light.x.get(k), light.y.get(k))
+                && is_value(x)
+                && is_value(y)
+            {
+                stop_point = Some([x, y]);
+            }
+        }
+        if let Some(stop_point) = stop_point {
+            traffic_lights.push(TrafficLight {
+                lane_id,
+                stop_point,
+                states,
+            });
+        }
+    }
+    let mut tags = vec!["womd-json".to_string(), format!("schema:{}", schema.as_str())];
+    if flipped > 0 {
+        tags.push(format!("road-edges-reversed:{flipped}"));
+    }
+    if imputed_sizes > 0 {
+        tags.push(format!("imputed-sizes:{imputed_sizes}"));
+    }
+    Ok(Recording {
+        name: name.to_string(),
+        objects,
+        log,
+        current_index: WOMD_CURRENT_INDEX.min(num_steps - 1),
+        sdc,
+        map,
+        traffic_lights,
+        tags,
+    })
+}
+
+/// Whether the file's headings are degrees: the reading (radians or
+/// degrees) whose median disagreement with the velocity direction over
+/// moving steps is smaller; the schema decides when nothing moves.
+fn headings_in_degrees(objects: &[Unpacked], schema: Schema) -> bool {
+    const MOVING: f64 = 2.0;
+    let (mut as_rad, mut as_deg) = (Vec::new(), Vec::new());
+    for u in objects {
+        for t in 0..u.valid.len() {
+            let [vx, vy] = u.v[t];
+            if u.valid[t] && vx.hypot(vy) > MOVING {
+                let dir = vy.atan2(vx);
+                as_rad.push(wrap_angle(u.heading[t] - dir).abs());
+                as_deg.push(wrap_angle(u.heading[t].to_radians() - dir).abs());
+            }
+        }
+    }
+    if as_rad.is_empty() {
+        return schema != Schema::Gpudrive;
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    median(&mut as_deg) < median(&mut as_rad)
+}
+
+/// Makes every road edge keep the road on its left: an edge whose nearby
+/// lane-centre points (those whose nearest edge point lies on it, within
+/// 8 m) are all on its right is reversed. Returns how many were reversed.
+/// Edges with no nearby lane or mixed evidence keep the file's orientation
+/// (Waymax uses them as they are).
+pub fn orient_road_edges(map: &mut [MapPolyline]) -> usize {
+    const NEAR_M: f64 = 8.0;
+    let edge_slots: Vec<usize> = (0..map.len()).filter(|&i| map[i].kind.is_road_edge()).collect();
+    if edge_slots.is_empty() {
+        return 0;
+    }
+    let mut votes: BTreeMap<usize, (u32, u32)> = BTreeMap::new();
+    // One index over all edges tells which edge is nearest to a lane point;
+    // the sign comes from that edge alone.
+    let edges: Vec<MapPolyline> = edge_slots.iter().map(|&i| map[i].clone()).collect();
+    let nearest_edge = EdgeOwner::new(&edges);
+    for lane in map.iter().filter(|p| p.kind.is_lane()) {
+        for &q in &lane.points {
+            let Some((e, dist, side)) = nearest_edge.classify(q) else {
+                continue;
+            };
+            if dist > NEAR_M || dist < 0.3 {
+                continue;
+            }
+            let v = votes.entry(e).or_default();
+            if side > 0.0 { v.0 += 1 } else { v.1 += 1 }
+        }
+    }
+    let mut flipped = 0;
+    for (e, (off, on)) in votes {
+        if on == 0 && off >= 3 {
+            map[edge_slots[e]].points.reverse();
+            flipped += 1;
+        }
+    }
+    flipped
+}
+
+/// Nearest road-edge point with the polyline it belongs to, and the side
+/// of that polyline a query is on (Waymax's sign rule).
+struct EdgeOwner {
+    index: RoadEdgeIndex,
+    owner: Vec<usize>,
+}
+
+impl EdgeOwner {
+    fn new(edges: &[MapPolyline]) -> Self {
+        // RoadEdgeIndex skips non-finite points and polylines under two
+        // points; mirror that to map its point indices back to polylines.
+        let mut owner = Vec::new();
+        for (e, pl) in edges.iter().enumerate() {
+            let n = pl
+                .points
+                .iter()
+                .filter(|p| p[0].is_finite() && p[1].is_finite())
+                .count();
+            if n >= 2 {
+                owner.extend(std::iter::repeat_n(e, n));
+            }
+        }
+        Self {
+            index: RoadEdgeIndex::new(edges),
+            owner,
+        }
+    }
+
+    /// (edge, distance, signed side) of the nearest edge point to `q`.
+    fn classify(&self, q: [f64; 2]) -> Option<(usize, f64, f64)> {
+        let i = self.index.nearest_point(q)?;
+        let e = *self.owner.get(i)?;
+        let sd = self.index.signed_distance(q)?;
+        Some((e, sd.abs(), sd))
+    }
+}

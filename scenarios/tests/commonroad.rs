@@ -1,0 +1,189 @@
+//! The CommonRoad XML reader on the NGSIM scenarios in
+//! ../shared/data/commonroad (skipped with a notice when absent): every
+//! trajectory file reads and validates, set-based `_S-` files are reported
+//! as unsupported, moving vehicles are on the road by the offroad sign
+//! convention (the derived road edges keep the road on their left), the
+//! ego-candidate counts are printed, and mutated files give errors, never
+//! panics.
+
+use harness_core::ObjectType;
+use harness_core::roadgraph::RoadEdgeIndex;
+use harness_scenarios::readers::commonroad::{self, NGSIM_CURRENT_INDEX, parse_str};
+use harness_scenarios::readers::{ReadError, Recording};
+use proptest::prelude::*;
+use std::path::PathBuf;
+
+fn data_dir() -> Option<PathBuf> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/commonroad");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!(
+            "NOTICE: {} is absent; skipping the real-data CommonRoad test",
+            dir.display()
+        );
+        None
+    }
+}
+
+fn files(dir: &std::path::Path) -> Vec<PathBuf> {
+    let mut v = Vec::new();
+    for sub in ["ngsim", "commonroad-io"] {
+        for e in std::fs::read_dir(dir.join(sub)).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|e| e == "xml") {
+                v.push(p);
+            }
+        }
+    }
+    v.sort();
+    v
+}
+
+/// Share of moving (> 2 m/s) vehicle centre-steps with negative signed distance.
+fn moving_on_road(rec: &Recording) -> (u32, u32) {
+    let idx = RoadEdgeIndex::new(&rec.map);
+    let (mut on, mut off) = (0, 0);
+    for i in (0..rec.objects.len()).filter(|&i| rec.objects[i].kind == ObjectType::Vehicle) {
+        for t in 0..rec.num_steps() {
+            let k = rec.log.idx(i, t);
+            if rec.log.valid[k] && rec.log.vx[k].hypot(rec.log.vy[k]) > 2.0 {
+                match idx.signed_distance([rec.log.x[k], rec.log.y[k]]) {
+                    Some(d) if d < 0.0 => on += 1,
+                    Some(_) => off += 1,
+                    None => {}
+                }
+            }
+        }
+    }
+    (on, off)
+}
+
+#[test]
+fn every_ngsim_file_reads_or_is_reported_unsupported() {
+    let Some(dir) = data_dir() else { return };
+    let all = files(&dir);
+    assert_eq!(all.len(), 134);
+    let (mut scenes, mut set_based, mut candidates, mut candidates_5s, mut vehicles) = (0, 0, 0, 0, 0);
+    let (mut on, mut off) = (0u32, 0u32);
+    let mut worst_file = (1.0f64, String::new());
+    let mut with_speed_limits = 0u32;
+    for path in &all {
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        match commonroad::read_file(path, true) {
+            Err(ReadError::Unsupported { message, .. }) => {
+                assert!(name.contains("_S-"), "{name}: {message}");
+                set_based += 1;
+            }
+            Err(e) => panic!("{e}"),
+            Ok(rec) => {
+                assert!(!name.contains("_S-"), "{name}");
+                assert_eq!(rec.current_index, NGSIM_CURRENT_INDEX, "{name}");
+                assert!(rec.map.iter().any(|p| p.kind.is_road_edge()), "{name}: no road edges");
+                with_speed_limits += rec.map.iter().any(|p| p.kind.is_lane() && p.speed_limit.is_some()) as u32;
+                scenes += 1;
+                vehicles += rec.objects.len();
+                let egos: Vec<usize> = (0..rec.objects.len())
+                    .filter(|&i| rec.log.is_valid(i, rec.current_index))
+                    .collect();
+                candidates += egos.len();
+                candidates_5s += egos.iter().filter(|&&i| rec.valid_run_from_current(i) >= 50).count();
+                let ego = egos[0];
+                rec.into_scene(ego, format!("commonroad/{name}"), name.clone())
+                    .unwrap()
+                    .validate()
+                    .unwrap();
+                let (o, f) = moving_on_road(&rec);
+                on += o;
+                off += f;
+                let share = o as f64 / (o + f).max(1) as f64;
+                if share < worst_file.0 {
+                    worst_file = (share, name.clone());
+                }
+            }
+        }
+    }
+    let share = on as f64 / (on + off) as f64;
+    eprintln!(
+        "CommonRoad: {scenes} scenes read, {set_based} set-based files rejected, {vehicles} recorded vehicles, \
+         {candidates} ego candidates valid at step {NGSIM_CURRENT_INDEX} ({candidates_5s} with >= 5 s of log); \
+         {with_speed_limits} files with speed limits; moving vehicle steps on the road {:.1}% (worst file {:.1}%: {})",
+        100.0 * share,
+        100.0 * worst_file.0,
+        worst_file.1
+    );
+    assert_eq!(set_based, 8);
+    assert_eq!(scenes, 126);
+    assert!(
+        share > 0.95,
+        "only {:.1}% of moving vehicle steps on the road",
+        100.0 * share
+    );
+}
+
+#[test]
+fn lights_and_lane_graph_come_through() {
+    let Some(dir) = data_dir() else { return };
+    let rec = commonroad::read_file(&dir.join("ngsim/USA_Lanker-1_10_T-1.xml"), true).unwrap();
+    assert!(!rec.traffic_lights.is_empty());
+    assert!(rec.traffic_lights.iter().all(|l| l.states.len() == rec.num_steps()));
+    let lane = rec.map.iter().find(|p| p.id == 3419).unwrap();
+    assert_eq!(lane.exit_lanes, vec![3432]);
+    assert_eq!(lane.right_neighbors, vec![3422]);
+    assert!(
+        lane.left_neighbors.is_empty(),
+        "the left neighbour drives the other way"
+    );
+    // Lane centre = mean of the bounds.
+    assert!((lane.points[0][0] - 0.5 * (30.6183386 + 27.9870954)).abs() < 1e-9);
+}
+
+fn sample_text() -> Option<String> {
+    let dir = data_dir()?;
+    let p = files(&dir)
+        .into_iter()
+        .min_by_key(|p| std::fs::metadata(p).unwrap().len())?;
+    Some(std::fs::read_to_string(p).unwrap())
+}
+
+#[test]
+fn malformed_xml_is_an_error() {
+    let e = parse_str("<commonRoad><lanelet>", "x", "bad.xml", true).unwrap_err();
+    assert!(
+        matches!(e, ReadError::Xml { .. }) && e.to_string().starts_with("bad.xml"),
+        "{e}"
+    );
+    let e = parse_str("<commonRoad timeStepSize=\"0.1\"/>", "x", "empty.xml", true).unwrap_err();
+    assert!(e.to_string().contains("no recorded dynamic obstacle"), "{e}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// Truncated, byte-flipped and element-deleted files never panic.
+    #[test]
+    fn mutated_xml_never_panics(cut in 0.0..1.0f64, flips in proptest::collection::vec((0.0..1.0f64, any::<u8>()), 0..8),
+                                delete in proptest::option::of(0usize..8)) {
+        let Some(text) = sample_text() else { return Ok(()) };
+        let mut text = text;
+        if let Some(k) = delete {
+            let tags = ["<x>", "<time>", "<orientation>", "<rectangle>", "<leftBound>", "<exact>", "<point>", "<initialState>"];
+            let close = tags[k].replace('<', "</");
+            if let (Some(a), Some(b)) = (text.find(tags[k]), text.find(&close)) && a < b {
+                text.replace_range(a..b + close.len(), "");
+            }
+        }
+        let mut bytes = text.into_bytes();
+        for (at, b) in flips {
+            let i = ((bytes.len() - 1) as f64 * at) as usize;
+            bytes[i] = b;
+        }
+        bytes.truncate(((bytes.len() as f64) * (0.6 + 0.4 * cut)) as usize + 1);
+        let text = String::from_utf8_lossy(&bytes);
+        if let Ok(rec) = parse_str(&text, "m", "mutated.xml", true) {
+            for ego in 0..rec.objects.len().min(4) {
+                let _ = rec.into_scene(ego, "m".into(), "m".into());
+            }
+        }
+    }
+}

@@ -68,6 +68,24 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         wait: u64,
     },
+    /// Score every scene of a suite's sources by long-tail difficulty (see
+    /// docs/scenarios.md) and write the selected index, with each scene's
+    /// scores, as <out>/<source>.json.
+    Mine {
+        suite: PathBuf,
+        /// Keep this many scenes per source.
+        #[arg(long, conflicts_with = "top_percent")]
+        top_k: Option<u64>,
+        /// Keep this percentage of each source's scenes.
+        #[arg(long)]
+        top_percent: Option<f64>,
+        /// Output folder (default: out/<suite name>/mined).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Root folder of dataset sources (overrides their data_root).
+        #[arg(long, env = "HARNESS_DATA_ROOT")]
+        data_root: Option<PathBuf>,
+    },
     /// Parse and resolve a suite without running it.
     Check {
         suite: PathBuf,
@@ -168,6 +186,68 @@ fn real_main() -> Result<ExitCode> {
                 s.tables.len(),
                 s.gates.len()
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Mine {
+            suite,
+            top_k,
+            top_percent,
+            out,
+            data_root,
+        } => {
+            let s = load_suite(
+                &suite,
+                &Overrides {
+                    data_root,
+                    ..Overrides::default()
+                },
+            )?;
+            let config = harness_scenarios::mining::MineConfig {
+                top_k,
+                top_percent,
+                seed: s.seed,
+                ..Default::default()
+            };
+            config.validate()?;
+            let out_dir = out.unwrap_or_else(|| PathBuf::from("out").join(&s.name).join("mined"));
+            std::fs::create_dir_all(&out_dir)?;
+            for src in &s.sources {
+                let all = harness_scenarios::mining::score_corpus(src.scenes.as_ref())?;
+                if all.is_empty() {
+                    println!("{}: no scenes", src.name);
+                    continue;
+                }
+                let mut sorted: Vec<f64> = all.iter().map(|x| x.score).collect();
+                sorted.sort_by(f64::total_cmp);
+                let q = |p: f64| sorted[((sorted.len() - 1) as f64 * p).round() as usize];
+                let selected = harness_scenarios::mining::mine(src.scenes.as_ref(), &config)?;
+                let ids = selected
+                    .iter()
+                    .map(|(i, _)| src.scene(*i).map(|sc| sc.id))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let doc = serde_json::json!({
+                    "suite": s.name,
+                    "source": src.name,
+                    "candidates": all.len(),
+                    "kept": selected.len(),
+                    "scene_ids": ids,
+                    "selection": harness_scenarios::mining::selection_json(&selected),
+                });
+                let path = out_dir.join(format!("{}.json", src.name));
+                std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
+                println!(
+                    "{}: {} candidates, score min {:.3} q1 {:.3} median {:.3} q3 {:.3} max {:.3}; kept {} -> {}",
+                    src.name,
+                    all.len(),
+                    q(0.0),
+                    q(0.25),
+                    q(0.5),
+                    q(0.75),
+                    q(1.0),
+                    selected.len(),
+                    path.display()
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Merge {

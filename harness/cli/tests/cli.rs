@@ -231,3 +231,24 @@ impl SpawnPiped for Command {
             .unwrap()
     }
 }
+
+#[test]
+fn mine_writes_the_selected_index_with_scores() {
+    let dir = temp("mine");
+    std::fs::write(dir.join("s.yaml"), SUITE).unwrap();
+    let out = harness()
+        .args(["mine", "s.yaml", "--top-k", "2", "--out", "m"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("6 candidates"));
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("m/procedural.json")).unwrap()).unwrap();
+    assert_eq!(doc["kept"], 2);
+    let sel = doc["selection"]["selected"].as_array().unwrap();
+    assert!(sel[0]["score"].as_f64().unwrap() >= sel[1]["score"].as_f64().unwrap());
+    assert_eq!(doc["scene_ids"].as_array().unwrap().len(), 2);
+    let bad = harness().args(["mine", "s.yaml"]).current_dir(&dir).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2), "top_k or top_percent is required");
+}

@@ -1,0 +1,46 @@
+# Skeleton of the paper's in-house comparison: collision and stuck relative
+# to BC = 100 on a long-tail flavoured scene set (the mined hardest 10% of
+# a procedural corpus, synthetic cut-ins, and stalled vehicles in the ego
+# lane — the stuck test), the paper's in-house table printed under ours.
+# CIMRL (BC) and CIMRL (BC+Heuristics) join when the RL issue lands; until
+# then the rows are BC, the heuristic-best prior and IDM.
+name: inhouse
+description: >
+  Long-tail flavoured closed-loop evaluation: 100 mined hard procedural
+  scenes, 100 cut-ins and 100 stalled-vehicle scenes; rates relative to BC.
+seed: 77
+scenarios:
+  - name: mined-top-10pct
+    kind: long_tail
+    params:
+      base: { kind: procedural, count: 1000 }
+      top_percent: 10
+  - name: cut-in
+    kind: cut_in
+    count: 100
+    params:
+      base: { kind: procedural, params: { families: { straight: 1, curved: 1, merge: 0, intersection: 0 } } }
+  - name: stalled
+    kind: event
+    count: 100
+    params:
+      event: stalled
+      base: { kind: procedural, params: { families: { straight: 1, curved: 1, merge: 0, intersection: 0 } } }
+agents:
+  - name: bc
+    kind: bc_highest
+    params:
+      train: { scenes: 200, seed: 7, steps: 1500, batch: 64, lr: 0.001 }
+  - name: heuristic-best
+    kind: heuristic_best
+  - kind: idm
+tables:
+  - name: In-house comparison (relative to BC = 100)
+    kind: relative
+    baseline: bc
+    metrics: [collision, stuck]
+    paper: inhouse
+    paper_rows: { bc: BC }
+  - name: Absolute rates
+    kind: summary
+    metrics: [collision, at_fault_collision, offroad, progress_ratio, stuck]

@@ -50,6 +50,10 @@ fn unknown_agent_kind_points_at_the_kind() {
     let e = err(&GOOD.replace("kind: expert", "kind: mtr"));
     assert_eq!(position(&e), (7, 11), "{e}");
     assert!(e.to_string().contains("unknown agent kind `mtr`"), "{e}");
+    assert!(
+        e.to_string().contains("heuristic_best") && e.to_string().contains("bc_highest"),
+        "lists every kind: {e}"
+    );
 }
 
 #[test]

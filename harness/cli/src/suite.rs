@@ -366,6 +366,11 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                         (harness_agents::RegistryError::BadParams { message, .. }, Some(ps)) => {
                             at(&p, text, ps, format!("{e}")).with_field_of(message, text)
                         }
+                        // The registry lists its own kinds; add the learned ones.
+                        (harness_agents::RegistryError::UnknownKind { .. }, _) => {
+                            let learned: Vec<&str> = harness_learn::KINDS.iter().map(|(k, _)| *k).collect();
+                            at(&p, text, &a.kind, format!("{e}, {}", learned.join(", ")))
+                        }
                         _ => at(&p, text, &a.kind, e.to_string()),
                     }
                 })?

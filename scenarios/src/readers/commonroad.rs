@@ -51,13 +51,7 @@ const EDGE_SPACING_M: f64 = 0.5;
 /// Reads one file; without `with_map` only the tracks are converted (what
 /// indexing ego candidates needs).
 pub fn read_file(path: &Path, with_map: bool) -> Result<Recording, ReadError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ReadError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    let name = path
-        .file_stem()
-        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    let (text, name) = super::read_named(path)?;
     parse_str(&text, &name, &path.display().to_string(), with_map)
 }
 

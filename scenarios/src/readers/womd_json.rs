@@ -154,13 +154,7 @@ impl Schema {
 
 /// Reads one file.
 pub fn read_file(path: &Path) -> Result<Recording, ReadError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ReadError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    let name = path
-        .file_stem()
-        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    let (text, name) = super::read_named(path)?;
     parse_str(&text, &name, &path.display().to_string())
 }
 

@@ -4,7 +4,7 @@
 //! input, I/O).
 
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use harness::shard::{Shard, merge_shards, shard_from_env, wait_for_manifests, write_shard};
 use harness::{Overrides, RunOptions, RunOutputs, load_suite, run_suite, write_outputs};
 use std::path::PathBuf;
@@ -22,6 +22,14 @@ struct Cli {
     command: Command,
 }
 
+/// Where dataset sources find their files.
+#[derive(Args)]
+struct DataRoot {
+    /// Root folder of dataset sources (overrides their data_root).
+    #[arg(long = "data-root", env = "HARNESS_DATA_ROOT")]
+    data_root: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a suite: every agent on every scene, then reports and gates.
@@ -37,9 +45,8 @@ enum Command {
         /// Override the suite seed.
         #[arg(long)]
         seed: Option<u64>,
-        /// Root folder of dataset sources (overrides their data_root).
-        #[arg(long, env = "HARNESS_DATA_ROOT")]
-        data_root: Option<PathBuf>,
+        #[command(flatten)]
+        data: DataRoot,
         /// Run one shard K/N of the work and write episodes + manifest only
         /// (`harness merge` makes the reports). Without it, the shard comes
         /// from JOB_COMPLETION_INDEX + HARNESS_SHARD_COUNT (Kubernetes) or
@@ -60,9 +67,8 @@ enum Command {
         /// Every shard's output folder.
         #[arg(required = true)]
         shards: Vec<PathBuf>,
-        /// Root folder of dataset sources, if the suite reads datasets.
-        #[arg(long, env = "HARNESS_DATA_ROOT")]
-        data_root: Option<PathBuf>,
+        #[command(flatten)]
+        data: DataRoot,
         /// Wait up to this many seconds for shards still running (polls for
         /// their manifests), instead of failing at once.
         #[arg(long, default_value_t = 0)]
@@ -82,16 +88,14 @@ enum Command {
         /// Output folder (default: out/<suite name>/mined).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Root folder of dataset sources (overrides their data_root).
-        #[arg(long, env = "HARNESS_DATA_ROOT")]
-        data_root: Option<PathBuf>,
+        #[command(flatten)]
+        data: DataRoot,
     },
     /// Parse and resolve a suite without running it.
     Check {
         suite: PathBuf,
-        /// Root folder of dataset sources (overrides their data_root).
-        #[arg(long, env = "HARNESS_DATA_ROOT")]
-        data_root: Option<PathBuf>,
+        #[command(flatten)]
+        data: DataRoot,
     },
     /// List the agent kinds a suite can use.
     Agents,
@@ -102,9 +106,8 @@ enum Command {
         /// Train even when a cached checkpoint exists.
         #[arg(long)]
         retrain: bool,
-        /// Root folder of dataset sources (overrides their data_root).
-        #[arg(long, env = "HARNESS_DATA_ROOT")]
-        data_root: Option<PathBuf>,
+        #[command(flatten)]
+        data: DataRoot,
     },
 }
 
@@ -143,17 +146,13 @@ fn real_main() -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Train {
-            suite,
-            retrain,
-            data_root,
-        } => {
+        Command::Train { suite, retrain, data } => {
             harness_learn::set_force_retrain(retrain);
             let started = Instant::now();
             let s = load_suite(
                 &suite,
                 &Overrides {
-                    data_root,
+                    data_root: data.data_root,
                     ..Overrides::default()
                 },
             )?;
@@ -169,11 +168,11 @@ fn real_main() -> Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
-        Command::Check { suite, data_root } => {
+        Command::Check { suite, data } => {
             let s = load_suite(
                 &suite,
                 &Overrides {
-                    data_root,
+                    data_root: data.data_root,
                     ..Overrides::default()
                 },
             )?;
@@ -193,12 +192,12 @@ fn real_main() -> Result<ExitCode> {
             top_k,
             top_percent,
             out,
-            data_root,
+            data,
         } => {
             let s = load_suite(
                 &suite,
                 &Overrides {
-                    data_root,
+                    data_root: data.data_root,
                     ..Overrides::default()
                 },
             )?;
@@ -253,7 +252,7 @@ fn real_main() -> Result<ExitCode> {
         Command::Merge {
             out,
             shards,
-            data_root,
+            data,
             wait,
         } => {
             if wait > 0 {
@@ -262,7 +261,7 @@ fn real_main() -> Result<ExitCode> {
             let merged = merge_shards(
                 &shards,
                 &Overrides {
-                    data_root,
+                    data_root: data.data_root,
                     ..Overrides::default()
                 },
             )?;
@@ -280,12 +279,18 @@ fn real_main() -> Result<ExitCode> {
             threads,
             out,
             seed,
-            data_root,
+            data,
             shard,
             steps,
             quiet,
         } => {
-            let mut s = load_suite(&suite, &Overrides { seed, data_root })?;
+            let mut s = load_suite(
+                &suite,
+                &Overrides {
+                    seed,
+                    data_root: data.data_root,
+                },
+            )?;
             if steps {
                 s.export_steps = true;
                 s.sim.record_steps = true;

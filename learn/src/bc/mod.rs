@@ -16,7 +16,6 @@ use crate::encoding::{Encoded, encode_observation};
 use burn::prelude::*;
 use harness_agents::motion::to_ego_waypoints;
 use harness_agents::{Candidate, MotionGenerator};
-use harness_core::dynamics::{bicycle_step, track_waypoint};
 use harness_core::{Action, Agent, AgentError, DT, Decision, ObjectState, Observation};
 use model::{BcInput, BcModel, BcModelConfig};
 use rand::Rng;
@@ -101,31 +100,49 @@ pub fn softmax(logits: &[f32]) -> Vec<f64> {
     e.iter().map(|v| v / z).collect()
 }
 
-/// Gives the points of a mode a yaw from their direction of motion (the
-/// previous yaw where a step moves less than 5 cm) and rolls them out from
-/// `start` through the tracker and the bicycle model: the feasible
-/// trajectory, as waypoints in the frame of `start`.
+/// Turns the points of a mode into a smooth feasible trajectory from
+/// `start`: the ego follows the mode's path (the points, from its current
+/// position) with pure pursuit and the mode's speed profile (finite
+/// differences over +-2 steps) with a 0.5 s speed controller, every step a
+/// clipped bicycle step. Tracking the raw points one by one would turn a
+/// few centimetres of prediction noise into full-scale acceleration
+/// (a = 2 e / dt^2), so the executed motion would jerk between +-6 m/s^2.
+/// Returned as waypoints in the frame of `start`.
 pub fn feasible_waypoints(start: &ObjectState, points: &[[f64; 2]]) -> Vec<[f64; 3]> {
-    let (sy, cy) = start.yaw.sin_cos();
-    let mut prev = [0.0, 0.0];
-    let mut yaw = 0.0;
-    let mut state = *start;
-    let mut states = Vec::with_capacity(points.len());
-    for p in points {
-        let p = if p[0].is_finite() && p[1].is_finite() { *p } else { prev };
-        let (dx, dy) = (p[0] - prev[0], p[1] - prev[1]);
-        if dx.hypot(dy) > 0.05 {
-            yaw = dy.atan2(dx);
-        }
-        prev = p;
-        let target = [
-            start.x + cy * p[0] - sy * p[1],
-            start.y + sy * p[0] + cy * p[1],
-            start.yaw + yaw,
-        ];
-        state = bicycle_step(&state, track_waypoint(&state, target, DT), DT);
-        states.push(state);
+    const SPEED_TIME_CONSTANT: f64 = 0.5;
+    if points.is_empty() {
+        return Vec::new();
     }
+    let (sy, cy) = start.yaw.sin_cos();
+    let mut local: Vec<[f64; 2]> = Vec::with_capacity(points.len() + 1);
+    local.push([0.0, 0.0]);
+    for p in points {
+        let last = *local.last().unwrap_or(&[0.0, 0.0]);
+        local.push(if p[0].is_finite() && p[1].is_finite() { *p } else { last });
+    }
+    // Speed of the mode at each step (point k + 1 of `local` is step k).
+    let n = points.len();
+    let speed = |k: usize| {
+        let (a, b) = (k.saturating_sub(2), (k + 2).min(n));
+        let d = (local[b][0] - local[a][0]).hypot(local[b][1] - local[a][1]);
+        if b > a { d / ((b - a) as f64 * DT) } else { 0.0 }
+    };
+    let world: Vec<[f64; 2]> = local
+        .iter()
+        .map(|p| [start.x + cy * p[0] - sy * p[1], start.y + sy * p[0] + cy * p[1]])
+        .collect();
+    // Extend straight on so the pursuit target never runs off the end.
+    let mut path_pts = world.clone();
+    if let [.., a, b] = world.as_slice() {
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len = dx.hypot(dy);
+        let (ux, uy) = if len > 1e-6 { (dx / len, dy / len) } else { (cy, sy) };
+        path_pts.push([b[0] + 30.0 * ux, b[1] + 30.0 * uy]);
+    }
+    let path = harness_core::roadgraph::ArcPolyline::new(&path_pts);
+    let states = harness_agents::motion::rollout_on_path(*start, &path, n, |k, st, _| {
+        (speed(k) - st.speed()) / SPEED_TIME_CONSTANT
+    });
     to_ego_waypoints(start, &states)
 }
 
@@ -234,6 +251,7 @@ impl Agent for BcAgent {
 mod tests {
     use super::*;
     use harness_core::contract::check_agent;
+    use harness_core::dynamics::{bicycle_step, track_waypoint};
     use harness_core::{Scene, SceneGeometry, SimConfig, Simulation};
     use harness_scenarios::{ProceduralParams, generate_scene};
 

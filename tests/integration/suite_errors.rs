@@ -113,3 +113,30 @@ fn duplicate_agent_names() {
     let e = err(&GOOD.replace("kind: idm\n    params:\n      headway: 1.5\n", "kind: expert\n"));
     assert!(e.to_string().contains("used twice"), "{e}");
 }
+
+#[test]
+fn grid_sweeps_expand_into_named_sources() {
+    let text = GOOD.replace(
+        "    count: 2\n",
+        "    count: 2\n    sweep:\n      lanes: [2, 3]\n      density: [10, 20]\n",
+    );
+    let s = parse_suite(&text, Path::new("sweep.yaml"), &Overrides::default()).unwrap();
+    let names: Vec<&str> = s.sources.iter().map(|x| x.name()).collect();
+    assert_eq!(
+        names,
+        [
+            "procedural[density=10,lanes=2]",
+            "procedural[density=10,lanes=3]",
+            "procedural[density=20,lanes=2]",
+            "procedural[density=20,lanes=3]"
+        ]
+    );
+    assert_eq!(s.num_scenes(), 8);
+    let e = err(&GOOD.replace("    count: 2\n", "    count: 2\n    sweep:\n      lanes: []\n"));
+    assert!(
+        e.to_string().starts_with("bad.yaml:7:") && e.to_string().contains("lists no value"),
+        "{e}"
+    );
+    let e = err(&GOOD.replace("    count: 2\n", "    count: 2\n    sweep:\n      lanez: [2]\n"));
+    assert!(e.to_string().contains("lanez"), "{e}");
+}

@@ -110,6 +110,52 @@ pub struct RawSource {
     /// Kind-specific parameters.
     #[serde(default)]
     pub params: Option<Spanned<serde_json::Value>>,
+    /// A grid sweep: parameter path (dots into `params`, e.g. `initial_gap`
+    /// or `base.params.lanes`) -> values. The source expands into one source
+    /// per combination, named `name[path=value,...]`, so reports break the
+    /// results down per value.
+    #[serde(default)]
+    pub sweep: Option<Spanned<std::collections::BTreeMap<String, Vec<serde_json::Value>>>>,
+}
+
+/// Every combination of a grid sweep, as (label, params with the values set).
+fn expand_sweep(
+    params: &serde_json::Value,
+    grid: &std::collections::BTreeMap<String, Vec<serde_json::Value>>,
+) -> Result<Vec<(String, serde_json::Value)>, String> {
+    let mut out = vec![(Vec::<String>::new(), params.clone())];
+    for (path, values) in grid {
+        if values.is_empty() {
+            return Err(format!("sweep `{path}` lists no value"));
+        }
+        let mut next = Vec::with_capacity(out.len() * values.len());
+        for (labels, p) in &out {
+            for v in values {
+                let mut p = if p.is_null() { serde_json::json!({}) } else { p.clone() };
+                let mut node = &mut p;
+                let keys: Vec<&str> = path.split('.').collect();
+                for (i, key) in keys.iter().enumerate() {
+                    let map = node
+                        .as_object_mut()
+                        .ok_or_else(|| format!("sweep `{path}`: `{key}` is not inside a mapping"))?;
+                    if i + 1 == keys.len() {
+                        map.insert(key.to_string(), v.clone());
+                        break;
+                    }
+                    node = map.entry(key.to_string()).or_insert_with(|| serde_json::json!({}));
+                }
+                let shown = match v {
+                    serde_json::Value::String(s) => s.clone(),
+                    other => other.to_string(),
+                };
+                let mut labels = labels.clone();
+                labels.push(format!("{path}={shown}"));
+                next.push((labels, p));
+            }
+        }
+        out = next;
+    }
+    Ok(out.into_iter().map(|(l, p)| (l.join(","), p)).collect())
 }
 
 /// One agent as written.
@@ -303,31 +349,40 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
             suite_dir: suite_dir.clone(),
             data_root: overrides.data_root.clone(),
         };
-        let scenes = build_source(
-            &s.kind.value,
-            s.count.as_ref().map(|c| c.value),
-            &params_value(&s.params),
-            &ctx,
-        )
-        .map_err(|e| match (&e, &s.params) {
-            (SourceError::UnknownKind { .. }, _) => at(&p, text, &s.kind, e.to_string()),
-            (SourceError::BadParams { field: Some(f), .. }, _) if f == "count" => at(&p, text, &s.kind, e.to_string()),
-            (SourceError::BadParams { field, .. }, Some(ps)) => {
-                let mut err = at(&p, text, ps, e.to_string());
-                if let (Some(f), SuiteError::At { line, column, .. }) = (field, &mut err)
-                    && let Some((l, c)) = find_key_after(text, f, *line)
-                {
-                    (*line, *column) = (l, c);
-                }
-                err
-            }
-            _ => at(&p, text, &s.kind, e.to_string()),
-        })?;
-        sources.push(Source {
-            name,
-            kind: s.kind.value.clone(),
-            scenes,
-        });
+        let variants = match &s.sweep {
+            None => vec![(name.clone(), params_value(&s.params))],
+            Some(grid) => expand_sweep(&params_value(&s.params), &grid.value)
+                .map_err(|m| at(&p, text, grid, m))?
+                .into_iter()
+                .map(|(label, params)| (format!("{name}[{label}]"), params))
+                .collect(),
+        };
+        for (name, params) in variants {
+            let scenes =
+                build_source(&s.kind.value, s.count.as_ref().map(|c| c.value), &params, &ctx).map_err(|e| {
+                    match (&e, &s.params) {
+                        (SourceError::UnknownKind { .. }, _) => at(&p, text, &s.kind, e.to_string()),
+                        (SourceError::BadParams { field: Some(f), .. }, _) if f == "count" => {
+                            at(&p, text, &s.kind, e.to_string())
+                        }
+                        (SourceError::BadParams { field, .. }, Some(ps)) => {
+                            let mut err = at(&p, text, ps, e.to_string());
+                            if let (Some(f), SuiteError::At { line, column, .. }) = (field, &mut err)
+                                && let Some((l, c)) = find_key_after(text, f, *line)
+                            {
+                                (*line, *column) = (l, c);
+                            }
+                            err
+                        }
+                        _ => at(&p, text, &s.kind, e.to_string()),
+                    }
+                })?;
+            sources.push(Source {
+                name,
+                kind: s.kind.value.clone(),
+                scenes,
+            });
+        }
     }
     let mut names = std::collections::BTreeSet::new();
     if sources.iter().any(|s| !names.insert(s.name().to_string())) {

@@ -10,6 +10,10 @@ use harness_core::dynamics::{bicycle_step, track_waypoint};
 use harness_core::geometry::wrap_angle;
 use harness_core::{Action, Agent, AgentError, BicycleAction, DT, Decision, Observation};
 
+/// Below this logged step length the direction of travel is noise and the
+/// logged heading is used instead, m.
+const MIN_TRAVEL_STEP_M: f64 = 0.05;
+
 pub struct ExpertAgent {
     name: String,
 }
@@ -54,13 +58,7 @@ impl ExpertAgent {
             Action::Trajectory(wps)
         }
     }
-}
 
-/// Below this logged step length the direction of travel is noise and the
-/// logged heading is used instead, m.
-const MIN_TRAVEL_STEP_M: f64 = 0.05;
-
-impl ExpertAgent {
     /// The yaw the ego must have after reaching `from` at step `t` to move
     /// to its logged position at `t + 1`: the bicycle step moves along the
     /// current yaw. Aiming at the logged heading instead would drift

@@ -6,6 +6,8 @@
 //! ego-candidate counts are printed, and mutated files give errors, never
 //! panics.
 
+mod common;
+
 use harness_core::ObjectType;
 use harness_core::roadgraph::RoadEdgeIndex;
 use harness_scenarios::readers::commonroad::{self, NGSIM_CURRENT_INDEX, parse_str};
@@ -14,16 +16,7 @@ use proptest::prelude::*;
 use std::path::PathBuf;
 
 fn data_dir() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/commonroad");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "NOTICE: {} is absent; skipping the real-data CommonRoad test",
-            dir.display()
-        );
-        None
-    }
+    common::shared_data("commonroad", "CommonRoad")
 }
 
 fn files(dir: &std::path::Path) -> Vec<PathBuf> {

@@ -4,6 +4,8 @@
 //! lights and the SDC come through, logged vehicles are on the road by the
 //! offroad sign convention, and mutated files give errors, never panics.
 
+mod common;
+
 use harness_core::geometry::wrap_angle;
 use harness_core::roadgraph::RoadEdgeIndex;
 use harness_core::{MapFeatureKind, ObjectType};
@@ -13,16 +15,7 @@ use proptest::prelude::*;
 use std::path::PathBuf;
 
 fn data_dir() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/womd-json");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "NOTICE: {} is absent; skipping the real-data WOMD JSON test",
-            dir.display()
-        );
-        None
-    }
+    common::shared_data("womd-json", "WOMD JSON")
 }
 
 fn files(dir: &std::path::Path) -> Vec<PathBuf> {

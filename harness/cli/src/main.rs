@@ -30,6 +30,15 @@ struct DataRoot {
     data_root: Option<PathBuf>,
 }
 
+impl DataRoot {
+    fn overrides(self) -> Overrides {
+        Overrides {
+            data_root: self.data_root,
+            ..Overrides::default()
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a suite: every agent on every scene, then reports and gates.
@@ -149,13 +158,7 @@ fn real_main() -> Result<ExitCode> {
         Command::Train { suite, retrain, data } => {
             harness_learn::set_force_retrain(retrain);
             let started = Instant::now();
-            let s = load_suite(
-                &suite,
-                &Overrides {
-                    data_root: data.data_root,
-                    ..Overrides::default()
-                },
-            )?;
+            let s = load_suite(&suite, &data.overrides())?;
             let learned = s
                 .agents
                 .iter()
@@ -169,13 +172,7 @@ fn real_main() -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Check { suite, data } => {
-            let s = load_suite(
-                &suite,
-                &Overrides {
-                    data_root: data.data_root,
-                    ..Overrides::default()
-                },
-            )?;
+            let s = load_suite(&suite, &data.overrides())?;
             println!(
                 "{}: ok ({} scenes from {} source(s), {} agents, {} tables, {} gates)",
                 suite.display(),
@@ -194,13 +191,7 @@ fn real_main() -> Result<ExitCode> {
             out,
             data,
         } => {
-            let s = load_suite(
-                &suite,
-                &Overrides {
-                    data_root: data.data_root,
-                    ..Overrides::default()
-                },
-            )?;
+            let s = load_suite(&suite, &data.overrides())?;
             let config = harness_scenarios::mining::MineConfig {
                 top_k,
                 top_percent,
@@ -258,13 +249,7 @@ fn real_main() -> Result<ExitCode> {
             if wait > 0 {
                 wait_for_manifests(&shards, std::time::Duration::from_secs(wait))?;
             }
-            let merged = merge_shards(
-                &shards,
-                &Overrides {
-                    data_root: data.data_root,
-                    ..Overrides::default()
-                },
-            )?;
+            let merged = merge_shards(&shards, &data.overrides())?;
             let outputs = write_outputs(&merged.suite, &merged.records, &out)?;
             eprintln!(
                 "merged {} shards, {} episodes; outputs in {}",

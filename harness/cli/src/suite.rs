@@ -8,6 +8,7 @@
 use harness_core::sim::{MetricScope, OtherAgents, SimConfig};
 use harness_core::{Agent, DEFAULT_ACTION_REPEAT};
 use harness_reports::{GateSpec, TableSpec};
+use harness_scenarios::source::field_of;
 use harness_scenarios::{ScenarioSource, SourceContext, SourceError, build_source};
 use serde::Deserialize;
 use serde_saphyr::Spanned;
@@ -274,15 +275,16 @@ fn yaml_error(path: &str, e: &serde_saphyr::Error) -> SuiteError {
 /// Error at a spanned value; for serde "unknown field `x`" messages inside a
 /// params mapping, point at the key itself when it can be found.
 fn at<T>(path: &str, text: &str, span: &Spanned<T>, message: String) -> SuiteError {
-    let (mut line, mut column) = (span.referenced.line(), span.referenced.column());
-    if let Some(field) = message
-        .split('`')
-        .nth(1)
-        .filter(|_| message.starts_with("unknown field"))
-        && let Some((l, c)) = find_key_after(text, field, line)
-    {
-        (line, column) = (l, c);
-    }
+    let field = field_of(&message);
+    at_key(path, text, span, message, field.as_deref())
+}
+
+/// Error at a spanned value, moved onto the key `field` when it can be
+/// found at or after the value's line.
+fn at_key<T>(path: &str, text: &str, span: &Spanned<T>, message: String, field: Option<&str>) -> SuiteError {
+    let (line, column) = field
+        .and_then(|f| find_key_after(text, f, span.referenced.line()))
+        .unwrap_or((span.referenced.line(), span.referenced.column()));
     SuiteError::At {
         path: path.to_string(),
         line,
@@ -366,13 +368,7 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                             at(&p, text, &s.kind, e.to_string())
                         }
                         (SourceError::BadParams { field, .. }, Some(ps)) => {
-                            let mut err = at(&p, text, ps, e.to_string());
-                            if let (Some(f), SuiteError::At { line, column, .. }) = (field, &mut err)
-                                && let Some((l, c)) = find_key_after(text, f, *line)
-                            {
-                                (*line, *column) = (l, c);
-                            }
-                            err
+                            at_key(&p, text, ps, e.to_string(), field.as_deref())
                         }
                         _ => at(&p, text, &s.kind, e.to_string()),
                     }
@@ -409,7 +405,7 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
             harness_learn::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|message| {
                 let e = format!("bad params for agent kind `{}`: {message}", a.kind.value);
                 match &a.params {
-                    Some(ps) => at(&p, text, ps, e).with_field_of(&message, text),
+                    Some(ps) => at_key(&p, text, ps, e, field_of(&message).as_deref()),
                     None => at(&p, text, &a.kind, e),
                 }
             })?;
@@ -419,7 +415,7 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                 harness_agents::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|e| {
                     match (&e, &a.params) {
                         (harness_agents::RegistryError::BadParams { message, .. }, Some(ps)) => {
-                            at(&p, text, ps, format!("{e}")).with_field_of(message, text)
+                            at_key(&p, text, ps, e.to_string(), field_of(message).as_deref())
                         }
                         // The registry lists its own kinds; add the learned ones.
                         (harness_agents::RegistryError::UnknownKind { .. }, _) => {
@@ -463,35 +459,4 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         export_steps: raw.output.steps,
         text: text.to_string(),
     })
-}
-
-impl SuiteError {
-    /// Moves an error inside a params mapping onto the offending key.
-    fn with_field_of(self, inner: &str, text: &str) -> SuiteError {
-        match self {
-            SuiteError::At {
-                path,
-                line,
-                column,
-                message,
-            } => {
-                let field = inner.split('`').nth(1).filter(|_| inner.starts_with("unknown field"));
-                match field.and_then(|f| find_key_after(text, f, line)) {
-                    Some((l, c)) => SuiteError::At {
-                        path,
-                        line: l,
-                        column: c,
-                        message,
-                    },
-                    None => SuiteError::At {
-                        path,
-                        line,
-                        column,
-                        message,
-                    },
-                }
-            }
-            other => other,
-        }
-    }
 }

@@ -9,6 +9,7 @@
 pub mod bc;
 pub mod encoding;
 pub mod error;
+pub mod rl;
 
 use bc::train::{TrainConfig, train_or_load};
 use bc::{BcAgent, BcGenerator, ModeChoice};
@@ -30,6 +31,10 @@ pub const KINDS: &[(&str, &str)] = &[
     (
         "bc_sample",
         "learned multimodal BC trajectory generator (burn), samples a mode by probability (seeded)",
+    ),
+    (
+        "cimrl",
+        "CIMRL: recovery RL over BC (or BC + lane-lattice) candidate trajectories, trained in harness",
     ),
 ];
 
@@ -88,9 +93,104 @@ pub fn bc_model(params: &BcAgentParams) -> Result<bc::model::BcModel, LearnError
     Ok(loaded.model)
 }
 
+/// Suite `params:` of `cimrl`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CimrlAgentParams {
+    pub train: rl::cimrl::CimrlConfig,
+    /// Use (and write when missing) this checkpoint instead of the cache.
+    pub checkpoint: Option<PathBuf>,
+    /// Train even when the checkpoint exists.
+    pub retrain: bool,
+}
+
+fn cimrl_memo() -> &'static Mutex<BTreeMap<PathBuf, rl::cimrl::model::CimrlNet>> {
+    static MEMO: OnceLock<Mutex<BTreeMap<PathBuf, rl::cimrl::model::CimrlNet>>> = OnceLock::new();
+    MEMO.get_or_init(|| Mutex::new(BTreeMap::new()))
+}
+
+/// The priors of a CIMRL config (its BC generator trained or loaded).
+pub fn cimrl_priors(cfg: &rl::cimrl::CimrlConfig) -> Result<rl::candidates::Priors, LearnError> {
+    let bc = bc_model(&cfg.bc)?;
+    Ok(rl::candidates::Priors::new(
+        cfg.priors,
+        BcGenerator::new("bc", bc, cfg.bc.train.model.clone()),
+        cfg.lattice.clone(),
+        cfg.max_candidates,
+    ))
+}
+
+/// Trains or loads the CIMRL network of `params`: the checkpoint is keyed
+/// by (config, code version, BC key); a partial checkpoint of the same key
+/// is resumed. Writes the learning curve (CSV) beside the checkpoint and
+/// prints one line on stderr.
+pub fn cimrl_model(params: &CimrlAgentParams) -> Result<rl::cimrl::model::CimrlNet, LearnError> {
+    use rl::cimrl::train;
+    let cfg = &params.train;
+    cfg.validate().map_err(LearnError::Config)?;
+    let key = train::key(cfg);
+    let path = params
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| bc::train::cache_dir().join(format!("cimrl-{}.bpk", &key[..16])));
+    let mut memo = cimrl_memo().lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(m) = memo.get(&path) {
+        return Ok(m.clone());
+    }
+    let retrain = params.retrain || FORCE_RETRAIN.load(Ordering::SeqCst);
+    let net_cfg = cfg.net();
+    let device = burn::prelude::Device::flex();
+    if !retrain && let Ok(bytes) = std::fs::read(&path) {
+        let net = rl::nn::load_module(net_cfg.init(0, &device), bytes)?;
+        eprintln!("cimrl: reused {}", path.display());
+        memo.insert(path, net.clone());
+        return Ok(net);
+    }
+    // The BC prior trains (or loads) first, outside the CIMRL timer.
+    let priors = cimrl_priors(cfg)?;
+    drop(priors);
+    let started = std::time::Instant::now();
+    let trained = train::train(
+        cfg,
+        &|| cimrl_priors(cfg).expect("BC prior loaded above"),
+        Some(&path),
+        true,
+        None,
+    )?;
+    bc::train::write_atomic(&path, &rl::nn::module_bytes(&trained.net)?)?;
+    let curve_path = path.with_extension("curve.csv");
+    bc::train::write_atomic(&curve_path, trained.curve.csv().as_bytes())?;
+    eprintln!(
+        "cimrl: trained {} in {:.0} s ({} env steps, {:.0} env steps/s; {} updates, {:.1} updates/s{}); curve {}",
+        path.display(),
+        started.elapsed().as_secs_f64(),
+        trained.env_steps,
+        trained.env_steps_per_second,
+        trained.updates,
+        trained.updates_per_second,
+        trained
+            .resumed_from
+            .map_or(String::new(), |i| format!("; resumed at iteration {i}")),
+        curve_path.display()
+    );
+    memo.insert(path, trained.net.clone());
+    Ok(trained.net)
+}
+
 /// Builds a learned agent of `kind`; `Ok(None)` for kinds this crate does
 /// not know (the caller falls back to its own registry's error).
 pub fn build_agent(kind: &str, name: &str, params: &serde_json::Value) -> Result<Option<Box<dyn Agent>>, String> {
+    if kind == "cimrl" {
+        let params: CimrlAgentParams = if params.is_null() {
+            CimrlAgentParams::default()
+        } else {
+            serde_json::from_value(params.clone()).map_err(|e| e.to_string())?
+        };
+        let net = cimrl_model(&params).map_err(|e| e.to_string())?;
+        let priors = cimrl_priors(&params.train).map_err(|e| e.to_string())?;
+        let policy = rl::cimrl::CimrlPolicy::new(net, params.train.clone(), priors);
+        return Ok(Some(Box::new(rl::cimrl::CimrlAgent::new(name, policy))));
+    }
     let choice = match kind {
         "bc_highest" => ModeChoice::Highest,
         "bc_sample" => ModeChoice::Sample,

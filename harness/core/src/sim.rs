@@ -452,6 +452,12 @@ impl<'a> Simulation<'a> {
         &self.traj
     }
 
+    /// The step records so far (empty unless `record_steps`); RL training
+    /// reads the ones a decision added to get its reward and cost.
+    pub fn records(&self) -> &[StepRecord] {
+        &self.records
+    }
+
     /// Episode metrics and (if recorded) the per-step records.
     pub fn finish(self) -> (EpisodeMetrics, Vec<StepRecord>) {
         const STUCK_MIN_LOG_MOTION: f64 = 5.0;

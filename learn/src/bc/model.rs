@@ -95,18 +95,28 @@ impl BcModelConfig {
     }
 }
 
-struct Init {
-    rng: harness_core::rng::HarnessRng,
-    next_id: u64,
-    device: Device,
+/// Deterministic weight initialisation from our RNG (shared with the RL
+/// networks).
+pub(crate) struct Init {
+    pub(crate) rng: harness_core::rng::HarnessRng,
+    pub(crate) next_id: u64,
+    pub(crate) device: Device,
 }
 
 impl Init {
+    pub(crate) fn new(seed: u64, device: &Device) -> Self {
+        Self {
+            rng: rng_from_seed(seed),
+            next_id: 1,
+            device: device.clone(),
+        }
+    }
+
     fn uniform(&mut self) -> f32 {
         ((self.rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
     }
 
-    fn param<const D: usize>(&mut self, data: TensorData) -> Param<Tensor<D>> {
+    pub(crate) fn param<const D: usize>(&mut self, data: TensorData) -> Param<Tensor<D>> {
         let mut p = Param::from_tensor(Tensor::from_data(data, &self.device));
         p.id = ParamId::from(self.next_id);
         self.next_id += 1;
@@ -115,7 +125,7 @@ impl Init {
 
     /// `U(-1/sqrt(fan_in), 1/sqrt(fan_in))` weights, zero bias (as burn's
     /// default, but drawn from our RNG).
-    fn linear(&mut self, d_in: usize, d_out: usize) -> Linear {
+    pub(crate) fn linear(&mut self, d_in: usize, d_out: usize) -> Linear {
         let k = 1.0 / (d_in as f32).sqrt();
         let w: Vec<f32> = (0..d_in * d_out).map(|_| self.uniform() * k).collect();
         Linear {

@@ -1,0 +1,207 @@
+//! The candidate sets CIMRL chooses among and what its trajectory encoder
+//! sees of each candidate. `Priors` builds the motion generators of a run
+//! (the BC generator alone, or BC plus the lane lattice: the two rows of
+//! the paper's in-house table) and proposes one set per decision, in a
+//! fixed order (BC modes, then lattice candidates) capped at
+//! `max_candidates`. `candidate_features` turns one candidate into a fixed
+//! vector: its shape (positions and speeds at 0.5 s intervals in the ego
+//! frame), where it came from (BC probability, prior one-hot) and how it
+//! meets the scene over its horizon (clearance to and first overlap with
+//! the other objects extrapolated at constant velocity, and the worst road
+//! edge distance of the ego box along it). The interaction features are
+//! part of the trajectory encoder's input rather than something the
+//! network must discover: with minutes of CPU training the state encoder
+//! alone cannot learn box geometry, and every prior-choosing planner in
+//! the field scores candidates against the scene this way. The BC and
+//! SAC baselines do not get them; the closing note says so.
+
+use harness_agents::lattice::{LaneLattice, LatticeParams};
+use harness_agents::{Candidate, MotionGenerator};
+use harness_core::geometry::{OrientedBox, boxes_overlap};
+use harness_core::metrics::max_corner_edge_distance;
+use harness_core::{AgentError, DT, Observation};
+use serde::{Deserialize, Serialize};
+
+/// Features per candidate.
+pub const CAND_DIM: usize = 25;
+
+/// Sample times of the shape features, as waypoint indices (0.5 s .. 3 s).
+const SAMPLES: [usize; 6] = [4, 9, 14, 19, 24, 29];
+
+/// Which motion generators propose the candidates.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PriorKind {
+    /// The BC generator's modes only (CIMRL (BC)).
+    #[default]
+    Bc,
+    /// BC modes plus the heuristic lane lattice (CIMRL (BC+Heuristics)).
+    BcHeuristic,
+}
+
+/// The generators of one run.
+pub struct Priors {
+    pub kind: PriorKind,
+    bc: crate::bc::BcGenerator,
+    lattice: Option<LaneLattice>,
+    max_candidates: usize,
+}
+
+impl Priors {
+    pub fn new(kind: PriorKind, bc: crate::bc::BcGenerator, lattice: LatticeParams, max_candidates: usize) -> Self {
+        Self {
+            kind,
+            bc,
+            lattice: (kind == PriorKind::BcHeuristic).then(|| LaneLattice::new(lattice)),
+            max_candidates: max_candidates.max(1),
+        }
+    }
+
+    /// One candidate set per observation, never empty.
+    pub fn propose(&self, batch: &[Observation<'_>]) -> Result<Vec<Vec<Candidate>>, AgentError> {
+        let mut sets = self.bc.propose(batch)?;
+        if let Some(l) = &self.lattice {
+            for (set, mut more) in sets.iter_mut().zip(l.propose(batch)?) {
+                set.append(&mut more);
+            }
+        }
+        for set in &mut sets {
+            set.truncate(self.max_candidates);
+        }
+        Ok(sets)
+    }
+}
+
+/// The trajectory encoder's input for one candidate (see the module doc).
+pub fn candidate_features(obs: &Observation<'_>, cand: &Candidate) -> [f32; CAND_DIM] {
+    let mut f = [0f32; CAND_DIM];
+    let w = &cand.waypoints;
+    if w.is_empty() {
+        return f;
+    }
+    let at = |k: usize| w[k.min(w.len() - 1)];
+    let speed = |k: usize| {
+        let k = k.min(w.len() - 1);
+        let prev = if k == 0 { [0.0, 0.0, 0.0] } else { w[k - 1] };
+        (w[k][0] - prev[0]).hypot(w[k][1] - prev[1]) / DT
+    };
+    for (j, &k) in SAMPLES.iter().enumerate() {
+        let p = at(k);
+        f[2 * j] = (p[0] / 20.0) as f32;
+        f[2 * j + 1] = (p[1] / 5.0) as f32;
+        f[12 + j] = (speed(k) / 10.0) as f32;
+    }
+    let is_bc = cand.label.starts_with("bc/");
+    f[18] = cand.probability.unwrap_or(0.0) as f32;
+    f[19] = is_bc as u8 as f32;
+    f[20] = (!is_bc) as u8 as f32;
+
+    let ego = obs.ego();
+    let (sy, cy) = ego.yaw.sin_cos();
+    let me = &obs.scene.objects[obs.scene.sdc];
+    let world = |p: [f64; 3]| {
+        (
+            ego.x + cy * p[0] - sy * p[1],
+            ego.y + sy * p[0] + cy * p[1],
+            ego.yaw + p[2],
+        )
+    };
+    let mut min_gap = f64::INFINITY;
+    let mut min_gap_t = 0.0;
+    let mut first_hit: Option<f64> = None;
+    let mut worst_edge = f64::NEG_INFINITY;
+    for &k in &SAMPLES {
+        if k >= w.len() {
+            break;
+        }
+        let t = (k + 1) as f64 * DT;
+        let (x, y, yaw) = world(w[k]);
+        let mine = OrientedBox::new(x, y, me.length, me.width, yaw);
+        if let Some(d) = max_corner_edge_distance(&obs.geometry.edges, &mine) {
+            worst_edge = worst_edge.max(d);
+        }
+        for j in 0..obs.scene.num_objects() {
+            if j == obs.scene.sdc {
+                continue;
+            }
+            let Some(o) = obs.object(j) else { continue };
+            let info = &obs.scene.objects[j];
+            let (ox, oy) = (o.x + o.vx * t, o.y + o.vy * t);
+            // Centre distance minus both half-diagonals: a cheap lower
+            // bound of the box gap (negative when they may touch).
+            let gap = (ox - x).hypot(oy - y) - 0.5 * me.length.hypot(me.width) - 0.5 * info.length.hypot(info.width);
+            if gap < min_gap {
+                min_gap = gap;
+                min_gap_t = t;
+            }
+            if first_hit.is_none()
+                && gap < 0.0
+                && boxes_overlap(&mine, &OrientedBox::new(ox, oy, info.length, info.width, o.yaw))
+            {
+                first_hit = Some(t);
+            }
+        }
+    }
+    f[21] = if min_gap.is_finite() {
+        (min_gap / 10.0).clamp(-1.0, 3.0) as f32
+    } else {
+        3.0
+    };
+    f[22] = (min_gap_t / 3.0) as f32;
+    f[23] = first_hit.map_or(0.0, |t| (1.0 - t / 3.5) as f32);
+    f[24] = if worst_edge.is_finite() {
+        (worst_edge / 2.0).clamp(-2.0, 2.0) as f32
+    } else {
+        -2.0
+    };
+    f
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use harness_core::synthetic::{SyntheticVehicle, straight_road_scene};
+    use harness_core::{SceneGeometry, SimConfig, Simulation};
+
+    #[test]
+    fn features_see_a_car_ahead_and_the_road_edge() {
+        let v = |lane, x, speed| SyntheticVehicle {
+            lane,
+            x,
+            speed,
+            accel: 0.0,
+        };
+        // A stopped car 20 m ahead in the ego's lane.
+        let scene = straight_road_scene(2, 300.0, 1.0, &[v(0, 0.0, 10.0), v(0, 20.0, 0.0)]);
+        let geo = SceneGeometry::new(&scene);
+        let sim = Simulation::new(&scene, &geo, SimConfig::default());
+        let obs = sim.observation();
+        let straight = Candidate {
+            waypoints: (1..=30).map(|k| [k as f64, 0.0, 0.0]).collect(),
+            probability: Some(0.25),
+            label: "bc/0".into(),
+        };
+        let f = candidate_features(&obs, &straight);
+        assert!((f[0] - 5.0 / 20.0).abs() < 1e-6, "x at 0.5 s");
+        assert!((f[12] - 1.0).abs() < 1e-6, "10 m/s");
+        assert_eq!((f[18], f[19], f[20]), (0.25, 1.0, 0.0));
+        assert!(f[23] > 0.0, "the straight candidate runs into the stopped car");
+        assert!(f[24] < 0.0, "and stays on the road");
+        // Change into the left lane and stop short: no overlap.
+        let left = Candidate {
+            waypoints: (1..=30).map(|k| [(k as f64 * 0.3).min(6.0), 3.7, 0.0]).collect(),
+            probability: None,
+            label: "left/stop".into(),
+        };
+        let g = candidate_features(&obs, &left);
+        assert_eq!(g[23], 0.0);
+        assert_eq!((g[19], g[20]), (0.0, 1.0));
+        // Far to the right, off the road.
+        let off = Candidate {
+            waypoints: (1..=30).map(|k| [k as f64, -8.0, 0.0]).collect(),
+            probability: None,
+            label: "x".into(),
+        };
+        assert!(candidate_features(&obs, &off)[24] > 0.0);
+    }
+}

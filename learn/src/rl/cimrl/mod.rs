@@ -1,0 +1,376 @@
+//! CIMRL (the seed paper): recovery RL over the candidate trajectories of
+//! motion priors. At each decision the priors propose a candidate set; the
+//! network scores every candidate with a task critic, a risk critic and
+//! two policies; the combined policy acts (`targets::combined_policy`):
+//! in a safe state the task policy restricted to candidates whose risk is
+//! within `eps_risk`, otherwise the recovery policy. This module owns the
+//! configuration (`CimrlConfig`), the batched policy used both to collect
+//! training episodes and to act in suites (`CimrlPolicy`), and the suite
+//! agent (`CimrlAgent`, kind `cimrl`); training is in `train`, the
+//! network in `model`, the equations in `super::targets`.
+
+pub mod model;
+pub mod train;
+
+use super::candidates::{CAND_DIM, PriorKind, Priors, candidate_features};
+use super::env::RewardConfig;
+use super::targets::{Acting, combined_policy};
+use crate::bc::model::BcInput;
+use crate::encoding::{Encoded, EncoderConfig, encode_observation};
+use burn::prelude::*;
+use harness_agents::Candidate;
+use harness_agents::lattice::LatticeParams;
+use harness_core::{Action, Agent, AgentError, BicycleAction, Decision, Observation};
+use harness_scenarios::ProceduralParams;
+use model::{CimrlNet, CimrlNetConfig};
+use serde::{Deserialize, Serialize};
+
+/// Which data each critic regresses on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RiskData {
+    /// Every stored transition (default: a safe-looking state whose task
+    /// action led to a crash must teach the risk critic too).
+    #[default]
+    All,
+    /// Only D_recov, the transitions the recovery policy chose (the
+    /// literal reading of SPEC's losses).
+    Recovery,
+}
+
+/// Everything that defines a CIMRL training run (suite `params.train:` of
+/// `cimrl`); part of the checkpoint key.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CimrlConfig {
+    /// Seed of the weights, the collection RNG streams and the batches.
+    pub seed: u64,
+    /// Procedural training scenes (scene indices 0..scenes of `scene_seed`).
+    pub scenes: u64,
+    /// Held-out evaluation scenes (indices after the training ones).
+    pub eval_scenes: u64,
+    /// Seed of the procedural scenes (keep it away from the suites' seeds).
+    pub scene_seed: u64,
+    pub procedural: ProceduralParams,
+    pub priors: PriorKind,
+    pub max_candidates: usize,
+    pub lattice: LatticeParams,
+    /// The BC prior (trained or loaded like the BC agents).
+    pub bc: crate::BcAgentParams,
+    pub encoder: EncoderConfig,
+    pub hidden: usize,
+    /// Collect / update iterations.
+    pub iterations: usize,
+    pub episodes_per_iteration: usize,
+    pub updates_per_iteration: usize,
+    /// Whole episodes per gradient batch (Tree Backup needs them whole).
+    pub batch_episodes: usize,
+    /// Episodes kept in the buffer (oldest dropped first).
+    pub buffer_episodes: usize,
+    /// Random-policy collection iterations before learning starts.
+    pub warmup_iterations: usize,
+    pub lr: f64,
+    pub gamma_task: f64,
+    pub gamma_risk: f64,
+    pub eps_risk: f64,
+    /// Suppression tau; 0 disables suppression (ablation).
+    pub suppress_tau: f64,
+    pub suppress_rho: f64,
+    /// Polyak rate of the target network per update.
+    pub polyak: f64,
+    pub q_risk_init: f64,
+    /// Target entropy of both policies = ratio * ln |A(s)|.
+    pub target_entropy_ratio: f64,
+    pub initial_alpha: f64,
+    pub alpha_lr: f64,
+    /// Tree Backup targets; false = one-step targets (ablation).
+    pub tree_backup: bool,
+    /// Use the recovery policy in unsafe states; false = the task policy
+    /// alone over every candidate (ablation).
+    pub recovery: bool,
+    pub risk_data: RiskData,
+    /// Iterations between held-out evaluations (learning-curve points).
+    pub eval_every: usize,
+    /// Iterations between resumable checkpoints.
+    pub checkpoint_every: usize,
+    pub reward: RewardConfig,
+}
+
+impl Default for CimrlConfig {
+    fn default() -> Self {
+        Self {
+            seed: 11,
+            scenes: 320,
+            eval_scenes: 48,
+            scene_seed: 9001,
+            procedural: ProceduralParams::default(),
+            priors: PriorKind::Bc,
+            max_candidates: 32,
+            lattice: LatticeParams::default(),
+            bc: crate::BcAgentParams::default(),
+            encoder: EncoderConfig {
+                max_agents: 8,
+                max_polylines: 24,
+                map_radius: 45.0,
+                ..EncoderConfig::default()
+            },
+            hidden: 64,
+            iterations: 30,
+            episodes_per_iteration: 32,
+            updates_per_iteration: 24,
+            batch_episodes: 12,
+            buffer_episodes: 1500,
+            warmup_iterations: 2,
+            lr: 1e-3,
+            gamma_task: 0.9,
+            gamma_risk: 0.7,
+            eps_risk: 0.2,
+            suppress_tau: 1.0,
+            suppress_rho: 0.1,
+            polyak: 0.05,
+            q_risk_init: 0.05,
+            target_entropy_ratio: 0.98,
+            initial_alpha: 0.05,
+            alpha_lr: 0.01,
+            tree_backup: true,
+            recovery: true,
+            risk_data: RiskData::All,
+            eval_every: 5,
+            checkpoint_every: 5,
+            reward: RewardConfig::default(),
+        }
+    }
+}
+
+impl CimrlConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        self.encoder.validate()?;
+        self.lattice.validate().map_err(|e| format!("lattice: {e}"))?;
+        self.reward.validate()?;
+        self.procedural.validate().map_err(|e| format!("procedural: {e}"))?;
+        let unit = |v: f64| v.is_finite() && v > 0.0 && v < 1.0;
+        if !(unit(self.gamma_task) && unit(self.gamma_risk)) {
+            return Err("gamma_task and gamma_risk must be in (0, 1)".into());
+        }
+        if !(self.eps_risk.is_finite() && self.eps_risk >= 0.0) {
+            return Err("eps_risk must be >= 0".into());
+        }
+        if !(unit(self.lr) && unit(self.polyak.min(0.999)) && self.polyak > 0.0 && self.polyak <= 1.0) {
+            return Err("lr in (0, 1), polyak in (0, 1]".into());
+        }
+        if !(self.suppress_tau >= 0.0 && self.suppress_rho > 0.0 && self.q_risk_init > 0.0) {
+            return Err("suppress_tau >= 0, suppress_rho > 0, q_risk_init > 0".into());
+        }
+        if !(0.0..=1.0).contains(&self.target_entropy_ratio) || !(self.initial_alpha > 0.0 && self.alpha_lr >= 0.0) {
+            return Err("target_entropy_ratio in [0, 1], initial_alpha > 0, alpha_lr >= 0".into());
+        }
+        if self.scenes == 0
+            || self.episodes_per_iteration == 0
+            || self.batch_episodes == 0
+            || self.buffer_episodes < self.batch_episodes
+            || !(8..=512).contains(&self.hidden)
+            || self.eval_every == 0
+            || self.checkpoint_every == 0
+            || self.max_candidates == 0
+        {
+            return Err(
+                "scenes, episodes_per_iteration, batch_episodes, eval_every, checkpoint_every, max_candidates > 0; \
+                 buffer_episodes >= batch_episodes; hidden in 8..=512"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+
+    /// `R_max = delta* / (1 - gamma)` in units of delta* (the normalized
+    /// progress reward is at most 1).
+    pub fn r_max(&self) -> f64 {
+        1.0 / (1.0 - self.gamma_task)
+    }
+
+    pub fn net(&self) -> CimrlNetConfig {
+        CimrlNetConfig {
+            encoder: self.encoder.clone(),
+            hidden: self.hidden,
+            r_max: self.r_max(),
+            q_risk_init: self.q_risk_init,
+        }
+    }
+
+    pub fn backup(&self) -> super::targets::BackupParams {
+        super::targets::BackupParams {
+            gamma_task: self.gamma_task,
+            gamma_risk: self.gamma_risk,
+            eps_risk: self.eps_risk,
+            suppress_tau: self.suppress_tau,
+            suppress_rho: self.suppress_rho,
+            tree_backup: self.tree_backup,
+        }
+    }
+}
+
+/// One scored decision.
+#[derive(Clone, Debug)]
+pub struct Scored {
+    pub candidates: Vec<Candidate>,
+    /// `n * CAND_DIM` features.
+    pub features: Vec<f32>,
+    pub state: Encoded,
+    pub q_task: Vec<f64>,
+    pub q_risk: Vec<f64>,
+    pub task_logits: Vec<f64>,
+    pub recov_logits: Vec<f64>,
+}
+
+impl Scored {
+    /// The combined policy's (who acts, distribution).
+    pub fn policy(&self, eps_risk: f64, recovery: bool) -> (Acting, Vec<f64>) {
+        combined_policy(&self.task_logits, &self.recov_logits, &self.q_risk, eps_risk, recovery)
+    }
+}
+
+/// Stacks candidate features into `[B, N_max, CAND_DIM]` (zero padding).
+pub fn candidate_tensor(sets: &[&[f32]], device: &Device) -> (Tensor<3>, usize) {
+    let n_max = sets.iter().map(|f| f.len() / CAND_DIM).max().unwrap_or(1).max(1);
+    let mut v = vec![0f32; sets.len() * n_max * CAND_DIM];
+    for (r, f) in sets.iter().enumerate() {
+        v[r * n_max * CAND_DIM..r * n_max * CAND_DIM + f.len()].copy_from_slice(f);
+    }
+    (
+        Tensor::<3>::from_data(TensorData::new(v, [sets.len(), n_max, CAND_DIM]), device),
+        n_max,
+    )
+}
+
+/// The network with its priors, for batched inference.
+pub struct CimrlPolicy {
+    pub net: CimrlNet,
+    pub cfg: CimrlConfig,
+    pub priors: Priors,
+    device: Device,
+}
+
+impl CimrlPolicy {
+    /// `net` must live on `Device::flex()` (not autodiff).
+    pub fn new(net: CimrlNet, cfg: CimrlConfig, priors: Priors) -> Self {
+        Self {
+            net,
+            cfg,
+            priors,
+            device: Device::flex(),
+        }
+    }
+
+    /// Proposes, featurizes and scores a batch of decisions in one forward pass.
+    pub fn score(&self, batch: &[Observation<'_>]) -> Result<Vec<Scored>, AgentError> {
+        if batch.is_empty() {
+            return Ok(Vec::new());
+        }
+        let sets = self.priors.propose(batch)?;
+        let mut features = Vec::with_capacity(batch.len());
+        let mut states = Vec::with_capacity(batch.len());
+        for (o, set) in batch.iter().zip(&sets) {
+            let mut f = Vec::with_capacity(set.len() * CAND_DIM);
+            for c in set {
+                f.extend_from_slice(&candidate_features(o, c));
+            }
+            features.push(f);
+            states.push(encode_observation(&self.cfg.encoder, o));
+        }
+        self.score_encoded(sets, features, states)
+    }
+
+    /// Scores already featurized decisions.
+    pub fn score_encoded(
+        &self,
+        sets: Vec<Vec<Candidate>>,
+        features: Vec<Vec<f32>>,
+        states: Vec<Encoded>,
+    ) -> Result<Vec<Scored>, AgentError> {
+        let fail = |e: crate::LearnError| AgentError::Failed {
+            agent: "cimrl".into(),
+            message: e.to_string(),
+        };
+        let refs: Vec<&Encoded> = states.iter().collect();
+        let input = BcInput::from_encoded(&self.cfg.encoder, &refs, &self.device);
+        let frefs: Vec<&[f32]> = features.iter().map(|f| f.as_slice()).collect();
+        let (cands, n_max) = candidate_tensor(&frefs, &self.device);
+        let out = self.net.forward(&input, cands);
+        let read = |t: Tensor<2>| super::nn::values(t).map_err(fail);
+        let (qt, qr, lt, lr) = (
+            read(out.q_task)?,
+            read(out.q_risk)?,
+            read(out.task_logits)?,
+            read(out.recov_logits)?,
+        );
+        Ok(sets
+            .into_iter()
+            .zip(features)
+            .zip(states)
+            .enumerate()
+            .map(|(r, ((candidates, features), state))| {
+                let n = candidates.len();
+                let row = |v: &[f32]| {
+                    v[r * n_max..r * n_max + n]
+                        .iter()
+                        .map(|x| *x as f64)
+                        .collect::<Vec<f64>>()
+                };
+                Scored {
+                    q_task: row(&qt),
+                    q_risk: row(&qr),
+                    task_logits: row(&lt),
+                    recov_logits: row(&lr),
+                    candidates,
+                    features,
+                    state,
+                }
+            })
+            .collect())
+    }
+}
+
+/// The index of the largest probability (the first on ties).
+pub fn argmax(p: &[f64]) -> usize {
+    p.iter()
+        .enumerate()
+        .fold(0, |best, (i, v)| if *v > p[best] { i } else { best })
+}
+
+/// Suite agent `cimrl`: the combined policy, deterministic (most probable
+/// candidate of the acting head), replanning every decision.
+pub struct CimrlAgent {
+    name: String,
+    policy: CimrlPolicy,
+}
+
+impl CimrlAgent {
+    pub fn new(name: &str, policy: CimrlPolicy) -> Self {
+        Self {
+            name: name.to_string(),
+            policy,
+        }
+    }
+}
+
+impl Agent for CimrlAgent {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn act(&self, batch: &mut [Decision<'_>]) -> Result<Vec<Action>, AgentError> {
+        let obs: Vec<Observation> = batch.iter().map(|d| d.obs).collect();
+        let scored = self.policy.score(&obs)?;
+        let cfg = &self.policy.cfg;
+        Ok(scored
+            .iter()
+            .map(|s| {
+                if s.candidates.is_empty() {
+                    return Action::Bicycle(BicycleAction::default());
+                }
+                let (_, pi) = s.policy(cfg.eps_risk, cfg.recovery);
+                s.candidates[argmax(&pi)].to_action()
+            })
+            .collect())
+    }
+}

@@ -1,0 +1,195 @@
+//! The CIMRL network (SPEC "CIMRL"): a shared state encoder, a trajectory
+//! (action) encoder applied to every candidate with the same weights, and
+//! one joint MLP per (state, candidate) pair with four outputs: `Q_task`,
+//! `Q_risk`, and the logits of `pi_task` and `pi_recov`. Nothing mixes
+//! candidates before the masked softmax, so permuting the candidate set
+//! permutes every output the same way (order-equivariant), and padding
+//! rows never leak into real ones.
+//!
+//! Output bounds: `Q_task = R_max * sigmoid(.)` with `R_max = 1 / (1 -
+//! gamma_task)` (the normalized progress reward is at most 1 per
+//! decision); `Q_risk = softplus(. + b)` with `b` chosen so that an
+//! untrained network predicts `q_risk_init` everywhere (the softplus
+//! initialisation).
+//!
+//! # Shapes
+//! State as `BcInput` (batch `B`); candidates `[B, N, CAND_DIM]` and their
+//! mask `[B, N]` (1 real, 0 padding). Outputs `[B, N]` each.
+
+use super::super::candidates::CAND_DIM;
+use super::super::nn::{StateEncoder, init};
+use crate::bc::model::BcInput;
+use crate::encoding::EncoderConfig;
+use burn::nn::Linear;
+use burn::prelude::*;
+use burn::tensor::activation::{relu, sigmoid, softplus};
+
+/// Network sizes and output bounds.
+#[derive(Clone, Debug)]
+pub struct CimrlNetConfig {
+    pub encoder: EncoderConfig,
+    pub hidden: usize,
+    pub r_max: f64,
+    pub q_risk_init: f64,
+}
+
+#[derive(Module, Debug)]
+pub struct CimrlNet {
+    state: StateEncoder,
+    action1: Linear,
+    action2: Linear,
+    joint1: Linear,
+    joint2: Linear,
+    head: Linear,
+    r_max: f64,
+    risk_bias: f64,
+}
+
+/// The four per-candidate outputs.
+#[derive(Clone, Debug)]
+pub struct CimrlOutput {
+    pub q_task: Tensor<2>,
+    pub q_risk: Tensor<2>,
+    pub task_logits: Tensor<2>,
+    pub recov_logits: Tensor<2>,
+}
+
+impl CimrlNetConfig {
+    pub fn init(&self, seed: u64, device: &Device) -> CimrlNet {
+        let mut i = init(seed, device);
+        let h = self.hidden;
+        let q = self.q_risk_init.max(1e-4);
+        // A small last layer: the untrained critics start at their
+        // initial values (R_max / 2 and q_risk_init) and the policies
+        // near uniform.
+        // (Scaled on the host: an op on the parameter would make it a
+        // non-leaf node of the autodiff graph.)
+        let mut head = i.linear(h, 4);
+        let w: Vec<f32> = head
+            .weight
+            .val()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap_or_default()
+            .iter()
+            .map(|v| v * 0.01)
+            .collect();
+        head.weight = i.param(TensorData::new(w, [h, 4]));
+        CimrlNet {
+            state: StateEncoder::new(&mut i, &self.encoder, h),
+            action1: i.linear(CAND_DIM, h),
+            action2: i.linear(h, h),
+            joint1: i.linear(2 * h, h),
+            joint2: i.linear(h, h),
+            head,
+            r_max: self.r_max,
+            // softplus(b) = q  <=>  b = ln(e^q - 1)
+            risk_bias: q.exp_m1().ln(),
+        }
+    }
+}
+
+impl CimrlNet {
+    pub fn forward(&self, state: &BcInput, cands: Tensor<3>) -> CimrlOutput {
+        let s = self.state.forward(state);
+        let [b, n, _] = cands.dims();
+        let h = s.dims()[1];
+        let a = relu(self.action2.forward(relu(self.action1.forward(cands))));
+        let s = s.reshape([b, 1, h]).expand([b, n, h]);
+        let x = relu(self.joint1.forward(Tensor::cat(vec![s, a], 2)));
+        let x = relu(self.joint2.forward(x));
+        let out = self.head.forward(x);
+        let part = |k: usize| out.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
+        CimrlOutput {
+            q_task: sigmoid(part(0)).mul_scalar(self.r_max),
+            q_risk: softplus(part(1).add_scalar(self.risk_bias), 1.0),
+            task_logits: part(2),
+            recov_logits: part(3),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::encoding::{Encoded, encode_observation};
+    use crate::rl::nn::values;
+    use harness_core::{SceneGeometry, SimConfig, Simulation};
+    use harness_scenarios::{ProceduralParams, generate_scene};
+
+    fn net() -> (CimrlNet, CimrlNetConfig) {
+        let cfg = CimrlNetConfig {
+            encoder: EncoderConfig {
+                max_agents: 4,
+                max_polylines: 8,
+                ..EncoderConfig::default()
+            },
+            hidden: 16,
+            r_max: 20.0,
+            q_risk_init: 0.05,
+        };
+        (cfg.init(3, &Device::flex()), cfg)
+    }
+
+    #[test]
+    fn outputs_are_bounded_equivariant_and_padding_free() {
+        let (net, cfg) = net();
+        let d = Device::flex();
+        let scene = generate_scene(&ProceduralParams::default(), 5, 1);
+        let geo = SceneGeometry::new(&scene);
+        let sim = Simulation::new(&scene, &geo, SimConfig::default());
+        let enc: Encoded = encode_observation(&cfg.encoder, &sim.observation());
+        let state = BcInput::from_encoded(&cfg.encoder, &[&enc], &d);
+        let n = 5;
+        let feats: Vec<f32> = (0..n * CAND_DIM)
+            .map(|k| ((k * 7919) % 101) as f32 / 50.0 - 1.0)
+            .collect();
+        let run = |f: Vec<f32>, n: usize| {
+            let out = net.forward(&state, Tensor::<3>::from_data(TensorData::new(f, [1, n, CAND_DIM]), &d));
+            (
+                values(out.q_task).unwrap(),
+                values(out.q_risk).unwrap(),
+                values(out.task_logits).unwrap(),
+                values(out.recov_logits).unwrap(),
+            )
+        };
+        let (qt, qr, lt, lr) = run(feats.clone(), n);
+        assert!(qt.iter().all(|v| *v > 0.0 && *v < 20.0));
+        assert!(qr.iter().all(|v| *v > 0.0));
+        // Reverse the candidate order: every output reverses.
+        let mut rev = Vec::new();
+        for k in (0..n).rev() {
+            rev.extend_from_slice(&feats[k * CAND_DIM..(k + 1) * CAND_DIM]);
+        }
+        let (qt2, qr2, lt2, lr2) = run(rev, n);
+        for k in 0..n {
+            assert_eq!(qt[k], qt2[n - 1 - k]);
+            assert_eq!(qr[k], qr2[n - 1 - k]);
+            assert_eq!(lt[k], lt2[n - 1 - k]);
+            assert_eq!(lr[k], lr2[n - 1 - k]);
+        }
+        // Fewer candidates (a variable set): the shared ones are unchanged.
+        let (qt3, ..) = run(feats[..3 * CAND_DIM].to_vec(), 3);
+        assert_eq!(&qt3[..], &qt[..3]);
+    }
+
+    #[test]
+    fn the_untrained_risk_critic_starts_at_its_initial_value() {
+        let (net, cfg) = net();
+        let d = Device::flex();
+        let scene = generate_scene(&ProceduralParams::default(), 5, 2);
+        let geo = SceneGeometry::new(&scene);
+        let sim = Simulation::new(&scene, &geo, SimConfig::default());
+        let enc = encode_observation(&cfg.encoder, &sim.observation());
+        let state = BcInput::from_encoded(&cfg.encoder, &[&enc], &d);
+        let zeros = Tensor::<3>::zeros([1, 2, CAND_DIM], &d);
+        let out = net.forward(&state, zeros);
+        // The small last layer keeps the pre-activations near 0, so Q_risk
+        // sits at softplus(b) = 0.05 and Q_task at R_max / 2.
+        let qr = values(out.q_risk).unwrap();
+        assert!(qr.iter().all(|v| (*v - 0.05).abs() < 0.01), "{qr:?}");
+        let qt = values(out.q_task).unwrap();
+        assert!(qt.iter().all(|v| (*v - 10.0).abs() < 0.5), "{qt:?}");
+    }
+}

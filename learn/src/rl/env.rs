@@ -1,0 +1,179 @@
+//! The simulator seen as an RL environment at decision granularity: one
+//! `Env` wraps one closed-loop `Simulation` (log-playback traffic, the
+//! suite's action repeat) and turns each executed decision into a reward
+//! and a risk cost read from the step records the decision added. SAC and
+//! CIMRL both train on it; evaluation uses the same simulator through the
+//! ordinary runner, so training and reported metrics cannot disagree on
+//! what a collision is.
+//!
+//! # Reward and cost (documented weights)
+//! - Progress reward of a decision: route progress gained over the
+//!   decision's steps, divided by `delta* = speed_limit * repeat * DT`
+//!   (the most progress a decision can make at the reference speed
+//!   limit), clipped to [-1, 1]. So `R_max = 1 / (1 - gamma_task)`.
+//! - Risk cost `C`: 1 on a decision during which the ego overlaps an
+//!   object (the overlap metric) or leaves the road (the offroad metric),
+//!   else 0. Binary, so `Q_risk` reads as a discounted probability of a
+//!   violation, which is the scale Recovery RL's eps_risk (0.1-0.35) is
+//!   stated in. A violation ends the training episode (the state is
+//!   absorbing for the risk critic).
+//! - SAC's scalar reward is `progress - violation_penalty * C`
+//!   (`violation_penalty` 5 by default: a violation costs five decisions
+//!   of full-speed progress).
+
+use harness_core::{Action, DT, Observation, Scene, SceneGeometry, SimConfig, Simulation};
+use serde::{Deserialize, Serialize};
+
+/// Reward settings (part of every RL checkpoint key).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConfig {
+    /// The reference speed limit that normalizes progress, m/s.
+    pub speed_limit: f64,
+    /// End the episode at the first violation.
+    pub terminate_on_violation: bool,
+    /// SAC only: reward subtracted per unit of risk cost.
+    pub violation_penalty: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self {
+            speed_limit: 25.0,
+            terminate_on_violation: true,
+            violation_penalty: 5.0,
+        }
+    }
+}
+
+impl RewardConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.speed_limit.is_finite() && self.speed_limit > 0.0) {
+            return Err("reward.speed_limit must be > 0".into());
+        }
+        if !(self.violation_penalty.is_finite() && self.violation_penalty >= 0.0) {
+            return Err("reward.violation_penalty must be >= 0".into());
+        }
+        Ok(())
+    }
+}
+
+/// What one decision produced.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Outcome {
+    /// Normalized progress in [-1, 1].
+    pub progress: f64,
+    /// Risk cost (0 or 1).
+    pub cost: f64,
+    pub collided: bool,
+    pub offroad: bool,
+    /// Route progress gained, m.
+    pub progress_m: f64,
+    /// The episode is over (violation with termination, or the time limit).
+    pub done: bool,
+    /// Over because of a violation (no bootstrap).
+    pub violation_end: bool,
+}
+
+/// One training episode in the simulator.
+pub struct Env<'a> {
+    sim: Simulation<'a>,
+    reward: RewardConfig,
+    done: bool,
+}
+
+impl<'a> Env<'a> {
+    pub fn new(scene: &'a Scene, geo: &'a SceneGeometry, sim: SimConfig, reward: RewardConfig) -> Self {
+        let sim = Simulation::new(
+            scene,
+            geo,
+            SimConfig {
+                record_steps: true,
+                ..sim
+            },
+        );
+        let done = sim.done();
+        Self { sim, reward, done }
+    }
+
+    pub fn done(&self) -> bool {
+        self.done
+    }
+
+    pub fn observation(&self) -> Observation<'_> {
+        self.sim.observation()
+    }
+
+    /// The most progress of one full decision, m.
+    pub fn delta_star(&self) -> f64 {
+        self.reward.speed_limit * self.sim.observation().action_repeat as f64 * DT
+    }
+
+    /// Executes one decision.
+    pub fn step(&mut self, action: &Action) -> Outcome {
+        if self.done {
+            return Outcome {
+                done: true,
+                ..Outcome::default()
+            };
+        }
+        let before = self.sim.records().len();
+        let start_progress = self.sim.records().last().map_or(0.0, |r| r.progress);
+        let delta_star = self.delta_star();
+        self.sim.apply(action);
+        let new = &self.sim.records()[before..];
+        let collided = new.iter().any(|r| r.overlap);
+        let offroad = new.iter().any(|r| r.offroad);
+        let progress_m = new.last().map_or(0.0, |r| r.progress) - start_progress;
+        let violation = collided || offroad;
+        let violation_end = violation && self.reward.terminate_on_violation;
+        self.done = violation_end || self.sim.done();
+        Outcome {
+            progress: (progress_m / delta_star).clamp(-1.0, 1.0),
+            cost: if violation { 1.0 } else { 0.0 },
+            collided,
+            offroad,
+            progress_m,
+            done: self.done,
+            violation_end,
+        }
+    }
+
+    /// SAC's scalar reward for an outcome.
+    pub fn scalar_reward(&self, o: &Outcome) -> f64 {
+        o.progress - self.reward.violation_penalty * o.cost
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use harness_core::BicycleAction;
+    use harness_core::synthetic::{SyntheticVehicle, straight_road_scene};
+
+    #[test]
+    fn progress_is_normalized_and_episodes_end() {
+        let ego = SyntheticVehicle {
+            lane: 0,
+            x: 0.0,
+            speed: 10.0,
+            accel: 0.0,
+        };
+        let scene = straight_road_scene(1, 400.0, 1.0, &[ego]);
+        let geo = SceneGeometry::new(&scene);
+        let mut env = Env::new(&scene, &geo, SimConfig::default(), RewardConfig::default());
+        let mut decisions = 0;
+        let mut total = 0.0;
+        while !env.done() {
+            let o = env.step(&Action::Bicycle(BicycleAction::default()));
+            // 10 m/s for 0.5 s against 25 m/s * 0.5 s: 0.4 per decision.
+            assert!((o.progress - 0.4).abs() < 1e-6, "{o:?}");
+            assert_eq!(o.cost, 0.0);
+            total += o.progress_m;
+            decisions += 1;
+        }
+        assert_eq!(decisions, 16);
+        assert!((total - 80.0).abs() < 1e-6);
+        assert!(env.step(&Action::Bicycle(BicycleAction::default())).done);
+    }
+}

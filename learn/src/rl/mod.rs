@@ -1,0 +1,13 @@
+//! Reinforcement learning inside harness: the simulator as an environment
+//! at decision granularity (`env`), the shared state encoder and training
+//! utilities (`nn`), the candidate sets and their features (`candidates`),
+//! CIMRL's equations as plain arithmetic (`targets`), and the CIMRL
+//! network, trainer and agent (`cimrl`). Everything trains on the Flex
+//! CPU backend with seeded initialisation, fixed work chunks and ordered
+//! reductions, so a training run is reproducible byte for byte.
+
+pub mod candidates;
+pub mod cimrl;
+pub mod env;
+pub mod nn;
+pub mod targets;

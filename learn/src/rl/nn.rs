@@ -1,0 +1,221 @@
+//! Pieces every RL network and trainer here shares: the state encoder
+//! (the same PointNet-style set encoders as the BC network, over the
+//! observation encoding of `crate::encoding`), Polyak averaging of target
+//! networks, checkpoint bytes for any burn module, and the learning-curve
+//! CSV. Kept apart from the algorithms so SAC and CIMRL see the state the
+//! same way and save the same way.
+
+use crate::LearnError;
+use crate::bc::model::{BcInput, Init};
+use crate::encoding::EncoderConfig;
+use burn::module::{ModuleMapper, ModuleVisitor, Param};
+use burn::nn::Linear;
+use burn::prelude::*;
+use burn::store::{BurnpackStore, ModuleSnapshot};
+use burn::tensor::activation::relu;
+use std::collections::VecDeque;
+
+/// Set encoders for the ego, the objects and the map chunks, fused into
+/// one state embedding `[B, H]`. Order-invariant over objects and chunks
+/// (shared per-element MLP, masked max-pool).
+#[derive(Module, Debug)]
+pub struct StateEncoder {
+    ego1: Linear,
+    ego2: Linear,
+    agent1: Linear,
+    agent2: Linear,
+    map1: Linear,
+    map2: Linear,
+    fuse: Linear,
+}
+
+impl StateEncoder {
+    pub(crate) fn new(init: &mut Init, cfg: &EncoderConfig, hidden: usize) -> Self {
+        Self {
+            ego1: init.linear(cfg.ego_dim(), hidden),
+            ego2: init.linear(hidden, hidden),
+            agent1: init.linear(cfg.agent_dim(), hidden),
+            agent2: init.linear(hidden, hidden),
+            map1: init.linear(cfg.map_dim(), hidden),
+            map2: init.linear(hidden, hidden),
+            fuse: init.linear(3 * hidden, hidden),
+        }
+    }
+
+    fn pool(l1: &Linear, l2: &Linear, x: Tensor<3>, mask: Tensor<3>) -> Tensor<2> {
+        let h = relu(l2.forward(relu(l1.forward(x)))) * mask;
+        let [b, _, d] = h.dims();
+        h.max_dim(1).reshape([b, d])
+    }
+
+    pub fn forward(&self, input: &BcInput) -> Tensor<2> {
+        let ego = relu(self.ego2.forward(relu(self.ego1.forward(input.ego.clone()))));
+        let agents = Self::pool(
+            &self.agent1,
+            &self.agent2,
+            input.agents.clone(),
+            input.agent_mask.clone(),
+        );
+        let map = Self::pool(&self.map1, &self.map2, input.map.clone(), input.map_mask.clone());
+        relu(self.fuse.forward(Tensor::cat(vec![ego, agents, map], 1)))
+    }
+}
+
+/// The parameters of a module as flat f32 vectors, in visiting order.
+struct Collect(VecDeque<TensorData>);
+
+impl ModuleVisitor for Collect {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.0.push_back(param.val().into_data());
+    }
+}
+
+/// Replaces each parameter by `(1 - tau) * own + tau * source`.
+struct Blend {
+    source: VecDeque<TensorData>,
+    tau: f64,
+}
+
+impl ModuleMapper for Blend {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let Some(src) = self.source.pop_front() else {
+            return param;
+        };
+        let tau = self.tau;
+        param.map(|t| {
+            let s = Tensor::<D>::from_data(src, &t.device());
+            t.mul_scalar(1.0 - tau) + s.mul_scalar(tau)
+        })
+    }
+}
+
+/// Polyak update of a target network toward `online` (same architecture;
+/// `online` may live on the autodiff device, values are copied).
+pub fn polyak<M: Module>(target: M, online: &M, tau: f64) -> M {
+    let mut c = Collect(VecDeque::new());
+    online.visit(&mut c);
+    target.map(&mut Blend { source: c.0, tau })
+}
+
+/// Any module as burnpack bytes.
+pub fn module_bytes<M: Module>(m: &M) -> Result<Vec<u8>, LearnError> {
+    let mut store = BurnpackStore::from_bytes(None);
+    m.save_into(&mut store)
+        .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+    let bytes = store.get_bytes().map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+    Ok(bytes.to_vec())
+}
+
+/// Loads burnpack bytes into `m` (same architecture).
+pub fn load_module<M: Module>(mut m: M, bytes: Vec<u8>) -> Result<M, LearnError> {
+    let mut store = BurnpackStore::from_bytes(Some(burn::tensor::Bytes::from_bytes_vec(bytes)));
+    m.load_from(&mut store)
+        .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+    Ok(m)
+}
+
+/// The first value of a tensor as f64 (losses).
+pub fn scalar<const D: usize>(t: Tensor<D>) -> Result<f64, LearnError> {
+    let v = t
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .map_err(|e| LearnError::Checkpoint(format!("reading a tensor: {e:?}")))?;
+    Ok(v.first().copied().unwrap_or(f32::NAN) as f64)
+}
+
+/// A tensor's values as f32.
+pub fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, LearnError> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .map_err(|e| LearnError::Checkpoint(format!("reading a tensor: {e:?}")))
+}
+
+/// A learning curve: a header and rows of numbers (None = not measured
+/// at that point), written as CSV (and as PNG where a plotting backend is
+/// available).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Curve {
+    pub columns: Vec<String>,
+    pub rows: Vec<Vec<Option<f64>>>,
+}
+
+impl Curve {
+    pub fn new(columns: &[&str]) -> Self {
+        Self {
+            columns: columns.iter().map(|c| c.to_string()).collect(),
+            rows: Vec::new(),
+        }
+    }
+
+    /// Appends a row; non-finite values become missing.
+    pub fn push(&mut self, row: Vec<f64>) {
+        self.rows
+            .push(row.into_iter().map(|v| v.is_finite().then_some(v)).collect());
+    }
+
+    /// The values of one column with their x (the first column).
+    pub fn series(&self, column: &str) -> Vec<(f64, f64)> {
+        let Some(c) = self.columns.iter().position(|n| n == column) else {
+            return Vec::new();
+        };
+        self.rows
+            .iter()
+            .filter_map(|r| Some((r.first().copied().flatten()?, r.get(c).copied().flatten()?)))
+            .collect()
+    }
+
+    pub fn csv(&self) -> String {
+        let mut s = self.columns.join(",");
+        s.push('\n');
+        for r in &self.rows {
+            let cells: Vec<String> = r
+                .iter()
+                .map(|v| v.map_or(String::new(), |v| format!("{v:.6}")))
+                .collect();
+            s.push_str(&cells.join(","));
+            s.push('\n');
+        }
+        s
+    }
+}
+
+pub(crate) fn init(seed: u64, device: &Device) -> Init {
+    Init::new(seed, device)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Module, Debug)]
+    struct Tiny {
+        a: Linear,
+    }
+
+    #[test]
+    fn polyak_blends_and_bytes_round_trip() {
+        let d = Device::flex();
+        let mut i1 = init(1, &d);
+        let mut i2 = init(2, &d);
+        let x = Tiny { a: i1.linear(3, 2) };
+        let y = Tiny { a: i2.linear(3, 2) };
+        let xv = values(x.a.weight.val()).unwrap();
+        let yv = values(y.a.weight.val()).unwrap();
+        let z = polyak(y.clone(), &x, 0.25);
+        let zv = values(z.a.weight.val()).unwrap();
+        for k in 0..6 {
+            assert!((zv[k] - (0.75 * yv[k] + 0.25 * xv[k])).abs() < 1e-6);
+        }
+        let bytes = module_bytes(&z).unwrap();
+        let back = load_module(
+            Tiny {
+                a: init(9, &d).linear(3, 2),
+            },
+            bytes,
+        )
+        .unwrap();
+        assert_eq!(values(back.a.weight.val()).unwrap(), zv);
+    }
+}

@@ -184,4 +184,9 @@ impl Agent for HeuristicBestAgent {
         let sets = self.lattice.propose(&obs)?;
         Ok(obs.iter().zip(&sets).map(|(o, s)| self.choose(o, s)).collect())
     }
+
+    fn candidates(&self, obs: &Observation<'_>) -> Result<Vec<Vec<[f64; 3]>>, AgentError> {
+        let sets = self.lattice.propose(std::slice::from_ref(obs))?;
+        Ok(sets.into_iter().flatten().map(|c| c.waypoints).collect())
+    }
 }

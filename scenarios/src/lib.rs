@@ -34,6 +34,7 @@ pub mod events;
 pub mod families;
 pub mod freeway;
 pub mod intersection;
+pub mod mcap_corpus;
 pub mod mining;
 pub mod params;
 pub mod path;

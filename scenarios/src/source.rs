@@ -62,7 +62,7 @@ impl ScenarioSource for ProceduralSource {
 }
 
 /// The kinds `build_source` knows, in a fixed order.
-pub const SOURCE_KINDS: &[&str] = &["procedural", "log_replay", "cut_in", "event", "long_tail"];
+pub const SOURCE_KINDS: &[&str] = &["procedural", "log_replay", "cut_in", "event", "long_tail", "mcap"];
 
 /// Splits serde's "unknown field `x`" into the field name, for positions.
 pub fn field_of(message: &str) -> Option<String> {
@@ -114,6 +114,7 @@ pub fn build_source(
         "cut_in" => crate::families::cut_in::build(count, params, ctx),
         "event" => crate::families::event::build(count, params, ctx),
         "long_tail" => crate::mining::build(count, params, ctx),
+        "mcap" => crate::mcap_corpus::build(count, params, ctx),
         other => Err(SourceError::UnknownKind {
             kind: other.to_string(),
             known: SOURCE_KINDS.join(", "),

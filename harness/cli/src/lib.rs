@@ -7,6 +7,8 @@ pub mod output;
 pub mod runner;
 pub mod shard;
 pub mod suite;
+pub mod sweep;
+pub mod trace;
 
 pub use output::{RunOutputs, write_outputs};
 pub use runner::{RunOptions, run_suite};

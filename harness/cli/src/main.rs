@@ -68,6 +68,54 @@ enum Command {
         /// No progress bar.
         #[arg(long, short)]
         quiet: bool,
+        /// Write an MCAP recording (Foxglove; `harness replay`) of every
+        /// episode or of the failed ones (collision, offroad, stuck) under
+        /// <out>/recordings/<agent>/.
+        #[arg(long, value_enum)]
+        record: Option<harness::trace::RecordMode>,
+        /// Render each agent's worst episodes as <out>/thumbnails/*.png, add a
+        /// "Worst episodes" section to report.md and write report.html.
+        #[arg(long)]
+        thumbnails: bool,
+    },
+    /// Re-run an episode from its MCAP recording alone (scene + executed
+    /// actions) and check that it reproduces the recorded metrics.
+    Replay { recording: PathBuf },
+    /// Draw a bird's-eye view PNG of a suite's scene or episode, or of a recording.
+    Render {
+        /// A suite YAML, or an episode recording (.mcap).
+        input: PathBuf,
+        /// Scene id or suite-wide index (suites only).
+        #[arg(long)]
+        scene: Option<String>,
+        /// Draw this agent's episode (default: the scene alone, as logged).
+        #[arg(long)]
+        agent: Option<String>,
+        #[arg(long, default_value_t = 0)]
+        episode: u32,
+        /// Scene step of the boxes (default: the last step, or the current
+        /// index for a scene alone).
+        #[arg(long)]
+        step: Option<usize>,
+        /// Picture side in pixels.
+        #[arg(long, default_value_t = 800)]
+        size: u32,
+        /// Centre the view on the ego at the step, this many metres each way
+        /// (default: frame the whole ego trail and its log).
+        #[arg(long)]
+        focus: Option<f64>,
+        #[arg(short = 'o', long = "output")]
+        output: PathBuf,
+        #[command(flatten)]
+        data: DataRoot,
+    },
+    /// Store a suite's scenes as an MCAP corpus (one JSON scene per message
+    /// on /harness/scene), readable by the `mcap` scenario source.
+    ExportMcap {
+        suite: PathBuf,
+        out: PathBuf,
+        #[command(flatten)]
+        data: DataRoot,
     },
     /// Merge shard folders into the reports of the whole run.
     Merge {
@@ -143,9 +191,124 @@ fn report(outputs: &RunOutputs) -> ExitCode {
     }
 }
 
+/// The opt-in visual outputs of a run: recordings and thumbnails.
+fn visuals(
+    s: &harness::Suite,
+    records: &[harness_core::EpisodeRecord],
+    out_dir: &std::path::Path,
+    record: Option<harness::trace::RecordMode>,
+    thumbnails: bool,
+) -> Result<()> {
+    if let Some(mode) = record {
+        let started = Instant::now();
+        let r = harness::trace::record_episodes(s, records, mode, out_dir)?;
+        eprintln!(
+            "{} recording(s), {} KB, in {:.2} s under {}",
+            r.files,
+            r.bytes / 1024,
+            started.elapsed().as_secs_f64(),
+            out_dir.join("recordings").display()
+        );
+    }
+    if thumbnails {
+        let started = Instant::now();
+        harness::trace::write_worst_episodes(s, records, out_dir)?;
+        eprintln!(
+            "worst-episode thumbnails in {:.2} s; see {}",
+            started.elapsed().as_secs_f64(),
+            out_dir.join("report.html").display()
+        );
+    }
+    Ok(())
+}
+
+fn is_mcap(p: &std::path::Path) -> bool {
+    p.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+}
+
 fn real_main() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Replay { recording } => {
+            let rec = harness_viz::read_recording(&recording)?;
+            let replayed = rec.replay(&recording)?;
+            let m = &replayed.meta.metrics;
+            println!(
+                "{}: {} on {} episode {}: {} steps, collision {}, offroad {}, log ADE {}, progress ratio {}",
+                recording.display(),
+                rec.meta.agent,
+                rec.meta.scenario_id,
+                rec.meta.episode,
+                m.num_steps,
+                m.collision,
+                m.offroad,
+                m.log_ade.map_or("-".into(), |x| format!("{x:.4}")),
+                m.progress_ratio.map_or("-".into(), |x| format!("{x:.4}")),
+            );
+            if *m == rec.meta.metrics {
+                println!("metrics reproduced exactly");
+                Ok(ExitCode::SUCCESS)
+            } else {
+                println!("MISMATCH: recorded {:?}\nreplayed {:?}", rec.meta.metrics, m);
+                Ok(ExitCode::from(1))
+            }
+        }
+        Command::Render {
+            input,
+            scene,
+            agent,
+            episode,
+            step,
+            size,
+            focus,
+            output,
+            data,
+        } => {
+            let opts = harness_viz::RenderOptions {
+                width: size,
+                height: size,
+                step,
+                focus,
+            };
+            let started = Instant::now();
+            if is_mcap(&input) {
+                let rec = harness_viz::read_recording(&input)?;
+                let trace = rec.replay(&input)?;
+                harness_viz::render_png(&trace.scene, Some(&trace), &opts, &output)?;
+            } else {
+                let s = load_suite(&input, &data.overrides())?;
+                let scene_arg = scene.ok_or_else(|| anyhow::anyhow!("render of a suite needs --scene ID_OR_INDEX"))?;
+                let k = harness::trace::find_scene(&s, &scene_arg)?;
+                match agent {
+                    Some(name) => {
+                        let a = harness::trace::find_agent(&s, &name)?;
+                        let trace = harness::trace::trace_episode(&s, k, a, episode)?;
+                        harness_viz::render_png(&trace.scene, Some(&trace), &opts, &output)?;
+                    }
+                    None => {
+                        let sc = harness::trace::suite_scene(&s, k)?;
+                        harness_viz::render_png(&sc, None, &opts, &output)?;
+                    }
+                }
+            }
+            eprintln!(
+                "{} ({} bytes) in {:.3} s",
+                output.display(),
+                std::fs::metadata(&output).map(|m| m.len()).unwrap_or(0),
+                started.elapsed().as_secs_f64()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::ExportMcap { suite, out, data } => {
+            let s = load_suite(&suite, &data.overrides())?;
+            let mut scenes = Vec::new();
+            for k in 0..s.num_scenes() as u32 {
+                scenes.push(harness::trace::suite_scene(&s, k)?);
+            }
+            let bytes = harness_scenarios::mcap_corpus::write_corpus(&scenes, &out)?;
+            println!("{}: {} scenes, {} KB", out.display(), scenes.len(), bytes / 1024);
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Agents => {
             for k in harness_agents::registry() {
                 println!("{:<20} {}", k.kind, k.summary);
@@ -222,6 +385,8 @@ fn real_main() -> Result<ExitCode> {
                     "kept": selected.len(),
                     "scene_ids": ids,
                     "selection": harness_scenarios::mining::selection_json(&selected),
+                    // How to rebuild the mined source: `kind: mined` reads it back.
+                    "spec": src.spec,
                 });
                 let path = out_dir.join(format!("{}.json", src.name));
                 std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
@@ -268,6 +433,8 @@ fn real_main() -> Result<ExitCode> {
             shard,
             steps,
             quiet,
+            record,
+            thumbnails,
         } => {
             let mut s = load_suite(
                 &suite,
@@ -303,6 +470,8 @@ fn real_main() -> Result<ExitCode> {
             if let Some(sh) = shard {
                 let out_dir = out.unwrap_or_else(|| default_out.join(format!("shard-{}-of-{}", sh.index, sh.count)));
                 let m = write_shard(&s, sh, &records, &out_dir)?;
+                // A shard records its own episodes; thumbnails need the whole run.
+                visuals(&s, &records, &out_dir, record, false)?;
                 eprintln!(
                     "shard {}/{}: {} of {} episodes in {:.2} s ({threads} threads); outputs in {}",
                     sh.index,
@@ -322,6 +491,7 @@ fn real_main() -> Result<ExitCode> {
                 elapsed.as_secs_f64(),
                 out_dir.display()
             );
+            visuals(&s, &records, &out_dir, record, thumbnails)?;
             Ok(report(&outputs))
         }
     }

@@ -2,7 +2,8 @@
 //! episodes.parquet/.csv (one row per episode), steps.parquet (per-step ego
 //! states, when asked), summary.json, report.md with every table of the
 //! suite (the paper's values beside ours where the table names a paper),
-//! and gates.xml (JUnit) when the suite has gates. Everything written is a
+//! gates.xml (JUnit) when the suite has gates, and for sweeps
+//! sweep-<param>.png (`crate::sweep`). Everything written is a
 //! pure function of the sorted records, so it is byte-identical across
 //! thread counts and runs.
 
@@ -76,6 +77,9 @@ pub fn markdown_report(
         md.push('\n');
         md.push_str(&by_source);
     }
+    // Sweeps only: the per-parameter tables (nothing for other suites).
+    let sweeps = crate::sweep::sweep_tables(suite, records);
+    md.push_str(&crate::sweep::sweep_markdown(&sweeps));
     if !gates.is_empty() {
         md.push_str("\n## Gates\n\n");
         for g in gates {
@@ -103,6 +107,8 @@ pub fn write_outputs(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path) -
         std::fs::write(out_dir.join("gates.xml"), junit_xml(&suite.name, &gates))
             .with_context(|| format!("cannot write {}", out_dir.join("gates.xml").display()))?;
     }
+    // Sweeps only: sweep-<param>.png (the run and the merge both come here).
+    crate::sweep::write_sweep_plots(suite, &crate::sweep::sweep_tables(suite, records), out_dir)?;
     let md = markdown_report(suite, records, &summary, &gates)?;
     std::fs::write(out_dir.join("report.md"), md)
         .with_context(|| format!("cannot write report.md in {}", out_dir.display()))?;

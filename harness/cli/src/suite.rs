@@ -4,14 +4,28 @@
 //! form, with every agent built, every scenario source's parameters checked
 //! and every table and gate validated against the agent names, before a
 //! single episode runs.
+//!
+//! Composition (docs/scenarios.md, "Composing suites") happens here too,
+//! because it is about suite files rather than scenes: `include:` entries
+//! pull the sources of another suite file (cycles are errors), `kind: mix`
+//! shares one `count` among weighted components (largest remainder),
+//! `sweep:` expands a source over a grid or a seeded random sample of
+//! parameter values, and `kind: mined` reads back the selection index that
+//! `harness mine` writes and rebuilds exactly those scenes from the
+//! recorded source.
 
+use harness_core::Scene;
+use harness_core::rng::derive_rng;
 use harness_core::sim::{MetricScope, OtherAgents, SimConfig};
 use harness_core::{Agent, DEFAULT_ACTION_REPEAT};
 use harness_reports::{GateSpec, TableSpec};
 use harness_scenarios::source::field_of;
 use harness_scenarios::{ScenarioSource, SourceContext, SourceError, build_source};
+use rand::Rng;
 use serde::Deserialize;
+use serde_json::Value;
 use serde_saphyr::Spanned;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// A position in a suite file.
@@ -58,7 +72,7 @@ pub struct RawSuite {
     pub episodes: u32,
     #[serde(default)]
     pub sim: RawSim,
-    pub scenarios: Vec<RawSource>,
+    pub scenarios: Vec<Spanned<RawSource>>,
     pub agents: Vec<RawAgent>,
     #[serde(default)]
     pub tables: Vec<TableSpec>,
@@ -93,70 +107,326 @@ pub struct RawOutput {
     pub steps: bool,
 }
 
-/// One scenario source as written.
+/// One scenario source as written: a source (`kind:`), a mix of sources
+/// (`kind: mix` with `mix:`) or an include (`include:` instead of `kind:`).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawSource {
     /// Source name (reports break results down by it); defaults to the kind.
     #[serde(default)]
     pub name: Option<String>,
-    /// Source kind (`procedural`; see `harness_scenarios::source::SOURCE_KINDS`).
-    pub kind: Spanned<String>,
+    /// Source kind (`procedural`; see `harness_scenarios::source::SOURCE_KINDS`,
+    /// plus `mix` and `mined`, resolved here).
+    #[serde(default)]
+    pub kind: Option<Spanned<String>>,
     /// Number of scenes (for dataset kinds: at most this many).
     #[serde(default)]
     pub count: Option<Spanned<u64>>,
-    /// Seed of the source; defaults to the suite seed.
+    /// Seed of the source; defaults to the seed of the file declaring it.
     #[serde(default)]
     pub seed: Option<u64>,
     /// Kind-specific parameters.
     #[serde(default)]
-    pub params: Option<Spanned<serde_json::Value>>,
-    /// A grid sweep: parameter path (dots into `params`, e.g. `initial_gap`
-    /// or `base.params.lanes`) -> values. The source expands into one source
-    /// per combination, named `name[path=value,...]`, so reports break the
-    /// results down per value.
+    pub params: Option<Spanned<Value>>,
+    /// A sweep. Grid: parameter path (dots into `params`, e.g.
+    /// `initial_gap` or `base.params.lanes`) -> values; every combination
+    /// becomes a source named `name[path=value,...]`. Random: `{random: N,
+    /// params: {path: {min, max} | [values]}}`, N points drawn from the
+    /// source seed, named the same way.
     #[serde(default)]
-    pub sweep: Option<Spanned<std::collections::BTreeMap<String, Vec<serde_json::Value>>>>,
+    pub sweep: Option<Spanned<Value>>,
+    /// Another suite file (relative to this one) whose sources to include.
+    #[serde(default)]
+    pub include: Option<Spanned<String>>,
+    /// With `include:`, only the sources of these entry names.
+    #[serde(default)]
+    pub sources: Option<Spanned<Vec<String>>>,
+    /// The components of a `kind: mix`.
+    #[serde(default)]
+    pub mix: Option<Spanned<Vec<Spanned<RawSource>>>>,
+    /// A component's share of its mix's `count`.
+    #[serde(default)]
+    pub weight: Option<Spanned<f64>>,
 }
 
-/// Every combination of a grid sweep, as (label, params with the values set).
-fn expand_sweep(
-    params: &serde_json::Value,
-    grid: &std::collections::BTreeMap<String, Vec<serde_json::Value>>,
-) -> Result<Vec<(String, serde_json::Value)>, String> {
-    let mut out = vec![(Vec::<String>::new(), params.clone())];
-    for (path, values) in grid {
-        if values.is_empty() {
-            return Err(format!("sweep `{path}` lists no value"));
-        }
-        let mut next = Vec::with_capacity(out.len() * values.len());
-        for (labels, p) in &out {
-            for v in values {
-                let mut p = if p.is_null() { serde_json::json!({}) } else { p.clone() };
-                let mut node = &mut p;
-                let keys: Vec<&str> = path.split('.').collect();
-                for (i, key) in keys.iter().enumerate() {
-                    let map = node
-                        .as_object_mut()
-                        .ok_or_else(|| format!("sweep `{path}`: `{key}` is not inside a mapping"))?;
-                    if i + 1 == keys.len() {
-                        map.insert(key.to_string(), v.clone());
-                        break;
-                    }
-                    node = map.entry(key.to_string()).or_insert_with(|| serde_json::json!({}));
-                }
-                let shown = match v {
-                    serde_json::Value::String(s) => s.clone(),
-                    other => other.to_string(),
-                };
-                let mut labels = labels.clone();
-                labels.push(format!("{path}={shown}"));
-                next.push((labels, p));
+/// A suite file read for its sources only (`include:`): the other keys are
+/// not this suite's business (they are checked when that suite runs).
+#[derive(Debug, Deserialize)]
+struct RawSourceFile {
+    #[serde(default)]
+    seed: u64,
+    scenarios: Vec<Spanned<RawSource>>,
+}
+
+/// The most points a sweep may expand into.
+pub const MAX_SWEEP_POINTS: usize = 10_000;
+
+/// A parsed `sweep:`.
+#[derive(Debug)]
+enum SweepSpec {
+    Grid(BTreeMap<String, Vec<Value>>),
+    Random { n: usize, params: BTreeMap<String, Dist> },
+}
+
+/// What a random sweep draws one parameter from.
+#[derive(Debug)]
+enum Dist {
+    /// Uniform over [min, max]: integers when both bounds are integers,
+    /// else reals rounded to 3 decimals (readable source names).
+    Range(Value, Value),
+    /// Uniform over a list of values.
+    Choice(Vec<Value>),
+}
+
+fn parse_sweep(v: &Value) -> Result<SweepSpec, String> {
+    let map = v.as_object().ok_or("`sweep` must be a mapping")?;
+    if !map.contains_key("random") {
+        let mut grid = BTreeMap::new();
+        for (path, values) in map {
+            let values = values
+                .as_array()
+                .ok_or_else(|| format!("sweep `{path}` must list values (or use `random:`)"))?;
+            if values.is_empty() {
+                return Err(format!("sweep `{path}` lists no value"));
             }
+            grid.insert(path.clone(), values.clone());
         }
-        out = next;
+        return Ok(SweepSpec::Grid(grid));
     }
-    Ok(out.into_iter().map(|(l, p)| (l.join(","), p)).collect())
+    if let Some(k) = map.keys().find(|k| *k != "random" && *k != "params") {
+        return Err(format!(
+            "unknown key `{k}` in a random sweep (expected `random` and `params`)"
+        ));
+    }
+    let n = map["random"]
+        .as_u64()
+        .filter(|n| (1..=MAX_SWEEP_POINTS as u64).contains(n))
+        .ok_or_else(|| format!("sweep `random` must be a number of points in 1..={MAX_SWEEP_POINTS}"))?
+        as usize;
+    let ps = map
+        .get("params")
+        .and_then(Value::as_object)
+        .filter(|m| !m.is_empty())
+        .ok_or("a random sweep needs `params: {path: {min, max} | [values]}`")?;
+    let mut params = BTreeMap::new();
+    for (path, d) in ps {
+        let dist = match d {
+            Value::Array(vs) if !vs.is_empty() => Dist::Choice(vs.clone()),
+            Value::Object(m) => {
+                if let Some(k) = m.keys().find(|k| *k != "min" && *k != "max") {
+                    return Err(format!("sweep `{path}`: unknown key `{k}` (expected `min` and `max`)"));
+                }
+                let (lo, hi) = match (m.get("min"), m.get("max")) {
+                    (Some(a), Some(b)) if a.is_number() && b.is_number() => (a.clone(), b.clone()),
+                    _ => return Err(format!("sweep `{path}` needs numeric `min` and `max`")),
+                };
+                let (a, b) = (lo.as_f64().unwrap_or(f64::NAN), hi.as_f64().unwrap_or(f64::NAN));
+                if !(a.is_finite() && b.is_finite() && a <= b) {
+                    return Err(format!("sweep `{path}`: `min` must not exceed `max`"));
+                }
+                Dist::Range(lo, hi)
+            }
+            _ => return Err(format!("sweep `{path}` must be `{{min, max}}` or a non-empty list")),
+        };
+        params.insert(path.clone(), dist);
+    }
+    Ok(SweepSpec::Random { n, params })
+}
+
+/// `params` with `point`'s values set at their dotted paths.
+fn apply_point(params: &Value, point: &BTreeMap<String, Value>) -> Result<Value, String> {
+    let mut p = if params.is_null() {
+        serde_json::json!({})
+    } else {
+        params.clone()
+    };
+    for (path, v) in point {
+        let mut node = &mut p;
+        let keys: Vec<&str> = path.split('.').collect();
+        for (i, key) in keys.iter().enumerate() {
+            let map = node
+                .as_object_mut()
+                .ok_or_else(|| format!("sweep `{path}`: `{key}` is not inside a mapping"))?;
+            if i + 1 == keys.len() {
+                map.insert(key.to_string(), v.clone());
+                break;
+            }
+            node = map.entry(key.to_string()).or_insert_with(|| serde_json::json!({}));
+        }
+    }
+    Ok(p)
+}
+
+fn point_label(point: &BTreeMap<String, Value>) -> String {
+    point
+        .iter()
+        .map(|(path, v)| {
+            let shown = match v {
+                Value::String(s) => s.clone(),
+                other => other.to_string(),
+            };
+            format!("{path}={shown}")
+        })
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// The points of a sweep, in order: grid combinations with the first path
+/// (sorted) varying slowest; random draws in draw order.
+fn sweep_points(spec: &SweepSpec, seed: u64, entry: &str) -> Result<Vec<BTreeMap<String, Value>>, String> {
+    match spec {
+        SweepSpec::Grid(grid) => {
+            let total = grid.values().try_fold(1usize, |acc, v| acc.checked_mul(v.len()));
+            if total.is_none_or(|t| t > MAX_SWEEP_POINTS) {
+                return Err(format!("the sweep expands into more than {MAX_SWEEP_POINTS} sources"));
+            }
+            let mut out = vec![BTreeMap::new()];
+            for (path, values) in grid {
+                out = out
+                    .iter()
+                    .flat_map(|p| {
+                        values.iter().map(move |v| {
+                            let mut p = p.clone();
+                            p.insert(path.clone(), v.clone());
+                            p
+                        })
+                    })
+                    .collect();
+            }
+            Ok(out)
+        }
+        SweepSpec::Random { n, params } => {
+            let mut out = Vec::with_capacity(*n);
+            let mut seen = BTreeSet::new();
+            for k in 0..*n {
+                // One stream per point: adding points never changes earlier ones.
+                let mut rng = derive_rng(seed, &format!("sweep:{entry}"), k as u64, "random_sweep");
+                // A repeat of an earlier point is redrawn from the same
+                // stream (small integer ranges repeat often), a few times.
+                let mut tries = 0;
+                let point = loop {
+                    let point = draw_point(params, &mut rng);
+                    if seen.insert(point_label(&point)) {
+                        break point;
+                    }
+                    tries += 1;
+                    if tries == 64 {
+                        return Err(format!(
+                            "random sweep point {k} keeps repeating earlier ones ({}); widen the ranges or draw fewer points",
+                            point_label(&point)
+                        ));
+                    }
+                };
+                out.push(point);
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// One random sweep point (parameters in sorted path order).
+fn draw_point(params: &BTreeMap<String, Dist>, rng: &mut harness_core::rng::HarnessRng) -> BTreeMap<String, Value> {
+    let mut point = BTreeMap::new();
+    for (path, dist) in params {
+        let v = match dist {
+            Dist::Choice(vs) => vs[(rng.next_u64() % vs.len() as u64) as usize].clone(),
+            Dist::Range(lo, hi) => match (lo.as_i64(), hi.as_i64()) {
+                (Some(a), Some(b)) => {
+                    let span = (b - a) as u64 + 1;
+                    Value::from(a + (rng.next_u64() % span) as i64)
+                }
+                _ => {
+                    let (a, b) = (lo.as_f64().unwrap_or(0.0), hi.as_f64().unwrap_or(0.0));
+                    let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+                    let x = ((a + u * (b - a)) * 1000.0).round() / 1000.0;
+                    serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number)
+                }
+            },
+        };
+        point.insert(path.clone(), v);
+    }
+    point
+}
+
+/// Hamilton's largest-remainder allocation of `total` by `weights`: each
+/// gets the floor of its quota, the rest go one each to the largest
+/// fractional parts (ties to the earlier component). Deterministic, sums
+/// to `total`.
+pub fn largest_remainder(total: u64, weights: &[f64]) -> Vec<u64> {
+    let sum: f64 = weights.iter().sum();
+    if weights.is_empty() || sum.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+        return vec![0; weights.len()];
+    }
+    let quotas: Vec<f64> = weights.iter().map(|w| total as f64 * w / sum).collect();
+    let mut alloc: Vec<u64> = quotas.iter().map(|q| q.floor() as u64).collect();
+    let given: u64 = alloc.iter().sum();
+    let mut order: Vec<usize> = (0..weights.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (fa, fb) = (quotas[a] - quotas[a].floor(), quotas[b] - quotas[b].floor());
+        fb.total_cmp(&fa).then(a.cmp(&b))
+    });
+    for &i in order.iter().cycle().take(total.saturating_sub(given) as usize) {
+        alloc[i] += 1;
+    }
+    alloc
+}
+
+/// `kind: mix`: its components' scenes one after the other, each tagged
+/// `mix:<component>`.
+struct MixSource {
+    parts: Vec<(String, Box<dyn ScenarioSource>)>,
+}
+
+impl ScenarioSource for MixSource {
+    fn len(&self) -> u64 {
+        self.parts.iter().map(|p| p.1.len()).sum()
+    }
+
+    fn scene(&self, index: u64) -> Result<Scene, SourceError> {
+        let mut i = index;
+        for (name, part) in &self.parts {
+            if i < part.len() {
+                let mut scene = part.scene(i)?;
+                harness_scenarios::families::push_tags(&mut scene, [format!("mix:{name}")]);
+                return Ok(scene);
+            }
+            i -= part.len();
+        }
+        Err(SourceError::BadParams {
+            field: None,
+            message: format!("scene {index} beyond the {} scenes of the mix", self.len()),
+        })
+    }
+}
+
+/// `kind: mined`: the scenes a `harness mine` index selected, rebuilt from
+/// the source it recorded, tagged with their score bucket.
+struct MinedSource {
+    base: Box<dyn ScenarioSource>,
+    /// (base index, score).
+    selected: Vec<(u64, Option<f64>)>,
+}
+
+impl ScenarioSource for MinedSource {
+    fn len(&self) -> u64 {
+        self.selected.len() as u64
+    }
+
+    fn scene(&self, index: u64) -> Result<Scene, SourceError> {
+        let (i, score) = self
+            .selected
+            .get(index as usize)
+            .ok_or_else(|| SourceError::BadParams {
+                field: None,
+                message: format!("scene {index} beyond the {} mined scenes", self.selected.len()),
+            })?;
+        let mut scene = self.base.scene(*i)?;
+        if let Some(sc) = score {
+            let b = harness_scenarios::families::bucket(*sc, &[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]);
+            harness_scenarios::families::push_tags(&mut scene, [format!("mined:score={b}")]);
+        }
+        Ok(scene)
+    }
 }
 
 /// One agent as written.
@@ -177,6 +447,14 @@ pub struct Source {
     pub name: String,
     pub kind: String,
     pub scenes: Box<dyn ScenarioSource>,
+    /// The name of the entry it came from (a sweep's sources share it).
+    pub entry: String,
+    /// The swept values of this source, by parameter path (sweeps only).
+    pub sweep: Option<BTreeMap<String, Value>>,
+    /// How to rebuild it (`{kind, count, seed, params, suite_dir}`), what
+    /// `harness mine` records so that `kind: mined` can regenerate scenes;
+    /// null for mixes.
+    pub spec: Value,
 }
 
 impl Source {
@@ -337,49 +615,18 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
     if raw.scenarios.is_empty() {
         return Err(invalid("`scenarios` lists no source".into()));
     }
-    let suite_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let file = FileCtx {
+        path: p.clone(),
+        text,
+        dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
+        seed,
+    };
+    let mut resolver = Resolver {
+        overrides,
+        stack: vec![canonical(path)],
+    };
     let mut sources = Vec::new();
-    for s in &raw.scenarios {
-        let name = s.name.clone().unwrap_or_else(|| s.kind.value.clone());
-        if let Some(c) = &s.count
-            && c.value == 0
-        {
-            return Err(at(&p, text, c, "`count` must be at least 1".into()));
-        }
-        let ctx = SourceContext {
-            seed: s.seed.unwrap_or(seed),
-            suite_dir: suite_dir.clone(),
-            data_root: overrides.data_root.clone(),
-        };
-        let variants = match &s.sweep {
-            None => vec![(name.clone(), params_value(&s.params))],
-            Some(grid) => expand_sweep(&params_value(&s.params), &grid.value)
-                .map_err(|m| at(&p, text, grid, m))?
-                .into_iter()
-                .map(|(label, params)| (format!("{name}[{label}]"), params))
-                .collect(),
-        };
-        for (name, params) in variants {
-            let scenes =
-                build_source(&s.kind.value, s.count.as_ref().map(|c| c.value), &params, &ctx).map_err(|e| {
-                    match (&e, &s.params) {
-                        (SourceError::UnknownKind { .. }, _) => at(&p, text, &s.kind, e.to_string()),
-                        (SourceError::BadParams { field: Some(f), .. }, _) if f == "count" => {
-                            at(&p, text, &s.kind, e.to_string())
-                        }
-                        (SourceError::BadParams { field, .. }, Some(ps)) => {
-                            at_key(&p, text, ps, e.to_string(), field.as_deref())
-                        }
-                        _ => at(&p, text, &s.kind, e.to_string()),
-                    }
-                })?;
-            sources.push(Source {
-                name,
-                kind: s.kind.value.clone(),
-                scenes,
-            });
-        }
-    }
+    resolver.entries(&raw.scenarios, &file, &mut sources)?;
     let mut names = std::collections::BTreeSet::new();
     if sources.iter().any(|s| !names.insert(s.name().to_string())) {
         return Err(invalid("scenario source names must be unique (set `name:`)".into()));
@@ -459,4 +706,421 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         export_steps: raw.output.steps,
         text: text.to_string(),
     })
+}
+
+/// One suite file being resolved: its name in errors, its text (for key
+/// positions), its folder (relative paths) and its seed.
+struct FileCtx<'a> {
+    path: String,
+    text: &'a str,
+    dir: PathBuf,
+    seed: u64,
+}
+
+fn canonical(path: &Path) -> PathBuf {
+    std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+/// Resolves scenario entries, following includes (`stack`: the files
+/// being resolved, outermost first, to name cycles).
+struct Resolver<'o> {
+    overrides: &'o Overrides,
+    stack: Vec<PathBuf>,
+}
+
+fn err_at<T>(file: &FileCtx, span: &Spanned<T>, message: String) -> SuiteError {
+    at(&file.path, file.text, span, message)
+}
+
+/// A build error of `build_source`, at the key or value it concerns.
+fn build_error(file: &FileCtx, kind: &Spanned<String>, params: &Option<Spanned<Value>>, e: SourceError) -> SuiteError {
+    let (p, text) = (&file.path, file.text);
+    match (&e, params) {
+        (SourceError::UnknownKind { .. }, _) => at(p, text, kind, format!("{e}, mix, mined")),
+        (SourceError::BadParams { field: Some(f), .. }, _) if f == "count" => at(p, text, kind, e.to_string()),
+        (SourceError::BadParams { field, .. }, Some(ps)) => at_key(p, text, ps, e.to_string(), field.as_deref()),
+        _ => at(p, text, kind, e.to_string()),
+    }
+}
+
+impl Resolver<'_> {
+    fn ctx(&self, file: &FileCtx, seed: Option<u64>) -> SourceContext {
+        SourceContext {
+            seed: seed.unwrap_or(file.seed),
+            suite_dir: file.dir.clone(),
+            data_root: self.overrides.data_root.clone(),
+        }
+    }
+
+    fn entries(
+        &mut self,
+        entries: &[Spanned<RawSource>],
+        file: &FileCtx,
+        out: &mut Vec<Source>,
+    ) -> Result<(), SuiteError> {
+        for e in entries {
+            let s = &e.value;
+            if let Some(inc) = &s.include {
+                self.include(e, inc, file, out)?;
+                continue;
+            }
+            let Some(kind) = &s.kind else {
+                return Err(err_at(file, e, "a scenario entry needs `kind:` (or `include:`)".into()));
+            };
+            if let Some(x) = &s.sources {
+                return Err(err_at(file, x, "`sources:` only applies to an `include:` entry".into()));
+            }
+            if let Some(w) = &s.weight {
+                return Err(err_at(
+                    file,
+                    w,
+                    "`weight:` only applies to a component in the `mix:` list of a `kind: mix`".into(),
+                ));
+            }
+            if let Some(c) = &s.count
+                && c.value == 0
+            {
+                return Err(err_at(file, c, "`count` must be at least 1".into()));
+            }
+            match kind.value.as_str() {
+                "mix" => out.push(self.mix(s, kind, file)?),
+                _ => {
+                    if let Some(m) = &s.mix {
+                        return Err(err_at(file, m, "`mix:` needs `kind: mix`".into()));
+                    }
+                    self.source(s, kind, file, out)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// A plain (or `mined`) source, expanded over its sweep.
+    fn source(
+        &mut self,
+        s: &RawSource,
+        kind: &Spanned<String>,
+        file: &FileCtx,
+        out: &mut Vec<Source>,
+    ) -> Result<(), SuiteError> {
+        let name = s.name.clone().unwrap_or_else(|| kind.value.clone());
+        let ctx = self.ctx(file, s.seed);
+        let params = params_value(&s.params);
+        let variants = match &s.sweep {
+            None => vec![(name.clone(), params, None)],
+            Some(sw) => {
+                let spec = parse_sweep(&sw.value).map_err(|m| err_at(file, sw, m))?;
+                let points = sweep_points(&spec, ctx.seed, &name).map_err(|m| err_at(file, sw, m))?;
+                let mut v = Vec::with_capacity(points.len());
+                for point in points {
+                    let ps = apply_point(&params, &point).map_err(|m| err_at(file, sw, m))?;
+                    v.push((format!("{name}[{}]", point_label(&point)), ps, Some(point)));
+                }
+                v
+            }
+        };
+        for (vname, ps, point) in variants {
+            let count = s.count.as_ref().map(|c| c.value);
+            let scenes = if kind.value == "mined" {
+                self.mined(count, &ps, &s.params, kind, file)?
+            } else {
+                build_source(&kind.value, count, &ps, &ctx).map_err(|e| build_error(file, kind, &s.params, e))?
+            };
+            let spec = if kind.value == "mined" {
+                Value::Null
+            } else {
+                serde_json::json!({
+                    "kind": kind.value,
+                    "count": count,
+                    "seed": ctx.seed,
+                    "params": ps,
+                    "suite_dir": canonical(&file.dir).display().to_string(),
+                })
+            };
+            out.push(Source {
+                name: vname,
+                kind: kind.value.clone(),
+                scenes,
+                entry: name.clone(),
+                sweep: point,
+                spec,
+            });
+        }
+        Ok(())
+    }
+
+    /// `kind: mix`: weighted components sharing the mix's `count`.
+    fn mix(&mut self, s: &RawSource, kind: &Spanned<String>, file: &FileCtx) -> Result<Source, SuiteError> {
+        let name = s.name.clone().unwrap_or_else(|| kind.value.clone());
+        let Some(list) = &s.mix else {
+            return Err(err_at(
+                file,
+                kind,
+                "a `kind: mix` needs a `mix:` list of weighted sources".into(),
+            ));
+        };
+        let Some(total) = &s.count else {
+            return Err(err_at(
+                file,
+                kind,
+                "a `kind: mix` needs `count` (shared by its components)".into(),
+            ));
+        };
+        if let Some(x) = &s.params {
+            return Err(err_at(
+                file,
+                x,
+                "a `kind: mix` takes no `params` (its components do)".into(),
+            ));
+        }
+        if let Some(x) = &s.sweep {
+            return Err(err_at(file, x, "a `kind: mix` cannot be swept".into()));
+        }
+        if list.value.is_empty() {
+            return Err(err_at(file, list, "`mix:` lists no source".into()));
+        }
+        let mut weights = Vec::new();
+        let mut names = BTreeSet::new();
+        for c in &list.value {
+            let cs = &c.value;
+            let ck = cs
+                .kind
+                .as_ref()
+                .ok_or_else(|| err_at(file, c, "a mix component needs `kind:`".into()))?;
+            for (what, bad) in [
+                ("include", cs.include.is_some()),
+                ("sources", cs.sources.is_some()),
+                ("mix", cs.mix.is_some() || ck.value == "mix"),
+                ("sweep", cs.sweep.is_some()),
+            ] {
+                if bad {
+                    return Err(err_at(file, ck, format!("a mix component cannot use `{what}`")));
+                }
+            }
+            if let Some(cnt) = &cs.count {
+                return Err(err_at(
+                    file,
+                    cnt,
+                    "a mix component takes `weight:`, not `count` (the mix's `count` is shared)".into(),
+                ));
+            }
+            let w = cs
+                .weight
+                .as_ref()
+                .ok_or_else(|| err_at(file, ck, "a mix component needs `weight:`".into()))?;
+            if !(w.value.is_finite() && w.value > 0.0) {
+                return Err(err_at(file, w, format!("`weight` must be positive, got {}", w.value)));
+            }
+            let cname = cs.name.clone().unwrap_or_else(|| ck.value.clone());
+            if !names.insert(cname.clone()) {
+                return Err(err_at(
+                    file,
+                    ck,
+                    format!("mix component name `{cname}` is used twice (set `name:`)"),
+                ));
+            }
+            weights.push(w.value);
+        }
+        let alloc = largest_remainder(total.value, &weights);
+        let mix_seed = s.seed.unwrap_or(file.seed);
+        let mut parts = Vec::new();
+        for (c, k) in list.value.iter().zip(alloc) {
+            let cs = &c.value;
+            let Some(ck) = &cs.kind else { continue };
+            if k == 0 {
+                continue;
+            }
+            let cname = cs.name.clone().unwrap_or_else(|| ck.value.clone());
+            let ctx = self.ctx(file, Some(cs.seed.unwrap_or(mix_seed)));
+            let ps = params_value(&cs.params);
+            let src = if ck.value == "mined" {
+                self.mined(Some(k), &ps, &cs.params, ck, file)?
+            } else {
+                build_source(&ck.value, Some(k), &ps, &ctx).map_err(|e| build_error(file, ck, &cs.params, e))?
+            };
+            if src.len() != k {
+                return Err(err_at(
+                    file,
+                    ck,
+                    format!("mix component `{cname}` has {} scenes, its share is {k}", src.len()),
+                ));
+            }
+            parts.push((cname, src));
+        }
+        Ok(Source {
+            name: name.clone(),
+            kind: "mix".into(),
+            scenes: Box::new(MixSource { parts }),
+            entry: name,
+            sweep: None,
+            spec: Value::Null,
+        })
+    }
+
+    /// `kind: mined`: `params: {index: path}` to a `harness mine` file.
+    fn mined(
+        &mut self,
+        count: Option<u64>,
+        params: &Value,
+        raw_params: &Option<Spanned<Value>>,
+        kind: &Spanned<String>,
+        file: &FileCtx,
+    ) -> Result<Box<dyn ScenarioSource>, SuiteError> {
+        let at_params = |m: String, field: Option<&str>| match raw_params {
+            Some(ps) => at_key(&file.path, file.text, ps, m, field),
+            None => err_at(file, kind, m),
+        };
+        let map = params
+            .as_object()
+            .ok_or_else(|| at_params("a `kind: mined` source needs `params: {index: path}`".into(), None))?;
+        if let Some(k) = map.keys().find(|k| *k != "index") {
+            return Err(at_params(
+                format!("unknown field `{k}`, expected `index`"),
+                Some(k.as_str()),
+            ));
+        }
+        let index = map.get("index").and_then(Value::as_str).ok_or_else(|| {
+            at_params(
+                "`index` must be the path of a `harness mine` file".into(),
+                Some("index"),
+            )
+        })?;
+        let path = file.dir.join(index);
+        let bad = |m: String| at_params(format!("{}: {m}", path.display()), Some("index"));
+        let text = std::fs::read_to_string(&path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let doc: Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
+        let spec = doc
+            .get("spec")
+            .filter(|s| s.is_object())
+            .ok_or_else(|| bad("no `spec` to rebuild the mined source from (mined from a `mix` or `mined` source, or by an older `harness mine`)".into()))?;
+        let skind = spec.get("kind").and_then(Value::as_str).unwrap_or_default();
+        let scount = spec.get("count").and_then(Value::as_u64);
+        let sseed = spec.get("seed").and_then(Value::as_u64).unwrap_or(0);
+        let sparams = spec.get("params").cloned().unwrap_or(Value::Null);
+        // Relative paths in the recorded params resolve where the mined
+        // suite lived, when that folder is still there; else here.
+        let suite_dir = spec
+            .get("suite_dir")
+            .and_then(Value::as_str)
+            .map(PathBuf::from)
+            .filter(|d| d.is_dir())
+            .unwrap_or_else(|| file.dir.clone());
+        let ctx = SourceContext {
+            seed: sseed,
+            suite_dir,
+            data_root: self.overrides.data_root.clone(),
+        };
+        let base = build_source(skind, scount, &sparams, &ctx)
+            .map_err(|e| bad(format!("cannot rebuild the recorded `{skind}` source: {e}")))?;
+        let selected = doc
+            .pointer("/selection/selected")
+            .and_then(Value::as_array)
+            .ok_or_else(|| bad("no `selection.selected` list".into()))?;
+        let mut picks = Vec::with_capacity(selected.len());
+        for (k, item) in selected.iter().enumerate() {
+            let i = item
+                .get("index")
+                .and_then(Value::as_u64)
+                .filter(|i| *i < base.len())
+                .ok_or_else(|| {
+                    bad(format!(
+                        "selected entry {k} has no index within the {} scenes",
+                        base.len()
+                    ))
+                })?;
+            picks.push((i, item.get("score").and_then(Value::as_f64)));
+        }
+        if let Some(c) = count {
+            picks.truncate(c as usize);
+        }
+        // The recorded ids prove the rebuilt scenes are the mined ones.
+        if let Some(ids) = doc.get("scene_ids").and_then(Value::as_array) {
+            for (k, (i, _)) in picks.iter().enumerate() {
+                let want = ids.get(k).and_then(Value::as_str).unwrap_or_default();
+                let got = base.scene(*i).map_err(|e| bad(e.to_string()))?.id;
+                if got != want {
+                    return Err(bad(format!(
+                        "scene {k} was `{want}` when mined but the source now gives `{got}` (generator or data changed): mine again"
+                    )));
+                }
+            }
+        }
+        Ok(Box::new(MinedSource { base, selected: picks }))
+    }
+
+    /// `include:` another suite file's sources (optionally only `sources:`).
+    fn include(
+        &mut self,
+        e: &Spanned<RawSource>,
+        inc: &Spanned<String>,
+        file: &FileCtx,
+        out: &mut Vec<Source>,
+    ) -> Result<(), SuiteError> {
+        let s = &e.value;
+        let extra = [
+            ("kind", s.kind.is_some()),
+            ("name", s.name.is_some()),
+            ("count", s.count.is_some()),
+            ("seed", s.seed.is_some()),
+            ("params", s.params.is_some()),
+            ("sweep", s.sweep.is_some()),
+            ("mix", s.mix.is_some()),
+            ("weight", s.weight.is_some()),
+        ];
+        if let Some((k, _)) = extra.iter().find(|x| x.1) {
+            return Err(at_key(
+                &file.path,
+                file.text,
+                e,
+                format!("an `include:` entry takes only `sources:`, not `{k}`"),
+                Some(k),
+            ));
+        }
+        let target = file.dir.join(&inc.value);
+        let canon = canonical(&target);
+        if let Some(first) = self.stack.iter().position(|p| *p == canon) {
+            let chain: Vec<String> = self.stack[first..]
+                .iter()
+                .chain(std::iter::once(&canon))
+                .map(|p| p.display().to_string())
+                .collect();
+            return Err(err_at(file, inc, format!("include cycle: {}", chain.join(" -> "))));
+        }
+        let text = std::fs::read_to_string(&target).map_err(|err| {
+            err_at(
+                file,
+                inc,
+                format!("cannot read included suite {}: {err}", target.display()),
+            )
+        })?;
+        let tp = target.display().to_string();
+        let raw: RawSourceFile = serde_saphyr::from_str(&text).map_err(|err| yaml_error(&tp, &err))?;
+        let inner = FileCtx {
+            path: tp,
+            text: &text,
+            dir: target.parent().map(Path::to_path_buf).unwrap_or_default(),
+            seed: self.overrides.seed.unwrap_or(raw.seed),
+        };
+        self.stack.push(canon);
+        let mut got = Vec::new();
+        let r = self.entries(&raw.scenarios, &inner, &mut got);
+        self.stack.pop();
+        r?;
+        match &s.sources {
+            None => out.extend(got),
+            Some(want) => {
+                let have: BTreeSet<&str> = got.iter().map(|x| x.entry.as_str()).collect();
+                if let Some(missing) = want.value.iter().find(|w| !have.contains(w.as_str())) {
+                    let have: Vec<&str> = have.into_iter().collect();
+                    return Err(err_at(
+                        file,
+                        want,
+                        format!("{} has no source `{missing}` (it has: {})", inc.value, have.join(", ")),
+                    ));
+                }
+                out.extend(got.into_iter().filter(|x| want.value.contains(&x.entry)));
+            }
+        }
+        Ok(())
+    }
 }

@@ -97,4 +97,12 @@ pub trait Agent: Send + Sync {
 
     /// One action per decision, in order.
     fn act(&self, batch: &mut [Decision<'_>]) -> Result<Vec<Action>, AgentError>;
+
+    /// For visualisation only (harness-viz traces): the candidate
+    /// trajectories the agent chooses among at `obs`, as ego-frame waypoints
+    /// like `Action::Trajectory`. Must be pure (no RNG, no memory) so a trace
+    /// can ask after the episode; empty for agents without a candidate set.
+    fn candidates(&self, _obs: &Observation<'_>) -> Result<Vec<Vec<[f64; 3]>>, AgentError> {
+        Ok(Vec::new())
+    }
 }

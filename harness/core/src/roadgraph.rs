@@ -46,6 +46,12 @@ impl PointGrid {
                 hi[k] = hi[k].max(p[k]);
             }
         }
+        // A grid over absurd extents (a corrupt coordinate, say 1e20 m)
+        // would overflow the cell counts; the k-d tree answers alone then.
+        let sane = |v: f64| v.is_finite() && v.abs() <= 1e8;
+        if !(lo.iter().chain(&hi).all(|v| sane(*v))) {
+            return None;
+        }
         let margin = CELL * MAX_RINGS as f64;
         let origin = [lo[0] - margin, lo[1] - margin];
         let mut cell = CELL;
@@ -356,6 +362,19 @@ mod tests {
             MapPolyline::new(1, MapFeatureKind::RoadEdgeBoundary, right),
             MapPolyline::new(2, MapFeatureKind::RoadEdgeBoundary, left),
         ]
+    }
+
+    #[test]
+    fn absurd_coordinates_fall_back_to_the_tree_without_panicking() {
+        // One corrupt point 1e20 m away (a flipped exponent bit in a log).
+        for far in [1e20, f64::MAX, -1e300] {
+            let mut road = straight_road();
+            road[0].points.push([far, -2.0]);
+            let idx = RoadEdgeIndex::new(&road);
+            assert!(idx.grid.is_none());
+            let d = idx.signed_distance([5.3, 1.0]).unwrap();
+            assert!(d < 0.0, "{far}: {d}");
+        }
     }
 
     #[test]

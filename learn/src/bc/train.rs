@@ -11,6 +11,22 @@
 //! atomically, with the learning curve (CSV) and the metrics (JSON) beside
 //! them; a cached checkpoint is reused unless `retrain` is set.
 //!
+//! # Resuming
+//! Training has no epochs (it runs `steps` optimiser steps over a reshuffled
+//! stream of examples), so the unit of resumption is the learning-curve
+//! point: every `eval_every` steps a **partial checkpoint**
+//! (`<checkpoint>.partial`, e.g. `bc-<key>.bpk.partial`) is written
+//! atomically with the weights, the Adam state (burn's `OptimizerRecord`:
+//! both moments and the step count per parameter), the step reached, the
+//! curve so far and the config key. A run that finds a partial of its own
+//! key continues from it; the final checkpoint is then bit-identical to an
+//! uninterrupted run's (tested). The batch-order RNG is not stored: it is
+//! only consumed by reshuffles, which happen at steps fixed by (examples,
+//! batch), so resuming replays the shuffles up to the step reached (cheap:
+//! index permutations, no training). A partial of another key, or one that
+//! cannot be read, is ignored with a notice and training starts over;
+//! `retrain` discards it; a finished run removes it.
+//!
 //! # Shapes
 //! Targets: `[B, 1, T, 2]` logged future positions in the ego frame; the
 //! per-mode ADE `[B, M]` picks the winner (one-hot `[B, M]`), the loss is
@@ -324,6 +340,8 @@ pub struct Trained {
     pub train_examples: usize,
     /// Training throughput, examples per second (optimiser steps only).
     pub samples_per_second: f64,
+    /// The step a partial checkpoint resumed this run from (0: from scratch).
+    pub resumed_from: usize,
 }
 
 /// The WTA + classification loss of one batch (scalar, `[1]`).
@@ -371,9 +389,96 @@ fn shuffle(order: &mut [usize], rng: &mut HarnessRng) {
     }
 }
 
-/// Trains from scratch (no cache): the core of `train_or_load`.
+/// Trains from scratch (no cache, no partial checkpoint).
 pub fn train(cfg: &TrainConfig, progress: bool) -> Result<Trained, LearnError> {
+    match train_resumable(cfg, progress, None, None)? {
+        TrainOutcome::Done(t) => Ok(*t),
+        TrainOutcome::Stopped { step } => Err(LearnError::Checkpoint(format!("training stopped at step {step}"))),
+    }
+}
+
+/// How `train_resumable` ended.
+pub enum TrainOutcome {
+    Done(Box<Trained>),
+    /// Stopped on request after `step` (a partial checkpoint holds it).
+    Stopped {
+        step: usize,
+    },
+}
+
+/// The resumable state at a curve point (`<checkpoint>.partial`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct PartialHeader {
+    key: String,
+    code_version: String,
+    /// Optimiser steps done.
+    step: usize,
+    curve: Vec<CurvePoint>,
+    /// Seconds spent in optimiser steps so far (for the throughput figure).
+    train_secs: f64,
+}
+
+const PARTIAL_MAGIC: &[u8; 8] = b"HBCPART1";
+
+/// The partial checkpoint beside `checkpoint`.
+pub fn partial_path(checkpoint: &Path) -> PathBuf {
+    let mut p = checkpoint.as_os_str().to_owned();
+    p.push(".partial");
+    PathBuf::from(p)
+}
+
+fn encode_partial(header: &PartialHeader, weights: &[u8], optim: &[u8]) -> Result<Vec<u8>, LearnError> {
+    let json = serde_json::to_vec(header).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+    let mut out = Vec::with_capacity(8 + 24 + json.len() + weights.len() + optim.len());
+    out.extend_from_slice(PARTIAL_MAGIC);
+    for part in [json.as_slice(), weights, optim] {
+        out.extend_from_slice(&(part.len() as u64).to_le_bytes());
+        out.extend_from_slice(part);
+    }
+    Ok(out)
+}
+
+/// (header, weights, optimiser state) of a partial checkpoint's bytes.
+fn decode_partial(bytes: &[u8]) -> Result<(PartialHeader, Vec<u8>, Vec<u8>), String> {
+    let rest = bytes
+        .strip_prefix(PARTIAL_MAGIC.as_slice())
+        .ok_or("not a partial checkpoint (bad magic)")?;
+    let mut parts = Vec::with_capacity(3);
+    let mut at = 0usize;
+    for _ in 0..3 {
+        let len_bytes: [u8; 8] = rest
+            .get(at..at + 8)
+            .and_then(|b| b.try_into().ok())
+            .ok_or("truncated partial checkpoint")?;
+        let len = u64::from_le_bytes(len_bytes) as usize;
+        at += 8;
+        let part = rest
+            .get(at..at.saturating_add(len))
+            .ok_or("truncated partial checkpoint")?;
+        parts.push(part.to_vec());
+        at += len;
+    }
+    if at != rest.len() {
+        return Err("trailing bytes after the partial checkpoint".into());
+    }
+    let optim = parts.pop().unwrap_or_default();
+    let weights = parts.pop().unwrap_or_default();
+    let header: PartialHeader = serde_json::from_slice(&parts[0]).map_err(|e| e.to_string())?;
+    Ok((header, weights, optim))
+}
+
+/// Trains `cfg`; with `partial`, writes the resumable state there at every
+/// curve point and first continues from it when it holds this config's
+/// key. `stop_after` stops (as a kill would, but on a checkpoint) after
+/// the first curve point at or beyond that step: for tests and tools.
+pub fn train_resumable(
+    cfg: &TrainConfig,
+    progress: bool,
+    partial: Option<&Path>,
+    stop_after: Option<usize>,
+) -> Result<TrainOutcome, LearnError> {
     cfg.validate().map_err(LearnError::Config)?;
+    let key = cfg.key();
     let (train_set, val_set) = build_datasets(cfg);
     if train_set.is_empty() {
         return Err(LearnError::NoExamples);
@@ -386,6 +491,33 @@ pub fn train(cfg: &TrainConfig, progress: bool) -> Result<Trained, LearnError> {
     let mut order: Vec<usize> = (0..train_set.len()).collect();
     shuffle(&mut order, &mut rng);
     let mut cursor = 0;
+    let batch = cfg.batch.min(train_set.len());
+    let mut curve = Vec::new();
+    let mut train_secs = 0.0;
+    let mut done = 0usize;
+    let mut resumed_from = None;
+    if let Some(resumed) = partial.and_then(|p| read_partial(p, &key, cfg.steps)) {
+        let (header, weights, optim_bytes) = resumed;
+        model = load_checkpoint(&cfg.model, weights, &device)?;
+        optim = optim
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(optim_bytes))
+            .map_err(|e| LearnError::Checkpoint(format!("optimizer state: {e}")))?;
+        // Replay the batch order: the RNG is consumed only by reshuffles.
+        for _ in 0..header.step {
+            if cursor + batch > order.len() {
+                shuffle(&mut order, &mut rng);
+                cursor = 0;
+            }
+            cursor += batch;
+        }
+        done = header.step;
+        resumed_from = Some(done);
+        curve = header.curve;
+        train_secs = header.train_secs;
+        if progress {
+            eprintln!("resuming bc training at step {done}/{}", cfg.steps);
+        }
+    }
     let bar = if progress {
         indicatif::ProgressBar::new(cfg.steps as u64)
     } else {
@@ -395,11 +527,9 @@ pub fn train(cfg: &TrainConfig, progress: bool) -> Result<Trained, LearnError> {
         indicatif::ProgressStyle::with_template("training bc {bar:30} {pos}/{len} steps {msg} [{elapsed}<{eta}]")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let mut curve = Vec::new();
+    bar.set_position(done as u64);
     let (mut window, mut window_n) = (0.0, 0usize);
-    let mut train_secs = 0.0;
-    let batch = cfg.batch.min(train_set.len());
-    for step in 1..=cfg.steps {
+    for step in done + 1..=cfg.steps {
         let started = Instant::now();
         if cursor + batch > order.len() {
             shuffle(&mut order, &mut rng);
@@ -431,18 +561,56 @@ pub fn train(cfg: &TrainConfig, progress: bool) -> Result<Trained, LearnError> {
                 val_min_ade: val,
             });
             (window, window_n) = (0.0, 0);
+            if let Some(p) = partial.filter(|_| step < cfg.steps) {
+                let header = PartialHeader {
+                    key: key.clone(),
+                    code_version: CODE_VERSION.into(),
+                    step,
+                    curve: curve.clone(),
+                    train_secs,
+                };
+                let optim_bytes = optim
+                    .into_bytes()
+                    .map_err(|e| LearnError::Checkpoint(format!("optimizer state: {e}")))?;
+                write_atomic(p, &encode_partial(&header, &checkpoint_bytes(&model)?, &optim_bytes)?)?;
+            }
+            if stop_after.is_some_and(|s| step >= s) && step < cfg.steps {
+                bar.finish_and_clear();
+                return Ok(TrainOutcome::Stopped { step });
+            }
         }
     }
     bar.finish_and_clear();
     let model = model.valid();
     let validation = evaluate(&model, &cfg.model, &val_set, &inner)?;
-    Ok(Trained {
+    Ok(TrainOutcome::Done(Box::new(Trained {
         model,
         curve,
         validation,
         train_examples: train_set.len(),
         samples_per_second: (cfg.steps * batch) as f64 / train_secs.max(1e-9),
-    })
+        resumed_from: resumed_from.unwrap_or(0),
+    })))
+}
+
+/// The partial checkpoint at `path` when it is readable and of `key`
+/// (else a notice on stderr, and `None`: training starts over).
+fn read_partial(path: &Path, key: &str, steps: usize) -> Option<(PartialHeader, Vec<u8>, Vec<u8>)> {
+    let bytes = std::fs::read(path).ok()?;
+    match decode_partial(&bytes) {
+        Ok((h, w, o)) if h.key == key && h.code_version == CODE_VERSION && h.step < steps => Some((h, w, o)),
+        Ok(_) => {
+            eprintln!(
+                "notice: {} belongs to another training config: ignored, training from scratch",
+                path.display()
+            );
+            None
+        }
+        Err(e) => {
+            eprintln!("notice: {}: {e}: ignored, training from scratch", path.display());
+            None
+        }
+    }
 }
 
 /// The checkpoint as bytes (burnpack).
@@ -519,9 +687,31 @@ fn curve_csv(curve: &[CurvePoint]) -> String {
     s
 }
 
+/// The learning curve as PNG (training loss and validation minADE against
+/// the step), beside the CSV.
+pub fn curve_png(path: &Path, curve: &[CurvePoint]) -> Result<(), LearnError> {
+    let loss = harness_plots::Series::new(
+        "train loss (WTA smooth L1 + CE)",
+        curve.iter().map(|p| (p.step as f64, p.train_loss)).collect(),
+    );
+    let ade = harness_plots::Series::new(
+        "validation minADE (m)",
+        curve
+            .iter()
+            .filter_map(|p| p.val_min_ade.map(|v| (p.step as f64, v)))
+            .collect(),
+    );
+    harness_plots::learning_curve_png(path, "BC learning curve", &[loss, ade]).map_err(|e| match e {
+        harness_plots::PlotError::Io { path, source } => LearnError::Io { path, source },
+        other => LearnError::Checkpoint(format!("learning curve plot: {other}")),
+    })
+}
+
 /// Loads the cached checkpoint of `cfg` (at `checkpoint` or under the
 /// cache dir by key) or trains and writes it (checkpoint, `.json` report,
-/// `.curve.csv`). `retrain` forces training.
+/// `.curve.csv`, `.curve.png`), resuming from `<checkpoint>.partial` when
+/// an interrupted run of the same key left one. `retrain` forces training
+/// from scratch.
 pub fn train_or_load(
     cfg: &TrainConfig,
     checkpoint: Option<&Path>,
@@ -560,7 +750,18 @@ pub fn train_or_load(
             reused: true,
         });
     }
-    let trained = train(cfg, progress)?;
+    let partial = partial_path(&path);
+    if retrain {
+        // `retrain` is the escape hatch for a cache that should not be
+        // trusted, so it does not trust an interrupted run either.
+        let _ = std::fs::remove_file(&partial);
+    }
+    let trained = match train_resumable(cfg, progress, Some(&partial), None)? {
+        TrainOutcome::Done(t) => t,
+        TrainOutcome::Stopped { step } => {
+            return Err(LearnError::Checkpoint(format!("training stopped at step {step}")));
+        }
+    };
     let report = TrainReport {
         key,
         config: cfg.clone(),
@@ -573,7 +774,10 @@ pub fn train_or_load(
     // Sidecars first, the checkpoint last: its presence marks a complete run.
     write_atomic(&report_path, json.as_bytes())?;
     write_atomic(&path.with_extension("curve.csv"), curve_csv(&trained.curve).as_bytes())?;
+    curve_png(&path.with_extension("curve.png"), &trained.curve)?;
     write_atomic(&path, &checkpoint_bytes(&trained.model)?)?;
+    // The run is complete: the partial state is no longer needed.
+    let _ = std::fs::remove_file(&partial);
     Ok(Loaded {
         model: trained.model,
         path,
@@ -641,6 +845,7 @@ mod tests {
         let cfg = TrainConfig { steps: 5, ..tiny() };
         let first = train_or_load(&cfg, Some(&path), false, false).unwrap();
         assert!(!first.reused && path.exists() && path.with_extension("curve.csv").exists());
+        assert!(path.with_extension("curve.png").exists() && !partial_path(&path).exists());
         let second = train_or_load(&cfg, Some(&path), false, false).unwrap();
         assert!(second.reused);
         assert_eq!(second.report.validation, first.report.validation);
@@ -651,6 +856,57 @@ mod tests {
         assert_eq!(hash(&b1), hash(&b2), "loaded weights differ");
         let third = train_or_load(&cfg, Some(&path), true, false).unwrap();
         assert!(!third.reused);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_stopped_run_resumes_to_the_uninterrupted_result() {
+        let dir = std::env::temp_dir().join(format!("harness-learn-resume-{}", std::process::id()));
+        let path = dir.join("bc.bpk");
+        let partial = partial_path(&path);
+        // 4 curve points (the resumption unit) of 10 steps; stop after 2.
+        let cfg = TrainConfig { steps: 40, ..tiny() };
+        let straight = train(&cfg, false).unwrap();
+        let stopped = train_resumable(&cfg, false, Some(&partial), Some(20)).unwrap();
+        assert!(matches!(stopped, TrainOutcome::Stopped { step: 20 }));
+        assert!(partial.exists() && !path.exists());
+        let TrainOutcome::Done(direct) = train_resumable(&cfg, false, Some(&partial), None).unwrap() else {
+            panic!("not finished");
+        };
+        assert_eq!(direct.resumed_from, 20, "did not resume from the partial");
+        assert_eq!(
+            hash(&checkpoint_bytes(&straight.model).unwrap()),
+            hash(&checkpoint_bytes(&direct.model).unwrap())
+        );
+        assert_eq!(direct.curve, straight.curve);
+        // Through the cache: stop again, then `train_or_load` finishes it.
+        std::fs::remove_file(&partial).unwrap();
+        train_resumable(&cfg, false, Some(&partial), Some(30)).unwrap();
+        let resumed = train_or_load(&cfg, Some(&path), false, false).unwrap();
+        assert!(!resumed.reused && !partial.exists());
+        assert_eq!(
+            hash(&checkpoint_bytes(&straight.model).unwrap()),
+            hash(&std::fs::read(&path).unwrap()),
+            "resumed weights differ from an uninterrupted run"
+        );
+        assert_eq!(resumed.report.validation, straight.validation);
+        let csv = std::fs::read_to_string(path.with_extension("curve.csv")).unwrap();
+        assert_eq!(csv, curve_csv(&straight.curve), "resumed learning curve differs");
+
+        // A partial of another config is ignored (training starts over).
+        let other = TrainConfig { seed: 9, ..cfg.clone() };
+        train_resumable(&other, false, Some(&partial), Some(10)).unwrap();
+        let _ = std::fs::remove_file(&path);
+        train_or_load(&cfg, Some(&path), false, false).unwrap();
+        assert_eq!(
+            hash(&checkpoint_bytes(&straight.model).unwrap()),
+            hash(&std::fs::read(&path).unwrap())
+        );
+        // A corrupt partial too.
+        std::fs::write(&partial, b"HBCPART1garbage").unwrap();
+        let _ = std::fs::remove_file(&path);
+        train_or_load(&cfg, Some(&path), false, false).unwrap();
+        assert!(!partial.exists());
         let _ = std::fs::remove_dir_all(&dir);
     }
 

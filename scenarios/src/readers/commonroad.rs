@@ -153,7 +153,7 @@ fn child<'a, 'i>(node: Node<'a, 'i>, tag: &'static str) -> Option<Node<'a, 'i>> 
 fn number(node: Node<'_, '_>) -> Option<f64> {
     node.text()
         .and_then(|t| t.trim().parse::<f64>().ok())
-        .filter(|v| v.is_finite())
+        .filter(|v| super::is_plausible(*v))
 }
 
 /// `<tag><exact>v</exact></tag>`, or the middle of an interval.

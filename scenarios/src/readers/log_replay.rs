@@ -1,16 +1,19 @@
 //! The `kind: log_replay` scenario source: recorded scenes from a folder of
-//! log files (WOMD JSON or CommonRoad XML). At build time it lists the
-//! selected files (sorted relative paths, so the scene order never depends
-//! on the file system), reads each once to find its ego candidates under
-//! the suite's `ego:` rule, and keeps only that index; `scene(i)` reads the
-//! file again (a few recently read files are cached) and makes the scene
-//! for its ego. Parameters (strict):
+//! log files (WOMD JSON, CommonRoad XML or WOMD Scenario TFRecord). At build
+//! time it lists the selected files (sorted relative paths, so the scene
+//! order never depends on the file system), reads each once to find its ego
+//! candidates under the suite's `ego:` rule, and keeps only that index;
+//! `scene(i)` reads the file again (a few recently read files are cached)
+//! and makes the scene for its ego. A TFRecord file holds many scenes: the
+//! first pass streams its records one at a time and keeps each record's
+//! byte offset, and `scene(i)` seeks to that one record, so neither pass
+//! holds a whole file. Parameters (strict):
 //!
 //! ```yaml
 //! kind: log_replay
 //! count: 20                   # optional, acts as `limit`
 //! params:
-//!   format: womd_json         # or commonroad
+//!   format: womd_json         # or commonroad, womd_tfrecord
 //!   data_root: ../../shared/data/womd-json   # relative to the suite file
 //!   files: [tfrecord-*]       # optional: names, folders, `*`/`?` patterns
 //!   ego: sdc                  # sdc | every_vehicle | {object_id: 17}
@@ -21,10 +24,10 @@
 //!
 //! A CLI `--data-root` (`SourceContext::data_root`) replaces `data_root`:
 //! when the folder has a subfolder named after the format's usual folder
-//! (`womd-json`, `commonroad`) that subfolder is used, so one flag pointing
-//! at a copy of `shared/data` serves every real-data suite.
+//! (`womd-json`, `commonroad`, `womd-tfrecord`) that subfolder is used, so
+//! one flag pointing at a copy of `shared/data` serves every real-data suite.
 
-use super::{ReadError, Recording, commonroad, womd_json};
+use super::{ReadError, Recording, commonroad, womd_json, womd_tfrecord};
 use crate::source::{ScenarioSource, SourceContext, SourceError, field_of};
 use harness_core::{ObjectType, Scene};
 use serde::Deserialize;
@@ -37,13 +40,29 @@ use std::sync::{Arc, Mutex};
 pub enum LogFormat {
     WomdJson,
     Commonroad,
+    /// WOMD `Scenario` protos in TFRecord files, many scenes a file.
+    WomdTfrecord,
 }
 
 impl LogFormat {
-    fn extension(self) -> &'static str {
+    /// The files of this format, for messages.
+    fn file_kind(self) -> &'static str {
         match self {
-            LogFormat::WomdJson => "json",
-            LogFormat::Commonroad => "xml",
+            LogFormat::WomdJson => ".json",
+            LogFormat::Commonroad => ".xml",
+            LogFormat::WomdTfrecord => ".tfrecord (or .tfrecord-NNNNN-of-NNNNN)",
+        }
+    }
+
+    /// Whether `path` is a file of this format (by its name).
+    fn matches(self, path: &Path) -> bool {
+        let has_extension = |ext: &str| path.extension().is_some_and(|e| e.eq_ignore_ascii_case(ext));
+        match self {
+            LogFormat::WomdJson => has_extension("json"),
+            LogFormat::Commonroad => has_extension("xml"),
+            LogFormat::WomdTfrecord => path
+                .file_name()
+                .is_some_and(|n| womd_tfrecord::is_tfrecord_name(&n.to_string_lossy())),
         }
     }
 
@@ -52,6 +71,7 @@ impl LogFormat {
         match self {
             LogFormat::WomdJson => "womd-json",
             LogFormat::Commonroad => "commonroad",
+            LogFormat::WomdTfrecord => "womd-tfrecord",
         }
     }
 
@@ -60,12 +80,53 @@ impl LogFormat {
         self.usual_folder()
     }
 
-    fn read(self, path: &Path, with_map: bool) -> Result<Recording, ReadError> {
+    /// Every recording of a file with where it is in the file, streamed
+    /// (one record at a time for TFRecord files).
+    fn recordings(
+        self,
+        path: &Path,
+        with_map: bool,
+    ) -> Box<dyn Iterator<Item = Result<(RecordAt, Recording), ReadError>>> {
+        let whole = |r: Result<Recording, ReadError>| Box::new(std::iter::once(r.map(|r| (RecordAt::default(), r))));
+        match self {
+            LogFormat::WomdJson => whole(womd_json::read_file(path)),
+            LogFormat::Commonroad => whole(commonroad::read_file(path, with_map)),
+            LogFormat::WomdTfrecord => match womd_tfrecord::ScenarioReader::open(path, with_map) {
+                Ok(reader) => Box::new(reader.map(|r| {
+                    r.map(|e| {
+                        let at = RecordAt {
+                            index: e.index,
+                            offset: e.offset,
+                        };
+                        (at, e.recording)
+                    })
+                })),
+                Err(e) => Box::new(std::iter::once(Err(e))),
+            },
+        }
+    }
+
+    /// The recording at `at` of a file.
+    fn read(self, path: &Path, at: RecordAt, with_map: bool) -> Result<Recording, ReadError> {
         match self {
             LogFormat::WomdJson => womd_json::read_file(path),
             LogFormat::Commonroad => commonroad::read_file(path, with_map),
+            LogFormat::WomdTfrecord => womd_tfrecord::read_record_at(path, at.offset, at.index, with_map),
         }
     }
+
+    /// Whether a file holds many recordings.
+    fn is_multi_scene(self) -> bool {
+        self == LogFormat::WomdTfrecord
+    }
+}
+
+/// Where a recording is in its file: record index and byte offset (both 0
+/// for one-scene formats).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct RecordAt {
+    index: u64,
+    offset: u64,
 }
 
 /// Which recorded object becomes the ego.
@@ -137,10 +198,11 @@ pub const MOVING_DISPLACEMENT_M: f64 = 2.0;
 /// usually egos of the same file.
 const CACHE_FILES: usize = 8;
 
-/// One scene of the index: a file and the ego object in it.
+/// One scene of the index: a file, the recording in it and the ego object.
 #[derive(Clone, Debug)]
 struct Entry {
     file: usize,
+    at: RecordAt,
     ego: usize,
     ego_id: i64,
 }
@@ -153,7 +215,7 @@ pub struct LogReplaySource {
     entries: Vec<Entry>,
     /// Files skipped as unsupported (set-based CommonRoad), with the reason.
     skipped: Vec<String>,
-    cache: Mutex<Vec<(usize, Arc<Recording>)>>,
+    cache: Mutex<Vec<((usize, RecordAt), Arc<Recording>)>>,
 }
 
 fn bad(field: Option<&str>, message: impl Into<String>) -> SourceError {
@@ -221,15 +283,15 @@ pub fn build(
         ));
     }
     let patterns = params.files.as_ref().map(FileSelection::patterns).unwrap_or_default();
-    let selected = select_files(&root, &patterns, params.format.extension())?;
+    let selected = select_files(&root, &patterns, params.format)?;
     if selected.is_empty() {
         return Err(data_error(
             &root,
-            format!("no .{} file matches the selection", params.format.extension()),
+            format!("no {} file matches the selection", params.format.file_kind()),
         ));
     }
     let ego_rule = params.ego.unwrap_or(match params.format {
-        LogFormat::WomdJson => EgoRule::Sdc,
+        LogFormat::WomdJson | LogFormat::WomdTfrecord => EgoRule::Sdc,
         LogFormat::Commonroad => EgoRule::EveryVehicle,
     });
     let limit = match (params.limit, count) {
@@ -239,26 +301,38 @@ pub fn build(
     let mut files = Vec::new();
     let mut entries = Vec::new();
     let mut skipped = Vec::new();
-    for (path, explicit) in selected {
-        let recording = match params.format.read(&path, false) {
-            Ok(r) => r,
-            Err(e @ ReadError::Unsupported { .. }) if !explicit => {
-                skipped.push(e.to_string());
-                continue;
-            }
-            Err(e) => return Err(from_read(e)),
-        };
+    let full = |entries: &Vec<Entry>| limit.is_some_and(|l| entries.len() as u64 >= l);
+    'files: for (path, explicit) in selected {
         let file = files.len();
-        let egos = ego_candidates(&recording, ego_rule, &params).map_err(|m| data_error(&path, m))?;
-        entries.extend(egos.into_iter().map(|ego| Entry {
-            file,
-            ego,
-            ego_id: recording.objects[ego].id,
-        }));
-        files.push(path);
-        if limit.is_some_and(|l| entries.len() as u64 >= l) {
-            break;
+        for item in params.format.recordings(&path, false) {
+            let (at, recording) = match item {
+                Ok(r) => r,
+                Err(e @ ReadError::Unsupported { .. }) if !explicit => {
+                    skipped.push(e.to_string());
+                    continue 'files;
+                }
+                Err(e) => return Err(from_read(e)),
+            };
+            let egos = ego_candidates(&recording, ego_rule, &params).map_err(|m| {
+                let place = if params.format.is_multi_scene() {
+                    format!(" (record {} at byte {})", at.index, at.offset)
+                } else {
+                    String::new()
+                };
+                data_error(&path, format!("{m}{place}"))
+            })?;
+            entries.extend(egos.into_iter().map(|ego| Entry {
+                file,
+                at,
+                ego,
+                ego_id: recording.objects[ego].id,
+            }));
+            if full(&entries) {
+                files.push(path);
+                break 'files;
+            }
         }
+        files.push(path);
     }
     if let Some(l) = limit {
         entries.truncate(l as usize);
@@ -359,14 +433,14 @@ fn is_moving(rec: &Recording, i: usize) -> bool {
     })
 }
 
-/// Files under `root` with extension `ext` selected by `patterns`, sorted,
+/// Files under `root` of `format` selected by `patterns`, sorted,
 /// each with whether it was named explicitly (then an unsupported file is
 /// an error rather than skipped). A pattern is a file, a folder (all files
 /// under it), or a `*`/`?` pattern matched against the relative path (or
 /// the file name when the pattern has no `/`).
-fn select_files(root: &Path, patterns: &[String], ext: &str) -> Result<Vec<(PathBuf, bool)>, SourceError> {
+fn select_files(root: &Path, patterns: &[String], format: LogFormat) -> Result<Vec<(PathBuf, bool)>, SourceError> {
     let mut all = Vec::new();
-    walk(root, ext, &mut all).map_err(|e| data_error(root, format!("cannot list the folder: {e}")))?;
+    walk(root, format, &mut all).map_err(|e| data_error(root, format!("cannot list the folder: {e}")))?;
     all.sort();
     let rel = |p: &Path| p.strip_prefix(root).unwrap_or(p).to_string_lossy().replace('\\', "/");
     if patterns.is_empty() {
@@ -424,12 +498,12 @@ fn select_files(root: &Path, patterns: &[String], ext: &str) -> Result<Vec<(Path
     Ok(out)
 }
 
-fn walk(dir: &Path, ext: &str, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+fn walk(dir: &Path, format: LogFormat, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
     for entry in std::fs::read_dir(dir)? {
         let path = entry?.path();
         if path.is_dir() {
-            walk(&path, ext, out)?;
-        } else if path.extension().is_some_and(|e| e.eq_ignore_ascii_case(ext)) {
+            walk(&path, format, out)?;
+        } else if format.matches(&path) {
             out.push(path);
         }
     }
@@ -465,18 +539,19 @@ impl LogReplaySource {
         &self.skipped
     }
 
-    fn recording(&self, file: usize) -> Result<Arc<Recording>, SourceError> {
+    fn recording(&self, file: usize, at: RecordAt) -> Result<Arc<Recording>, SourceError> {
+        let key = (file, at);
         if let Ok(cache) = self.cache.lock()
-            && let Some((_, r)) = cache.iter().find(|(f, _)| *f == file)
+            && let Some((_, r)) = cache.iter().find(|(k, _)| *k == key)
         {
             return Ok(r.clone());
         }
-        let rec = Arc::new(self.format.read(&self.files[file], true).map_err(from_read)?);
+        let rec = Arc::new(self.format.read(&self.files[file], at, true).map_err(from_read)?);
         if let Ok(mut cache) = self.cache.lock() {
             if cache.len() >= CACHE_FILES {
                 cache.remove(0);
             }
-            cache.push((file, rec.clone()));
+            cache.push((key, rec.clone()));
         }
         Ok(rec)
     }
@@ -495,9 +570,12 @@ impl ScenarioSource for LogReplaySource {
             )
         })?;
         let path = &self.files[entry.file];
-        let rec = self.recording(entry.file)?;
+        let rec = self.recording(entry.file, entry.at)?;
         let id = format!("{}/{}/ego{}", self.format.id_prefix(), rec.name, entry.ego_id);
-        let source = path.strip_prefix(&self.root).unwrap_or(path).display().to_string();
+        let mut source = path.strip_prefix(&self.root).unwrap_or(path).display().to_string();
+        if self.format.is_multi_scene() {
+            source = format!("{source}#{}", entry.at.index);
+        }
         rec.into_scene(entry.ego, id, source).map_err(|m| data_error(path, m))
     }
 }

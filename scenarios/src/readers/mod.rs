@@ -1,17 +1,23 @@
 //! Readers of recorded driving logs: the GPUDrive/Nocturne JSON conversions
 //! of the Waymo Open Motion Dataset (`womd_json`) and CommonRoad XML
-//! scenarios such as the NGSIM recordings (`commonroad`). Each reader turns
-//! one file into a [`Recording`]: the objects, their logged states with a
-//! validity mask, the map in WOMD feature kinds (road edges oriented with
-//! the road on their left) and traffic lights. Which object becomes the ego
-//! is not the file's decision but the suite's (`ego:` of a `log_replay`
-//! source, see `log_replay`); [`Recording::into_scene`] makes the scene for
-//! one chosen ego, with its route (`route`).
+//! scenarios such as the NGSIM recordings (`commonroad`), and WOMD's own
+//! `Scenario` TFRecord files (`womd_tfrecord`, many scenes a file; framing
+//! in `tfrecord`, the protobuf in `womd_proto`). Each reader turns one
+//! file (one record of a TFRecord file) into a [`Recording`]: the objects,
+//! their logged states with a validity mask, the map in WOMD feature kinds
+//! (road edges oriented with the road on their left) and traffic lights.
+//! Which object becomes the ego is not the file's decision but the suite's
+//! (`ego:` of a `log_replay` source, see `log_replay`);
+//! [`Recording::into_scene`] makes the scene for one chosen ego, with its
+//! route (`route`).
 
 pub mod commonroad;
 pub mod log_replay;
 pub mod route;
+pub mod tfrecord;
 pub mod womd_json;
+pub mod womd_proto;
+pub mod womd_tfrecord;
 
 use harness_core::{MapPolyline, ObjectInfo, Scene, TrafficLight, Trajectories};
 
@@ -42,6 +48,16 @@ pub enum ReadError {
     /// CommonRoad scenarios: occupancy sets instead of trajectories).
     #[error("{path}: unsupported: {message}")]
     Unsupported { path: String, message: String },
+    /// A record of a TFRecord file that could not be read (framing, CRC,
+    /// protobuf or content), named by its index and byte offset.
+    #[error("{path}: record {index} at byte {offset}: {problem}")]
+    Record {
+        path: String,
+        index: u64,
+        offset: u64,
+        #[source]
+        problem: womd_tfrecord::RecordProblem,
+    },
 }
 
 impl ReadError {
@@ -51,9 +67,22 @@ impl ReadError {
             | ReadError::Json { path, .. }
             | ReadError::Xml { path, .. }
             | ReadError::Invalid { path, .. }
-            | ReadError::Unsupported { path, .. } => path,
+            | ReadError::Unsupported { path, .. }
+            | ReadError::Record { path, .. } => path,
         }
     }
+}
+
+/// The largest coordinate (or other value) a reader accepts, in the file's
+/// unit (m, m/s, s): ten thousand km, beyond any map frame, yet small
+/// enough that harness-core's road-edge grid stays in range (a map point at
+/// 1e20 m, one flipped exponent bit away from a real one, wrapped its cell
+/// count to zero and panicked). Larger values read like non-finite ones.
+pub const MAX_ABS_VALUE: f64 = 1e7;
+
+/// Finite and within [`MAX_ABS_VALUE`].
+pub(crate) fn is_plausible(v: f64) -> bool {
+    v.is_finite() && v.abs() <= MAX_ABS_VALUE
 }
 
 /// One recorded file, before an ego is chosen.

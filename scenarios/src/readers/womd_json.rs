@@ -173,7 +173,7 @@ pub fn parse_str(text: &str, name: &str, path: &str) -> Result<Recording, ReadEr
 }
 
 fn is_value(v: f64) -> bool {
-    v.is_finite() && v != SENTINEL
+    super::is_plausible(v) && v != SENTINEL
 }
 
 fn object_type(kind: Option<&str>) -> ObjectType {

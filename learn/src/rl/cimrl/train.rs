@@ -183,10 +183,10 @@ pub fn collect(
     Ok(eps)
 }
 
-/// Held-out evaluation of the deterministic policy: (collision rate,
-/// offroad rate, mean progress ratio).
+/// Held-out evaluation of a deterministic policy: (collision rate,
+/// offroad rate, mean progress ratio capped at 2).
 pub fn evaluate(
-    agent: &CimrlAgent,
+    agent: &dyn harness_core::Agent,
     scenes: &[Scene],
     sim: SimConfig,
     seed: u64,

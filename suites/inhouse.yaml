@@ -2,8 +2,10 @@
 # to BC = 100 on a long-tail flavoured scene set (the mined hardest 10% of
 # a procedural corpus, synthetic cut-ins, and stalled vehicles in the ego
 # lane — the stuck test), the paper's in-house table printed under ours.
-# CIMRL (BC) and CIMRL (BC+Heuristics) join when the RL issue lands; until
-# then the rows are BC, the heuristic-best prior and IDM.
+# Rows: BC (highest prob), CIMRL over the BC candidates, CIMRL over BC +
+# lane-lattice candidates (both trained inside harness on event-rich
+# procedural scenes: hard braking, cut-ins and stalled vehicles at 3-4x
+# their default rates), and the heuristic-best prior and IDM as references.
 name: inhouse
 description: >
   Long-tail flavoured closed-loop evaluation: 100 mined hard procedural
@@ -31,6 +33,20 @@ agents:
     kind: bc_highest
     params:
       train: { scenes: 200, seed: 7, steps: 1500, batch: 64, lr: 0.001 }
+  - name: cimrl-bc
+    kind: cimrl
+    params:
+      train:
+        priors: bc
+        iterations: 30
+        procedural: { event_probability: { hard_brake: 0.3, cut_in: 0.4, stalled: 0.2 } }
+  - name: cimrl-bc-heuristics
+    kind: cimrl
+    params:
+      train:
+        priors: bc_heuristic
+        iterations: 30
+        procedural: { event_probability: { hard_brake: 0.3, cut_in: 0.4, stalled: 0.2 } }
   - name: heuristic-best
     kind: heuristic_best
   - kind: idm
@@ -40,7 +56,7 @@ tables:
     baseline: bc
     metrics: [collision, stuck]
     paper: inhouse
-    paper_rows: { bc: BC }
+    paper_rows: { bc: BC, cimrl-bc: CIMRL (BC), cimrl-bc-heuristics: CIMRL (BC+Heuristics) }
   - name: Absolute rates
     kind: summary
     metrics: [collision, at_fault_collision, offroad, progress_ratio, stuck]

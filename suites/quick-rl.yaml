@@ -1,11 +1,11 @@
-# The RL regression gate (minutes): CIMRL over the BC prior must collide
+# The RL regression gate (minutes): CIMRL over the BC + lattice priors must collide
 # less than BC (highest prob) on a held-out procedural set. The BC prior is
 # the same checkpoint as suites/waymax.yaml (shared cache key); CIMRL uses a
 # short training budget (its own cache key). Run by the README test command
 # through tests/integration/quick_rl.rs, so CI gates on it.
 name: quick-rl
 description: >
-  CIMRL (BC prior, short training) against BC on 96 held-out procedural
+  CIMRL (BC + lattice priors, short training) against BC on 96 held-out procedural
   scenes; gates on collision.
 seed: 4242
 scenarios:
@@ -20,7 +20,7 @@ agents:
   - name: cimrl
     kind: cimrl
     params:
-      train: { iterations: 30 }
+      train: { priors: bc_heuristic, iterations: 20 }
 tables:
   - name: CIMRL against BC
     kind: summary

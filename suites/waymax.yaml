@@ -6,7 +6,10 @@
 # learned BC generator (the paper's MTR rows), trained when the suite is
 # resolved on a disjoint procedural corpus (train.seed 7; about a minute on
 # 2 cores) or loaded from the checkpoint cache ($HARNESS_CACHE, default
-# target/harness-cache). SAC and CIMRL join as they land.
+# target/harness-cache). sac (continuous SAC over (a, kappa)) and cimrl
+# (CIMRL over the BC + lane-lattice candidates) are trained inside harness
+# the same way, on their own procedural training scenes (scene seed 9001,
+# disjoint from this suite's seed), about 2 minutes each on 2 cores.
 name: waymax
 description: >
   Waymax-style closed-loop evaluation on 400 procedural WOMD-shaped scenes
@@ -31,6 +34,12 @@ agents:
     kind: bc_sample
     params:
       train: { scenes: 200, seed: 7, steps: 1500, batch: 64, lr: 0.001 }
+  - name: sac
+    kind: sac
+  - name: cimrl
+    kind: cimrl
+    params:
+      train: { priors: bc_heuristic, iterations: 30 }
 tables:
   - name: Waymax comparison
     kind: summary
@@ -39,6 +48,8 @@ tables:
     paper_rows:
       bc-highest: MTR (highest prob)
       bc-sample: MTR (sample)
+      sac: SAC
+      cimrl: CIMRL
   - name: All metrics
     kind: summary
     metrics: [log_ade, log_fde, collision, at_fault_collision, offroad, kinematic_infeasible, progress_ratio, stuck, flagged]

@@ -36,6 +36,10 @@ pub const KINDS: &[(&str, &str)] = &[
         "cimrl",
         "CIMRL: recovery RL over BC (or BC + lane-lattice) candidate trajectories, trained in harness",
     ),
+    (
+        "sac",
+        "continuous SAC: tanh-Gaussian policy over (acceleration, curvature), twin critics, trained in harness",
+    ),
 ];
 
 /// Suite `params:` of `bc_highest` / `bc_sample`.
@@ -57,6 +61,39 @@ pub fn set_force_retrain(on: bool) {
     FORCE_RETRAIN.store(on, Ordering::SeqCst);
 }
 
+thread_local! {
+    /// Set while `build_agent_with(.., train: false)` runs on this thread.
+    static CHECK_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// True while building agents only to check a suite: a missing checkpoint
+/// then means untrained weights (never cached) instead of training.
+fn check_only() -> bool {
+    CHECK_ONLY.with(|c| c.get())
+}
+
+fn untrained_notice(what: &str, path: &std::path::Path) {
+    eprintln!(
+        "{what}: {} is not trained yet; checking with untrained weights",
+        path.display()
+    );
+}
+
+/// `build_agent`, or with `train = false` a check-only build: learned
+/// agents whose checkpoint is missing get untrained weights instead of
+/// training (`harness check`, suite tests). Existing checkpoints load.
+pub fn build_agent_with(
+    kind: &str,
+    name: &str,
+    params: &serde_json::Value,
+    train: bool,
+) -> Result<Option<Box<dyn Agent>>, String> {
+    CHECK_ONLY.with(|c| c.set(!train));
+    let built = build_agent(kind, name, params);
+    CHECK_ONLY.with(|c| c.set(false));
+    built
+}
+
 /// Models trained or loaded in this process, by checkpoint path: two
 /// agents with one config train once, even with `retrain`.
 fn memo() -> &'static Mutex<BTreeMap<PathBuf, bc::model::BcModel>> {
@@ -76,6 +113,10 @@ pub fn bc_model(params: &BcAgentParams) -> Result<bc::model::BcModel, LearnError
     let mut memo = memo().lock().unwrap_or_else(|e| e.into_inner());
     if let Some(m) = memo.get(&path) {
         return Ok(m.clone());
+    }
+    if check_only() && !path.exists() {
+        untrained_notice("bc", &path);
+        return Ok(cfg.model.init(cfg.seed, &burn::prelude::Device::flex()));
     }
     let retrain = params.retrain || FORCE_RETRAIN.load(Ordering::SeqCst);
     let loaded = train_or_load(cfg, Some(&path), retrain, true)?;
@@ -137,6 +178,10 @@ pub fn cimrl_model(params: &CimrlAgentParams) -> Result<rl::cimrl::model::CimrlN
     if let Some(m) = memo.get(&path) {
         return Ok(m.clone());
     }
+    if check_only() && !path.exists() {
+        untrained_notice("cimrl", &path);
+        return Ok(cfg.net().init(cfg.seed, &burn::prelude::Device::flex()));
+    }
     let retrain = params.retrain || FORCE_RETRAIN.load(Ordering::SeqCst);
     let net_cfg = cfg.net();
     let device = burn::prelude::Device::flex();
@@ -160,8 +205,85 @@ pub fn cimrl_model(params: &CimrlAgentParams) -> Result<rl::cimrl::model::CimrlN
     bc::train::write_atomic(&path, &rl::nn::module_bytes(&trained.net)?)?;
     let curve_path = path.with_extension("curve.csv");
     bc::train::write_atomic(&curve_path, trained.curve.csv().as_bytes())?;
+    trained.curve.write_png(
+        &path.with_extension("curve.png"),
+        "CIMRL learning curve (rates per episode; eval on held-out scenes)",
+        &["train_collision", "eval_collision", "eval_offroad", "recovery_share"],
+    )?;
     eprintln!(
         "cimrl: trained {} in {:.0} s ({} env steps, {:.0} env steps/s; {} updates, {:.1} updates/s{}); curve {}",
+        path.display(),
+        started.elapsed().as_secs_f64(),
+        trained.env_steps,
+        trained.env_steps_per_second,
+        trained.updates,
+        trained.updates_per_second,
+        trained
+            .resumed_from
+            .map_or(String::new(), |i| format!("; resumed at iteration {i}")),
+        curve_path.display()
+    );
+    memo.insert(path, trained.net.clone());
+    Ok(trained.net)
+}
+
+/// Suite `params:` of `sac`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacAgentParams {
+    pub train: rl::sac::SacConfig,
+    /// Use (and write when missing) this checkpoint instead of the cache.
+    pub checkpoint: Option<PathBuf>,
+    /// Train even when the checkpoint exists.
+    pub retrain: bool,
+}
+
+fn sac_memo() -> &'static Mutex<BTreeMap<PathBuf, rl::sac::model::SacNet>> {
+    static MEMO: OnceLock<Mutex<BTreeMap<PathBuf, rl::sac::model::SacNet>>> = OnceLock::new();
+    MEMO.get_or_init(|| Mutex::new(BTreeMap::new()))
+}
+
+/// Trains or loads the SAC network of `params`: the checkpoint is keyed by
+/// SHA-256 of (config, code version); a partial checkpoint of the same key
+/// is resumed. Writes the learning curve (CSV) beside the checkpoint and
+/// prints one line on stderr.
+pub fn sac_model(params: &SacAgentParams) -> Result<rl::sac::model::SacNet, LearnError> {
+    use rl::sac::train;
+    let cfg = &params.train;
+    cfg.validate().map_err(LearnError::Config)?;
+    let key = train::key(cfg);
+    let path = params
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| bc::train::cache_dir().join(format!("sac-{}.bpk", &key[..16])));
+    let mut memo = sac_memo().lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(m) = memo.get(&path) {
+        return Ok(m.clone());
+    }
+    if check_only() && !path.exists() {
+        untrained_notice("sac", &path);
+        return Ok(cfg.net().init(cfg.seed, &burn::prelude::Device::flex()));
+    }
+    let retrain = params.retrain || FORCE_RETRAIN.load(Ordering::SeqCst);
+    let device = burn::prelude::Device::flex();
+    if !retrain && let Ok(bytes) = std::fs::read(&path) {
+        let net = rl::nn::load_module(cfg.net().init(0, &device), bytes)?;
+        eprintln!("sac: reused {}", path.display());
+        memo.insert(path, net.clone());
+        return Ok(net);
+    }
+    let started = std::time::Instant::now();
+    let trained = train::train(cfg, Some(&path), true, None)?;
+    bc::train::write_atomic(&path, &rl::nn::module_bytes(&trained.net)?)?;
+    let curve_path = path.with_extension("curve.csv");
+    bc::train::write_atomic(&curve_path, trained.curve.csv().as_bytes())?;
+    trained.curve.write_png(
+        &path.with_extension("curve.png"),
+        "SAC learning curve (rates per episode; eval on held-out scenes)",
+        &["train_collision", "train_offroad", "eval_collision", "eval_offroad"],
+    )?;
+    eprintln!(
+        "sac: trained {} in {:.0} s ({} env steps, {:.0} env steps/s; {} updates, {:.1} updates/s{}); curve {}",
         path.display(),
         started.elapsed().as_secs_f64(),
         trained.env_steps,
@@ -190,6 +312,16 @@ pub fn build_agent(kind: &str, name: &str, params: &serde_json::Value) -> Result
         let priors = cimrl_priors(&params.train).map_err(|e| e.to_string())?;
         let policy = rl::cimrl::CimrlPolicy::new(net, params.train.clone(), priors);
         return Ok(Some(Box::new(rl::cimrl::CimrlAgent::new(name, policy))));
+    }
+    if kind == "sac" {
+        let params: SacAgentParams = if params.is_null() {
+            SacAgentParams::default()
+        } else {
+            serde_json::from_value(params.clone()).map_err(|e| e.to_string())?
+        };
+        let net = sac_model(&params).map_err(|e| e.to_string())?;
+        let policy = rl::sac::SacPolicy::new(net, params.train.clone());
+        return Ok(Some(Box::new(rl::sac::SacAgent::new(name, policy))));
     }
     let choice = match kind {
         "bc_highest" => ModeChoice::Highest,

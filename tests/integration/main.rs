@@ -4,6 +4,7 @@
 
 mod composition;
 mod determinism;
+mod quick_rl;
 mod quick_suite;
 mod real_logs;
 mod sharding;

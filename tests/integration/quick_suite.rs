@@ -43,7 +43,12 @@ fn every_repository_suite_resolves() {
                 );
                 continue;
             }
-            harness::load_suite(&path, &harness::Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+            // Check-only: learned agents without a checkpoint are not trained here.
+            let check = harness::Overrides {
+                untrained: true,
+                ..harness::Overrides::default()
+            };
+            harness::load_suite(&path, &check).unwrap_or_else(|e| panic!("{e}"));
         }
     }
 }

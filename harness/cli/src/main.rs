@@ -335,7 +335,11 @@ fn real_main() -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Check { suite, data } => {
-            let s = load_suite(&suite, &data.overrides())?;
+            let overrides = Overrides {
+                untrained: true,
+                ..data.overrides()
+            };
+            let s = load_suite(&suite, &overrides)?;
             println!(
                 "{}: ok ({} scenes from {} source(s), {} agents, {} tables, {} gates)",
                 suite.display(),
@@ -441,6 +445,7 @@ fn real_main() -> Result<ExitCode> {
                 &Overrides {
                     seed,
                     data_root: data.data_root,
+                    untrained: false,
                 },
             )?;
             if steps {

@@ -515,6 +515,9 @@ pub struct Overrides {
     pub seed: Option<u64>,
     /// Root folder for dataset sources (overrides their `data_root`).
     pub data_root: Option<PathBuf>,
+    /// Check only: learned agents without a checkpoint get untrained
+    /// weights instead of training (`harness check`, the suite tests).
+    pub untrained: bool,
 }
 
 /// Reads, parses and resolves a suite file.
@@ -649,13 +652,14 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         // Learned kinds (harness-learn; may train or load a checkpoint) first,
         // then the non-learned registry, whose error lists its kinds.
         let learned =
-            harness_learn::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|message| {
-                let e = format!("bad params for agent kind `{}`: {message}", a.kind.value);
-                match &a.params {
-                    Some(ps) => at_key(&p, text, ps, e, field_of(&message).as_deref()),
-                    None => at(&p, text, &a.kind, e),
-                }
-            })?;
+            harness_learn::build_agent_with(&a.kind.value, &name, &params_value(&a.params), !overrides.untrained)
+                .map_err(|message| {
+                    let e = format!("bad params for agent kind `{}`: {message}", a.kind.value);
+                    match &a.params {
+                        Some(ps) => at_key(&p, text, ps, e, field_of(&message).as_deref()),
+                        None => at(&p, text, &a.kind, e),
+                    }
+                })?;
         let agent = match learned {
             Some(agent) => agent,
             None => {

@@ -7,10 +7,16 @@
 //! what a collision is.
 //!
 //! # Reward and cost (documented weights)
-//! - Progress reward of a decision: route progress gained over the
-//!   decision's steps, divided by `delta* = speed_limit * repeat * DT`
-//!   (the most progress a decision can make at the reference speed
-//!   limit), clipped to [-1, 1]. So `R_max = 1 / (1 - gamma_task)`.
+//! - Task reward of a decision: route progress gained over the decision's
+//!   steps, divided by `delta* = speed_limit * repeat * DT` (the most
+//!   progress a decision can make at the reference speed limit), minus
+//!   `log_divergence_weight` times the distance to the logged ego at the
+//!   decision's last step (also in units of delta*), clipped to [0, 1]. So
+//!   `R_max = 1 / (1 - gamma_task)`. The divergence term is SPEC's
+//!   optional one: without it, progress alone pays for driving faster
+//!   than the log, and against non-reactive log playback that buys
+//!   rear-end collisions with the logged leader; 0.3 makes 10 m of
+//!   divergence cost about a quarter of a full-speed decision.
 //! - Risk cost `C`: 1 on a decision during which the ego overlaps an
 //!   object (the overlap metric) or leaves the road (the offroad metric),
 //!   else 0. Binary, so `Q_risk` reads as a discounted probability of a
@@ -34,6 +40,8 @@ pub struct RewardConfig {
     pub terminate_on_violation: bool,
     /// SAC only: reward subtracted per unit of risk cost.
     pub violation_penalty: f64,
+    /// Weight of the distance to the log in the task reward.
+    pub log_divergence_weight: f64,
 }
 
 impl Default for RewardConfig {
@@ -42,6 +50,7 @@ impl Default for RewardConfig {
             speed_limit: 25.0,
             terminate_on_violation: true,
             violation_penalty: 5.0,
+            log_divergence_weight: 0.3,
         }
     }
 }
@@ -54,6 +63,9 @@ impl RewardConfig {
         if !(self.violation_penalty.is_finite() && self.violation_penalty >= 0.0) {
             return Err("reward.violation_penalty must be >= 0".into());
         }
+        if !(self.log_divergence_weight.is_finite() && self.log_divergence_weight >= 0.0) {
+            return Err("reward.log_divergence_weight must be >= 0".into());
+        }
         Ok(())
     }
 }
@@ -61,8 +73,12 @@ impl RewardConfig {
 /// What one decision produced.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Outcome {
-    /// Normalized progress in [-1, 1].
+    /// The task reward in [0, 1] (normalized progress minus the weighted
+    /// log divergence).
     pub progress: f64,
+    /// Distance to the logged ego at the decision's last step, m (0 where
+    /// the log is invalid).
+    pub divergence_m: f64,
     /// Risk cost (0 or 1).
     pub cost: f64,
     pub collided: bool,
@@ -125,11 +141,13 @@ impl<'a> Env<'a> {
         let collided = new.iter().any(|r| r.overlap);
         let offroad = new.iter().any(|r| r.offroad);
         let progress_m = new.last().map_or(0.0, |r| r.progress) - start_progress;
+        let divergence_m = new.last().and_then(|r| r.log_divergence).unwrap_or(0.0);
         let violation = collided || offroad;
         let violation_end = violation && self.reward.terminate_on_violation;
         self.done = violation_end || self.sim.done();
         Outcome {
-            progress: (progress_m / delta_star).clamp(-1.0, 1.0),
+            progress: ((progress_m - self.reward.log_divergence_weight * divergence_m) / delta_star).clamp(0.0, 1.0),
+            divergence_m,
             cost: if violation { 1.0 } else { 0.0 },
             collided,
             offroad,
@@ -161,7 +179,11 @@ mod tests {
         };
         let scene = straight_road_scene(1, 400.0, 1.0, &[ego]);
         let geo = SceneGeometry::new(&scene);
-        let mut env = Env::new(&scene, &geo, SimConfig::default(), RewardConfig::default());
+        let reward = RewardConfig {
+            log_divergence_weight: 0.0,
+            ..RewardConfig::default()
+        };
+        let mut env = Env::new(&scene, &geo, SimConfig::default(), reward);
         let mut decisions = 0;
         let mut total = 0.0;
         while !env.done() {

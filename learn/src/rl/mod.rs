@@ -2,7 +2,8 @@
 //! at decision granularity (`env`), the shared state encoder and training
 //! utilities (`nn`), the candidate sets and their features (`candidates`),
 //! CIMRL's equations as plain arithmetic (`targets`), and the CIMRL
-//! network, trainer and agent (`cimrl`). Everything trains on the Flex
+//! network, trainer and agent (`cimrl`), and the continuous SAC baseline
+//! (`sac`). Everything trains on the Flex
 //! CPU backend with seeded initialisation, fixed work chunks and ordered
 //! reductions, so a training run is reproducible byte for byte.
 
@@ -10,4 +11,5 @@ pub mod candidates;
 pub mod cimrl;
 pub mod env;
 pub mod nn;
+pub mod sac;
 pub mod targets;

@@ -166,6 +166,19 @@ impl Curve {
             .collect()
     }
 
+    /// Draws the named columns against the first as a PNG.
+    pub fn write_png(&self, path: &std::path::Path, title: &str, columns: &[&str]) -> Result<(), LearnError> {
+        let series: Vec<harness_plots::Series> = columns
+            .iter()
+            .map(|c| harness_plots::Series::new(*c, self.series(c)))
+            .filter(|s| !s.points.is_empty())
+            .collect();
+        harness_plots::learning_curve_png(path, title, &series).map_err(|e| match e {
+            harness_plots::PlotError::Io { path, source } => LearnError::Io { path, source },
+            other => LearnError::Checkpoint(format!("learning curve plot: {other}")),
+        })
+    }
+
     pub fn csv(&self) -> String {
         let mut s = self.columns.join(",");
         s.push('\n');

@@ -89,6 +89,9 @@ pub struct CimrlConfig {
     /// alone over every candidate (ablation).
     pub recovery: bool,
     pub risk_data: RiskData,
+    /// Weight of the violating rows in the risk loss (they are rare: a few
+    /// per batch of hundreds).
+    pub violation_weight: f64,
     /// Iterations between held-out evaluations (learning-curve points).
     pub eval_every: usize,
     /// Iterations between resumable checkpoints.
@@ -123,10 +126,10 @@ impl Default for CimrlConfig {
             warmup_iterations: 2,
             lr: 1e-3,
             gamma_task: 0.9,
-            gamma_risk: 0.7,
-            eps_risk: 0.2,
+            gamma_risk: 0.8,
+            eps_risk: 0.1,
             suppress_tau: 1.0,
-            suppress_rho: 0.1,
+            suppress_rho: 0.05,
             polyak: 0.05,
             q_risk_init: 0.05,
             target_entropy_ratio: 0.98,
@@ -135,6 +138,7 @@ impl Default for CimrlConfig {
             tree_backup: true,
             recovery: true,
             risk_data: RiskData::All,
+            violation_weight: 10.0,
             eval_every: 5,
             checkpoint_every: 5,
             reward: RewardConfig::default(),
@@ -157,6 +161,9 @@ impl CimrlConfig {
         }
         if !(unit(self.lr) && unit(self.polyak.min(0.999)) && self.polyak > 0.0 && self.polyak <= 1.0) {
             return Err("lr in (0, 1), polyak in (0, 1]".into());
+        }
+        if !(self.violation_weight.is_finite() && self.violation_weight >= 1.0) {
+            return Err("violation_weight must be >= 1".into());
         }
         if !(self.suppress_tau >= 0.0 && self.suppress_rho > 0.0 && self.q_risk_init > 0.0) {
             return Err("suppress_tau >= 0, suppress_rho > 0, q_risk_init > 0".into());

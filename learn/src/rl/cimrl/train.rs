@@ -229,6 +229,9 @@ pub struct UpdateStats {
     pub pi_recov: f64,
     pub entropy_task: f64,
     pub entropy_recov: f64,
+    /// Mean Q_risk of the taken action on rows that violated / did not.
+    pub risk_violations: f64,
+    pub risk_others: f64,
 }
 
 struct Batch {
@@ -303,6 +306,8 @@ pub const CURVE_COLUMNS: &[&str] = &[
     "eval_collision",
     "eval_offroad",
     "eval_progress",
+    "risk_on_violations",
+    "risk_on_others",
 ];
 
 impl Trainer {
@@ -404,6 +409,7 @@ impl Trainer {
         let mut g_risk = vec![0f32; rows.len()];
         let mut w_task = vec![0f32; rows.len()];
         let mut w_risk = vec![0f32; rows.len()];
+        let mut violation_rows = vec![false; rows.len()];
         let mut r0 = 0;
         let backup = cfg.backup();
         for e in episodes {
@@ -438,10 +444,13 @@ impl Trainer {
                 g_risk[r] = *gr as f32;
                 let s = &e.steps[k];
                 w_task[r] = (s.acting == Acting::Task) as u8 as f32;
-                w_risk[r] = match cfg.risk_data {
-                    RiskData::All => 1.0,
-                    RiskData::Recovery => (s.acting == Acting::Recovery) as u8 as f32,
-                };
+                let weight = if s.cost > 0.0 { cfg.violation_weight as f32 } else { 1.0 };
+                w_risk[r] = weight
+                    * match cfg.risk_data {
+                        RiskData::All => 1.0,
+                        RiskData::Recovery => (s.acting == Acting::Recovery) as u8 as f32,
+                    };
+                violation_rows[r] = s.cost > 0.0;
             }
             r0 += e.steps.len();
         }
@@ -472,6 +481,17 @@ impl Trainer {
         // Policy targets from the online critics, detached.
         let oqt = values(out.q_task.clone().detach())?;
         let oqr = values(out.q_risk.clone().detach())?;
+        // How the risk critic separates the taken actions that violated
+        // from the rest (a learning-curve diagnostic).
+        let (mut risk_v, mut n_v, mut risk_o, mut n_o) = (0.0, 0usize, 0.0, 0usize);
+        for (r, s) in rows.iter().enumerate() {
+            let q = oqr[r * n_max + s.action] as f64;
+            if violation_rows[r] {
+                (risk_v, n_v) = (risk_v + q, n_v + 1);
+            } else {
+                (risk_o, n_o) = (risk_o + q, n_o + 1);
+            }
+        }
         let qd: Vec<f32> = oqt
             .iter()
             .zip(&oqr)
@@ -537,6 +557,8 @@ impl Trainer {
             pi_recov: stats_pr,
             entropy_task: h_task.iter().map(|v| *v as f64).sum::<f64>() / b as f64,
             entropy_recov: h_recov.iter().map(|v| *v as f64).sum::<f64>() / b as f64,
+            risk_violations: if n_v > 0 { risk_v / n_v as f64 } else { f64::NAN },
+            risk_others: risk_o / n_o.max(1) as f64,
         })
     }
 
@@ -657,7 +679,12 @@ pub fn train(
             }
             tr.buffer.push_back(e);
         }
-        let mut last = UpdateStats::default();
+        let mut last = UpdateStats {
+            risk_violations: f64::NAN,
+            risk_others: f64::NAN,
+            ..UpdateStats::default()
+        };
+        let (mut seen_v, mut seen_o) = (Vec::new(), Vec::new());
         if tr.iteration + 1 >= cfg.warmup_iterations {
             for _ in 0..cfg.updates_per_iteration {
                 let picks: Vec<usize> = (0..cfg.batch_episodes.min(tr.buffer.len()))
@@ -668,7 +695,20 @@ pub fn train(
                 let r = tr.update(&chosen, &mut optim);
                 tr.buffer = buffer;
                 last = r?;
+                if last.risk_violations.is_finite() {
+                    seen_v.push(last.risk_violations);
+                }
+                seen_o.push(last.risk_others);
             }
+            let mean = |v: &[f64]| {
+                if v.is_empty() {
+                    f64::NAN
+                } else {
+                    v.iter().sum::<f64>() / v.len() as f64
+                }
+            };
+            last.risk_violations = mean(&seen_v);
+            last.risk_others = mean(&seen_o);
         }
         tr.iteration += 1;
         let (ec, eo, ep) = if tr.iteration % cfg.eval_every == 0 || tr.iteration == cfg.iterations {
@@ -692,6 +732,8 @@ pub fn train(
             ec,
             eo,
             ep,
+            last.risk_violations,
+            last.risk_others,
         ]);
         bar.set_position(tr.iteration as u64);
         bar.set_message(format!(

@@ -1,0 +1,285 @@
+//! Continuous SAC (the paper's Waymax baseline row): a Gaussian tanh policy
+//! over the immediate bicycle action (acceleration, curvature), held for
+//! the decision (`Action::Bicycle` for `action_repeat` steps), twin Q
+//! critics with a Polyak target, and automatic entropy tuning toward
+//! `-|A| = -2`, trained inside harness on procedural scenes against
+//! log-playback traffic. This module owns the configuration
+//! (`SacConfig`, suite `params.train:` of kind `sac`), the batched policy
+//! (`SacPolicy`, used to collect and to act) and the suite agent
+//! (`SacAgent`, which acts with the mean action `tanh(mean)`); the
+//! networks are in `model`, training in `train`.
+//!
+//! # Reward (weights as in `rl::env`)
+//! `Env::scalar_reward = task - violation_penalty * C`: the task reward is
+//! the decision's route progress over `delta* = speed_limit (25 m/s) * 5
+//! steps * 0.1 s = 12.5 m`, minus `log_divergence_weight` (0.3) times the
+//! distance to the logged ego at the decision's end (also over delta*),
+//! clipped to [0, 1]; `C` is 1 on a decision with an overlap or an offroad
+//! step; `violation_penalty` is 5 (a violation costs five decisions of
+//! full-speed progress), and a violation ends the training episode (no
+//! bootstrap from it).
+//!
+//! # Choices for our short budgets (documented departures from SAC's defaults)
+//! - `gamma` 0.9 instead of 0.99: episodes are 16 decisions (8 s), so a
+//!   horizon of ~10 decisions covers them; 0.99 would make the critics
+//!   regress values ~100 decisions long from a few thousand updates. The
+//!   time limit is not terminal (the last state is bootstrapped).
+//! - Polyak `tau` 0.01 instead of 0.005: a few thousand updates in all.
+//! - Batch 256 and lr 3e-4 (actor and critics) are SAC's; the temperature
+//!   uses Adam at 1e-3 from `alpha = 0.1`.
+//! - The untrained policy's std is 0.05 in the normalized box
+//!   (`model::INITIAL_LOG_STD`), and collection uses the policy from the
+//!   start (two warm-up iterations before updates) rather than uniform
+//!   random actions: uniform curvature in [-0.3, 0.3] 1/m leaves the road
+//!   within a decision or two, so a uniform warm-up fills the buffer with
+//!   crashes only.
+//! - Budget: the default (40 iterations x 16 episodes, 64 updates from the
+//!   end of the warm-up on: 2496 updates, ~5000 decisions) trains cold in
+//!   about 100 s on the 2-core machine alone (26 updates/s, ~1900
+//!   decisions/s collecting) and about 210 s while another training shares
+//!   it, inside the 3-4 minutes the waymax suite allows it. (Doubling the
+//!   updates did not help in one trial.)
+
+pub mod model;
+pub mod train;
+
+use super::env::RewardConfig;
+use crate::bc::model::BcInput;
+use crate::encoding::{Encoded, EncoderConfig, encode_observation};
+use burn::prelude::*;
+use harness_core::{Action, Agent, AgentError, Decision};
+use harness_scenarios::ProceduralParams;
+use model::{ACTION_DIM, SacNet, SacNetConfig, to_bicycle};
+use serde::{Deserialize, Serialize};
+
+/// Everything that defines a SAC training run; part of the checkpoint key.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Seed of the weights, the collection noise and the batches.
+    pub seed: u64,
+    /// Procedural training scenes (indices 0..scenes of `scene_seed`).
+    pub scenes: u64,
+    /// Held-out evaluation scenes (the indices after the training ones).
+    pub eval_scenes: u64,
+    /// Seed of the procedural scenes (away from the suites' seeds).
+    pub scene_seed: u64,
+    pub procedural: ProceduralParams,
+    pub encoder: EncoderConfig,
+    pub hidden: usize,
+    /// Collect / update iterations.
+    pub iterations: usize,
+    pub episodes_per_iteration: usize,
+    pub updates_per_iteration: usize,
+    /// Transitions per gradient batch.
+    pub batch: usize,
+    /// Transitions kept in the replay buffer (oldest dropped first); about
+    /// 7 KB each with the default encoder.
+    pub buffer_transitions: usize,
+    /// Collection iterations (with the untrained policy) before updates.
+    pub warmup_iterations: usize,
+    /// Adam learning rate of the actor and the critics.
+    pub lr: f64,
+    pub gamma: f64,
+    /// Polyak rate of the target critics per update.
+    pub tau: f64,
+    pub initial_alpha: f64,
+    /// Adam learning rate of log(alpha).
+    pub alpha_lr: f64,
+    /// Target entropy of the squashed policy (in the normalized box).
+    pub target_entropy: f64,
+    /// Iterations between held-out evaluations (learning-curve points).
+    pub eval_every: usize,
+    /// Iterations between resumable checkpoints.
+    pub checkpoint_every: usize,
+    pub reward: RewardConfig,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            seed: 13,
+            scenes: 320,
+            eval_scenes: 48,
+            scene_seed: 9101,
+            procedural: ProceduralParams::default(),
+            encoder: EncoderConfig {
+                max_agents: 8,
+                max_polylines: 24,
+                map_radius: 45.0,
+                ..EncoderConfig::default()
+            },
+            hidden: 64,
+            iterations: 40,
+            episodes_per_iteration: 16,
+            updates_per_iteration: 64,
+            batch: 256,
+            buffer_transitions: 40_000,
+            warmup_iterations: 2,
+            lr: 3e-4,
+            gamma: 0.9,
+            tau: 0.01,
+            initial_alpha: 0.1,
+            alpha_lr: 1e-3,
+            target_entropy: -(ACTION_DIM as f64),
+            eval_every: 5,
+            checkpoint_every: 5,
+            reward: RewardConfig::default(),
+        }
+    }
+}
+
+impl SacConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        self.encoder.validate()?;
+        self.reward.validate()?;
+        self.procedural.validate().map_err(|e| format!("procedural: {e}"))?;
+        let unit = |v: f64| v.is_finite() && v > 0.0 && v < 1.0;
+        if !unit(self.gamma) {
+            return Err("gamma must be in (0, 1)".into());
+        }
+        if !(unit(self.lr) && (0.0..1.0).contains(&self.alpha_lr)) {
+            return Err("lr in (0, 1), alpha_lr in [0, 1)".into());
+        }
+        if !(self.tau.is_finite() && self.tau > 0.0 && self.tau <= 1.0) {
+            return Err("tau must be in (0, 1]".into());
+        }
+        if !(self.initial_alpha.is_finite() && self.initial_alpha > 0.0) || !self.target_entropy.is_finite() {
+            return Err("initial_alpha > 0 and a finite target_entropy".into());
+        }
+        if self.scenes == 0
+            || self.episodes_per_iteration == 0
+            || self.batch == 0
+            || self.buffer_transitions < self.batch
+            || !(8..=512).contains(&self.hidden)
+            || self.eval_every == 0
+            || self.checkpoint_every == 0
+        {
+            return Err(
+                "scenes, episodes_per_iteration, batch, eval_every, checkpoint_every > 0; \
+                 buffer_transitions >= batch; hidden in 8..=512"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+
+    pub fn net(&self) -> SacNetConfig {
+        SacNetConfig {
+            encoder: self.encoder.clone(),
+            hidden: self.hidden,
+        }
+    }
+}
+
+/// The network on the inference device, for batched acting.
+pub struct SacPolicy {
+    pub net: SacNet,
+    pub cfg: SacConfig,
+    device: Device,
+}
+
+impl SacPolicy {
+    /// `net` must live on `Device::flex()` (not autodiff).
+    pub fn new(net: SacNet, cfg: SacConfig) -> Self {
+        Self {
+            net,
+            cfg,
+            device: Device::flex(),
+        }
+    }
+
+    /// The Gaussian (pre-tanh) of each already encoded decision, one
+    /// forward pass for the batch.
+    pub fn gaussians(&self, states: &[&Encoded]) -> Result<Vec<([f32; 2], [f32; 2])>, crate::LearnError> {
+        if states.is_empty() {
+            return Ok(Vec::new());
+        }
+        let input = BcInput::from_encoded(&self.cfg.encoder, states, &self.device);
+        let out = self.net.actor.forward(self.net.critic.encode(&input));
+        let mean = super::nn::values(out.mean)?;
+        let log_std = super::nn::values(out.log_std)?;
+        Ok((0..states.len())
+            .map(|r| ([mean[2 * r], mean[2 * r + 1]], [log_std[2 * r], log_std[2 * r + 1]]))
+            .collect())
+    }
+}
+
+/// Suite agent `sac`: the mean action `tanh(mean)` of the policy, scaled
+/// to the bicycle limits (deterministic; the RNG is not used).
+pub struct SacAgent {
+    name: String,
+    policy: SacPolicy,
+}
+
+impl SacAgent {
+    pub fn new(name: &str, policy: SacPolicy) -> Self {
+        Self {
+            name: name.to_string(),
+            policy,
+        }
+    }
+}
+
+impl Agent for SacAgent {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn act(&self, batch: &mut [Decision<'_>]) -> Result<Vec<Action>, AgentError> {
+        let states: Vec<Encoded> = batch
+            .iter()
+            .map(|d| encode_observation(&self.policy.cfg.encoder, &d.obs))
+            .collect();
+        let refs: Vec<&Encoded> = states.iter().collect();
+        let g = self.policy.gaussians(&refs).map_err(|e| AgentError::Failed {
+            agent: self.name.clone(),
+            message: e.to_string(),
+        })?;
+        Ok(g.iter()
+            .map(|(m, _)| Action::Bicycle(to_bicycle([m[0].tanh(), m[1].tanh()])))
+            .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use harness_core::contract::check_agent;
+    use harness_scenarios::generate_scene;
+
+    #[test]
+    fn the_default_config_is_valid_and_strict() {
+        SacConfig::default().validate().unwrap();
+        let bad = SacConfig {
+            gamma: 1.0,
+            ..SacConfig::default()
+        };
+        assert!(bad.validate().is_err());
+        let err = serde_json::from_str::<SacConfig>(r#"{"gama": 0.9}"#).err().unwrap();
+        assert!(err.to_string().contains("gama"), "{err}");
+        // The suite kind is registered and its params are strict too.
+        assert!(crate::KINDS.iter().any(|(k, _)| *k == "sac"));
+        let err = crate::build_agent("sac", "x", &serde_json::json!({"train": {"batchh": 3}}))
+            .err()
+            .unwrap();
+        assert!(err.contains("batchh"), "{err}");
+    }
+
+    #[test]
+    fn the_agent_passes_the_contract() {
+        let cfg = SacConfig {
+            encoder: EncoderConfig {
+                max_agents: 4,
+                max_polylines: 8,
+                ..EncoderConfig::default()
+            },
+            hidden: 16,
+            ..SacConfig::default()
+        };
+        let net = cfg.net().init(3, &Device::flex());
+        let agent = SacAgent::new("sac", SacPolicy::new(net, cfg.clone()));
+        let scenes: Vec<_> = (0..3).map(|i| generate_scene(&cfg.procedural, 77, i)).collect();
+        check_agent(&agent, &scenes).unwrap();
+    }
+}

@@ -1,0 +1,319 @@
+//! The SAC networks: a critic that owns the state encoder (the shared
+//! `StateEncoder` of `rl::nn`) and two Q heads over (state embedding,
+//! action), and an actor head that reads the critic's state embedding
+//! and outputs the mean and log standard deviation of a Gaussian that is
+//! squashed by tanh into the normalized action box `[-1, 1]^2`
+//! (`squash`). It also owns the mapping from that box to the bicycle
+//! action (`to_bicycle`).
+//!
+//! Why the actor shares the critic's encoder (with the embedding detached
+//! in the actor's loss, as in SAC-AE / DrQ): one encoder pass per state
+//! instead of two, which is most of the cost of an update on this 2-core
+//! machine, and the encoder is shaped only by the critics' regression,
+//! which is the stabler signal (the actor's gradient through a shared
+//! encoder is known to hurt).
+//!
+//! # Shapes
+//! State as `BcInput` (batch `B`) -> embedding `[B, H]`; actions `[B, 2]`
+//! (normalized acceleration, normalized curvature); Q values and log
+//! probabilities `[B, 1]`.
+
+use super::super::nn::{StateEncoder, init};
+use crate::bc::model::BcInput;
+use crate::encoding::EncoderConfig;
+use burn::nn::Linear;
+use burn::prelude::*;
+use burn::tensor::activation::{relu, softplus};
+use harness_core::BicycleAction;
+use harness_core::dynamics::{MAX_ACCEL, MAX_CURVATURE};
+
+/// Action dimensions (acceleration, curvature).
+pub const ACTION_DIM: usize = 2;
+/// Bounds of the actor's log standard deviation (in tanh pre-activation
+/// space), reached smoothly through a tanh rescaling so the gradient never
+/// dies at a clamp.
+pub const LOG_STD_MIN: f64 = -5.0;
+pub const LOG_STD_MAX: f64 = 2.0;
+/// The untrained policy's log standard deviation: std 0.05 in the
+/// normalized box (0.3 m/s^2, 0.015 1/m). With the middle of the range
+/// (std 0.22) the untrained policy's curvature noise alone sends most
+/// training episodes off the road within a few decisions, and the early
+/// buffer holds little but crashes; the temperature then raises the
+/// entropy toward its target as the critics learn.
+pub const INITIAL_LOG_STD: f64 = -3.0;
+
+/// A normalized action in `[-1, 1]^2` as the bicycle action it stands for:
+/// acceleration `* MAX_ACCEL` (6 m/s^2), curvature `* MAX_CURVATURE`
+/// (0.3 1/m), the limits of `harness_core::dynamics`. Non-finite inputs
+/// become 0 (the simulator would replace them anyway).
+pub fn to_bicycle(a: [f32; ACTION_DIM]) -> BicycleAction {
+    let c = |v: f32| {
+        if v.is_finite() {
+            (v as f64).clamp(-1.0, 1.0)
+        } else {
+            0.0
+        }
+    };
+    BicycleAction {
+        accel: c(a[0]) * MAX_ACCEL,
+        curvature: c(a[1]) * MAX_CURVATURE,
+    }
+}
+
+/// Network sizes.
+#[derive(Clone, Debug)]
+pub struct SacNetConfig {
+    pub encoder: EncoderConfig,
+    pub hidden: usize,
+}
+
+/// A two-hidden-layer MLP with a scalar or small output.
+#[derive(Module, Debug)]
+pub struct Mlp {
+    l1: Linear,
+    l2: Linear,
+    out: Linear,
+}
+
+impl Mlp {
+    fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        self.out.forward(relu(self.l2.forward(relu(self.l1.forward(x)))))
+    }
+}
+
+/// The state encoder and the twin Q heads.
+#[derive(Module, Debug)]
+pub struct Critic {
+    encoder: StateEncoder,
+    q1: Mlp,
+    q2: Mlp,
+}
+
+/// The policy head over the (critic's) state embedding.
+#[derive(Module, Debug)]
+pub struct Actor {
+    head: Mlp,
+}
+
+/// Everything a SAC agent needs (and what its checkpoint holds).
+#[derive(Module, Debug)]
+pub struct SacNet {
+    pub critic: Critic,
+    pub actor: Actor,
+}
+
+/// The actor's Gaussian in pre-tanh space.
+#[derive(Clone, Debug)]
+pub struct PolicyOutput {
+    pub mean: Tensor<2>,
+    pub log_std: Tensor<2>,
+}
+
+impl SacNetConfig {
+    /// Deterministic weights from `seed` (one `Init`, so every parameter
+    /// has a distinct id for the optimizers).
+    pub fn init(&self, seed: u64, device: &Device) -> SacNet {
+        let mut i = init(seed, device);
+        let h = self.hidden;
+        let encoder = StateEncoder::new(&mut i, &self.encoder, h);
+        let mlp = |i: &mut crate::bc::model::Init, d_in: usize, d_out: usize, scale: f32| {
+            let l1 = i.linear(d_in, h);
+            let l2 = i.linear(h, h);
+            let out = i.linear(h, d_out);
+            // A small last layer: critics start near 0 and the policy's
+            // mean near 0 (its log std is set below). Scaled on the host: a tensor
+            // op on the parameter would make it a non-leaf autodiff node.
+            let w: Vec<f32> = out
+                .weight
+                .val()
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .unwrap_or_else(|_| vec![0.0; h * d_out])
+                .iter()
+                .map(|v| v * scale)
+                .collect();
+            let out = Linear {
+                weight: i.param(TensorData::new(w, [h, d_out])),
+                bias: out.bias,
+            };
+            Mlp { l1, l2, out }
+        };
+        let q1 = mlp(&mut i, h + ACTION_DIM, 1, 0.1);
+        let q2 = mlp(&mut i, h + ACTION_DIM, 1, 0.1);
+        let mut head = mlp(&mut i, h, 2 * ACTION_DIM, 0.01);
+        // The log-std outputs' bias inverts the tanh rescaling at
+        // INITIAL_LOG_STD (host data, for the same reason as above).
+        let half = 0.5 * (LOG_STD_MAX - LOG_STD_MIN);
+        let raw = (((INITIAL_LOG_STD - LOG_STD_MIN) / half) - 1.0).atanh() as f32;
+        let bias: Vec<f32> = (0..2 * ACTION_DIM)
+            .map(|k| if k < ACTION_DIM { 0.0 } else { raw })
+            .collect();
+        head.out.bias = Some(i.param(TensorData::new(bias, [2 * ACTION_DIM])));
+        SacNet {
+            critic: Critic { encoder, q1, q2 },
+            actor: Actor { head },
+        }
+    }
+}
+
+impl Critic {
+    /// The state embedding `[B, H]`.
+    pub fn encode(&self, state: &BcInput) -> Tensor<2> {
+        self.encoder.forward(state)
+    }
+
+    /// Both Q values `[B, 1]` of (embedding, normalized action).
+    pub fn q(&self, embedding: Tensor<2>, action: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let x = Tensor::cat(vec![embedding, action], 1);
+        (self.q1.forward(x.clone()), self.q2.forward(x))
+    }
+}
+
+impl Actor {
+    pub fn forward(&self, embedding: Tensor<2>) -> PolicyOutput {
+        let out = self.head.forward(embedding);
+        let b = out.dims()[0];
+        let mean = out.clone().slice([0..b, 0..ACTION_DIM]);
+        let raw = out.slice([0..b, ACTION_DIM..2 * ACTION_DIM]);
+        let log_std = raw
+            .tanh()
+            .add_scalar(1.0)
+            .mul_scalar(0.5 * (LOG_STD_MAX - LOG_STD_MIN))
+            .add_scalar(LOG_STD_MIN);
+        PolicyOutput { mean, log_std }
+    }
+}
+
+impl SacNet {
+    /// The deterministic (evaluation) action `tanh(mean)` in `[-1, 1]^2`, `[B, 2]`.
+    pub fn mean_action(&self, state: &BcInput) -> Tensor<2> {
+        self.actor.forward(self.critic.encode(state)).mean.tanh()
+    }
+}
+
+/// The reparameterised tanh-Gaussian sample `a = tanh(mean + std * eps)`
+/// and its log density in the normalized action box:
+/// `log N(u; mean, std) - sum_i log(1 - tanh(u_i)^2)`, with the Jacobian
+/// term in the stable form `2 (ln 2 - u - softplus(-2u))`. The density is
+/// taken in `[-1, 1]^2`, not in physical units (a constant shift of
+/// `-ln(6 * 0.3)` per action), so the target entropy `-|A|` means what it
+/// means in the SAC paper. Returns (`[B, 2]`, `[B, 1]`).
+pub fn squash(policy: &PolicyOutput, eps: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    let std = policy.log_std.clone().exp();
+    let u = policy.mean.clone() + std * eps.clone();
+    let half_ln_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+    let gauss = (eps.square().mul_scalar(-0.5) - policy.log_std.clone()).sub_scalar(half_ln_2pi);
+    let ln2 = std::f64::consts::LN_2;
+    let log_jac = (u.clone().neg().add_scalar(ln2) - softplus(u.clone().mul_scalar(-2.0), 1.0)).mul_scalar(2.0);
+    let log_prob = (gauss - log_jac).sum_dim(1);
+    (u.tanh(), log_prob)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rl::nn::values;
+
+    /// The standard normal CDF, from an erf accurate to ~1e-12 (the
+    /// usual 1e-7 approximations are too coarse for a finite difference).
+    fn phi(x: f64) -> f64 {
+        0.5 * (1.0 + erf(x / std::f64::consts::SQRT_2))
+    }
+
+    /// Taylor series for |x| <= 3, the erfc continued fraction beyond.
+    fn erf(x: f64) -> f64 {
+        if x.abs() > 3.0 {
+            // Continued fraction for erfc.
+            let t = x.abs();
+            let mut f = 0.0;
+            for k in (1..60).rev() {
+                f = (k as f64 / 2.0) / (t + f);
+            }
+            let erfc = (-t * t).exp() / std::f64::consts::PI.sqrt() / (t + f);
+            return x.signum() * (1.0 - erfc);
+        }
+        let mut sum = 0.0;
+        let mut term = x;
+        for n in 0..200 {
+            sum += term / (2 * n + 1) as f64;
+            term *= -x * x / (n + 1) as f64;
+        }
+        2.0 / std::f64::consts::PI.sqrt() * sum
+    }
+
+    #[test]
+    fn the_squashed_log_prob_matches_a_numeric_density() {
+        let d = Device::flex();
+        let means = [0.3f32, -1.2, 0.0, 2.0];
+        let log_stds = [-0.5f32, 0.2, -2.0, -1.0];
+        let eps = [0.7f32, -1.1, 0.4, -0.3];
+        let t = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [2, 2]), &d);
+        let pol = PolicyOutput {
+            mean: t(&means),
+            log_std: t(&log_stds),
+        };
+        let (a, lp) = squash(&pol, t(&eps));
+        let a = values(a).unwrap();
+        let lp = values(lp).unwrap();
+        for r in 0..2 {
+            // The density of a = tanh(u), u ~ N(m, s), per dimension is the
+            // derivative of P(tanh(U) <= a) = Phi((atanh(a) - m) / s).
+            let mut numeric = 0.0;
+            for c in 0..2 {
+                let k = r * 2 + c;
+                let (m, s) = (means[k] as f64, (log_stds[k] as f64).exp());
+                let x = a[k] as f64;
+                let h = 1e-5 * (1.0 - x * x).max(1e-3);
+                let cdf = |y: f64| phi((y.atanh() - m) / s);
+                numeric += ((cdf(x + h) - cdf(x - h)) / (2.0 * h)).ln();
+                assert!(x.abs() < 1.0);
+            }
+            assert!(
+                (lp[r] as f64 - numeric).abs() < 2e-3 * numeric.abs().max(1.0),
+                "row {r}: {} vs numeric {numeric}",
+                lp[r]
+            );
+        }
+    }
+
+    #[test]
+    fn actions_stay_within_the_dynamics_limits() {
+        for a in [[-1.0f32, 1.0], [5.0, -9.0], [f32::NAN, f32::INFINITY], [0.5, -0.25]] {
+            let b = to_bicycle(a);
+            assert!(b.accel.abs() <= MAX_ACCEL && b.curvature.abs() <= MAX_CURVATURE);
+            assert!(b.accel.is_finite() && b.curvature.is_finite());
+        }
+        assert_eq!(to_bicycle([0.5, -0.25]).accel, 3.0);
+        assert!((to_bicycle([0.5, -0.25]).curvature + 0.075).abs() < 1e-12);
+        // Extreme pre-activations squash into the open box with finite
+        // log-probabilities, and the log std stays within its bounds.
+        let d = Device::flex();
+        let cfg = SacNetConfig {
+            encoder: EncoderConfig::default(),
+            hidden: 8,
+        };
+        let net = cfg.init(1, &d);
+        let pol = net
+            .actor
+            .forward(Tensor::<2>::from_data(TensorData::new(vec![50.0f32; 8], [1, 8]), &d));
+        let ls = values(pol.log_std.clone()).unwrap();
+        assert!(ls.iter().all(|v| (LOG_STD_MIN as f32..=LOG_STD_MAX as f32).contains(v)));
+        // A zero embedding reads the initial log std and a zero mean.
+        let pol0 = net.actor.forward(Tensor::<2>::zeros([1, 8], &d));
+        assert!(
+            values(pol0.log_std)
+                .unwrap()
+                .iter()
+                .all(|v| (*v as f64 - INITIAL_LOG_STD).abs() < 1e-5)
+        );
+        assert!(values(pol0.mean).unwrap().iter().all(|v| *v == 0.0));
+        let big = PolicyOutput {
+            mean: Tensor::<2>::from_data(TensorData::new(vec![30.0f32, -30.0], [1, 2]), &d),
+            log_std: Tensor::<2>::from_data(TensorData::new(vec![-5.0f32, -5.0], [1, 2]), &d),
+        };
+        let (a, lp) = squash(&big, Tensor::<2>::zeros([1, 2], &d));
+        assert!(values(a).unwrap().iter().all(|v| v.abs() <= 1.0));
+        assert!(values(lp).unwrap()[0].is_finite());
+    }
+}

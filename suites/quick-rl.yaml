@@ -1,8 +1,9 @@
-# The RL regression gate (minutes): CIMRL over the BC + lattice priors must collide
-# less than BC (highest prob) on a held-out procedural set. The BC prior is
-# the same checkpoint as suites/waymax.yaml (shared cache key); CIMRL uses a
-# short training budget (its own cache key). Run by the README test command
-# through tests/integration/quick_rl.rs, so CI gates on it.
+# The RL regression gate (minutes): CIMRL over the BC + lattice priors
+# must collide less than BC (highest prob) on held-out procedural scenes.
+# Both learned agents use exactly the configs of suites/waymax.yaml, so
+# they share its checkpoints (cache keys) and train only when the cache is
+# cold. Run by the README test command through tests/integration/quick_rl.rs,
+# so CI gates on it.
 name: quick-rl
 description: >
   CIMRL (BC + lattice priors, short training) against BC on 96 held-out procedural
@@ -20,7 +21,7 @@ agents:
   - name: cimrl
     kind: cimrl
     params:
-      train: { priors: bc_heuristic, iterations: 20 }
+      train: { priors: bc_heuristic, iterations: 30 }
 tables:
   - name: CIMRL against BC
     kind: summary

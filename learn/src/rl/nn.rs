@@ -168,12 +168,13 @@ impl Curve {
 
     /// Draws the named columns against the first as a PNG.
     pub fn write_png(&self, path: &std::path::Path, title: &str, columns: &[&str]) -> Result<(), LearnError> {
-        let series: Vec<harness_plots::Series> = columns
+        let x = self.columns.first().map_or("iteration", |c| c.as_str());
+        let chart = columns
             .iter()
             .map(|c| harness_plots::Series::new(*c, self.series(c)))
             .filter(|s| !s.points.is_empty())
-            .collect();
-        harness_plots::learning_curve_png(path, title, &series).map_err(|e| match e {
+            .fold(harness_plots::Chart::new(title, x, "value"), |chart, s| chart.series(s));
+        harness_plots::write_png(path, &chart).map_err(|e| match e {
             harness_plots::PlotError::Io { path, source } => LearnError::Io { path, source },
             other => LearnError::Checkpoint(format!("learning curve plot: {other}")),
         })

@@ -27,7 +27,11 @@
 //!   (`violation_penalty` 5 by default: a violation costs five decisions
 //!   of full-speed progress).
 
-use harness_core::{Action, DT, Observation, Scene, SceneGeometry, SimConfig, Simulation};
+use crate::LearnError;
+use harness_core::rng::{HarnessRng, derive_rng};
+use harness_core::sim::run_lockstep;
+use harness_core::{Action, Agent, DT, Observation, Scene, SceneGeometry, SimConfig, Simulation};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Reward settings (part of every RL checkpoint key).
@@ -161,6 +165,41 @@ impl<'a> Env<'a> {
     pub fn scalar_reward(&self, o: &Outcome) -> f64 {
         o.progress - self.reward.violation_penalty * o.cost
     }
+}
+
+/// Held-out evaluation of a deterministic policy, as SAC and CIMRL plot
+/// it during training: (collision rate, offroad rate, mean progress ratio
+/// capped at 2; a scene without a progress ratio counts as 1), in chunks
+/// of 8 scenes on rayon, agent RNG streams as the suite runner derives
+/// them.
+pub fn evaluate(agent: &dyn Agent, scenes: &[Scene], sim: SimConfig, seed: u64) -> Result<(f64, f64, f64), LearnError> {
+    let per_chunk: Result<Vec<Vec<(bool, bool, f64)>>, LearnError> = scenes
+        .par_chunks(8)
+        .map(|chunk| {
+            let geos: Vec<SceneGeometry> = chunk.iter().map(SceneGeometry::new).collect();
+            let mut sims: Vec<Simulation> = chunk
+                .iter()
+                .zip(&geos)
+                .map(|(s, g)| Simulation::new(s, g, sim))
+                .collect();
+            let mut rngs: Vec<HarnessRng> = chunk.iter().map(|s| derive_rng(seed, &s.id, 0, "agent")).collect();
+            run_lockstep(agent, &mut sims, &mut rngs, |_, _| Ok(())).map_err(|e| LearnError::Config(e.to_string()))?;
+            Ok(sims
+                .into_iter()
+                .map(|s| {
+                    let (m, _) = s.finish();
+                    (m.collision, m.offroad, m.progress_ratio.unwrap_or(1.0).min(2.0))
+                })
+                .collect())
+        })
+        .collect();
+    let all: Vec<(bool, bool, f64)> = per_chunk?.into_iter().flatten().collect();
+    let n = all.len().max(1) as f64;
+    Ok((
+        all.iter().filter(|r| r.0).count() as f64 / n,
+        all.iter().filter(|r| r.1).count() as f64 / n,
+        all.iter().map(|r| r.2).sum::<f64>() / n,
+    ))
 }
 
 #[cfg(test)]

@@ -41,8 +41,7 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 use harness_core::rng::{HarnessRng, derive_rng, mix, rng_from_seed};
-use harness_core::sim::run_lockstep;
-use harness_core::{Scene, SceneGeometry, SimConfig, Simulation};
+use harness_core::{Scene, SceneGeometry, SimConfig};
 use harness_scenarios::generate_scene;
 use rand::Rng;
 use rayon::prelude::*;
@@ -183,42 +182,7 @@ pub fn collect(
     Ok(eps)
 }
 
-/// Held-out evaluation of a deterministic policy: (collision rate,
-/// offroad rate, mean progress ratio capped at 2).
-pub fn evaluate(
-    agent: &dyn harness_core::Agent,
-    scenes: &[Scene],
-    sim: SimConfig,
-    seed: u64,
-) -> Result<(f64, f64, f64), LearnError> {
-    let per_chunk: Result<Vec<Vec<(bool, bool, f64)>>, LearnError> = scenes
-        .par_chunks(8)
-        .map(|chunk| {
-            let geos: Vec<SceneGeometry> = chunk.iter().map(SceneGeometry::new).collect();
-            let mut sims: Vec<Simulation> = chunk
-                .iter()
-                .zip(&geos)
-                .map(|(s, g)| Simulation::new(s, g, sim))
-                .collect();
-            let mut rngs: Vec<HarnessRng> = chunk.iter().map(|s| derive_rng(seed, &s.id, 0, "agent")).collect();
-            run_lockstep(agent, &mut sims, &mut rngs, |_, _| Ok(())).map_err(|e| LearnError::Config(e.to_string()))?;
-            Ok(sims
-                .into_iter()
-                .map(|s| {
-                    let (m, _) = s.finish();
-                    (m.collision, m.offroad, m.progress_ratio.unwrap_or(1.0).min(2.0))
-                })
-                .collect())
-        })
-        .collect();
-    let all: Vec<(bool, bool, f64)> = per_chunk?.into_iter().flatten().collect();
-    let n = all.len().max(1) as f64;
-    Ok((
-        all.iter().filter(|r| r.0).count() as f64 / n,
-        all.iter().filter(|r| r.1).count() as f64 / n,
-        all.iter().map(|r| r.2).sum::<f64>() / n,
-    ))
-}
+pub use crate::rl::env::evaluate;
 
 /// Losses of one update, for the curve.
 #[derive(Clone, Copy, Debug, Default)]

@@ -281,8 +281,33 @@ fn map_class(kind: MapFeatureKind) -> usize {
 /// The speed limit of the lane the ego is on: nearest lane centre within
 /// 3 m whose direction is within 60 degrees of the ego's heading.
 pub fn ego_lane_speed_limit(map: &[MapPolyline], x: f64, y: f64, yaw: f64) -> Option<f64> {
+    lane_speed_limit(map, None, x, y, yaw)
+}
+
+/// Lanes closer than this can hold the ego (`ego_lane_speed_limit`), m.
+const LANE_REACH: f64 = 3.0;
+/// Slack of the conservative bounding-box and bounding-circle tests, m,
+/// plus `RELATIVE_SLACK` times the coordinates' magnitude: far larger than
+/// their rounding, so they never drop what the exact test keeps.
+const SLACK: f64 = 1e-3;
+const RELATIVE_SLACK: f64 = 1e-9;
+
+/// `ego_lane_speed_limit`, skipping lanes whose bounding box (`boxes[i]` of
+/// `map[i]`, when given) is farther than `LANE_REACH`: no segment of such a
+/// lane can pass the exact test, so the result is the same.
+fn lane_speed_limit(map: &[MapPolyline], boxes: Option<(&[Option<BBox>], f64)>, x: f64, y: f64, yaw: f64) -> Option<f64> {
     let mut best: Option<(f64, Option<f64>)> = None;
-    for lane in map.iter().filter(|p| p.kind.is_lane()) {
+    for (i, lane) in map.iter().enumerate() {
+        if !lane.kind.is_lane() {
+            continue;
+        }
+        if let Some((boxes, tol)) = boxes {
+            match boxes.get(i).copied().flatten() {
+                Some(b) if b.distance(x, y) <= LANE_REACH + tol => {}
+                // No finite point (every segment's distance is NaN) or too far.
+                _ => continue,
+            }
+        }
         for w in lane.points.windows(2) {
             let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
             let len2 = d[0] * d[0] + d[1] * d[1];
@@ -291,8 +316,11 @@ pub fn ego_lane_speed_limit(map: &[MapPolyline], x: f64, y: f64, yaw: f64) -> Op
             }
             let t = (((x - w[0][0]) * d[0] + (y - w[0][1]) * d[1]) / len2).clamp(0.0, 1.0);
             let dist = (x - w[0][0] - t * d[0]).hypot(y - w[0][1] - t * d[1]);
-            let gap = wrap_angle(d[1].atan2(d[0]) - yaw).abs();
-            if dist < 3.0 && gap < std::f64::consts::FRAC_PI_3 && best.is_none_or(|(bd, _)| dist < bd) {
+            // The heading test (an atan2) only for segments that can win.
+            if dist < LANE_REACH
+                && best.is_none_or(|(bd, _)| dist < bd)
+                && wrap_angle(d[1].atan2(d[0]) - yaw).abs() < std::f64::consts::FRAC_PI_3
+            {
                 best = Some((dist, lane.speed_limit));
             }
         }
@@ -300,16 +328,222 @@ pub fn ego_lane_speed_limit(map: &[MapPolyline], x: f64, y: f64, yaw: f64) -> Op
     best.and_then(|(_, l)| l).filter(|l| l.is_finite() && *l > 0.0)
 }
 
-/// One map chunk before encoding.
-struct Chunk {
-    key: (i64, usize, i64, usize),
-    features: Vec<f32>,
+/// An axis-aligned box (min x, min y, max x, max y) of finite points.
+#[derive(Clone, Copy, Debug)]
+struct BBox([f64; 4]);
+
+impl BBox {
+    fn of(points: impl Iterator<Item = [f64; 2]>) -> Option<BBox> {
+        let mut b: Option<[f64; 4]> = None;
+        for p in points.filter(|p| p[0].is_finite() && p[1].is_finite()) {
+            let v = b.get_or_insert([p[0], p[1], p[0], p[1]]);
+            *v = [v[0].min(p[0]), v[1].min(p[1]), v[2].max(p[0]), v[3].max(p[1])];
+        }
+        b.map(BBox)
+    }
+
+    fn magnitude(&self) -> f64 {
+        self.0.iter().fold(0.0, |m, v| m.max(v.abs()))
+    }
+
+    /// Euclidean distance from (x, y) to the box (0 inside).
+    fn distance(&self, x: f64, y: f64) -> f64 {
+        let [x0, y0, x1, y1] = self.0;
+        let dx = (x0 - x).max(x - x1).max(0.0);
+        let dy = (y0 - y).max(y - y1).max(0.0);
+        dx.hypot(dy)
+    }
 }
 
-fn map_chunks(cfg: &EncoderConfig, view: &EgoView<'_>, frame: &Frame) -> Vec<Chunk> {
+/// One map chunk's place in a `MapIndex`.
+struct ChunkGeom {
+    /// Index of the polyline in the scene's map.
+    poly: usize,
+    /// Chunk number along its polyline.
+    ci: usize,
+    /// Bounding circle of the chunk's points.
+    centre: [f64; 2],
+    radius: f64,
+}
+
+/// What encoding needs from a scene's map that does not depend on the ego
+/// or the step, computed once per map: every polyline cut into chunks of
+/// `chunk_length` and resampled at `points_per_polyline` points (world
+/// coordinates and unit directions), each chunk with a bounding circle and
+/// each polyline with a bounding box (the search for the nearest chunks is
+/// then a cheap rejection test for all but the few near the ego), and the
+/// bounding box of every lane (the ego's speed limit). Resampling every
+/// polyline at every decision was most of the encoding's cost.
+struct MapIndex {
+    chunk_length: f64,
+    points_per_polyline: usize,
+    /// `points_per_polyline` (point, direction) pairs per chunk, chunk-major.
+    points: Vec<([f64; 2], [f64; 2])>,
+    chunks: Vec<ChunkGeom>,
+    /// Per polyline: its range in `chunks` and the box of its chunk points.
+    polys: Vec<(std::ops::Range<usize>, Option<BBox>)>,
+    /// Per polyline of the map: the box of its finite points.
+    lane_boxes: Vec<Option<BBox>>,
+    /// Largest finite |coordinate| of any point above (for the slack).
+    magnitude: f64,
+}
+
+impl MapIndex {
+    fn new(cfg: &EncoderConfig, map: &[MapPolyline]) -> Self {
+        let p = cfg.points_per_polyline;
+        let mut points = Vec::new();
+        let mut chunks = Vec::new();
+        let mut polys = Vec::with_capacity(map.len());
+        for (pi, poly) in map.iter().enumerate() {
+            let first = chunks.len();
+            let line = ArcPolyline::new(&poly.points);
+            let mut emit = |ci: usize, pts: &mut dyn Iterator<Item = ([f64; 2], [f64; 2])>| {
+                let start = points.len();
+                points.extend(pts);
+                let own = &points[start..];
+                let b = BBox::of(own.iter().map(|(q, _)| *q)).unwrap_or(BBox([0.0; 4]));
+                let centre = [(b.0[0] + b.0[2]) / 2.0, (b.0[1] + b.0[3]) / 2.0];
+                let radius = own
+                    .iter()
+                    .map(|(q, _)| (q[0] - centre[0]).hypot(q[1] - centre[1]))
+                    .fold(0.0, f64::max);
+                chunks.push(ChunkGeom {
+                    poly: pi,
+                    ci,
+                    centre,
+                    radius,
+                });
+            };
+            if line.is_empty() {
+                if let Some(pt) = poly.points.iter().find(|q| q[0].is_finite() && q[1].is_finite()) {
+                    emit(0, &mut std::iter::repeat_n((*pt, [0.0, 0.0]), p));
+                }
+            } else {
+                let n = (line.length() / cfg.chunk_length).ceil().max(1.0) as usize;
+                for c in 0..n.min(10_000) {
+                    let s0 = c as f64 * cfg.chunk_length;
+                    let s1 = (s0 + cfg.chunk_length).min(line.length());
+                    emit(
+                        c,
+                        &mut (0..p).map(|k| {
+                            let s = s0 + (s1 - s0) * k as f64 / (p - 1) as f64;
+                            let (q, h) = line.at(s);
+                            (q, [h.cos(), h.sin()])
+                        }),
+                    );
+                }
+            }
+            let range = first..chunks.len();
+            let bbox = BBox::of(points[first * p..chunks.len() * p].iter().map(|(q, _)| *q));
+            polys.push((range, bbox));
+        }
+        let lane_boxes = map
+            .iter()
+            .map(|poly| {
+                if poly.kind.is_lane() {
+                    BBox::of(poly.points.iter().copied())
+                } else {
+                    None
+                }
+            })
+            .collect::<Vec<_>>();
+        let magnitude = polys
+            .iter()
+            .filter_map(|(_, b)| b.as_ref())
+            .chain(lane_boxes.iter().flatten())
+            .map(BBox::magnitude)
+            .fold(0.0, f64::max);
+        Self {
+            chunk_length: cfg.chunk_length,
+            points_per_polyline: p,
+            points,
+            chunks,
+            polys,
+            lane_boxes,
+            magnitude,
+        }
+    }
+
+    /// The slack of the rejection tests around an ego at (x, y).
+    fn tolerance(&self, x: f64, y: f64) -> f64 {
+        SLACK + RELATIVE_SLACK * (self.magnitude + x.abs() + y.abs())
+    }
+
+    /// Whether this index was built with `cfg`'s chunking.
+    fn fits(&self, cfg: &EncoderConfig) -> bool {
+        self.chunk_length.to_bits() == cfg.chunk_length.to_bits() && self.points_per_polyline == cfg.points_per_polyline
+    }
+}
+
+/// Maps indexed on this thread, most recent last, with a copy of the map
+/// each was built from: a hit needs an equal map (exact comparison, so a
+/// scene dropped and another allocated in its place can never be served
+/// a stale index). 64: a batch of 64 scenes on one thread still hits (a
+/// few MB for real maps).
+const INDEX_CACHE: usize = 64;
+
+type CachedIndex = (Vec<MapPolyline>, std::rc::Rc<MapIndex>);
+
+thread_local! {
+    static INDEXES: std::cell::RefCell<Vec<CachedIndex>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The `MapIndex` of `map` under `cfg`, from this thread's cache or built.
+fn cached_index(cfg: &EncoderConfig, map: &[MapPolyline]) -> std::rc::Rc<MapIndex> {
+    INDEXES.with(|cell| {
+        let mut cache = cell.borrow_mut();
+        if let Some(at) = cache
+            .iter()
+            .rposition(|(m, ix)| ix.fits(cfg) && m.as_slice() == map)
+        {
+            let entry = cache.remove(at);
+            let ix = entry.1.clone();
+            cache.push(entry);
+            return ix;
+        }
+        let ix = std::rc::Rc::new(MapIndex::new(cfg, map));
+        if cache.len() >= INDEX_CACHE {
+            cache.remove(0);
+        }
+        cache.push((map.to_vec(), ix.clone()));
+        ix
+    })
+}
+
+/// The `max_polylines` nearest chunks within `map_radius`, encoded, nearest
+/// first (ties by class, polyline id, chunk number, then map order).
+fn map_chunks(cfg: &EncoderConfig, view: &EgoView<'_>, frame: &Frame, index: &MapIndex, map: &mut Vec<f32>) -> usize {
     let p = cfg.points_per_polyline;
-    let mut out = Vec::new();
-    for poly in &view.scene.map {
+    let reach = cfg.map_radius + index.tolerance(frame.x, frame.y);
+    let mut near: Vec<((i64, usize, i64, usize), usize)> = Vec::new();
+    for (range, bbox) in &index.polys {
+        // Rejection tests first: the polyline's box, then each chunk's
+        // circle (|e - q| >= |e - c| - r for every point q of the chunk).
+        if !bbox.is_some_and(|b| b.distance(frame.x, frame.y) <= reach) {
+            continue;
+        }
+        for k in range.clone() {
+            let ch = &index.chunks[k];
+            if (ch.centre[0] - frame.x).hypot(ch.centre[1] - frame.y) - ch.radius > reach {
+                continue;
+            }
+            let d = index.points[k * p..(k + 1) * p]
+                .iter()
+                .map(|(q, _)| (q[0] - frame.x).hypot(q[1] - frame.y))
+                .fold(f64::INFINITY, f64::min);
+            if !(d <= cfg.map_radius) {
+                continue;
+            }
+            let poly = &view.scene.map[ch.poly];
+            near.push(((dist_key(d), map_class(poly.kind), poly.id, ch.ci), k));
+        }
+    }
+    // Stable, like the reference: equal keys keep map order.
+    near.sort_by(|a, b| a.0.cmp(&b.0));
+    near.truncate(cfg.max_polylines);
+    for &(_, k) in &near {
+        let ch = &index.chunks[k];
+        let poly = &view.scene.map[ch.poly];
         let class = map_class(poly.kind);
         let signal = if poly.kind.is_lane() {
             view.scene
@@ -327,65 +561,33 @@ fn map_chunks(cfg: &EncoderConfig, view: &EgoView<'_>, frame: &Frame) -> Vec<Chu
             _ => 0,
         };
         let limit = poly.speed_limit.filter(|l| l.is_finite()).unwrap_or(0.0);
-        let line = ArcPolyline::new(&poly.points);
-        // (points, directions) of each chunk, in world coordinates.
-        let mut chunks: Vec<Vec<([f64; 2], [f64; 2])>> = Vec::new();
-        if line.is_empty() {
-            let Some(pt) = poly.points.iter().find(|q| q[0].is_finite() && q[1].is_finite()) else {
-                continue;
-            };
-            chunks.push(vec![(*pt, [0.0, 0.0]); p]);
-        } else {
-            let n = (line.length() / cfg.chunk_length).ceil().max(1.0) as usize;
-            for c in 0..n.min(10_000) {
-                let s0 = c as f64 * cfg.chunk_length;
-                let s1 = (s0 + cfg.chunk_length).min(line.length());
-                chunks.push(
-                    (0..p)
-                        .map(|k| {
-                            let s = s0 + (s1 - s0) * k as f64 / (p - 1) as f64;
-                            let (q, h) = line.at(s);
-                            (q, [h.cos(), h.sin()])
-                        })
-                        .collect(),
-                );
-            }
+        for (q, dir) in &index.points[k * p..(k + 1) * p] {
+            let lp = frame.point(*q);
+            let ld = frame.vector(*dir);
+            map.extend_from_slice(&[f(lp[0] / MAP_SCALE), f(lp[1] / MAP_SCALE), f(ld[0]), f(ld[1])]);
         }
-        for (ci, pts) in chunks.into_iter().enumerate() {
-            let d = pts
-                .iter()
-                .map(|(q, _)| (q[0] - frame.x).hypot(q[1] - frame.y))
-                .fold(f64::INFINITY, f64::min);
-            if !(d <= cfg.map_radius) {
-                continue;
-            }
-            let mut features = Vec::with_capacity(cfg.map_dim());
-            for (q, dir) in &pts {
-                let lp = frame.point(*q);
-                let ld = frame.vector(*dir);
-                features.extend_from_slice(&[f(lp[0] / MAP_SCALE), f(lp[1] / MAP_SCALE), f(ld[0]), f(ld[1])]);
-            }
-            let mut one_hot = [0.0f32; 5];
-            one_hot[class] = 1.0;
-            features.extend_from_slice(&one_hot);
-            let mut sig = [0.0f32; 4];
-            sig[signal_idx] = 1.0;
-            features.extend_from_slice(&sig);
-            features.push(f(limit / LIMIT_SCALE));
-            out.push(Chunk {
-                key: (dist_key(d), class, poly.id, ci),
-                features,
-            });
-        }
+        let mut one_hot = [0.0f32; 5];
+        one_hot[class] = 1.0;
+        map.extend_from_slice(&one_hot);
+        let mut sig = [0.0f32; 4];
+        sig[signal_idx] = 1.0;
+        map.extend_from_slice(&sig);
+        map.push(f(limit / LIMIT_SCALE));
     }
-    out.sort_by(|a, b| a.key.cmp(&b.key));
-    out.truncate(cfg.max_polylines);
-    out
+    near.len()
 }
 
 /// Encodes one decision point (see `# Shapes`). Never fails: missing or
-/// non-finite values become zeros with their mask at 0.
+/// non-finite values become zeros with their mask at 0. The map's
+/// `MapIndex` comes from a small per-thread cache (built on first use).
 pub fn encode(cfg: &EncoderConfig, view: &EgoView<'_>) -> Encoded {
+    let index = cached_index(cfg, &view.scene.map);
+    encode_with(cfg, view, &index)
+}
+
+/// `encode` with the index of the scene's map (`MapIndex::new(cfg,
+/// &view.scene.map)`, from the cache).
+fn encode_with(cfg: &EncoderConfig, view: &EgoView<'_>, index: &MapIndex) -> Encoded {
     let scene = view.scene;
     let me = view.traj.state(view.ego, view.step);
     let (s, c) = if me.yaw.is_finite() {
@@ -407,7 +609,8 @@ pub fn encode(cfg: &EncoderConfig, view: &EgoView<'_>) -> Encoded {
     push_history(&mut ego, view, &frame, view.ego, cfg.history);
     ego.push(f(info.length / 5.0));
     ego.push(f(info.width / 2.0));
-    match ego_lane_speed_limit(&scene.map, frame.x, frame.y, frame.yaw) {
+    let lanes = (index.lane_boxes.as_slice(), index.tolerance(frame.x, frame.y));
+    match lane_speed_limit(&scene.map, Some(lanes), frame.x, frame.y, frame.yaw) {
         Some(l) => ego.extend_from_slice(&[f(l / LIMIT_SCALE), 1.0]),
         None => ego.extend_from_slice(&[0.0, 0.0]),
     }
@@ -449,13 +652,10 @@ pub fn encode(cfg: &EncoderConfig, view: &EgoView<'_>) -> Encoded {
     agents.resize(cfg.max_agents * cfg.agent_dim(), 0.0);
 
     // Map chunks.
-    let chunks = map_chunks(cfg, view, &frame);
     let mut map = Vec::with_capacity(cfg.max_polylines * cfg.map_dim());
+    let kept = map_chunks(cfg, view, &frame, index, &mut map);
     let mut map_mask = vec![0.0f32; cfg.max_polylines];
-    for (slot, ch) in chunks.iter().enumerate() {
-        map.extend_from_slice(&ch.features);
-        map_mask[slot] = 1.0;
-    }
+    map_mask[..kept].fill(1.0);
     map.resize(cfg.max_polylines * cfg.map_dim(), 0.0);
 
     let v = frame.vector([me.vx, me.vy]);
@@ -477,6 +677,206 @@ pub fn encode_observation(cfg: &EncoderConfig, obs: &Observation<'_>) -> Encoded
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    // The encoder as it was before `MapIndex` (straightforward: every
+    // polyline resampled at every decision), kept to prove the fast path
+    // bit-identical.
+    mod reference {
+        use super::super::*;
+
+        /// The speed limit of the lane the ego is on: nearest lane centre within
+        /// 3 m whose direction is within 60 degrees of the ego's heading.
+        fn reference_lane_speed_limit(map: &[MapPolyline], x: f64, y: f64, yaw: f64) -> Option<f64> {
+            let mut best: Option<(f64, Option<f64>)> = None;
+            for lane in map.iter().filter(|p| p.kind.is_lane()) {
+                for w in lane.points.windows(2) {
+                    let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
+                    let len2 = d[0] * d[0] + d[1] * d[1];
+                    if !(len2 > 0.0) {
+                        continue;
+                    }
+                    let t = (((x - w[0][0]) * d[0] + (y - w[0][1]) * d[1]) / len2).clamp(0.0, 1.0);
+                    let dist = (x - w[0][0] - t * d[0]).hypot(y - w[0][1] - t * d[1]);
+                    let gap = wrap_angle(d[1].atan2(d[0]) - yaw).abs();
+                    if dist < 3.0 && gap < std::f64::consts::FRAC_PI_3 && best.is_none_or(|(bd, _)| dist < bd) {
+                        best = Some((dist, lane.speed_limit));
+                    }
+                }
+            }
+            best.and_then(|(_, l)| l).filter(|l| l.is_finite() && *l > 0.0)
+        }
+
+        /// One map chunk before encoding.
+        struct RefChunk {
+            key: (i64, usize, i64, usize),
+            features: Vec<f32>,
+        }
+
+        fn reference_map_chunks(cfg: &EncoderConfig, view: &EgoView<'_>, frame: &Frame) -> Vec<RefChunk> {
+            let p = cfg.points_per_polyline;
+            let mut out = Vec::new();
+            for poly in &view.scene.map {
+                let class = map_class(poly.kind);
+                let signal = if poly.kind.is_lane() {
+                    view.scene
+                        .traffic_lights
+                        .iter()
+                        .find(|l| l.lane_id == poly.id)
+                        .and_then(|l| l.states.get(view.step).copied())
+                } else {
+                    None
+                };
+                let signal_idx = match signal {
+                    Some(SignalState::Stop) => 1,
+                    Some(SignalState::Caution) => 2,
+                    Some(SignalState::Go) => 3,
+                    _ => 0,
+                };
+                let limit = poly.speed_limit.filter(|l| l.is_finite()).unwrap_or(0.0);
+                let line = ArcPolyline::new(&poly.points);
+                // (points, directions) of each chunk, in world coordinates.
+                let mut chunks: Vec<Vec<([f64; 2], [f64; 2])>> = Vec::new();
+                if line.is_empty() {
+                    let Some(pt) = poly.points.iter().find(|q| q[0].is_finite() && q[1].is_finite()) else {
+                        continue;
+                    };
+                    chunks.push(vec![(*pt, [0.0, 0.0]); p]);
+                } else {
+                    let n = (line.length() / cfg.chunk_length).ceil().max(1.0) as usize;
+                    for c in 0..n.min(10_000) {
+                        let s0 = c as f64 * cfg.chunk_length;
+                        let s1 = (s0 + cfg.chunk_length).min(line.length());
+                        chunks.push(
+                            (0..p)
+                                .map(|k| {
+                                    let s = s0 + (s1 - s0) * k as f64 / (p - 1) as f64;
+                                    let (q, h) = line.at(s);
+                                    (q, [h.cos(), h.sin()])
+                                })
+                                .collect(),
+                        );
+                    }
+                }
+                for (ci, pts) in chunks.into_iter().enumerate() {
+                    let d = pts
+                        .iter()
+                        .map(|(q, _)| (q[0] - frame.x).hypot(q[1] - frame.y))
+                        .fold(f64::INFINITY, f64::min);
+                    if !(d <= cfg.map_radius) {
+                        continue;
+                    }
+                    let mut features = Vec::with_capacity(cfg.map_dim());
+                    for (q, dir) in &pts {
+                        let lp = frame.point(*q);
+                        let ld = frame.vector(*dir);
+                        features.extend_from_slice(&[f(lp[0] / MAP_SCALE), f(lp[1] / MAP_SCALE), f(ld[0]), f(ld[1])]);
+                    }
+                    let mut one_hot = [0.0f32; 5];
+                    one_hot[class] = 1.0;
+                    features.extend_from_slice(&one_hot);
+                    let mut sig = [0.0f32; 4];
+                    sig[signal_idx] = 1.0;
+                    features.extend_from_slice(&sig);
+                    features.push(f(limit / LIMIT_SCALE));
+                    out.push(RefChunk {
+                        key: (dist_key(d), class, poly.id, ci),
+                        features,
+                    });
+                }
+            }
+            out.sort_by(|a, b| a.key.cmp(&b.key));
+            out.truncate(cfg.max_polylines);
+            out
+        }
+
+        /// Encodes one decision point (see `# Shapes`). Never fails: missing or
+        /// non-finite values become zeros with their mask at 0.
+        pub(super) fn encode_reference(cfg: &EncoderConfig, view: &EgoView<'_>) -> Encoded {
+            let scene = view.scene;
+            let me = view.traj.state(view.ego, view.step);
+            let (s, c) = if me.yaw.is_finite() {
+                me.yaw.sin_cos()
+            } else {
+                (0.0, 1.0)
+            };
+            let frame = Frame {
+                x: if me.x.is_finite() { me.x } else { 0.0 },
+                y: if me.y.is_finite() { me.y } else { 0.0 },
+                yaw: if me.yaw.is_finite() { me.yaw } else { 0.0 },
+                c,
+                s,
+            };
+            let info = &scene.objects[view.ego];
+
+            // Ego: history, size, speed limit, route ahead.
+            let mut ego = Vec::with_capacity(cfg.ego_dim());
+            push_history(&mut ego, view, &frame, view.ego, cfg.history);
+            ego.push(f(info.length / 5.0));
+            ego.push(f(info.width / 2.0));
+            match reference_lane_speed_limit(&scene.map, frame.x, frame.y, frame.yaw) {
+                Some(l) => ego.extend_from_slice(&[f(l / LIMIT_SCALE), 1.0]),
+                None => ego.extend_from_slice(&[0.0, 0.0]),
+            }
+            let route = view.route;
+            let s0 = route.project([frame.x, frame.y]).map(|p| p.s.max(0.0));
+            for k in 1..=cfg.route_points {
+                let s = s0.map(|s0| s0 + k as f64 * cfg.route_spacing);
+                match s.filter(|s| *s <= route.length()) {
+                    Some(s) => {
+                        let (q, _) = route.at(s);
+                        let lp = frame.point(q);
+                        ego.extend_from_slice(&[f(lp[0] / MAP_SCALE), f(lp[1] / MAP_SCALE), 1.0]);
+                    }
+                    None => ego.extend_from_slice(&[0.0, 0.0, 0.0]),
+                }
+            }
+
+            // Agents: the nearest valid objects.
+            let mut near: Vec<(i64, i64, usize)> = (0..scene.num_objects())
+                .filter(|&j| j != view.ego && view.traj.is_valid(j, view.step))
+                .filter_map(|j| {
+                    let st = view.traj.state(j, view.step);
+                    let d = (st.x - frame.x).hypot(st.y - frame.y);
+                    (d <= cfg.agent_radius).then(|| (dist_key(d), scene.objects[j].id, j))
+                })
+                .collect();
+            near.sort();
+            near.truncate(cfg.max_agents);
+            let mut agents = Vec::with_capacity(cfg.max_agents * cfg.agent_dim());
+            let mut agent_mask = vec![0.0f32; cfg.max_agents];
+            for (slot, &(_, _, j)) in near.iter().enumerate() {
+                push_history(&mut agents, view, &frame, j, cfg.history);
+                let o = &scene.objects[j];
+                agents.push(f(o.length / 5.0));
+                agents.push(f(o.width / 2.0));
+                agents.extend_from_slice(&type_one_hot(o.kind));
+                agent_mask[slot] = 1.0;
+            }
+            agents.resize(cfg.max_agents * cfg.agent_dim(), 0.0);
+
+            // Map chunks.
+            let chunks = reference_map_chunks(cfg, view, &frame);
+            let mut map = Vec::with_capacity(cfg.max_polylines * cfg.map_dim());
+            let mut map_mask = vec![0.0f32; cfg.max_polylines];
+            for (slot, ch) in chunks.iter().enumerate() {
+                map.extend_from_slice(&ch.features);
+                map_mask[slot] = 1.0;
+            }
+            map.resize(cfg.max_polylines * cfg.map_dim(), 0.0);
+
+            let v = frame.vector([me.vx, me.vy]);
+            Encoded {
+                ego,
+                agents,
+                agent_mask,
+                map,
+                map_mask,
+                cv: [f(v[0]), f(v[1])],
+            }
+        }
+
+    }
+    use reference::encode_reference;
     use harness_core::SceneGeometry;
     use harness_scenarios::{ProceduralParams, generate_scene};
 
@@ -494,6 +894,89 @@ mod tests {
             route: &geo.route,
         };
         encode(cfg, &view)
+    }
+
+    fn bits(e: &Encoded) -> Vec<u32> {
+        e.flat().iter().map(|v| v.to_bits()).collect()
+    }
+
+    /// Every vehicle of `s` as the ego at every `stride`-th valid step:
+    /// the fast encoder against the reference, bit for bit. Returns the
+    /// decisions compared.
+    fn compare_with_reference(cfg: &EncoderConfig, s: &Scene, stride: usize) -> usize {
+        let geo = SceneGeometry::new(s);
+        let mut n = 0;
+        for ego in 0..s.num_objects() {
+            let own = logged_route(s, ego);
+            let route = if ego == s.sdc { &geo.route } else { &own };
+            for step in (0..s.log.num_steps).step_by(stride) {
+                if !s.log.is_valid(ego, step) {
+                    continue;
+                }
+                let view = EgoView {
+                    scene: s,
+                    traj: &s.log,
+                    step,
+                    ego,
+                    route,
+                };
+                let (fast, slow) = (encode(cfg, &view), encode_reference(cfg, &view));
+                assert_eq!(bits(&fast), bits(&slow), "{}: ego {ego} step {step}", s.id);
+                n += 1;
+            }
+        }
+        n
+    }
+
+    #[test]
+    fn fast_encoding_is_bit_identical_to_the_reference() {
+        let cfg = EncoderConfig::default();
+        let mut n = 0;
+        for i in 0..6 {
+            let s = scene(i);
+            n += compare_with_reference(&cfg, &s, 9);
+            // Far from the origin (the cache must not serve the untransformed
+            // map: same id, other coordinates).
+            n += compare_with_reference(&cfg, &transformed(&s, 1.3, 2.0e5, -7.0e4), 23);
+        }
+        // Small radii and short chunks: many ties and rejections.
+        let tight = EncoderConfig {
+            max_polylines: 5,
+            map_radius: 12.0,
+            chunk_length: 4.0,
+            points_per_polyline: 3,
+            ..EncoderConfig::default()
+        };
+        n += compare_with_reference(&tight, &scene(7), 11);
+        // Non-finite map points.
+        let mut broken = scene(8);
+        broken.map[0].points[1] = [f64::NAN, 3.0];
+        if let Some(p) = broken.map.get_mut(1).and_then(|p| p.points.last_mut()) {
+            *p = [f64::INFINITY, 0.0];
+        }
+        n += compare_with_reference(&cfg, &broken, 17);
+        assert!(n >= 300, "only {n} decisions compared");
+        // Real NGSIM maps (lanelet-derived, 0.5 m road edges) when present.
+        let root = std::env::var_os("HARNESS_DATA_ROOT")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
+        let ngsim = root.join("commonroad");
+        if !ngsim.is_dir() {
+            eprintln!("notice: {} is absent: NGSIM encodings not compared", ngsim.display());
+            return;
+        }
+        let params = serde_json::json!({"format": "commonroad", "data_root": ngsim, "limit": 400});
+        let ctx = harness_scenarios::SourceContext::default();
+        let source = harness_scenarios::build_source("log_replay", None, &params, &ctx).unwrap();
+        let mut seen = std::collections::BTreeSet::new();
+        let mut real = 0;
+        for i in 0..source.len() {
+            let s = source.scene(i).unwrap();
+            if seen.insert(s.source.clone()) && seen.len() <= 3 {
+                real += compare_with_reference(&cfg, &s, 37);
+            }
+        }
+        assert!(real > 50, "{real} NGSIM decisions");
     }
 
     #[test]

@@ -161,6 +161,17 @@ pub fn cimrl_priors(cfg: &rl::cimrl::CimrlConfig) -> Result<rl::candidates::Prio
     ))
 }
 
+/// Where the CIMRL network of `params` lives: its `checkpoint`, or the
+/// cache file named by its key (what `harness learn` writes, so a later
+/// suite run reuses a distributed training).
+pub fn cimrl_checkpoint_path(params: &CimrlAgentParams) -> PathBuf {
+    let key = rl::cimrl::train::key(&params.train);
+    params
+        .checkpoint
+        .clone()
+        .unwrap_or_else(|| bc::train::cache_dir().join(format!("cimrl-{}.bpk", &key[..16])))
+}
+
 /// Trains or loads the CIMRL network of `params`: the checkpoint is keyed
 /// by (config, code version, BC key); a partial checkpoint of the same key
 /// is resumed. Writes the learning curve (CSV) beside the checkpoint and
@@ -169,11 +180,7 @@ pub fn cimrl_model(params: &CimrlAgentParams) -> Result<rl::cimrl::model::CimrlN
     use rl::cimrl::train;
     let cfg = &params.train;
     cfg.validate().map_err(LearnError::Config)?;
-    let key = train::key(cfg);
-    let path = params
-        .checkpoint
-        .clone()
-        .unwrap_or_else(|| bc::train::cache_dir().join(format!("cimrl-{}.bpk", &key[..16])));
+    let path = cimrl_checkpoint_path(params);
     let mut memo = cimrl_memo().lock().unwrap_or_else(|e| e.into_inner());
     if let Some(m) = memo.get(&path) {
         return Ok(m.clone());

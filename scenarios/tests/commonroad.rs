@@ -180,3 +180,66 @@ proptest! {
         }
     }
 }
+
+/// NGSIM location of a scene id or file name (US101, Lankershim, Peachtree).
+fn location(name: &str) -> &'static str {
+    if name.contains("Lanker") {
+        "Lankershim"
+    } else if name.contains("Peach") {
+        "Peachtree"
+    } else if name.contains("US101") {
+        "US101"
+    } else if name.contains("I80") {
+        "I-80"
+    } else {
+        "other"
+    }
+}
+
+/// The logged ego box (the path the expert tracks) goes offroad at some step
+/// of its episode.
+fn logged_ego_offroad(scene: &harness_core::Scene) -> bool {
+    let idx = RoadEdgeIndex::new(&scene.map);
+    let (e, log) = (scene.sdc, &scene.log);
+    let o = &scene.objects[e];
+    (scene.current_index..log.num_steps)
+        .take_while(|&t| log.is_valid(e, t))
+        .any(|t| {
+            let k = log.idx(e, t);
+            let b = harness_core::geometry::OrientedBox::new(log.x[k], log.y[k], o.length, o.width, log.yaw[k]);
+            harness_core::metrics::is_offroad(&idx, &b)
+        })
+}
+
+/// The suite `ngsim` scenes (every moving vehicle with 5 s of log as the
+/// ego): the share whose logged box leaves the derived road edges, per
+/// location. Measured 2024 reader (probe-based edges): 69% Lankershim,
+/// 53% Peachtree, 23% US101 (expert episodes, suites/ngsim.yaml).
+#[test]
+fn logged_egos_stay_on_the_derived_road() {
+    let Some(dir) = data_dir() else { return };
+    let params = serde_json::json!({
+        "format": "commonroad", "data_root": dir, "ego": "every_vehicle", "min_length": 50
+    });
+    let src = harness_scenarios::build_source("log_replay", None, &params, &Default::default()).unwrap();
+    let mut per: std::collections::BTreeMap<&str, (u32, u32)> = Default::default();
+    let mut worst: std::collections::BTreeMap<String, u32> = Default::default();
+    for i in 0..src.len() {
+        let scene = src.scene(i).unwrap();
+        let off = logged_ego_offroad(&scene);
+        let e = per.entry(location(&scene.id)).or_default();
+        e.0 += 1;
+        e.1 += off as u32;
+        if off {
+            *worst.entry(format!("{i}:{}", scene.id)).or_default() += 1;
+        }
+    }
+    let (n, off) = per.values().fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    for (loc, (n, o)) in &per {
+        eprintln!("logged ego offroad {loc}: {o}/{n} = {:.2}%", 100.0 * *o as f64 / *n as f64);
+    }
+    eprintln!("logged ego offroad all: {off}/{n} = {:.2}%", 100.0 * off as f64 / n as f64);
+    for k in worst.keys().take(40) {
+        eprintln!("  offroad: {k}");
+    }
+}

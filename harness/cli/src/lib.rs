@@ -1,8 +1,10 @@
 //! harness: the top layer. It owns suites (YAML parsed strictly, then
 //! resolved), the parallel deterministic runner, the writing of a run's
-//! outputs (episode tables, reports, gate results) and the `harness`
-//! command line. It reads every crate below it and nothing reads it.
+//! outputs (episode tables, reports, gate results), distributed CIMRL
+//! collection (`collect`) and the `harness` command line. It reads every
+//! crate below it and nothing reads it.
 
+pub mod collect;
 pub mod output;
 pub mod runner;
 pub mod shard;

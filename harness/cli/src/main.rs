@@ -1,7 +1,7 @@
 //! The `harness` command line: run a suite (whole or one shard), merge
-//! shards, check a suite without running it, list the agents. Exit codes
-//! mean something: 0 ok, 1 a gate failed, 2 an error (bad suite, bad
-//! input, I/O).
+//! shards, check a suite without running it, list the agents, train CIMRL
+//! across processes (`learn` + `collect`). Exit codes mean something: 0
+//! ok, 1 a gate failed, 2 an error (bad suite, bad input, I/O).
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
@@ -156,6 +156,52 @@ enum Command {
     },
     /// List the agent kinds a suite can use.
     Agents,
+    /// Actor of a distributed CIMRL training: collect this shard's episodes
+    /// of an iteration with published weights (docs/sharding.md).
+    Collect {
+        suite: PathBuf,
+        /// The suite's `cimrl` agent (its name, or `cimrl`).
+        #[arg(long)]
+        agent: String,
+        /// The shared folder: episodes-it<I>-shard<K>-of-<N>.bin go here (and
+        /// weights-it<I>.bpk are read from here by default).
+        #[arg(long)]
+        out: PathBuf,
+        /// The iteration to collect (without --follow).
+        #[arg(long, required_unless_present = "follow")]
+        iteration: Option<usize>,
+        /// Weights to collect with (default: <out>/weights-it<I>.bpk).
+        #[arg(long, conflicts_with = "follow")]
+        weights: Option<PathBuf>,
+        /// This actor's shard K/N (default: from JOB_COMPLETION_INDEX +
+        /// HARNESS_SHARD_COUNT or SLURM_ARRAY_TASK_ID/COUNT/MIN).
+        #[arg(long)]
+        shard: Option<Shard>,
+        /// Keep collecting: every time the learner publishes weights in
+        /// <out>, collect that iteration, until it writes <out>/done.
+        #[arg(long)]
+        follow: bool,
+        /// With --follow, give up after this many seconds without new weights.
+        #[arg(long, default_value_t = 3600)]
+        wait: u64,
+    },
+    /// Learner of a distributed CIMRL training: publish weights, ingest the
+    /// actors' episode shards, update; writes the agent's checkpoint.
+    Learn {
+        suite: PathBuf,
+        /// The suite's `cimrl` agent (its name, or `cimrl`).
+        #[arg(long)]
+        agent: String,
+        /// The folder shared with the actors.
+        #[arg(long)]
+        dir: PathBuf,
+        /// Number of actors N (their shards 0..N-1).
+        #[arg(long, env = "HARNESS_SHARD_COUNT")]
+        shards: u32,
+        /// Seconds to wait for one iteration's shards before failing.
+        #[arg(long, default_value_t = 3600)]
+        wait: u64,
+    },
     /// Train (or load from the checkpoint cache) every learned agent of a
     /// suite and print their validation metrics; `run` does the same first.
     Train {
@@ -316,6 +362,98 @@ fn real_main() -> Result<ExitCode> {
             for (kind, summary) in harness_learn::KINDS {
                 println!("{kind:<20} {summary}");
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Collect {
+            suite,
+            agent,
+            out,
+            iteration,
+            weights,
+            shard,
+            follow,
+            wait,
+        } => {
+            let params = harness::collect::cimrl_params(&suite, &agent)?;
+            let shard = match shard {
+                Some(sh) => sh,
+                None => shard_from_env(|k| std::env::var(k).ok())?.ok_or_else(|| {
+                    anyhow::anyhow!("collect needs --shard K/N (or a batch engine's shard variables)")
+                })?,
+            };
+            let print = |c: &harness::collect::Collected| {
+                eprintln!(
+                    "collect it {} shard {}/{}: {} episodes, {} KB in {:.2} s{} -> {}",
+                    c.iteration,
+                    shard.index,
+                    shard.count,
+                    c.episodes,
+                    c.bytes / 1024,
+                    c.secs,
+                    if c.reused { " (already there)" } else { "" },
+                    c.path.display()
+                )
+            };
+            if follow {
+                let started = Instant::now();
+                let done = harness::collect::follow(
+                    &params.train,
+                    &out,
+                    shard,
+                    std::time::Duration::from_secs(wait),
+                    print,
+                )?;
+                eprintln!(
+                    "collect shard {}/{}: {} iteration(s) in {:.2} s; the learner is done",
+                    shard.index,
+                    shard.count,
+                    done.len(),
+                    started.elapsed().as_secs_f64()
+                );
+            } else {
+                let it = iteration.ok_or_else(|| anyhow::anyhow!("collect needs --iteration I or --follow"))?;
+                let w = weights.unwrap_or_else(|| out.join(harness::collect::weights_file_name(it)));
+                let c = harness::collect::collect_shard(&params.train, it, &w, shard, &out)?;
+                print(&c);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Learn {
+            suite,
+            agent,
+            dir,
+            shards,
+            wait,
+        } => {
+            let params = harness::collect::cimrl_params(&suite, &agent)?;
+            let started = Instant::now();
+            let total = params.train.iterations;
+            let learned = harness::collect::learn(
+                &params,
+                &dir,
+                shards,
+                std::time::Duration::from_secs(wait),
+                |r, waited, bytes| {
+                    eprintln!(
+                        "learn iteration {}/{total}: {shards} shard(s), {} KB, waited {waited:.2} s; {}",
+                        r.iteration,
+                        bytes / 1024,
+                        harness_learn::rl::cimrl::train::progress_message(r)
+                    )
+                },
+            )?;
+            let t = &learned.trained;
+            println!(
+                "learned {} in {:.1} s ({} env steps, {} updates, {:.1} s waiting for {} KB of shards{})",
+                learned.checkpoint.display(),
+                started.elapsed().as_secs_f64(),
+                t.env_steps,
+                t.updates,
+                learned.wait_secs,
+                learned.shard_bytes / 1024,
+                t.resumed_from
+                    .map_or(String::new(), |i| format!("; resumed at iteration {i}"))
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Train { suite, retrain, data } => {

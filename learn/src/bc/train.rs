@@ -42,12 +42,17 @@ use burn::tensor::activation::log_softmax;
 use harness_core::rng::{HarnessRng, rng_from_seed};
 use harness_core::roadgraph::ArcPolyline;
 use harness_core::{ObjectType, Scene};
-use harness_scenarios::{ProceduralParams, generate_scene};
+use harness_scenarios::readers::log_replay::{self, LogFormat, LogReplayParams, LogReplaySource};
+use harness_scenarios::readers::route::{ROUTE_EXTENSION_M, ego_route};
+use harness_scenarios::readers::{Recording, commonroad, womd_json, womd_tfrecord};
+use harness_scenarios::{ProceduralParams, ScenarioSource, SourceContext, generate_scene};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Bump when a change to the encoding, model or training changes what a
@@ -82,6 +87,55 @@ pub struct TrainConfig {
     /// The generator's parameters for the training scenes.
     pub procedural: ProceduralParams,
     pub model: BcModelConfig,
+    /// Train on recorded logs instead of the procedural corpus (`scenes`
+    /// and `procedural` are then unused). Absent by default, and then not
+    /// serialized, so the default config keeps its checkpoint key.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub data: Option<TrainData>,
+}
+
+/// Recorded training data (`train.data:`): the recordings a scenario
+/// source of real logs selects.
+///
+/// ```yaml
+/// data:
+///   kind: log_replay           # the only kind so far
+///   params:                    # a log_replay source's params, every filter
+///     format: commonroad
+///     data_root: ../shared/data/commonroad
+///     files: [ngsim/USA_US101-1*]
+///     ego: every_vehicle
+///     min_length: 40
+///     limit: 500
+///   examples: every_vehicle    # or source_egos
+/// ```
+///
+/// Relative `data_root`s resolve against the folder set by
+/// `set_data_context` (the suite file's folder, when the suite resolver
+/// sets it), else the current directory; `--data-root` /
+/// `HARNESS_DATA_ROOT` replace `data_root` as for sources (the
+/// environment variable is read here too).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainData {
+    pub kind: String,
+    pub params: serde_json::Value,
+    #[serde(default)]
+    pub examples: ExampleVehicles,
+}
+
+/// Which vehicles of the selected recordings become training examples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExampleVehicles {
+    /// Every recorded vehicle of every recording that has a source scene
+    /// (as for procedural scenes), each with the route the log_replay
+    /// reader would give it as the ego, over the whole recording.
+    #[default]
+    EveryVehicle,
+    /// Only the source's egos (its `ego`, `object_types` and `min_length`
+    /// filters pick them), each in its own scene.
+    SourceEgos,
 }
 
 impl Default for TrainConfig {
@@ -97,6 +151,7 @@ impl Default for TrainConfig {
             eval_every: 250,
             procedural: ProceduralParams::default(),
             model: BcModelConfig::default(),
+            data: None,
         }
     }
 }
@@ -119,13 +174,34 @@ impl TrainConfig {
         if !(self.lr.is_finite() && self.lr > 0.0 && self.lr < 1.0) {
             return Err("train.lr must be in (0, 1)".into());
         }
+        if let Some(data) = &self.data {
+            resolve_data(data).map_err(|e| format!("train.data: {e}"))?;
+        }
         Ok(())
     }
 
     /// The checkpoint key: SHA-256 of (this config, the code version, the
-    /// burn version), hex.
+    /// burn version), hex; with recorded `data`, also of the data's content
+    /// (every selected file's relative path, size and bytes), so changed
+    /// data retrains, while `data_root` itself is left out (the same files
+    /// elsewhere, or through `--data-root`, share the checkpoint).
     pub fn key(&self) -> String {
-        let json = serde_json::to_string(&(self, CODE_VERSION, "burn-0.22.1")).unwrap_or_default();
+        let json = match &self.data {
+            None => serde_json::to_string(&(self, CODE_VERSION, "burn-0.22.1")),
+            Some(data) => {
+                let mut cfg = self.clone();
+                if let Some(TrainData {
+                    params: serde_json::Value::Object(m),
+                    ..
+                }) = &mut cfg.data
+                {
+                    m.remove("data_root");
+                }
+                let content = resolve_data(data).map_or_else(|e| format!("unresolved: {e}"), |r| r.fingerprint.clone());
+                serde_json::to_string(&(cfg, CODE_VERSION, "burn-0.22.1", content))
+            }
+        }
+        .unwrap_or_default();
         let digest = Sha256::digest(json.as_bytes());
         digest.iter().map(|b| format!("{b:02x}")).collect()
     }
@@ -136,6 +212,7 @@ impl TrainConfig {
 }
 
 /// Encoded examples with their targets.
+#[derive(Default)]
 pub struct Dataset {
     pub examples: Vec<Encoded>,
     /// `T * 2` floats per example (x, y per future step, ego frame, m).
@@ -154,13 +231,8 @@ impl Dataset {
 
 /// Every (vehicle, decision step) of `scene` with a full valid future.
 pub fn scene_examples(cfg: &BcModelConfig, scene: &Scene, step_stride: usize) -> Dataset {
-    let horizon = cfg.horizon;
-    let log = &scene.log;
     let sdc_route = ArcPolyline::new(&scene.route);
-    let mut out = Dataset {
-        examples: Vec::new(),
-        targets: Vec::new(),
-    };
+    let mut out = Dataset::default();
     for j in 0..scene.num_objects() {
         if scene.objects[j].kind != ObjectType::Vehicle {
             continue;
@@ -172,63 +244,286 @@ pub fn scene_examples(cfg: &BcModelConfig, scene: &Scene, step_stride: usize) ->
             own_route = logged_route(scene, j);
             &own_route
         };
-        let mut t = scene.current_index;
-        while t + horizon < log.num_steps {
-            if (t..=t + horizon).all(|k| log.is_valid(j, k)) {
-                let view = EgoView {
-                    scene,
-                    traj: log,
-                    step: t,
-                    ego: j,
-                    route,
-                };
-                let me = log.state(j, t);
-                let (s, c) = me.yaw.sin_cos();
-                let mut target = Vec::with_capacity(horizon * 2);
-                for k in t + 1..=t + horizon {
-                    let st = log.state(j, k);
-                    let (dx, dy) = (st.x - me.x, st.y - me.y);
-                    target.push((c * dx + s * dy) as f32);
-                    target.push((-s * dx + c * dy) as f32);
-                }
-                if target.iter().all(|v| v.is_finite()) {
-                    out.examples.push(encode(&cfg.encoder, &view));
-                    out.targets.push(target);
-                }
+        push_examples(cfg, scene, step_stride, j, route, &mut out);
+    }
+    out
+}
+
+/// The examples of object `j` of `scene` seen as the ego with `route`:
+/// every `step_stride`-th step from the current index with a full valid
+/// future.
+fn push_examples(
+    cfg: &BcModelConfig,
+    scene: &Scene,
+    step_stride: usize,
+    j: usize,
+    route: &ArcPolyline,
+    out: &mut Dataset,
+) {
+    let horizon = cfg.horizon;
+    let log = &scene.log;
+    let mut t = scene.current_index;
+    while t + horizon < log.num_steps {
+        if (t..=t + horizon).all(|k| log.is_valid(j, k)) {
+            let view = EgoView {
+                scene,
+                traj: log,
+                step: t,
+                ego: j,
+                route,
+            };
+            let me = log.state(j, t);
+            let (s, c) = me.yaw.sin_cos();
+            let mut target = Vec::with_capacity(horizon * 2);
+            for k in t + 1..=t + horizon {
+                let st = log.state(j, k);
+                let (dx, dy) = (st.x - me.x, st.y - me.y);
+                target.push((c * dx + s * dy) as f32);
+                target.push((-s * dx + c * dy) as f32);
             }
-            t += step_stride;
+            if target.iter().all(|v| v.is_finite()) {
+                out.examples.push(encode(&cfg.encoder, &view));
+                out.targets.push(target);
+            }
+        }
+        t += step_stride;
+    }
+}
+
+impl Dataset {
+    fn extend(&mut self, other: Dataset) {
+        self.examples.extend(other.examples);
+        self.targets.extend(other.targets);
+    }
+}
+
+/// Splits `(group, examples)` parts into training and validation by group
+/// (a procedural scene or a recording): group `g` is validation iff
+/// `cfg.is_validation(g)`.
+fn split(cfg: &TrainConfig, parts: Vec<(u64, Dataset)>) -> (Dataset, Dataset) {
+    let (mut train, mut val) = (Dataset::default(), Dataset::default());
+    for (group, d) in parts {
+        if cfg.is_validation(group) {
+            val.extend(d);
+        } else {
+            train.extend(d);
+        }
+    }
+    (train, val)
+}
+
+/// The training and validation sets of a procedural config (scenes in
+/// parallel, collected in scene order, so the sets do not depend on thread
+/// count). A config with `data` reads its recordings instead (see
+/// `datasets`); here it gets the procedural corpus.
+pub fn build_datasets(cfg: &TrainConfig) -> (Dataset, Dataset) {
+    let parts: Vec<(u64, Dataset)> = (0..cfg.scenes)
+        .into_par_iter()
+        .map(|i| {
+            let scene = generate_scene(&cfg.procedural, cfg.seed, i);
+            (i, scene_examples(&cfg.model, &scene, cfg.step_stride))
+        })
+        .collect();
+    split(cfg, parts)
+}
+
+/// The training and validation sets of `cfg`: the procedural corpus, or
+/// with `data` the selected recordings, split by recording (the n-th
+/// recording in file order is validation iff `n % validation_every ==
+/// validation_every - 1`), so no recording feeds both sets.
+pub fn datasets(cfg: &TrainConfig) -> Result<(Dataset, Dataset), LearnError> {
+    let Some(data) = &cfg.data else {
+        return Ok(build_datasets(cfg));
+    };
+    let resolved = resolve_data(data).map_err(|e| LearnError::Config(format!("train.data: {e}")))?;
+    let parts = match data.examples {
+        ExampleVehicles::EveryVehicle => every_vehicle_parts(cfg, &resolved)?,
+        ExampleVehicles::SourceEgos => source_ego_parts(cfg, &resolved)?,
+    };
+    Ok(split(cfg, parts))
+}
+
+fn data_error(e: impl std::fmt::Display) -> LearnError {
+    LearnError::Config(format!("train.data: {e}"))
+}
+
+/// The recordings of one file (several for TFRecord), with their map.
+fn read_recordings(format: LogFormat, path: &Path) -> Result<Vec<Recording>, LearnError> {
+    match format {
+        LogFormat::Commonroad => commonroad::read_file(path, true).map(|r| vec![r]),
+        LogFormat::WomdJson => womd_json::read_file(path).map(|r| vec![r]),
+        LogFormat::WomdTfrecord => womd_tfrecord::read_file(path),
+    }
+    .map_err(data_error)
+}
+
+/// `ExampleVehicles::EveryVehicle`: each selected file read once (files
+/// in parallel, collected in file order), every vehicle of each recording
+/// over its whole log, routed as the reader would route it as the ego.
+fn every_vehicle_parts(cfg: &TrainConfig, data: &ResolvedData) -> Result<Vec<(u64, Dataset)>, LearnError> {
+    let root = data.source.root();
+    let per_file: Vec<Result<Vec<Dataset>, LearnError>> = data
+        .source
+        .files()
+        .par_iter()
+        .map(|path| {
+            let rel = path.strip_prefix(root).unwrap_or(path).display().to_string();
+            let recordings = read_recordings(data.format, path)?;
+            Ok(recordings
+                .into_iter()
+                .enumerate()
+                .map(|(r, rec)| recording_examples(cfg, rec, format!("{rel}#{r}")))
+                .collect())
+        })
+        .collect();
+    let mut parts = Vec::new();
+    for file in per_file {
+        for d in file? {
+            parts.push((parts.len() as u64, d));
+        }
+    }
+    Ok(parts)
+}
+
+fn recording_examples(cfg: &TrainConfig, rec: Recording, source: String) -> Dataset {
+    let routes: Vec<ArcPolyline> = (0..rec.objects.len())
+        .map(|j| {
+            ArcPolyline::new(&ego_route(
+                &rec.log,
+                j,
+                rec.current_index,
+                &rec.map,
+                ROUTE_EXTENSION_M,
+            ))
+        })
+        .collect();
+    let scene = Scene {
+        id: format!("{source}/{}", rec.name),
+        source,
+        objects: rec.objects,
+        log: rec.log,
+        // Unused: every vehicle is an ego with its own route.
+        sdc: 0,
+        current_index: rec.current_index,
+        map: rec.map,
+        traffic_lights: rec.traffic_lights,
+        route: Vec::new(),
+        tags: rec.tags,
+    };
+    let mut out = Dataset::default();
+    for (j, route) in routes.iter().enumerate() {
+        if scene.objects[j].kind == ObjectType::Vehicle {
+            push_examples(&cfg.model, &scene, cfg.step_stride, j, route, &mut out);
         }
     }
     out
 }
 
-/// The training and validation sets of a config (scenes in parallel,
-/// collected in scene order, so the sets do not depend on thread count).
-pub fn build_datasets(cfg: &TrainConfig) -> (Dataset, Dataset) {
-    let parts: Vec<(bool, Dataset)> = (0..cfg.scenes)
-        .into_par_iter()
-        .map(|i| {
-            let scene = generate_scene(&cfg.procedural, cfg.seed, i);
-            (
-                cfg.is_validation(i),
-                scene_examples(&cfg.model, &scene, cfg.step_stride),
-            )
+/// Source scenes per parallel task: fixed, so the work split (and the
+/// result) does not depend on the thread count.
+const SCENES_PER_TASK: u64 = 16;
+
+/// `ExampleVehicles::SourceEgos`: each source scene's ego in its own scene
+/// (the source's route and log), grouped by recording for the split.
+fn source_ego_parts(cfg: &TrainConfig, data: &ResolvedData) -> Result<Vec<(u64, Dataset)>, LearnError> {
+    let n = data.source.len();
+    let tasks: Vec<u64> = (0..n.div_ceil(SCENES_PER_TASK)).collect();
+    let per_task: Vec<Result<Vec<(String, Dataset)>, LearnError>> = tasks
+        .par_iter()
+        .map(|&k| {
+            (k * SCENES_PER_TASK..((k + 1) * SCENES_PER_TASK).min(n))
+                .map(|i| {
+                    let scene = data.source.scene(i).map_err(data_error)?;
+                    let route = ArcPolyline::new(&scene.route);
+                    let mut d = Dataset::default();
+                    push_examples(&cfg.model, &scene, cfg.step_stride, scene.sdc, &route, &mut d);
+                    Ok((scene.source.clone(), d))
+                })
+                .collect()
         })
         .collect();
-    let mut train = Dataset {
-        examples: Vec::new(),
-        targets: Vec::new(),
-    };
-    let mut val = Dataset {
-        examples: Vec::new(),
-        targets: Vec::new(),
-    };
-    for (is_val, d) in parts {
-        let into = if is_val { &mut val } else { &mut train };
-        into.examples.extend(d.examples);
-        into.targets.extend(d.targets);
+    let mut groups: Vec<String> = Vec::new();
+    let mut parts = Vec::new();
+    for task in per_task {
+        for (source, d) in task? {
+            // Scenes of one recording are consecutive in a source.
+            if groups.last() != Some(&source) {
+                groups.push(source);
+            }
+            parts.push((groups.len() as u64 - 1, d));
+        }
     }
-    (train, val)
+    Ok(parts)
+}
+
+/// Where relative `train.data` roots resolve and the `--data-root`
+/// override (see `set_data_context`).
+static DATA_CONTEXT: Mutex<Option<(PathBuf, Option<PathBuf>)>> = Mutex::new(None);
+
+/// Makes relative `train.data` roots resolve against `suite_dir` and
+/// `data_root` (when given) replace them, as for a suite's sources; for
+/// the suite resolver to call before it builds agents. Unset: the current
+/// directory, and `HARNESS_DATA_ROOT` from the environment.
+pub fn set_data_context(suite_dir: PathBuf, data_root: Option<PathBuf>) {
+    *DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()) = Some((suite_dir, data_root));
+}
+
+fn data_context() -> SourceContext {
+    let set = DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let (suite_dir, data_root) = set.unwrap_or_default();
+    let env_root = std::env::var_os("HARNESS_DATA_ROOT")
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from);
+    SourceContext {
+        seed: 0,
+        suite_dir,
+        data_root: data_root.or(env_root),
+    }
+}
+
+/// A `TrainData` resolved: its source (selection and egos) and the
+/// fingerprint of its files' content.
+pub struct ResolvedData {
+    pub source: LogReplaySource,
+    pub format: LogFormat,
+    /// SHA-256 (hex) over every selected file's relative path, size and bytes.
+    pub fingerprint: String,
+}
+
+/// Resolutions of this process by (data, context): the source indexes and
+/// hashes its files once however often the key is asked for.
+static RESOLVED: Mutex<BTreeMap<String, Arc<ResolvedData>>> = Mutex::new(BTreeMap::new());
+
+/// Resolves `data` (errors are messages: bad params, missing data).
+pub fn resolve_data(data: &TrainData) -> Result<Arc<ResolvedData>, String> {
+    if data.kind != "log_replay" {
+        return Err(format!("unknown data kind `{}`; known kinds: log_replay", data.kind));
+    }
+    let ctx = data_context();
+    let memo_key = serde_json::to_string(&(data, &ctx.suite_dir, &ctx.data_root)).unwrap_or_default();
+    let mut memo = RESOLVED.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(r) = memo.get(&memo_key) {
+        return Ok(r.clone());
+    }
+    let params: LogReplayParams = serde_json::from_value(data.params.clone()).map_err(|e| format!("params: {e}"))?;
+    let source = log_replay::build(None, &data.params, &ctx).map_err(|e| e.to_string())?;
+    let mut hasher = Sha256::new();
+    for path in source.files() {
+        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let rel = path.strip_prefix(source.root()).unwrap_or(path);
+        hasher.update(rel.to_string_lossy().replace('\\', "/").as_bytes());
+        hasher.update([0u8]);
+        hasher.update((bytes.len() as u64).to_le_bytes());
+        hasher.update(&bytes);
+    }
+    let fingerprint = hasher.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    let resolved = Arc::new(ResolvedData {
+        source,
+        format: params.format,
+        fingerprint,
+    });
+    memo.insert(memo_key, resolved.clone());
+    Ok(resolved)
 }
 
 /// Open-loop quality on a dataset.
@@ -479,7 +774,7 @@ pub fn train_resumable(
 ) -> Result<TrainOutcome, LearnError> {
     cfg.validate().map_err(LearnError::Config)?;
     let key = cfg.key();
-    let (train_set, val_set) = build_datasets(cfg);
+    let (train_set, val_set) = datasets(cfg)?;
     if train_set.is_empty() {
         return Err(LearnError::NoExamples);
     }

@@ -43,8 +43,24 @@ pub const NGSIM_CURRENT_INDEX: usize = 10;
 const SUPPORTED_DT: f64 = 0.1;
 /// Scenes longer than this are refused (guards allocation on bad input).
 const MAX_STEPS: usize = 100_000;
-/// How far beyond a lanelet bound the road-edge probe looks, m.
-const EDGE_PROBE_M: f64 = 0.4;
+/// Cell size of the drivable-area raster the road edges are traced from, m.
+const RASTER_CELL_M: f64 = 0.2;
+/// Most raster cells (larger maps get coarser cells).
+const MAX_RASTER_CELLS: f64 = 8e6;
+/// Radius of the closing of the lanelet union, m: gaps narrower than twice
+/// this between lanelets are road, concave corners are rounded to it.
+const CLOSING_RADIUS_M: f64 = 1.0;
+/// Contour points this many cells from a lanelet's end joint, running
+/// along it, are where the map stops (left open).
+const OPEN_END_TOL_CELLS: f64 = 1.5;
+/// |cos| of the angle between the contour and a joint for "along it".
+const OPEN_END_MIN_COS: f64 = 0.7;
+/// Contour rings smaller than this (raster specks) are dropped, m^2.
+const MIN_RING_AREA_M2: f64 = 2.0;
+/// Douglas-Peucker tolerance that removes the raster staircase, m.
+const SIMPLIFY_TOL_M: f64 = 0.12;
+/// Open edge pieces shorter than this are dropped, m.
+const MIN_EDGE_M: f64 = 1.0;
 /// Spacing of road-edge points, m.
 const EDGE_SPACING_M: f64 = 0.5;
 
@@ -380,87 +396,392 @@ fn densify(pts: &[[f64; 2]], spacing: f64) -> Vec<[f64; 2]> {
     out
 }
 
-/// A lanelet's area (left bound, then the right bound backwards) with its
-/// bounding box.
-struct Area {
-    ring: Vec<[f64; 2]>,
-    lo: [f64; 2],
-    hi: [f64; 2],
+/// The drivable area as a raster: `inside[j * w + i]` is the cell whose
+/// centre is `origin + ((i, j) + 0.5) * cell`. A raster makes the union of
+/// overlapping, nearly touching and crossing lanelets exact up to a cell
+/// without polygon clipping, and its contour is closed by construction.
+struct Raster {
+    w: usize,
+    h: usize,
+    cell: f64,
+    origin: [f64; 2],
+    inside: Vec<bool>,
 }
 
-impl Area {
-    fn new(l: &Lanelet) -> Self {
-        let ring: Vec<[f64; 2]> = l.left.iter().chain(l.right.iter().rev()).copied().collect();
+impl Raster {
+    /// An empty raster over `rings` with at least `margin` m of border, or
+    /// None when there is nothing to cover.
+    fn covering(rings: &[Vec<[f64; 2]>], margin: f64) -> Option<Self> {
         let mut lo = [f64::INFINITY; 2];
         let mut hi = [f64::NEG_INFINITY; 2];
-        for p in &ring {
+        for p in rings.iter().flatten() {
             for k in 0..2 {
                 lo[k] = lo[k].min(p[k]);
                 hi[k] = hi[k].max(p[k]);
             }
         }
-        Self { ring, lo, hi }
+        if !(lo[0] <= hi[0] && lo[1] <= hi[1]) {
+            return None;
+        }
+        let span = [hi[0] - lo[0] + 2.0 * margin, hi[1] - lo[1] + 2.0 * margin];
+        // Huge (or absurd) maps get coarser cells so memory stays bounded.
+        let cell = RASTER_CELL_M.max((span[0] * span[1] / MAX_RASTER_CELLS).sqrt());
+        // The border keeps the closed area (and so every contour) off the
+        // raster's rim: closing by `margin` needs that many cells plus two.
+        let border = (margin / cell).ceil() + 2.0;
+        let (w, h) = (
+            ((hi[0] - lo[0]) / cell).ceil() + 2.0 * border + 1.0,
+            ((hi[1] - lo[1]) / cell).ceil() + 2.0 * border + 1.0,
+        );
+        if !(w * h <= 2.0 * MAX_RASTER_CELLS) {
+            return None;
+        }
+        let (w, h) = (w as usize, h as usize);
+        Some(Self {
+            w,
+            h,
+            cell,
+            origin: [lo[0] - border * cell, lo[1] - border * cell],
+            inside: vec![false; w * h],
+        })
     }
 
-    /// Even-odd point-in-polygon test.
-    fn contains(&self, q: [f64; 2]) -> bool {
-        if q[0] < self.lo[0] || q[0] > self.hi[0] || q[1] < self.lo[1] || q[1] > self.hi[1] {
-            return false;
+    /// Marks the cells whose centres are inside `ring` (even-odd scanline).
+    fn fill(&mut self, ring: &[[f64; 2]]) {
+        let n = ring.len();
+        if n < 3 {
+            return;
         }
-        let mut inside = false;
-        let n = self.ring.len();
-        for i in 0..n {
-            let (a, b) = (self.ring[i], self.ring[(i + 1) % n]);
-            if (a[1] > q[1]) != (b[1] > q[1]) {
-                let x = a[0] + (q[1] - a[1]) / (b[1] - a[1]) * (b[0] - a[0]);
-                if q[0] < x {
-                    inside = !inside;
+        let (ylo, yhi) = ring
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[1]), b.max(p[1])));
+        let j0 = ((ylo - self.origin[1]) / self.cell - 0.5).ceil().max(0.0);
+        let j1 = ((yhi - self.origin[1]) / self.cell - 0.5).floor().min((self.h - 1) as f64);
+        if !(j0 <= j1) {
+            return;
+        }
+        let mut xs = Vec::new();
+        for j in j0 as usize..=j1 as usize {
+            let yc = self.origin[1] + (j as f64 + 0.5) * self.cell;
+            xs.clear();
+            for k in 0..n {
+                let (a, b) = (ring[k], ring[(k + 1) % n]);
+                if (a[1] > yc) != (b[1] > yc) {
+                    xs.push(a[0] + (yc - a[1]) / (b[1] - a[1]) * (b[0] - a[0]));
+                }
+            }
+            xs.sort_by(f64::total_cmp);
+            for pair in xs.chunks_exact(2) {
+                let i0 = ((pair[0] - self.origin[0]) / self.cell - 0.5).ceil().max(0.0);
+                let i1 = ((pair[1] - self.origin[0]) / self.cell - 0.5).floor().min((self.w - 1) as f64);
+                if i0 <= i1 {
+                    let row = j * self.w;
+                    self.inside[row + i0 as usize..=row + i1 as usize].fill(true);
                 }
             }
         }
-        inside
+    }
+
+    /// Morphological closing with a disc of `radius` m (dilate, then erode):
+    /// fills gaps narrower than 2 x radius between lanelets and rounds the
+    /// road's concave corners to that radius, which the nearest-point
+    /// offroad rule needs (at a sharp concave corner it misjudges the side).
+    fn close(&mut self, radius: f64) {
+        let r2 = (radius / self.cell).powi(2);
+        if r2 < 1.0 {
+            return;
+        }
+        let to_inside = sq_distance(&self.inside, self.w, self.h);
+        let outside: Vec<bool> = to_inside.iter().map(|&d| d > r2).collect();
+        let to_outside = sq_distance(&outside, self.w, self.h);
+        for (c, d) in self.inside.iter_mut().zip(to_outside) {
+            *c = *c || d > r2;
+        }
+    }
+
+    /// Position of contour point `key`: the midpoint between two adjacent
+    /// cell centres (even keys: cell (i, j) and (i + 1, j); odd: (i, j) and
+    /// (i, j + 1)).
+    fn midpoint(&self, key: usize) -> [f64; 2] {
+        let (i, j) = ((key / 2) % self.w, (key / 2) / self.w);
+        let (dx, dy) = if key % 2 == 0 { (1.0, 0.5) } else { (0.5, 1.0) };
+        [
+            self.origin[0] + (i as f64 + dx) * self.cell,
+            self.origin[1] + (j as f64 + dy) * self.cell,
+        ]
+    }
+
+    /// Closed contours of the inside cells (marching squares over cell
+    /// centres), each oriented with the inside on its left: outer
+    /// boundaries counter-clockwise, holes clockwise. Diagonal neighbours
+    /// count as connected. Deterministic: contours start at their lowest key.
+    fn contours(&self) -> Vec<Vec<[f64; 2]>> {
+        const NONE: u32 = u32::MAX;
+        let w = self.w;
+        let mut next = vec![NONE; 2 * w * self.h];
+        let at = |i: usize, j: usize| self.inside[j * w + i];
+        for j in 0..self.h - 1 {
+            for i in 0..w - 1 {
+                // Corners and edges counter-clockwise from the bottom left;
+                // edge k joins corner k to corner k + 1.
+                let c = [at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)];
+                if c.iter().all(|&v| v == c[0]) {
+                    continue;
+                }
+                let keys = [
+                    2 * (j * w + i),
+                    2 * (j * w + i + 1) + 1,
+                    2 * ((j + 1) * w + i),
+                    2 * (j * w + i) + 1,
+                ];
+                // Leave at an inside -> outside crossing, arrive at the next
+                // outside -> inside one: the inside stays on the left.
+                for k in 0..4 {
+                    if c[k] && !c[(k + 1) % 4] {
+                        for m in 1..4 {
+                            let e = (k + m) % 4;
+                            if !c[e] && c[(e + 1) % 4] {
+                                next[keys[k]] = keys[e] as u32;
+                                break;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut seen = vec![false; next.len()];
+        let mut out = Vec::new();
+        for start in 0..next.len() {
+            if next[start] == NONE || seen[start] {
+                continue;
+            }
+            let mut ring = Vec::new();
+            let mut k = start;
+            while !seen[k] {
+                seen[k] = true;
+                ring.push(self.midpoint(k));
+                match next[k] {
+                    NONE => break,
+                    n => k = n as usize,
+                }
+            }
+            out.push(ring);
+        }
+        out
     }
 }
 
-/// Outer boundary of the drivable lanelets as road-edge polylines, road on
-/// their left (see the module doc).
+/// Squared distance (in cells) from every cell to the nearest marked cell
+/// (exact Euclidean distance transform, Felzenszwalb & Huttenlocher 2012).
+fn sq_distance(mask: &[bool], w: usize, h: usize) -> Vec<f64> {
+    const FAR: f64 = 1e20;
+    let mut g: Vec<f64> = mask.iter().map(|&m| if m { 0.0 } else { FAR }).collect();
+    let n = w.max(h);
+    let (mut f, mut d, mut v, mut z) = (vec![0.0; n], vec![0.0; n], vec![0usize; n], vec![0.0; n + 1]);
+    for i in 0..w {
+        for j in 0..h {
+            f[j] = g[j * w + i];
+        }
+        distance_1d(&f[..h], &mut d[..h], &mut v, &mut z);
+        for j in 0..h {
+            g[j * w + i] = d[j];
+        }
+    }
+    for j in 0..h {
+        f[..w].copy_from_slice(&g[j * w..(j + 1) * w]);
+        distance_1d(&f[..w], &mut d[..w], &mut v, &mut z);
+        g[j * w..(j + 1) * w].copy_from_slice(&d[..w]);
+    }
+    g
+}
+
+/// One dimension of `sq_distance`: d[q] = min_p (q - p)^2 + f[p] by the
+/// lower envelope of parabolas.
+fn distance_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
+    let n = f.len();
+    if n == 0 {
+        return;
+    }
+    let sq = |q: usize| (q as f64) * (q as f64);
+    let mut k = 0;
+    v[0] = 0;
+    z[0] = f64::NEG_INFINITY;
+    z[1] = f64::INFINITY;
+    for q in 1..n {
+        loop {
+            let p = v[k];
+            let s = ((f[q] + sq(q)) - (f[p] + sq(p))) / (2.0 * (q - p) as f64);
+            if k > 0 && s <= z[k] {
+                k -= 1;
+                continue;
+            }
+            k += 1;
+            v[k] = q;
+            z[k] = s;
+            z[k + 1] = f64::INFINITY;
+            break;
+        }
+    }
+    k = 0;
+    for (q, out) in d.iter_mut().enumerate() {
+        while z[k + 1] < q as f64 {
+            k += 1;
+        }
+        let p = v[k];
+        *out = (q as f64 - p as f64).powi(2) + f[p];
+    }
+}
+
+/// Signed area (positive counter-clockwise) of a closed ring.
+fn ring_area(ring: &[[f64; 2]]) -> f64 {
+    let n = ring.len();
+    0.5 * (0..n)
+        .map(|k| {
+            let (a, b) = (ring[k], ring[(k + 1) % n]);
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum::<f64>()
+}
+
+/// Distance from `p` to the segment a-b, with the segment parameter of the
+/// foot point (unclamped).
+fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, f64) {
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let len2 = d[0] * d[0] + d[1] * d[1];
+    let t = if len2 > 0.0 {
+        ((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len2
+    } else {
+        0.0
+    };
+    let tc = t.clamp(0.0, 1.0);
+    let f = [a[0] + tc * d[0], a[1] + tc * d[1]];
+    ((p[0] - f[0]).hypot(p[1] - f[1]), t)
+}
+
+/// Douglas-Peucker: the points of `pts` within `tol` m of the simplified
+/// line are dropped (the ends are kept).
+fn simplify(pts: &[[f64; 2]], tol: f64) -> Vec<[f64; 2]> {
+    if pts.len() < 3 {
+        return pts.to_vec();
+    }
+    let mut keep = vec![false; pts.len()];
+    keep[0] = true;
+    keep[pts.len() - 1] = true;
+    let mut stack = vec![(0, pts.len() - 1)];
+    while let Some((a, b)) = stack.pop() {
+        let (mut worst, mut at) = (0.0, a);
+        for k in a + 1..b {
+            let d = segment_distance(pts[k], pts[a], pts[b]).0;
+            if d > worst {
+                (worst, at) = (d, k);
+            }
+        }
+        if worst > tol {
+            keep[at] = true;
+            stack.push((a, at));
+            stack.push((at, b));
+        }
+    }
+    pts.iter().zip(keep).filter(|(_, k)| *k).map(|(p, _)| *p).collect()
+}
+
+fn path_length(pts: &[[f64; 2]]) -> f64 {
+    pts.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum()
+}
+
+/// Road edges: the outer boundary of the drivable lanelet union, road on
+/// their left (see the module doc), every `EDGE_SPACING_M`.
 fn road_edges(lanelets: &[Lanelet]) -> Vec<Vec<[f64; 2]>> {
     let drivable: Vec<&Lanelet> = lanelets.iter().filter(|l| l.drivable).collect();
-    let areas: Vec<Area> = drivable.iter().map(|l| Area::new(l)).collect();
-    let covered = |q: [f64; 2]| areas.iter().any(|a| a.contains(q));
+    let rings: Vec<Vec<[f64; 2]>> = drivable
+        .iter()
+        .map(|l| l.left.iter().chain(l.right.iter().rev()).copied().collect())
+        .collect();
+    let Some(mut raster) = Raster::covering(&rings, CLOSING_RADIUS_M) else {
+        return Vec::new();
+    };
+    for r in &rings {
+        raster.fill(r);
+    }
+    raster.close(CLOSING_RADIUS_M);
+    // Every lanelet's start and end joint (left bound end to right bound
+    // end): where the contour runs along one, the map stops, not the road.
+    let joints: Vec<[[f64; 2]; 2]> = drivable
+        .iter()
+        .flat_map(|l| {
+            [
+                [l.left[0], l.right[0]],
+                [l.left[l.left.len() - 1], l.right[l.right.len() - 1]],
+            ]
+        })
+        .collect();
+    let tol = OPEN_END_TOL_CELLS * raster.cell;
     let mut edges = Vec::new();
-    for l in &drivable {
-        // Right bound: the lanelet is on its left going forward. Left
-        // bound: the lanelet is on its right, so it is walked backwards.
-        for (pts, outward_sign, reverse) in [(&l.right, -1.0, false), (&l.left, 1.0, true)] {
-            let mut run: Vec<[f64; 2]> = Vec::new();
-            let mut runs = Vec::new();
-            for w in pts.windows(2) {
-                let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
-                let len = d[0].hypot(d[1]);
-                let outer = len > 1e-9 && {
-                    // Left normal of the forward direction, flipped for the right bound.
-                    let n = [-d[1] / len * outward_sign, d[0] / len * outward_sign];
-                    let m = [0.5 * (w[0][0] + w[1][0]), 0.5 * (w[0][1] + w[1][1])];
-                    !covered([m[0] + EDGE_PROBE_M * n[0], m[1] + EDGE_PROBE_M * n[1]])
-                };
-                if outer {
-                    if run.is_empty() {
-                        run.push(w[0]);
+    for ring in raster.contours() {
+        if ring_area(&ring).abs() < MIN_RING_AREA_M2 {
+            continue;
+        }
+        let n = ring.len();
+        let on_joint = |k: usize| {
+            // The contour's direction over a few cells (smooths the staircase).
+            let (a, b) = (ring[(k + n - 2) % n], ring[(k + 2) % n]);
+            let dir = [b[0] - a[0], b[1] - a[1]];
+            joints.iter().any(|j| {
+                let (dist, t) = segment_distance(ring[k], j[0], j[1]);
+                let jd = [j[1][0] - j[0][0], j[1][1] - j[0][1]];
+                let cos = (dir[0] * jd[0] + dir[1] * jd[1]).abs() / (dir[0].hypot(dir[1]) * jd[0].hypot(jd[1]));
+                dist < tol && (0.0..=1.0).contains(&t) && cos > OPEN_END_MIN_COS
+            })
+        };
+        let open: Vec<bool> = (0..n).map(on_joint).collect();
+        match open.iter().position(|&o| o) {
+            None => {
+                // A closed ring: start it in the middle of its longest
+                // simplified segment, where the nearest-point rule (which
+                // sees no previous direction at a polyline's first point)
+                // is unambiguous, and repeat that point at the end.
+                let far = (0..n)
+                    .max_by(|&a, &b| {
+                        let d = |k: usize| (ring[k][0] - ring[0][0]).hypot(ring[k][1] - ring[0][1]);
+                        d(a).total_cmp(&d(b)).then(b.cmp(&a))
+                    })
+                    .unwrap_or(0);
+                let mut pts = simplify(&ring[..=far], SIMPLIFY_TOL_M);
+                let back: Vec<[f64; 2]> = ring[far..].iter().chain(std::iter::once(&ring[0])).copied().collect();
+                pts.pop();
+                pts.extend(simplify(&back, SIMPLIFY_TOL_M));
+                pts.pop();
+                if pts.len() < 3 {
+                    continue;
+                }
+                let m = pts.len();
+                let longest = (0..m)
+                    .max_by(|&a, &b| {
+                        let l = |k: usize| (pts[(k + 1) % m][0] - pts[k][0]).hypot(pts[(k + 1) % m][1] - pts[k][1]);
+                        l(a).total_cmp(&l(b)).then(b.cmp(&a))
+                    })
+                    .unwrap_or(0);
+                let (a, b) = (pts[longest], pts[(longest + 1) % m]);
+                let mid = [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])];
+                let mut closed = vec![mid];
+                closed.extend((1..=m).map(|k| pts[(longest + k) % m]));
+                closed.push(mid);
+                edges.push(densify(&closed, EDGE_SPACING_M));
+            }
+            Some(first) => {
+                // Runs of the ring between open stretches, in ring order
+                // from the first open point.
+                let mut run: Vec<[f64; 2]> = Vec::new();
+                for k in (0..n).map(|k| (first + k) % n).chain(std::iter::once(first)) {
+                    if !open[k] {
+                        run.push(ring[k]);
+                    } else if !run.is_empty() {
+                        let r = simplify(&std::mem::take(&mut run), SIMPLIFY_TOL_M);
+                        if path_length(&r) >= MIN_EDGE_M {
+                            edges.push(densify(&r, EDGE_SPACING_M));
+                        }
                     }
-                    run.push(w[1]);
-                } else if !run.is_empty() {
-                    runs.push(std::mem::take(&mut run));
                 }
-            }
-            if !run.is_empty() {
-                runs.push(run);
-            }
-            for mut r in runs {
-                if reverse {
-                    r.reverse();
-                }
-                edges.push(densify(&r, EDGE_SPACING_M));
             }
         }
     }

@@ -26,6 +26,14 @@
 //! there. The buffer and Adam's moments are not saved (hundreds of MB),
 //! so a resumed run is a valid continuation but not byte-identical to an
 //! uninterrupted one.
+//!
+//! Distribution: an iteration's collection depends only on (online
+//! weights, scene, RNG stream), so `Learner` splits the loop at that seam:
+//! `weights_for_iteration` hands the weights out, any process collects any
+//! chunk (`collect_chunks`), and `ingest_and_update` takes the episodes
+//! back. `train` runs the same two halves in one process, which is why a
+//! distributed run (`harness learn` + `harness collect`, see
+//! docs/sharding.md) gives the same bytes.
 
 use super::model::CimrlNet;
 use super::{CimrlAgent, CimrlConfig, CimrlPolicy, RiskData, Scored, argmax, candidate_tensor};
@@ -184,6 +192,56 @@ pub fn collect(
 
 pub use crate::rl::env::evaluate;
 
+/// Episodes per collection chunk: one lock-step batch of the policy's
+/// forward passes. Chunks are independent (own scenes, own RNG streams),
+/// which is what lets any chunk run on any machine.
+pub const CHUNK: usize = 8;
+
+/// Collection chunks of one iteration (the last may be short).
+pub fn chunks_per_iteration(cfg: &CimrlConfig) -> usize {
+    cfg.episodes_per_iteration.div_ceil(CHUNK)
+}
+
+/// The episode indices of chunk `c` of an iteration.
+pub fn chunk_episodes(cfg: &CimrlConfig, c: usize) -> std::ops::Range<usize> {
+    (c * CHUNK).min(cfg.episodes_per_iteration)..((c + 1) * CHUNK).min(cfg.episodes_per_iteration)
+}
+
+/// The training scene of an iteration's episode.
+pub fn train_scene(cfg: &CimrlConfig, iteration: usize, e: usize) -> Scene {
+    let index = (iteration * cfg.episodes_per_iteration + e) as u64 % cfg.scenes;
+    generate_scene(&cfg.procedural, cfg.scene_seed, index)
+}
+
+/// The episodes of `chunks` (chunk indices, see `chunk_episodes`) of
+/// iteration `iteration`, collected with `policy` (the online weights of
+/// that iteration), in the order of `chunks`. Every chunk is one lock-step
+/// batch with RNG streams `derive_rng(seed, scene id, iteration,
+/// "cimrl-collect")`, so a chunk gives the same episodes, bit for bit,
+/// whether it is collected alone, with others or in another process.
+pub fn collect_chunks(
+    policy: &CimrlPolicy,
+    iteration: usize,
+    chunks: &[usize],
+) -> Result<Vec<StoredEpisode>, LearnError> {
+    let cfg = &policy.cfg;
+    let uniform = iteration < cfg.warmup_iterations;
+    let seed = cfg.seed;
+    let sim = SimConfig::default();
+    let per_chunk: Result<Vec<Vec<StoredEpisode>>, LearnError> = chunks
+        .par_iter()
+        .map(|&c| {
+            let scenes: Vec<Scene> = chunk_episodes(cfg, c).map(|e| train_scene(cfg, iteration, e)).collect();
+            let mut rngs: Vec<HarnessRng> = scenes
+                .iter()
+                .map(|s| derive_rng(seed, &s.id, iteration as u64, "cimrl-collect"))
+                .collect();
+            collect(policy, &scenes, &mut rngs, sim, uniform)
+        })
+        .collect();
+    Ok(per_chunk?.into_iter().flatten().collect())
+}
+
 /// Losses of one update, for the curve.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct UpdateStats {
@@ -302,44 +360,19 @@ impl Trainer {
         SimConfig::default()
     }
 
-    /// The training scene of an iteration's episode.
-    fn train_scene(&self, iteration: usize, e: usize) -> Scene {
-        let index = (iteration * self.cfg.episodes_per_iteration + e) as u64 % self.cfg.scenes;
-        generate_scene(&self.cfg.procedural, self.cfg.scene_seed, index)
-    }
-
     pub fn eval_scenes(&self) -> Vec<Scene> {
         (0..self.cfg.eval_scenes)
             .map(|i| generate_scene(&self.cfg.procedural, self.cfg.scene_seed, self.cfg.scenes + i))
             .collect()
     }
 
-    /// One collection phase: `episodes_per_iteration` episodes in chunks of 8.
+    /// One collection phase: `episodes_per_iteration` episodes in chunks of
+    /// 8, with the current online weights.
     pub fn collect_iteration(&mut self, priors_for: &dyn Fn() -> Priors) -> Result<Vec<StoredEpisode>, LearnError> {
         let started = Instant::now();
-        let it = self.iteration;
-        let uniform = it < self.cfg.warmup_iterations;
-        let scenes: Vec<Scene> = (0..self.cfg.episodes_per_iteration)
-            .map(|e| self.train_scene(it, e))
-            .collect();
         let policy = CimrlPolicy::new(self.target_like_online(), self.cfg.clone(), priors_for());
-        let seed = self.cfg.seed;
-        let sim = self.sim();
-        let chunks: Result<Vec<Vec<StoredEpisode>>, LearnError> = scenes
-            .par_chunks(8)
-            .map(|chunk| {
-                let mut rngs: Vec<HarnessRng> = chunk
-                    .iter()
-                    .map(|s| derive_rng(seed, &s.id, it as u64, "cimrl-collect"))
-                    .collect();
-                collect(&policy, chunk, &mut rngs, sim, uniform)
-            })
-            .collect();
-        let eps: Vec<StoredEpisode> = chunks?.into_iter().flatten().collect();
-        self.env_steps += eps
-            .iter()
-            .map(|e| e.steps.len() as u64 - (e.end == EpisodeEnd::TimeLimit) as u64)
-            .sum::<u64>();
+        let all: Vec<usize> = (0..chunks_per_iteration(&self.cfg)).collect();
+        let eps = collect_chunks(&policy, self.iteration, &all)?;
         self.collect_secs += started.elapsed().as_secs_f64();
         Ok(eps)
     }
@@ -591,41 +624,124 @@ pub struct Trained {
     pub resumed_from: Option<usize>,
 }
 
-/// Trains CIMRL with the given priors. With `checkpoint`, resumable
-/// partial checkpoints are written beside it (and picked up on restart);
-/// `stop_after` ends early after that many iterations of this call
-/// (tests of resumption), leaving the partial checkpoint in place.
-pub fn train(
-    cfg: &CimrlConfig,
-    priors_for: &dyn Fn() -> Priors,
-    checkpoint: Option<&Path>,
-    progress: bool,
-    stop_after: Option<usize>,
-) -> Result<Trained, LearnError> {
-    cfg.validate().map_err(LearnError::Config)?;
-    let mut tr = Trainer::new(cfg.clone());
-    let resumed_from = match checkpoint {
-        Some(p) if tr.try_resume(p)? => Some(tr.iteration),
-        _ => None,
-    };
-    let mut optim = AdamConfig::new().init();
-    let bar = if progress {
-        indicatif::ProgressBar::new(cfg.iterations as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "training cimrl {bar:30} {pos}/{len} iterations {msg} [{elapsed}<{eta}]",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar.set_position(tr.iteration as u64);
-    let eval_scenes = tr.eval_scenes();
-    let mut batch_rng = rng_from_seed(mix(&[cfg.seed, 0xC1A1, tr.iteration as u64]));
-    let mut ran = 0;
-    while tr.iteration < cfg.iterations {
-        let eps = tr.collect_iteration(priors_for)?;
+/// What one learner iteration reports (the progress line).
+#[derive(Clone, Copy, Debug)]
+pub struct IterationReport {
+    /// Iterations done after this one.
+    pub iteration: usize,
+    pub train_reward: f64,
+    pub train_collision: f64,
+    pub recovery_share: f64,
+    /// NaN when the iteration had no evaluation.
+    pub eval_collision: f64,
+}
+
+/// The learner half of training: everything of an iteration except the
+/// collection. `train` drives it with local collection; `harness learn`
+/// publishes `weights_for_iteration` to actor processes and ingests the
+/// episodes they send back. Both go through `ingest_and_update`, so given
+/// the same episodes the two produce the same bytes.
+pub struct Learner {
+    tr: Trainer,
+    optim: ModuleOptimizer,
+    batch_rng: HarnessRng,
+    eval_scenes: Vec<Scene>,
+    checkpoint: Option<PathBuf>,
+    resumed_from: Option<usize>,
+}
+
+impl Learner {
+    /// A fresh learner, or one continued from the partial checkpoint
+    /// beside `checkpoint` (same key) when there is one.
+    pub fn new(cfg: &CimrlConfig, checkpoint: Option<&Path>) -> Result<Self, LearnError> {
+        cfg.validate().map_err(LearnError::Config)?;
+        let mut tr = Trainer::new(cfg.clone());
+        let resumed_from = match checkpoint {
+            Some(p) if tr.try_resume(p)? => Some(tr.iteration),
+            _ => None,
+        };
+        let eval_scenes = tr.eval_scenes();
+        let batch_rng = rng_from_seed(mix(&[cfg.seed, 0xC1A1, tr.iteration as u64]));
+        Ok(Self {
+            tr,
+            optim: AdamConfig::new().init(),
+            batch_rng,
+            eval_scenes,
+            checkpoint: checkpoint.map(Path::to_path_buf),
+            resumed_from,
+        })
+    }
+
+    pub fn cfg(&self) -> &CimrlConfig {
+        &self.tr.cfg
+    }
+
+    /// The next iteration to collect (iterations done so far).
+    pub fn iteration(&self) -> usize {
+        self.tr.iteration
+    }
+
+    pub fn done(&self) -> bool {
+        self.tr.iteration >= self.tr.cfg.iterations
+    }
+
+    pub fn resumed_from(&self) -> Option<usize> {
+        self.resumed_from
+    }
+
+    /// The weights that collect iteration `it` (burnpack bytes of the online
+    /// network on the inference device; `load_module` into `cfg.net()`
+    /// gives back the collection policy's network exactly). Only the
+    /// current iteration's weights exist.
+    pub fn weights_for_iteration(&self, it: usize) -> Result<Vec<u8>, LearnError> {
+        if it != self.tr.iteration {
+            return Err(LearnError::Config(format!(
+                "weights of iteration {it} asked for; the learner is at iteration {}",
+                self.tr.iteration
+            )));
+        }
+        module_bytes(&self.tr.target_like_online())
+    }
+
+    /// Collects the current iteration in this process (what `train` does).
+    pub fn collect_local(&mut self, priors_for: &dyn Fn() -> Priors) -> Result<Vec<StoredEpisode>, LearnError> {
+        self.tr.collect_iteration(priors_for)
+    }
+
+    /// Adds time spent waiting for remote collection to the collection
+    /// clock (the env-steps-per-second figure).
+    pub fn add_collect_secs(&mut self, secs: f64) {
+        self.tr.collect_secs += secs;
+    }
+
+    /// Iteration `it`'s episodes (all `episodes_per_iteration` of them, in
+    /// episode order) into the FIFO buffer, then the updates, the
+    /// evaluation when due and the partial checkpoint when due.
+    pub fn ingest_and_update(
+        &mut self,
+        it: usize,
+        eps: Vec<StoredEpisode>,
+        priors_for: &dyn Fn() -> Priors,
+    ) -> Result<IterationReport, LearnError> {
+        let cfg = self.tr.cfg.clone();
+        if it != self.tr.iteration || self.done() {
+            return Err(LearnError::Config(format!(
+                "episodes of iteration {it} offered; the learner is at iteration {} of {}",
+                self.tr.iteration, cfg.iterations
+            )));
+        }
+        if eps.len() != cfg.episodes_per_iteration {
+            return Err(LearnError::Config(format!(
+                "iteration {it}: {} episodes offered, an iteration has {}",
+                eps.len(),
+                cfg.episodes_per_iteration
+            )));
+        }
+        let tr = &mut self.tr;
+        tr.env_steps += eps
+            .iter()
+            .map(|e| e.steps.len() as u64 - (e.end == EpisodeEnd::TimeLimit) as u64)
+            .sum::<u64>();
         let n = eps.len().max(1) as f64;
         let train_reward = eps.iter().map(|e| e.reward).sum::<f64>() / n;
         let train_collision = eps.iter().filter(|e| e.collided).count() as f64 / n;
@@ -652,11 +768,11 @@ pub fn train(
         if tr.iteration + 1 >= cfg.warmup_iterations {
             for _ in 0..cfg.updates_per_iteration {
                 let picks: Vec<usize> = (0..cfg.batch_episodes.min(tr.buffer.len()))
-                    .map(|_| (batch_rng.next_u64() % tr.buffer.len() as u64) as usize)
+                    .map(|_| (self.batch_rng.next_u64() % tr.buffer.len() as u64) as usize)
                     .collect();
                 let buffer = std::mem::take(&mut tr.buffer);
                 let chosen: Vec<&StoredEpisode> = picks.iter().map(|&i| &buffer[i]).collect();
-                let r = tr.update(&chosen, &mut optim);
+                let r = tr.update(&chosen, &mut self.optim);
                 tr.buffer = buffer;
                 last = r?;
                 if last.risk_violations.is_finite() {
@@ -677,7 +793,7 @@ pub fn train(
         tr.iteration += 1;
         let (ec, eo, ep) = if tr.iteration % cfg.eval_every == 0 || tr.iteration == cfg.iterations {
             let agent = CimrlAgent::new("cimrl", CimrlPolicy::new(tr.online.valid(), cfg.clone(), priors_for()));
-            evaluate(&agent, &eval_scenes, tr.sim(), cfg.seed)?
+            evaluate(&agent, &self.eval_scenes, tr.sim(), cfg.seed)?
         } else {
             (f64::NAN, f64::NAN, f64::NAN)
         };
@@ -699,43 +815,109 @@ pub fn train(
             last.risk_violations,
             last.risk_others,
         ]);
-        bar.set_position(tr.iteration as u64);
-        bar.set_message(format!(
-            "return {train_reward:.2} collision {:.0}% recovery {:.0}%{}",
-            100.0 * train_collision,
-            100.0 * recov,
-            if ec.is_finite() {
-                format!(" | eval collision {:.1}%", 100.0 * ec)
-            } else {
-                String::new()
-            }
-        ));
-        ran += 1;
-        if let Some(p) = checkpoint
-            && (tr.iteration % cfg.checkpoint_every == 0 || stop_after == Some(ran))
-            && tr.iteration < cfg.iterations
-        {
-            tr.save_partial(p)?;
+        if tr.iteration % cfg.checkpoint_every == 0 && tr.iteration < cfg.iterations {
+            self.save_partial()?;
         }
-        if stop_after == Some(ran) && tr.iteration < cfg.iterations {
+        Ok(IterationReport {
+            iteration: self.tr.iteration,
+            train_reward,
+            train_collision,
+            recovery_share: recov,
+            eval_collision: ec,
+        })
+    }
+
+    /// Writes the resumable partial checkpoint now (no-op without a
+    /// checkpoint path or once training is done).
+    pub fn save_partial(&self) -> Result<(), LearnError> {
+        match &self.checkpoint {
+            Some(p) if !self.done() => self.tr.save_partial(p),
+            _ => Ok(()),
+        }
+    }
+
+    /// The result; removes the partial checkpoint when training is done.
+    pub fn finish(self) -> Trained {
+        let tr = self.tr;
+        if let Some(p) = &self.checkpoint
+            && tr.iteration >= tr.cfg.iterations
+        {
+            Trainer::remove_partial(p);
+        }
+        Trained {
+            net: tr.online.valid(),
+            curve: tr.curve,
+            env_steps: tr.env_steps,
+            updates: tr.updates,
+            env_steps_per_second: tr.env_steps as f64 / tr.collect_secs.max(1e-9),
+            updates_per_second: tr.updates as f64 / tr.update_secs.max(1e-9),
+            resumed_from: self.resumed_from,
+        }
+    }
+}
+
+/// The collection policy of published weights (the bytes of
+/// `Learner::weights_for_iteration`): the same network, bit for bit, as the
+/// learner's own collection would use.
+pub fn policy_from_weights(cfg: &CimrlConfig, bytes: Vec<u8>, priors: Priors) -> Result<CimrlPolicy, LearnError> {
+    let net = load_module(cfg.net().init(0, &Device::flex()), bytes)?;
+    Ok(CimrlPolicy::new(net, cfg.clone(), priors))
+}
+
+/// The progress line of an iteration.
+pub fn progress_message(r: &IterationReport) -> String {
+    format!(
+        "return {:.2} collision {:.0}% recovery {:.0}%{}",
+        r.train_reward,
+        100.0 * r.train_collision,
+        100.0 * r.recovery_share,
+        if r.eval_collision.is_finite() {
+            format!(" | eval collision {:.1}%", 100.0 * r.eval_collision)
+        } else {
+            String::new()
+        }
+    )
+}
+
+/// Trains CIMRL with the given priors. With `checkpoint`, resumable
+/// partial checkpoints are written beside it (and picked up on restart);
+/// `stop_after` ends early after that many iterations of this call
+/// (tests of resumption), leaving the partial checkpoint in place.
+pub fn train(
+    cfg: &CimrlConfig,
+    priors_for: &dyn Fn() -> Priors,
+    checkpoint: Option<&Path>,
+    progress: bool,
+    stop_after: Option<usize>,
+) -> Result<Trained, LearnError> {
+    let mut learner = Learner::new(cfg, checkpoint)?;
+    let bar = if progress {
+        indicatif::ProgressBar::new(cfg.iterations as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "training cimrl {bar:30} {pos}/{len} iterations {msg} [{elapsed}<{eta}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_position(learner.iteration() as u64);
+    let mut ran = 0;
+    while !learner.done() {
+        let it = learner.iteration();
+        let eps = learner.collect_local(priors_for)?;
+        let r = learner.ingest_and_update(it, eps, priors_for)?;
+        bar.set_position(r.iteration as u64);
+        bar.set_message(progress_message(&r));
+        ran += 1;
+        if stop_after == Some(ran) && !learner.done() {
+            learner.save_partial()?;
             break;
         }
     }
     bar.finish_and_clear();
-    if let Some(p) = checkpoint
-        && tr.iteration >= cfg.iterations
-    {
-        Trainer::remove_partial(p);
-    }
-    Ok(Trained {
-        net: tr.online.valid(),
-        curve: tr.curve,
-        env_steps: tr.env_steps,
-        updates: tr.updates,
-        env_steps_per_second: tr.env_steps as f64 / tr.collect_secs.max(1e-9),
-        updates_per_second: tr.updates as f64 / tr.update_secs.max(1e-9),
-        resumed_from,
-    })
+    Ok(learner.finish())
 }
 
 /// The deterministic policy's choice at one scored decision.
@@ -843,6 +1025,105 @@ mod tests {
             let costs = e.steps.iter().filter(|s| s.cost > 0.0).count();
             assert!(costs <= 1, "a violation ends the episode");
         }
+    }
+
+    fn episode_bits(e: &StoredEpisode) -> Vec<u64> {
+        let mut v = vec![
+            e.end as u64,
+            e.collided as u64,
+            e.offroad as u64,
+            e.progress_m.to_bits(),
+            e.reward.to_bits(),
+        ];
+        for s in &e.steps {
+            v.extend(s.state.flat().iter().map(|x| x.to_bits() as u64));
+            v.extend(s.features.iter().map(|x| x.to_bits() as u64));
+            v.extend([
+                s.action as u64,
+                s.reward.to_bits() as u64,
+                s.cost.to_bits() as u64,
+                s.acting as u64,
+            ]);
+        }
+        v
+    }
+
+    #[test]
+    fn a_chunk_collected_alone_matches_the_full_iteration() {
+        let cfg = CimrlConfig {
+            episodes_per_iteration: 20,
+            ..tiny()
+        };
+        assert_eq!(chunks_per_iteration(&cfg), 3);
+        let policy = CimrlPolicy::new(cfg.net().init(3, &Device::flex()), cfg.clone(), priors(&cfg));
+        for it in [0, 1] {
+            let all = collect_chunks(&policy, it, &[0, 1, 2]).unwrap();
+            assert_eq!(all.len(), 20);
+            let mut alone = collect_chunks(&policy, it, &[2]).unwrap();
+            let mut first = collect_chunks(&policy, it, &[1, 0]).unwrap();
+            // [1, 0] comes back in that order: chunk 1 (8..16), then chunk 0.
+            let chunk0 = first.split_off(8);
+            let pieced: Vec<StoredEpisode> = chunk0.into_iter().chain(first).chain(alone.drain(..)).collect();
+            let a: Vec<_> = all.iter().map(episode_bits).collect();
+            let b: Vec<_> = pieced.iter().map(episode_bits).collect();
+            assert_eq!(a, b, "iteration {it}");
+        }
+    }
+
+    #[test]
+    fn a_distributed_training_is_byte_identical_to_train() {
+        use crate::rl::episodes_io::{
+            Expected, ShardHeader, assemble, check_shard, decode_shard, encode_shard, sha256, shard_chunks,
+            shard_episodes,
+        };
+        let cfg = CimrlConfig {
+            episodes_per_iteration: 20,
+            ..tiny()
+        };
+        let local = train(&cfg, &|| priors(&cfg), None, false, None).unwrap();
+        let key = key(&cfg);
+        let mut learner = Learner::new(&cfg, None).unwrap();
+        while !learner.done() {
+            let it = learner.iteration();
+            let weights = learner.weights_for_iteration(it).unwrap();
+            assert!(learner.weights_for_iteration(it + 1).is_err());
+            let w = sha256(&weights);
+            let n = 2;
+            let shards: Vec<Vec<StoredEpisode>> = (0..n)
+                .map(|k| {
+                    // What an actor does: weights from bytes, its chunks, a file.
+                    let policy = policy_from_weights(&cfg, weights.clone(), priors(&cfg)).unwrap();
+                    let eps = collect_chunks(&policy, it, &shard_chunks(&cfg, k, n)).unwrap();
+                    let header = ShardHeader {
+                        key: key.clone(),
+                        iteration: it as u64,
+                        shard_index: k,
+                        shard_count: n,
+                        episodes_per_iteration: cfg.episodes_per_iteration as u64,
+                        weights_sha256: w,
+                        indices: shard_episodes(&cfg, k, n),
+                    };
+                    let bytes = encode_shard(&header, &eps).unwrap();
+                    let (h, back) = decode_shard(&bytes).unwrap();
+                    let x = Expected {
+                        cfg: &cfg,
+                        key: &key,
+                        iteration: it as u64,
+                        shard_index: k,
+                        shard_count: n,
+                        weights_sha256: w,
+                    };
+                    check_shard(&h, &back, &x).unwrap();
+                    back
+                })
+                .collect();
+            let eps = assemble(&cfg, shards).unwrap();
+            learner.ingest_and_update(it, eps, &|| priors(&cfg)).unwrap();
+        }
+        let dist = learner.finish();
+        assert_eq!(digest(&dist.net), digest(&local.net));
+        assert_eq!(dist.curve.csv(), local.curve.csv());
+        assert_eq!((dist.env_steps, dist.updates), (local.env_steps, local.updates));
     }
 
     #[test]

@@ -244,6 +244,7 @@ impl Agent for SacAgent {
 
 #[cfg(test)]
 mod tests {
+
     use super::*;
     use harness_core::contract::check_agent;
     use harness_scenarios::generate_scene;

@@ -1,0 +1,366 @@
+//! Distributed CIMRL training: actor processes (`harness collect`) collect
+//! the episodes of an iteration on many machines while one learner process
+//! (`harness learn`) trains, exchanging files in one shared folder:
+//!
+//! - the learner publishes `weights-it<I>.bpk` (the online weights that
+//!   collect iteration I; only the current one is kept),
+//! - actor K of N writes `episodes-it<I>-shard<K>-of-<N>.bin` (the
+//!   collection chunks `harness_learn::rl::episodes_io::shard_chunks` gives
+//!   it, see that module for the format),
+//! - the learner ingests all N shards in episode order, updates, publishes
+//!   the next weights, and at the end writes the checkpoint where the
+//!   suite's `cimrl` agent looks for it, then `done`.
+//!
+//! Every file appears atomically (temporary name + rename). Because an
+//! episode depends only on (weights, scene, RNG stream) and chunks keep the
+//! batches of a one-process run, the result is byte-identical to `harness
+//! train` on the same suite. This module owns the two loops and reading an
+//! agent's CIMRL params out of a suite without resolving it (resolving
+//! would train the agent).
+
+use crate::shard::Shard;
+use crate::suite::RawSuite;
+use anyhow::{Context, Result, anyhow, bail};
+use harness_learn::CimrlAgentParams;
+use harness_learn::rl::cimrl::train::{self, Learner, StoredEpisode, collect_chunks};
+use harness_learn::rl::cimrl::CimrlConfig;
+use harness_learn::rl::episodes_io::{
+    EpisodesIoError, Expected, ShardHeader, assemble, read_shard_file, sha256, shard_chunks, shard_episodes,
+    shard_file_name, write_shard_file,
+};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Written by the learner when training is over: following actors exit.
+pub const DONE_FILE: &str = "done";
+
+/// How often the loops look for new files (a stat per file; cheap, and
+/// short enough not to add to the iteration time).
+const POLL: Duration = Duration::from_millis(100);
+
+/// `weights-it<I>.bpk`
+pub fn weights_file_name(iteration: usize) -> String {
+    format!("weights-it{iteration}.bpk")
+}
+
+fn parse_weights_name(name: &str) -> Option<usize> {
+    name.strip_prefix("weights-it")?.strip_suffix(".bpk")?.parse().ok()
+}
+
+/// The CIMRL params of agent `agent` (its `name:`, or its kind when it has
+/// none) in the suite file, read from the YAML alone.
+pub fn cimrl_params(suite: &Path, agent: &str) -> Result<CimrlAgentParams> {
+    let text = std::fs::read_to_string(suite).with_context(|| format!("cannot read {}", suite.display()))?;
+    let raw: RawSuite = serde_saphyr::from_str(&text).map_err(|e| anyhow!("{}: {e}", suite.display()))?;
+    let names: Vec<String> = raw
+        .agents
+        .iter()
+        .map(|a| a.name.clone().unwrap_or_else(|| a.kind.value.clone()))
+        .collect();
+    let Some(pos) = names.iter().position(|n| n == agent) else {
+        bail!(
+            "{}: no agent `{agent}` (agents: {})",
+            suite.display(),
+            names.join(", ")
+        );
+    };
+    let a = &raw.agents[pos];
+    if a.kind.value != "cimrl" {
+        bail!(
+            "{}: agent `{agent}` is of kind `{}`; distributed collection trains `cimrl` agents",
+            suite.display(),
+            a.kind.value
+        );
+    }
+    let params: CimrlAgentParams = match &a.params {
+        None => CimrlAgentParams::default(),
+        Some(p) => serde_json::from_value(p.value.clone())
+            .map_err(|e| anyhow!("{}: bad params for agent `{agent}`: {e}", suite.display()))?,
+    };
+    params
+        .train
+        .validate()
+        .map_err(|e| anyhow!("{}: agent `{agent}`: {e}", suite.display()))?;
+    Ok(params)
+}
+
+/// What one actor wrote for one iteration.
+#[derive(Clone, Debug)]
+pub struct Collected {
+    pub iteration: usize,
+    pub episodes: usize,
+    pub path: PathBuf,
+    pub bytes: u64,
+    pub secs: f64,
+    /// The shard file was already there and valid (a restarted actor).
+    pub reused: bool,
+}
+
+fn io_err(e: EpisodesIoError, path: &Path) -> anyhow::Error {
+    anyhow!("{}: {e}", path.display())
+}
+
+/// Collects shard `shard` of iteration `iteration` with the weights in
+/// `weights` and writes it into `out_dir`.
+pub fn collect_shard(
+    cfg: &CimrlConfig,
+    iteration: usize,
+    weights: &Path,
+    shard: Shard,
+    out_dir: &Path,
+) -> Result<Collected> {
+    let bytes = std::fs::read(weights).with_context(|| format!("cannot read weights {}", weights.display()))?;
+    collect_with_bytes(cfg, iteration, bytes, shard, out_dir)
+}
+
+fn collect_with_bytes(
+    cfg: &CimrlConfig,
+    iteration: usize,
+    bytes: Vec<u8>,
+    shard: Shard,
+    out_dir: &Path,
+) -> Result<Collected> {
+    if iteration >= cfg.iterations {
+        bail!("iteration {iteration}: the config trains {} iterations", cfg.iterations);
+    }
+    let started = Instant::now();
+    let key = train::key(cfg);
+    let weights_sha256 = sha256(&bytes);
+    let path = out_dir.join(shard_file_name(iteration, shard.index, shard.count));
+    let expected = Expected {
+        cfg,
+        key: &key,
+        iteration: iteration as u64,
+        shard_index: shard.index,
+        shard_count: shard.count,
+        weights_sha256,
+    };
+    if let Ok(eps) = read_shard_file(&path, &expected) {
+        return Ok(Collected {
+            iteration,
+            episodes: eps.len(),
+            bytes: std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0),
+            path,
+            secs: started.elapsed().as_secs_f64(),
+            reused: true,
+        });
+    }
+    let priors = harness_learn::cimrl_priors(cfg)?;
+    let policy = train::policy_from_weights(cfg, bytes, priors)
+        .map_err(|e| anyhow!("weights of iteration {iteration} do not fit the config: {e}"))?;
+    let chunks = shard_chunks(cfg, shard.index, shard.count);
+    let episodes = collect_chunks(&policy, iteration, &chunks)?;
+    let header = ShardHeader {
+        key: key.clone(),
+        iteration: iteration as u64,
+        shard_index: shard.index,
+        shard_count: shard.count,
+        episodes_per_iteration: cfg.episodes_per_iteration as u64,
+        weights_sha256,
+        indices: shard_episodes(cfg, shard.index, shard.count),
+    };
+    let written = write_shard_file(&path, &header, &episodes).map_err(|e| io_err(e, &path))?;
+    Ok(Collected {
+        iteration,
+        episodes: episodes.len(),
+        path,
+        bytes: written,
+        secs: started.elapsed().as_secs_f64(),
+        reused: false,
+    })
+}
+
+/// The newest weights file in `dir`, if any.
+fn current_weights(dir: &Path) -> Option<usize> {
+    std::fs::read_dir(dir)
+        .ok()?
+        .filter_map(|e| e.ok())
+        .filter_map(|e| parse_weights_name(&e.file_name().to_string_lossy()))
+        .max()
+}
+
+/// An actor that follows the learner: whenever `dir` holds weights it has
+/// not collected with, it collects its shard of that iteration, until the
+/// learner writes `done`. It keys its work by the weights' digest, so a
+/// restarted learner or actor just picks up the current iteration. Fails
+/// after `idle` without new weights.
+pub fn follow(cfg: &CimrlConfig, dir: &Path, shard: Shard, idle: Duration, mut log: impl FnMut(&Collected)) -> Result<Vec<Collected>> {
+    let mut done: Vec<(usize, [u8; 32])> = Vec::new();
+    let mut out = Vec::new();
+    let mut waiting_since = Instant::now();
+    loop {
+        if dir.join(DONE_FILE).exists() {
+            return Ok(out);
+        }
+        if let Some(it) = current_weights(dir)
+            && let Ok(bytes) = std::fs::read(dir.join(weights_file_name(it)))
+        {
+            let digest = sha256(&bytes);
+            if !done.contains(&(it, digest)) {
+                let c = collect_with_bytes(cfg, it, bytes, shard, dir)?;
+                log(&c);
+                done.push((it, digest));
+                out.push(c);
+                waiting_since = Instant::now();
+                continue;
+            }
+        }
+        if waiting_since.elapsed() >= idle {
+            bail!(
+                "no new weights in {} for {} s (is `harness learn` running on this folder?)",
+                dir.display(),
+                idle.as_secs()
+            );
+        }
+        std::thread::sleep(POLL);
+    }
+}
+
+/// What the learner did.
+pub struct Learned {
+    pub checkpoint: PathBuf,
+    pub trained: train::Trained,
+    /// Seconds spent waiting for shards, summed over iterations.
+    pub wait_secs: f64,
+    pub shard_bytes: u64,
+}
+
+/// Waits for the N shard files of an iteration and reads them (shard
+/// order). A file from another run (key, iteration or weights differ) is
+/// taken for stale and waited on, since its actor will overwrite it;
+/// anything else wrong with a file fails at once.
+fn gather(dir: &Path, expected: &[Expected], timeout: Duration) -> Result<(Vec<Vec<StoredEpisode>>, u64)> {
+    let started = Instant::now();
+    let mut got: Vec<Option<Vec<StoredEpisode>>> = expected.iter().map(|_| None).collect();
+    let mut why: Vec<Option<String>> = expected.iter().map(|_| None).collect();
+    let mut bytes = 0u64;
+    loop {
+        for (k, x) in expected.iter().enumerate() {
+            if got[k].is_some() {
+                continue;
+            }
+            let path = dir.join(shard_file_name(x.iteration as usize, x.shard_index, x.shard_count));
+            if !path.exists() {
+                continue;
+            }
+            match read_shard_file(&path, x) {
+                Ok(eps) => {
+                    bytes += std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+                    got[k] = Some(eps);
+                }
+                Err(
+                    e @ (EpisodesIoError::ForeignKey { .. }
+                    | EpisodesIoError::ForeignIteration { .. }
+                    | EpisodesIoError::ForeignWeights { .. }),
+                ) => why[k] = Some(e.to_string()),
+                Err(e) => return Err(io_err(e, &path)),
+            }
+        }
+        if got.iter().all(Option::is_some) {
+            return Ok((got.into_iter().flatten().collect(), bytes));
+        }
+        if started.elapsed() >= timeout {
+            let missing: Vec<String> = expected
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| got[*k].is_none())
+                .map(|(k, x)| {
+                    format!(
+                        "{}/{}{}",
+                        x.shard_index,
+                        x.shard_count,
+                        why[k].as_ref().map_or(String::new(), |w| format!(" ({w})"))
+                    )
+                })
+                .collect();
+            bail!(
+                "iteration {}: after {} s still missing shard(s) {} in {}: run `harness collect --shard K/{}` for them",
+                expected[0].iteration,
+                timeout.as_secs(),
+                missing.join(", "),
+                dir.display(),
+                expected[0].shard_count
+            );
+        }
+        std::thread::sleep(POLL);
+    }
+}
+
+/// The learner loop over `dir` with `shards` actors; `timeout` bounds the
+/// wait for one iteration's shards. Resumes from a partial checkpoint of
+/// the same key like `harness train` does.
+pub fn learn(
+    params: &CimrlAgentParams,
+    dir: &Path,
+    shards: u32,
+    timeout: Duration,
+    mut log: impl FnMut(&train::IterationReport, f64, u64),
+) -> Result<Learned> {
+    let cfg = &params.train;
+    if shards == 0 {
+        bail!("--shards must be at least 1");
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    // Files of an earlier run in this folder would send actors ahead or stop them.
+    let _ = std::fs::remove_file(dir.join(DONE_FILE));
+    for e in std::fs::read_dir(dir)?.filter_map(|e| e.ok()) {
+        if parse_weights_name(&e.file_name().to_string_lossy()).is_some() {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+    // The BC prior trains (or loads) before any weights appear, so actors
+    // sharing the cache load it instead of training it again.
+    drop(harness_learn::cimrl_priors(cfg)?);
+    let priors_for = || harness_learn::cimrl_priors(cfg).expect("BC prior loaded above");
+    let checkpoint = harness_learn::cimrl_checkpoint_path(params);
+    let key = train::key(cfg);
+    let mut learner = Learner::new(cfg, Some(&checkpoint))?;
+    let (mut wait_secs, mut shard_bytes) = (0.0, 0u64);
+    while !learner.done() {
+        let it = learner.iteration();
+        let weights = learner.weights_for_iteration(it)?;
+        let wpath = dir.join(weights_file_name(it));
+        harness_learn::bc::train::write_atomic(&wpath, &weights)?;
+        if it > 0 {
+            let _ = std::fs::remove_file(dir.join(weights_file_name(it - 1)));
+        }
+        let weights_sha256 = sha256(&weights);
+        let expected: Vec<Expected> = (0..shards)
+            .map(|k| Expected {
+                cfg,
+                key: &key,
+                iteration: it as u64,
+                shard_index: k,
+                shard_count: shards,
+                weights_sha256,
+            })
+            .collect();
+        let started = Instant::now();
+        let (per_shard, bytes) = gather(dir, &expected, timeout)?;
+        let waited = started.elapsed().as_secs_f64();
+        learner.add_collect_secs(waited);
+        let eps = assemble(cfg, per_shard).map_err(|e| anyhow!("iteration {it}: {e}"))?;
+        let r = learner.ingest_and_update(it, eps, &priors_for)?;
+        wait_secs += waited;
+        shard_bytes += bytes;
+        log(&r, waited, bytes);
+    }
+    let trained = learner.finish();
+    harness_learn::bc::train::write_atomic(&checkpoint, &harness_learn::rl::nn::module_bytes(&trained.net)?)?;
+    let curve_path = checkpoint.with_extension("curve.csv");
+    harness_learn::bc::train::write_atomic(&curve_path, trained.curve.csv().as_bytes())?;
+    trained.curve.write_png(
+        &checkpoint.with_extension("curve.png"),
+        "CIMRL learning curve (rates per episode; eval on held-out scenes)",
+        &["train_collision", "eval_collision", "eval_offroad", "recovery_share"],
+    )?;
+    let last = cfg.iterations.saturating_sub(1);
+    let _ = std::fs::remove_file(dir.join(weights_file_name(last)));
+    harness_learn::bc::train::write_atomic(&dir.join(DONE_FILE), format!("{}\n", checkpoint.display()).as_bytes())?;
+    Ok(Learned {
+        checkpoint,
+        trained,
+        wait_secs,
+        shard_bytes,
+    })
+}

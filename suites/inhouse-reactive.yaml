@@ -1,0 +1,67 @@
+# suites/inhouse.yaml with reactive traffic: every other vehicle follows
+# its logged path under IDM instead of replaying the log, so a planner
+# that slows down (for a stalled car, a cut-in) is not rear-ended by a
+# non-reactive follower. Same scenes, agents and checkpoints as inhouse.
+# Skeleton of the paper's in-house comparison: collision and stuck relative
+# to BC = 100 on a long-tail flavoured scene set (the mined hardest 10% of
+# a procedural corpus, synthetic cut-ins, and stalled vehicles in the ego
+# lane — the stuck test), the paper's in-house table printed under ours.
+# Rows: BC (highest prob), CIMRL over the BC candidates, CIMRL over BC +
+# lane-lattice candidates (both trained inside harness on event-rich
+# procedural scenes: hard braking, cut-ins and stalled vehicles at 3-4x
+# their default rates), and the heuristic-best prior and IDM as references.
+name: inhouse-reactive
+description: >
+  Long-tail flavoured closed-loop evaluation with reactive (IDM) traffic: 100 mined hard procedural
+  scenes, 100 cut-ins and 100 stalled-vehicle scenes; rates relative to BC.
+seed: 77
+scenarios:
+  - name: mined-top-10pct
+    kind: long_tail
+    params:
+      base: { kind: procedural, count: 1000 }
+      top_percent: 10
+  - name: cut-in
+    kind: cut_in
+    count: 100
+    params:
+      base: { kind: procedural, params: { families: { straight: 1, curved: 1, merge: 0, intersection: 0 } } }
+  - name: stalled
+    kind: event
+    count: 100
+    params:
+      event: stalled
+      base: { kind: procedural, params: { families: { straight: 1, curved: 1, merge: 0, intersection: 0 } } }
+agents:
+  - name: bc
+    kind: bc_highest
+    params:
+      train: { scenes: 200, seed: 7, steps: 1500, batch: 64, lr: 0.001 }
+  - name: cimrl-bc
+    kind: cimrl
+    params:
+      train:
+        priors: bc
+        iterations: 30
+        procedural: { event_probability: { hard_brake: 0.3, cut_in: 0.4, stalled: 0.2 } }
+  - name: cimrl-bc-heuristics
+    kind: cimrl
+    params:
+      train:
+        priors: bc_heuristic
+        iterations: 30
+        procedural: { event_probability: { hard_brake: 0.3, cut_in: 0.4, stalled: 0.2 } }
+  - name: heuristic-best
+    kind: heuristic_best
+  - kind: idm
+tables:
+  - name: In-house comparison (relative to BC = 100)
+    kind: relative
+    baseline: bc
+    metrics: [collision, stuck]
+    paper: inhouse
+    paper_rows: { bc: BC, cimrl-bc: CIMRL (BC), cimrl-bc-heuristics: CIMRL (BC+Heuristics) }
+  - name: Absolute rates
+    kind: summary
+    metrics: [collision, at_fault_collision, offroad, progress_ratio, stuck]
+sim: { other_agents: { idm: {} } }

@@ -5,11 +5,11 @@
 # logged step (episodes end where the ego leaves the recording). Set-based
 # `_S-` files are skipped (reported on stderr). Needs the real data: exit
 # code 2 with "data folder is missing" without it.
-# Caveat: offroad is high for every agent, the expert included (~38%, median
-# excursion 6 m): the road edges are the outline of the OSM-derived lanelets,
-# which do not cover everywhere the NGSIM vehicles drive. Read offroad here
-# as map coverage until that is resolved; log ADE, collision and progress
-# are unaffected.
+# Offroad: the road edges are the outline of the OSM-derived lanelets
+# (CommonRoad reader); the expert is offroad on ~15% of egos, every logged
+# excursion under 1.3 m (box corners over the outermost lane bound, NGSIM
+# positions vs OSM geometry), so read small offroad rates here with that
+# floor in mind.
 name: ngsim
 description: >
   Non-learned agents on NGSIM (CommonRoad 2020a) scenes, each recorded

@@ -196,25 +196,29 @@ fn location(name: &str) -> &'static str {
     }
 }
 
-/// The logged ego box (the path the expert tracks) goes offroad at some step
-/// of its episode.
-fn logged_ego_offroad(scene: &harness_core::Scene) -> bool {
+/// How far the logged ego box (the path the expert tracks) gets off the
+/// road over its episode, m (positive: offroad at some step).
+fn logged_ego_offroad(scene: &harness_core::Scene) -> f64 {
     let idx = RoadEdgeIndex::new(&scene.map);
     let (e, log) = (scene.sdc, &scene.log);
     let o = &scene.objects[e];
     (scene.current_index..log.num_steps)
         .take_while(|&t| log.is_valid(e, t))
-        .any(|t| {
+        .filter_map(|t| {
             let k = log.idx(e, t);
             let b = harness_core::geometry::OrientedBox::new(log.x[k], log.y[k], o.length, o.width, log.yaw[k]);
-            harness_core::metrics::is_offroad(&idx, &b)
+            harness_core::metrics::max_corner_edge_distance(&idx, &b)
         })
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 /// The suite `ngsim` scenes (every moving vehicle with 5 s of log as the
 /// ego): the share whose logged box leaves the derived road edges, per
-/// location. Measured 2024 reader (probe-based edges): 69% Lankershim,
-/// 53% Peachtree, 23% US101 (expert episodes, suites/ngsim.yaml).
+/// location, and how far. Measured with the union-based edges: 11.8% of
+/// egos (Lankershim 16.8%, Peachtree 22.1%, US101 8.9%), every excursion
+/// under 1.3 m (median 0.36 m: box corners over the outermost lanelet
+/// bound); the earlier per-bound probe edges left dangling ends inside the
+/// road and gave 69% / 53% / 23% expert offroad with 6 m median excursions.
 #[test]
 fn logged_egos_stay_on_the_derived_road() {
     let Some(dir) = data_dir() else { return };
@@ -223,23 +227,50 @@ fn logged_egos_stay_on_the_derived_road() {
     });
     let src = harness_scenarios::build_source("log_replay", None, &params, &Default::default()).unwrap();
     let mut per: std::collections::BTreeMap<&str, (u32, u32)> = Default::default();
-    let mut worst: std::collections::BTreeMap<String, u32> = Default::default();
+    let mut worst: Vec<(f64, String)> = Vec::new();
     for i in 0..src.len() {
         let scene = src.scene(i).unwrap();
-        let off = logged_ego_offroad(&scene);
+        let depth = logged_ego_offroad(&scene);
+        let off = depth > 0.0;
         let e = per.entry(location(&scene.id)).or_default();
         e.0 += 1;
         e.1 += off as u32;
         if off {
-            *worst.entry(format!("{i}:{}", scene.id)).or_default() += 1;
+            worst.push((depth, format!("{i}:{}", scene.id)));
         }
     }
     let (n, off) = per.values().fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
     for (loc, (n, o)) in &per {
-        eprintln!("logged ego offroad {loc}: {o}/{n} = {:.2}%", 100.0 * *o as f64 / *n as f64);
+        eprintln!(
+            "logged ego offroad {loc}: {o}/{n} = {:.2}%",
+            100.0 * *o as f64 / *n as f64
+        );
     }
-    eprintln!("logged ego offroad all: {off}/{n} = {:.2}%", 100.0 * off as f64 / n as f64);
-    for k in worst.keys().take(40) {
-        eprintln!("  offroad: {k}");
+    eprintln!(
+        "logged ego offroad all: {off}/{n} = {:.2}%",
+        100.0 * off as f64 / n as f64
+    );
+    worst.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let q = |f: f64| {
+        worst
+            .get(((worst.len() as f64 - 1.0) * f) as usize)
+            .map_or(0.0, |w| w.0)
+    };
+    eprintln!(
+        "offroad depth quantiles (max, 10%, 25%, 50%, 75%, 90%): {:.2} {:.2} {:.2} {:.2} {:.2} {:.2}",
+        q(0.0),
+        q(0.1),
+        q(0.25),
+        q(0.5),
+        q(0.75),
+        q(0.9)
+    );
+    for (d, k) in worst.iter().take(5) {
+        eprintln!("  offroad {d:.2} m: {k}");
     }
+    assert!(
+        off as f64 <= 0.15 * n as f64,
+        "{off}/{n} logged egos off the derived road"
+    );
+    assert!(q(0.0) < 2.0, "a logged ego {:.2} m off the derived road", q(0.0));
 }

@@ -220,3 +220,67 @@ proptest! {
         }
     }
 }
+
+/// The files carry no lane neighbours; the reader infers them (parallel,
+/// same-direction lanes 2-5 m apart): every file with multi-lane roads gets
+/// some, links are mostly mutual (A left of B <=> B right of A), and no lane
+/// is its own neighbour.
+#[test]
+fn lane_neighbours_are_inferred() {
+    let Some(all) = read_all() else { return };
+    for (name, rec) in &all {
+        let lanes: Vec<_> = rec.map.iter().filter(|p| p.kind.is_lane()).collect();
+        let with = lanes
+            .iter()
+            .filter(|l| !l.left_neighbors.is_empty() || !l.right_neighbors.is_empty())
+            .count();
+        let by_id: std::collections::BTreeMap<i64, _> = lanes.iter().map(|l| (l.id, *l)).collect();
+        let (mut links, mut mutual) = (0, 0);
+        for l in &lanes {
+            assert!(
+                !l.left_neighbors.contains(&l.id) && !l.right_neighbors.contains(&l.id),
+                "{name}"
+            );
+            for n in &l.left_neighbors {
+                links += 1;
+                mutual += by_id.get(n).is_some_and(|m| m.right_neighbors.contains(&l.id)) as u32;
+            }
+            for n in &l.right_neighbors {
+                links += 1;
+                mutual += by_id.get(n).is_some_and(|m| m.left_neighbors.contains(&l.id)) as u32;
+            }
+        }
+        eprintln!(
+            "{name}: {with}/{} lanes with a neighbour, {links} links, {mutual} mutual",
+            lanes.len()
+        );
+        assert!(with > 0, "{name}: no lane neighbours inferred");
+        assert!(mutual as f64 >= 0.6 * links as f64, "{name}: {mutual}/{links} mutual");
+    }
+}
+
+/// Two parallel lanes 3.7 m apart and one the other way: neighbours are
+/// the same-direction pair only, on the right sides.
+#[test]
+fn neighbours_of_hand_built_lanes() {
+    use harness_core::MapPolyline;
+    let line = |y: f64, rev: bool| {
+        let mut p: Vec<[f64; 2]> = (0..=20).map(|i| [i as f64 * 2.0, y]).collect();
+        if rev {
+            p.reverse();
+        }
+        p
+    };
+    let mut map = vec![
+        MapPolyline::new(1, MapFeatureKind::LaneSurfaceStreet, line(0.0, false)),
+        MapPolyline::new(2, MapFeatureKind::LaneSurfaceStreet, line(3.7, false)),
+        MapPolyline::new(3, MapFeatureKind::LaneSurfaceStreet, line(7.4, true)),
+        MapPolyline::new(4, MapFeatureKind::RoadEdgeBoundary, line(-2.0, false)),
+    ];
+    assert_eq!(womd_json::infer_lane_neighbors(&mut map), 2);
+    assert_eq!(map[0].left_neighbors, vec![2]);
+    assert!(map[0].right_neighbors.is_empty());
+    assert_eq!(map[1].right_neighbors, vec![1]);
+    assert!(map[1].left_neighbors.is_empty(), "lane 3 drives the other way");
+    assert!(map[2].left_neighbors.is_empty() && map[2].right_neighbors.is_empty());
+}

@@ -144,6 +144,13 @@ fn expert_tracks_every_real_womd_scene() {
         worst_trackable.1
     );
     assert!(ade_sum / (n as f64) < 0.05);
+    // Real logs put a few egos over the edges (measured: 3 of 51);
+    // they are reported above, not hidden; the bound catches a regression
+    // in the edges or their orientation.
+    assert!(
+        offroads as f64 <= EXPERT_WOMD_OFFROAD_MAX * n as f64,
+        "expert offroad on {offroads} of {n} WOMD JSON egos"
+    );
     assert!(
         worst_trackable.0 < 0.05,
         "expert log ADE {:.4} m on {}",
@@ -199,6 +206,57 @@ fn sdc_rule_needs_an_sdc_and_missing_data_is_a_data_error() {
         matches!(&e, SourceError::BadParams { field: Some(f), .. } if f == "egoo"),
         "{e}"
     );
+}
+
+/// Bound on the expert's offroad share over the WOMD JSON every-vehicle
+/// egos (measured 3 of 51, 5.9%).
+const EXPERT_WOMD_OFFROAD_MAX: f64 = 0.10;
+/// Bound on the expert's offroad share over all NGSIM egos of
+/// suites/ngsim.yaml. Measured 14.6% (Lankershim 23.9%, Peachtree 33.8%,
+/// US101 9.2%; before the union-based road edges 37.7%), every excursion
+/// under 1.3 m: box corners over the outermost lanelet bound (OSM lanelets
+/// vs NGSIM positions), not missing road.
+const EXPERT_NGSIM_OFFROAD_MAX: f64 = 0.20;
+
+/// The expert over every NGSIM ego of suites/ngsim.yaml: offroad per
+/// location (the scene names say which) below `EXPERT_NGSIM_OFFROAD_MAX`.
+/// The deepest excursion is printed: where it is metres, the expert left
+/// the log (its logged box stays within 1.3 m of the lanelets).
+#[test]
+fn ngsim_expert_stays_on_the_lanelets() {
+    let Some(dir) = shared_data("commonroad") else { return };
+    let long =
+        source(serde_json::json!({"format": "commonroad", "data_root": dir, "ego": "every_vehicle", "min_length": 50}));
+    let mut per: std::collections::BTreeMap<&str, (u32, u32)> = Default::default();
+    let mut deepest = (0.0f64, String::new());
+    for i in 0..long.len() {
+        let scene = long.scene(i).unwrap_or_else(|e| panic!("{e}"));
+        let m = run_expert(&scene);
+        let loc = ["Lanker", "Peach", "US101", "I80"]
+            .into_iter()
+            .find(|l| scene.id.contains(l))
+            .unwrap_or("other");
+        let e = per.entry(loc).or_default();
+        e.0 += 1;
+        e.1 += m.offroad as u32;
+        if m.max_offroad_distance > deepest.0 {
+            deepest = (m.max_offroad_distance, scene.id.clone());
+        }
+    }
+    let (n, off) = per.values().fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    for (loc, (k, o)) in &per {
+        eprintln!(
+            "expert NGSIM offroad {loc}: {o}/{k} ({:.1}%)",
+            100.0 * *o as f64 / *k as f64
+        );
+    }
+    eprintln!(
+        "expert NGSIM offroad: {off}/{n} ({:.1}%), deepest {:.2} m ({})",
+        100.0 * off as f64 / n as f64,
+        deepest.0,
+        deepest.1
+    );
+    assert!(off as f64 <= EXPERT_NGSIM_OFFROAD_MAX * n as f64, "{off}/{n}");
 }
 
 #[test]

@@ -17,12 +17,23 @@
 //!   with predecessors / successors as entry / exit lanes, same-direction
 //!   adjacent lanelets as left / right neighbours, and the R2-1 speed-limit
 //!   sign (m/s) as speed limit. Bounds with markings become road lines.
-//! - Road edges are the outer boundary of the union of drivable lanelets:
-//!   a bound segment is outer when a probe just beyond it is inside no
-//!   lanelet. Right bounds keep their direction and left bounds are
-//!   reversed, so the road is on every edge's left (SPEC offroad rule),
-//!   and edges are resampled to 0.5 m like WOMD's road graph, because the
-//!   Waymax distance is measured to the nearest edge point.
+//! - Road edges are the outer boundary of the union of drivable lanelets.
+//!   The union is rasterised (0.2 m cells) and closed with a 1 m disc, so
+//!   shared bounds that differ by a few centimetres, overlapping or
+//!   crossing lanelets, predecessor/successor joints and unmapped slivers
+//!   narrower than 2 m (gore tips) are all inside, and the road's concave
+//!   corners are rounded to 1 m (the Waymax nearest-point sign misjudges
+//!   sharp ones). Its contour is traced into closed rings with the road on
+//!   their left (outer rings counter-clockwise, islands clockwise: SPEC
+//!   offroad rule), simplified and resampled to 0.5 m like WOMD's road
+//!   graph. Where the contour runs along a lanelet's end joint, the map
+//!   stops but the road need not (the recording's edge, an intersection
+//!   without lanelets): that stretch is left open, so a vehicle beyond it
+//!   is judged by the side edges' extension rather than by a made-up kerb.
+//!   The earlier per-bound edges left dangling ends inside the road (at
+//!   gores and lane splits), which the nearest-point rule extends into a
+//!   half-plane: 38% expert offroad on NGSIM, now 15% and every logged
+//!   excursion under 1.3 m (box corners over the outermost lanelet bound).
 //! - Traffic lights with cycles become per-step states for the lanelets
 //!   that reference them, stopping at the lanelet's end.
 //! - Set-based scenarios (`_S-` files: occupancy sets instead of
@@ -452,11 +463,13 @@ impl Raster {
         if n < 3 {
             return;
         }
-        let (ylo, yhi) = ring
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[1]), b.max(p[1])));
+        let (ylo, yhi) = ring.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p[1]), b.max(p[1]))
+        });
         let j0 = ((ylo - self.origin[1]) / self.cell - 0.5).ceil().max(0.0);
-        let j1 = ((yhi - self.origin[1]) / self.cell - 0.5).floor().min((self.h - 1) as f64);
+        let j1 = ((yhi - self.origin[1]) / self.cell - 0.5)
+            .floor()
+            .min((self.h - 1) as f64);
         if !(j0 <= j1) {
             return;
         }
@@ -473,7 +486,9 @@ impl Raster {
             xs.sort_by(f64::total_cmp);
             for pair in xs.chunks_exact(2) {
                 let i0 = ((pair[0] - self.origin[0]) / self.cell - 0.5).ceil().max(0.0);
-                let i1 = ((pair[1] - self.origin[0]) / self.cell - 0.5).floor().min((self.w - 1) as f64);
+                let i1 = ((pair[1] - self.origin[0]) / self.cell - 0.5)
+                    .floor()
+                    .min((self.w - 1) as f64);
                 if i0 <= i1 {
                     let row = j * self.w;
                     self.inside[row + i0 as usize..=row + i1 as usize].fill(true);
@@ -686,7 +701,9 @@ fn simplify(pts: &[[f64; 2]], tol: f64) -> Vec<[f64; 2]> {
 }
 
 fn path_length(pts: &[[f64; 2]]) -> f64 {
-    pts.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum()
+    pts.windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .sum()
 }
 
 /// Road edges: the outer boundary of the drivable lanelet union, road on
@@ -935,4 +952,203 @@ fn read_map(root: Node<'_, '_>, num_steps: usize) -> Result<MapAndLights, String
     // a lanelet continues without a declared successor.
     connect_lanes_by_endpoints(&mut map, 0.05);
     Ok((map, traffic_lights))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use harness_core::roadgraph::RoadEdgeIndex;
+
+    fn bound(tag: &str, pts: &[[f64; 2]]) -> String {
+        let p: String = pts
+            .iter()
+            .map(|p| format!("<point><x>{}</x><y>{}</y></point>", p[0], p[1]))
+            .collect();
+        format!("<{tag}>{p}</{tag}>")
+    }
+
+    fn lanelet(id: i64, left: &[[f64; 2]], right: &[[f64; 2]], extra: &str) -> String {
+        format!(
+            "<lanelet id=\"{id}\">{}{}{extra}<laneletType>urban</laneletType></lanelet>",
+            bound("leftBound", left),
+            bound("rightBound", right)
+        )
+    }
+
+    fn scenario(lanelets: &[String]) -> String {
+        format!(
+            "<commonRoad timeStepSize=\"0.1\">{}<dynamicObstacle id=\"9\"><type>car</type><shape><rectangle>\
+             <length>4</length><width>2</width></rectangle></shape><initialState><position><point><x>5</x>\
+             <y>1</y></point></position><orientation><exact>0</exact></orientation><time><exact>0</exact></time>\
+             <velocity><exact>1</exact></velocity></initialState></dynamicObstacle></commonRoad>",
+            lanelets.concat()
+        )
+    }
+
+    fn edges(xml: &str) -> Vec<MapPolyline> {
+        let rec = parse_str(xml, "t", "t.xml", true).unwrap();
+        rec.map.into_iter().filter(|p| p.kind.is_road_edge()).collect()
+    }
+
+    /// Two lanelets side by side (1 left of 2): the union's boundary is the
+    /// two outer bounds; the shared bound (y = 0) gives no edge; the ends
+    /// (no predecessor / successor) stay open; the road is on each edge's
+    /// left.
+    #[test]
+    fn two_lanelets_give_their_outer_boundary_only() {
+        let xml = scenario(&[
+            lanelet(
+                1,
+                &[[0.0, 3.5], [20.0, 3.5]],
+                &[[0.0, 0.0], [20.0, 0.0]],
+                "<adjacentRight ref=\"2\" drivingDir=\"same\"/>",
+            ),
+            // Its left bound is lanelet 1's right bound, listed backwards and
+            // 5 cm off: still one shared boundary.
+            lanelet(
+                2,
+                &[[0.0, 0.05], [10.0, 0.0], [20.0, 0.05]],
+                &[[0.0, -3.5], [20.0, -3.5]],
+                "<adjacentLeft ref=\"1\" drivingDir=\"same\"/>",
+            ),
+        ]);
+        let e = edges(&xml);
+        assert_eq!(e.len(), 2, "{e:?}");
+        for pl in &e {
+            let ys: Vec<f64> = pl.points.iter().map(|p| p[1]).collect();
+            let y = ys[0];
+            assert!(ys.iter().all(|v| (v - y).abs() < 0.2), "a straight outer edge: {ys:?}");
+            assert!((y.abs() - 3.5).abs() < 0.2, "at the outer bound: {y}");
+            let (a, b) = (pl.points[0], pl.points[pl.points.len() - 1]);
+            assert!((b[0] - a[0]).abs() > 18.0, "spans the road: {a:?} -> {b:?}");
+            // Road on the left: the top edge runs -x, the bottom one +x.
+            assert_eq!(y > 0.0, b[0] < a[0]);
+            assert!(
+                pl.points
+                    .windows(2)
+                    .all(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) <= 0.5 + 1e-9)
+            );
+        }
+        let idx = RoadEdgeIndex::new(&e);
+        for (q, on) in [
+            ([10.0, 0.0], true),
+            ([10.0, 2.5], true),
+            ([10.0, -2.5], true),
+            ([10.0, 4.5], false),
+            ([10.0, -4.5], false),
+        ] {
+            let d = idx.signed_distance(q).unwrap();
+            assert_eq!(d < 0.0, on, "{q:?}: {d}");
+        }
+    }
+
+    /// Lanelets in a row (predecessor / successor) with a joint in the
+    /// middle and a 0.4 m unmapped sliver between two of them: no edge at
+    /// the joint or along the sliver; a lane that widens leaves a notch
+    /// whose edges join (no dangling end inside the road).
+    #[test]
+    fn joints_and_slivers_are_road() {
+        let xml = scenario(&[
+            lanelet(
+                1,
+                &[[0.0, 3.5], [20.0, 3.5]],
+                &[[0.0, 0.0], [20.0, 0.0]],
+                "<successor ref=\"2\"/>",
+            ),
+            lanelet(
+                2,
+                &[[20.0, 3.5], [40.0, 3.5]],
+                &[[20.0, 0.0], [40.0, 0.0]],
+                "<predecessor ref=\"1\"/>",
+            ),
+            lanelet(3, &[[0.0, -0.4], [40.0, -0.4]], &[[0.0, -3.9], [40.0, -3.9]], ""),
+        ]);
+        let e = edges(&xml);
+        assert_eq!(e.len(), 2, "{e:?}");
+        for pl in &e {
+            assert!(pl.points.iter().all(|p| p[1].abs() > 3.0), "only outer bounds: {pl:?}");
+        }
+        let idx = RoadEdgeIndex::new(&e);
+        for x in [1.0, 19.9, 20.0, 20.1, 39.0] {
+            for y in [-3.0, -0.2, 0.0, 3.0] {
+                assert!(idx.signed_distance([x, y]).unwrap() < 0.0, "({x}, {y}) is on the road");
+            }
+        }
+    }
+
+    /// A ring of four lanelets around a block: the union has a hole (the
+    /// block), whose edge is closed and clockwise (road on its left), and
+    /// an outer closed counter-clockwise edge.
+    #[test]
+    fn a_block_gives_two_closed_rings_oriented_road_left() {
+        // Lanelets 4 m wide along the sides of a 30 m square, corners shared.
+        let (a, b) = (0.0, 30.0);
+        let (i, o) = (4.0, 0.0);
+        let xml = scenario(&[
+            lanelet(
+                1,
+                &[[a + i, a + i], [b - i, a + i]],
+                &[[a + o, a + o], [b - o, a + o]],
+                "",
+            ),
+            lanelet(
+                2,
+                &[[b - i, a + i], [b - i, b - i]],
+                &[[b - o, a + o], [b - o, b - o]],
+                "",
+            ),
+            lanelet(
+                3,
+                &[[b - i, b - i], [a + i, b - i]],
+                &[[b - o, b - o], [a + o, b - o]],
+                "",
+            ),
+            lanelet(
+                4,
+                &[[a + i, b - i], [a + i, a + i]],
+                &[[a + o, b - o], [a + o, a + o]],
+                "",
+            ),
+        ]);
+        let e = edges(&xml);
+        assert_eq!(e.len(), 2, "{e:?}");
+        let mut areas: Vec<f64> = e
+            .iter()
+            .map(|pl| {
+                assert_eq!(pl.points[0], pl.points[pl.points.len() - 1], "closed");
+                ring_area(&pl.points)
+            })
+            .collect();
+        areas.sort_by(f64::total_cmp);
+        assert!((areas[0] + 22.0 * 22.0).abs() < 15.0, "hole clockwise: {areas:?}");
+        assert!(
+            (areas[1] - 30.0 * 30.0).abs() < 20.0,
+            "outer counter-clockwise: {areas:?}"
+        );
+        let idx = RoadEdgeIndex::new(&e);
+        assert!(idx.signed_distance([2.0, 15.0]).unwrap() < 0.0);
+        assert!(
+            idx.signed_distance([15.0, 15.0]).unwrap() > 0.0,
+            "the block is off the road"
+        );
+        assert!(idx.signed_distance([-2.0, 15.0]).unwrap() > 0.0);
+    }
+
+    #[test]
+    fn distance_transform_is_exact_on_a_small_grid() {
+        let (w, h) = (7, 5);
+        let mut mask = vec![false; w * h];
+        mask[2 * w + 3] = true;
+        mask[w * h - 1] = true;
+        let d = sq_distance(&mask, w, h);
+        for j in 0..h {
+            for i in 0..w {
+                let brute = [(3usize, 2usize), (w - 1, h - 1)]
+                    .iter()
+                    .map(|&(a, b)| (i as f64 - a as f64).powi(2) + (j as f64 - b as f64).powi(2))
+                    .fold(f64::INFINITY, f64::min);
+                assert_eq!(d[j * w + i], brute, "({i}, {j})");
+            }
+        }
+    }
 }

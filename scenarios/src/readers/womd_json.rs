@@ -14,8 +14,11 @@
 //! white, the most common line), road edges (median where the code says
 //! 16, boundary otherwise), stop signs, crosswalks, speed bumps and
 //! driveways. Objects the Nocturne converter left with a 0 x 0 size get
-//! the typical size of their type (tag `imputed-sizes:N`). The files carry no lane connectivity, so lanes are connected
-//! where one ends at another's start. WOMD road edges are oriented with the
+//! the typical size of their type (tag `imputed-sizes:N`). The files carry
+//! no lane connectivity, so lanes are connected where one ends at another's
+//! start, and left / right neighbours are inferred from the geometry:
+//! lanes running the same way 2-5 m to the side over a common stretch
+//! (`infer_lane_neighbors`; the lattice's lane changes use them). WOMD road edges are oriented with the
 //! road on their left (negative side of the offroad sign, Waymax); the
 //! reader checks this per edge polyline against the lane centres next to it
 //! and reverses an edge whose nearby lanes all lie on its right (see
@@ -370,6 +373,7 @@ fn convert(raw: RawFile, name: &str) -> Result<Recording, String> {
         ));
     }
     connect_lanes_by_endpoints(&mut map, LANE_JOIN_TOLERANCE_M);
+    infer_lane_neighbors(&mut map);
     let flipped = orient_road_edges(&mut map);
     let mut traffic_lights = Vec::new();
     for (lane, light) in raw.tl_states.unwrap_or_default() {
@@ -523,4 +527,162 @@ impl EdgeOwner {
         let sd = self.index.signed_distance(q)?;
         Some((e, sd.abs(), sd))
     }
+}
+
+/// Fewest lateral offset between neighbouring lane centres, m.
+const NEIGHBOR_MIN_OFFSET_M: f64 = 2.0;
+/// Largest lateral offset between neighbouring lane centres (one lane
+/// width, up to wide urban lanes; the next lane over is ~7 m away), m.
+const NEIGHBOR_MAX_OFFSET_M: f64 = 5.0;
+/// Largest heading difference between neighbouring lanes, rad (25 deg).
+const NEIGHBOR_MAX_HEADING: f64 = 0.436;
+/// Spacing of the samples along a lane that look for a neighbour, m.
+const NEIGHBOR_SAMPLE_M: f64 = 1.0;
+/// A neighbour must run beside the lane for this long, or half the lane
+/// when it is shorter, m.
+const NEIGHBOR_MIN_OVERLAP_M: f64 = 8.0;
+
+/// Fills `left_neighbors` / `right_neighbors` of every lane geometrically:
+/// the GPUDrive/Nocturne JSON carries no lane neighbours (SOURCES.md: a
+/// road has geometry, type, code and id only). A lane M is a left (right)
+/// neighbour of lane L when, over at least `NEIGHBOR_MIN_OVERLAP_M` of L
+/// (or half of a shorter L), L's samples project inside M's extent at a
+/// lateral offset of 2-5 m to the left (right) and M runs the same way
+/// (within 25 deg). Bike lanes only pair with bike lanes. Neighbours are
+/// listed by increasing id. Returns how many neighbour links were added.
+pub fn infer_lane_neighbors(map: &mut [MapPolyline]) -> usize {
+    struct Lane {
+        slot: usize,
+        id: i64,
+        bike: bool,
+        pts: Vec<[f64; 2]>,
+        lo: [f64; 2],
+        hi: [f64; 2],
+        length: f64,
+    }
+    let lanes: Vec<Lane> = (0..map.len())
+        .filter(|&i| map[i].kind.is_lane() && map[i].points.len() >= 2)
+        .map(|i| {
+            let pts = map[i].points.clone();
+            let mut lo = [f64::INFINITY; 2];
+            let mut hi = [f64::NEG_INFINITY; 2];
+            for p in &pts {
+                for k in 0..2 {
+                    lo[k] = lo[k].min(p[k]);
+                    hi[k] = hi[k].max(p[k]);
+                }
+            }
+            let length = pts
+                .windows(2)
+                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                .sum();
+            Lane {
+                slot: i,
+                id: map[i].id,
+                bike: map[i].kind == MapFeatureKind::LaneBikeLane,
+                pts,
+                lo,
+                hi,
+                length,
+            }
+        })
+        .filter(|l| l.length > 0.0 && l.lo.iter().chain(&l.hi).all(|v| v.is_finite()))
+        .collect();
+    let mut links: BTreeMap<usize, (Vec<i64>, Vec<i64>)> = BTreeMap::new();
+    for a in &lanes {
+        let samples = samples_along(&a.pts, NEIGHBOR_SAMPLE_M);
+        let need = NEIGHBOR_MIN_OVERLAP_M.min(0.5 * a.length);
+        for b in &lanes {
+            let near =
+                |k: usize| a.lo[k] <= b.hi[k] + NEIGHBOR_MAX_OFFSET_M && b.lo[k] <= a.hi[k] + NEIGHBOR_MAX_OFFSET_M;
+            if b.slot == a.slot || b.bike != a.bike || !near(0) || !near(1) {
+                continue;
+            }
+            let (mut left, mut right) = (0.0, 0.0);
+            for &(p, heading) in &samples {
+                let Some((lateral, b_heading)) = beside(&b.pts, p, heading) else {
+                    continue;
+                };
+                if harness_core::geometry::wrap_angle(b_heading - heading).abs() > NEIGHBOR_MAX_HEADING {
+                    continue;
+                }
+                // `lateral` is where b lies seen from a: positive = left.
+                if (NEIGHBOR_MIN_OFFSET_M..=NEIGHBOR_MAX_OFFSET_M).contains(&lateral) {
+                    left += NEIGHBOR_SAMPLE_M;
+                } else if (NEIGHBOR_MIN_OFFSET_M..=NEIGHBOR_MAX_OFFSET_M).contains(&-lateral) {
+                    right += NEIGHBOR_SAMPLE_M;
+                }
+            }
+            let entry = links.entry(a.slot).or_default();
+            if left >= need && left >= right {
+                entry.0.push(b.id);
+            } else if right >= need {
+                entry.1.push(b.id);
+            }
+        }
+    }
+    let mut added = 0;
+    for (slot, (mut left, mut right)) in links {
+        left.sort_unstable();
+        left.dedup();
+        right.sort_unstable();
+        right.dedup();
+        added += left.len() + right.len();
+        map[slot].left_neighbors = left;
+        map[slot].right_neighbors = right;
+    }
+    added
+}
+
+/// Points every `spacing` m along `pts` (from the start) with the heading
+/// of their segment.
+fn samples_along(pts: &[[f64; 2]], spacing: f64) -> Vec<([f64; 2], f64)> {
+    let mut out = Vec::new();
+    let mut next = 0.0;
+    let mut s = 0.0;
+    for w in pts.windows(2) {
+        let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
+        let len = d[0].hypot(d[1]);
+        if len <= 0.0 {
+            continue;
+        }
+        let heading = d[1].atan2(d[0]);
+        while next <= s + len {
+            let t = (next - s) / len;
+            out.push(([w[0][0] + t * d[0], w[0][1] + t * d[1]], heading));
+            next += spacing;
+        }
+        s += len;
+    }
+    out
+}
+
+/// Where polyline `pts` passes beside `p` (heading `heading`): the signed
+/// lateral offset of its nearest point (positive = to the left of the
+/// heading) and its heading there, or None when the nearest point is one
+/// of its ends (`p` is before or after it, not beside it).
+fn beside(pts: &[[f64; 2]], p: [f64; 2], heading: f64) -> Option<(f64, f64)> {
+    let mut best: Option<(f64, [f64; 2], f64, bool)> = None;
+    let last = pts.len().saturating_sub(2);
+    for (k, w) in pts.windows(2).enumerate() {
+        let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
+        let len2 = d[0] * d[0] + d[1] * d[1];
+        if len2 <= 0.0 {
+            continue;
+        }
+        let t = ((p[0] - w[0][0]) * d[0] + (p[1] - w[0][1]) * d[1]) / len2;
+        let end = (k == 0 && t < 0.0) || (k == last && t > 1.0);
+        let tc = t.clamp(0.0, 1.0);
+        let f = [w[0][0] + tc * d[0], w[0][1] + tc * d[1]];
+        let dist2 = (p[0] - f[0]).powi(2) + (p[1] - f[1]).powi(2);
+        if best.is_none_or(|b| dist2 < b.0) {
+            best = Some((dist2, f, d[1].atan2(d[0]), end));
+        }
+    }
+    let (_, f, h, end) = best?;
+    if end {
+        return None;
+    }
+    let (s, c) = heading.sin_cos();
+    Some((c * (f[1] - p[1]) - s * (f[0] - p[0]), h))
 }

@@ -22,8 +22,8 @@ use crate::shard::Shard;
 use crate::suite::RawSuite;
 use anyhow::{Context, Result, anyhow, bail};
 use harness_learn::CimrlAgentParams;
-use harness_learn::rl::cimrl::train::{self, Learner, StoredEpisode, collect_chunks};
 use harness_learn::rl::cimrl::CimrlConfig;
+use harness_learn::rl::cimrl::train::{self, Learner, StoredEpisode, collect_chunks};
 use harness_learn::rl::episodes_io::{
     EpisodesIoError, Expected, ShardHeader, assemble, read_shard_file, sha256, shard_chunks, shard_episodes,
     shard_file_name, write_shard_file,
@@ -58,11 +58,7 @@ pub fn cimrl_params(suite: &Path, agent: &str) -> Result<CimrlAgentParams> {
         .map(|a| a.name.clone().unwrap_or_else(|| a.kind.value.clone()))
         .collect();
     let Some(pos) = names.iter().position(|n| n == agent) else {
-        bail!(
-            "{}: no agent `{agent}` (agents: {})",
-            suite.display(),
-            names.join(", ")
-        );
+        bail!("{}: no agent `{agent}` (agents: {})", suite.display(), names.join(", "));
     };
     let a = &raw.agents[pos];
     if a.kind.value != "cimrl" {
@@ -184,7 +180,13 @@ fn current_weights(dir: &Path) -> Option<usize> {
 /// learner writes `done`. It keys its work by the weights' digest, so a
 /// restarted learner or actor just picks up the current iteration. Fails
 /// after `idle` without new weights.
-pub fn follow(cfg: &CimrlConfig, dir: &Path, shard: Shard, idle: Duration, mut log: impl FnMut(&Collected)) -> Result<Vec<Collected>> {
+pub fn follow(
+    cfg: &CimrlConfig,
+    dir: &Path,
+    shard: Shard,
+    idle: Duration,
+    mut log: impl FnMut(&Collected),
+) -> Result<Vec<Collected>> {
     let mut done: Vec<(usize, [u8; 32])> = Vec::new();
     let mut out = Vec::new();
     let mut waiting_since = Instant::now();
@@ -288,12 +290,15 @@ fn gather(dir: &Path, expected: &[Expected], timeout: Duration) -> Result<(Vec<V
 
 /// The learner loop over `dir` with `shards` actors; `timeout` bounds the
 /// wait for one iteration's shards. Resumes from a partial checkpoint of
-/// the same key like `harness train` does.
+/// the same key like `harness train` does. Shard files are removed once
+/// ingested unless `keep_episodes` (they hold every encoded state: about
+/// 150 KB per episode at the default encoder).
 pub fn learn(
     params: &CimrlAgentParams,
     dir: &Path,
     shards: u32,
     timeout: Duration,
+    keep_episodes: bool,
     mut log: impl FnMut(&train::IterationReport, f64, u64),
 ) -> Result<Learned> {
     let cfg = &params.train;
@@ -341,6 +346,11 @@ pub fn learn(
         learner.add_collect_secs(waited);
         let eps = assemble(cfg, per_shard).map_err(|e| anyhow!("iteration {it}: {e}"))?;
         let r = learner.ingest_and_update(it, eps, &priors_for)?;
+        if !keep_episodes {
+            for k in 0..shards {
+                let _ = std::fs::remove_file(dir.join(shard_file_name(it, k, shards)));
+            }
+        }
         wait_secs += waited;
         shard_bytes += bytes;
         log(&r, waited, bytes);

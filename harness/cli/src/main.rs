@@ -168,7 +168,7 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         /// The iteration to collect (without --follow).
-        #[arg(long, required_unless_present = "follow")]
+        #[arg(long, required_unless_present = "follow", conflicts_with = "follow")]
         iteration: Option<usize>,
         /// Weights to collect with (default: <out>/weights-it<I>.bpk).
         #[arg(long, conflicts_with = "follow")]
@@ -201,6 +201,9 @@ enum Command {
         /// Seconds to wait for one iteration's shards before failing.
         #[arg(long, default_value_t = 3600)]
         wait: u64,
+        /// Keep the episode shard files (default: removed once ingested).
+        #[arg(long)]
+        keep_episodes: bool,
     },
     /// Train (or load from the checkpoint cache) every learned agent of a
     /// suite and print their validation metrics; `run` does the same first.
@@ -396,13 +399,8 @@ fn real_main() -> Result<ExitCode> {
             };
             if follow {
                 let started = Instant::now();
-                let done = harness::collect::follow(
-                    &params.train,
-                    &out,
-                    shard,
-                    std::time::Duration::from_secs(wait),
-                    print,
-                )?;
+                let done =
+                    harness::collect::follow(&params.train, &out, shard, std::time::Duration::from_secs(wait), print)?;
                 eprintln!(
                     "collect shard {}/{}: {} iteration(s) in {:.2} s; the learner is done",
                     shard.index,
@@ -424,6 +422,7 @@ fn real_main() -> Result<ExitCode> {
             dir,
             shards,
             wait,
+            keep_episodes,
         } => {
             let params = harness::collect::cimrl_params(&suite, &agent)?;
             let started = Instant::now();
@@ -433,6 +432,7 @@ fn real_main() -> Result<ExitCode> {
                 &dir,
                 shards,
                 std::time::Duration::from_secs(wait),
+                keep_episodes,
                 |r, waited, bytes| {
                     eprintln!(
                         "learn iteration {}/{total}: {shards} shard(s), {} KB, waited {waited:.2} s; {}",

@@ -129,7 +129,17 @@ fn learner_and_two_actor_processes_match_one_process_training() {
         })
         .collect();
     let learner = spawn(&[
-        "learn", "s.yaml", "--agent", "rl", "--dir", "shared", "--shards", "2", "--wait", "600",
+        "learn",
+        "s.yaml",
+        "--agent",
+        "rl",
+        "--dir",
+        "shared",
+        "--shards",
+        "2",
+        "--wait",
+        "600",
+        "--keep-episodes",
     ]);
     let learned = learner.wait_with_output().unwrap();
     ok(&learned, "harness learn");
@@ -187,7 +197,18 @@ fn collect_and_learn_name_what_is_wrong() {
     std::fs::write(&s, suite(&dir.join("bc.bpk"))).unwrap();
     let run = |args: &[&str]| harness().args(args).current_dir(&dir).output().unwrap();
     // Not a cimrl agent / no such agent.
-    let out = run(&["collect", "s.yaml", "--agent", "nope", "--out", "x", "--shard", "0/2", "--iteration", "0"]);
+    let out = run(&[
+        "collect",
+        "s.yaml",
+        "--agent",
+        "nope",
+        "--out",
+        "x",
+        "--shard",
+        "0/2",
+        "--iteration",
+        "0",
+    ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no agent `nope`"));
     // No shard anywhere.
@@ -195,12 +216,25 @@ fn collect_and_learn_name_what_is_wrong() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--shard"));
     // Missing weights.
-    let out = run(&["collect", "s.yaml", "--agent", "rl", "--out", "x", "--shard", "1/2", "--iteration", "0"]);
+    let out = run(&[
+        "collect",
+        "s.yaml",
+        "--agent",
+        "rl",
+        "--out",
+        "x",
+        "--shard",
+        "1/2",
+        "--iteration",
+        "0",
+    ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("weights-it0.bpk"));
     // A learner without actors names the missing shards when it gives up.
     let out = harness()
-        .args(["learn", "s.yaml", "--agent", "rl", "--dir", "x", "--shards", "2", "--wait", "1"])
+        .args([
+            "learn", "s.yaml", "--agent", "rl", "--dir", "x", "--shards", "2", "--wait", "1",
+        ])
         .env("HARNESS_CACHE", dir.join("cache"))
         .current_dir(&dir)
         .output()
@@ -212,13 +246,18 @@ fn collect_and_learn_name_what_is_wrong() {
     // A damaged shard is refused with the reason.
     std::fs::write(dir.join("x/episodes-it0-shard0-of-2.bin"), b"HCEPISOD\x01\0\0\0garbage").unwrap();
     let out = harness()
-        .args(["learn", "s.yaml", "--agent", "rl", "--dir", "x", "--shards", "2", "--wait", "5"])
+        .args([
+            "learn", "s.yaml", "--agent", "rl", "--dir", "x", "--shards", "2", "--wait", "5",
+        ])
         .env("HARNESS_CACHE", dir.join("cache"))
         .current_dir(&dir)
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("episodes-it0-shard0-of-2.bin") && err.contains("truncated"), "{err}");
+    assert!(
+        err.contains("episodes-it0-shard0-of-2.bin") && err.contains("truncated"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -246,7 +246,10 @@ impl<'a> Reader<'a> {
         match self.u8()? {
             0 => Ok(false),
             1 => Ok(true),
-            v => Err(EpisodesIoError::Corrupt(format!("{what} flag {v} at offset {}", self.at - 1))),
+            v => Err(EpisodesIoError::Corrupt(format!(
+                "{what} flag {v} at offset {}",
+                self.at - 1
+            ))),
         }
     }
 
@@ -491,11 +494,7 @@ pub fn check_episode(e: &StoredEpisode, cfg: &CimrlConfig) -> Result<(), String>
 
 /// Writes a shard atomically (temporary file + rename): a file under its
 /// final name is always complete, which is what the learner polls for.
-pub fn write_shard_file(
-    path: &Path,
-    header: &ShardHeader,
-    episodes: &[StoredEpisode],
-) -> Result<u64, EpisodesIoError> {
+pub fn write_shard_file(path: &Path, header: &ShardHeader, episodes: &[StoredEpisode]) -> Result<u64, EpisodesIoError> {
     let bytes = encode_shard(header, episodes)?;
     crate::bc::train::write_atomic(path, &bytes).map_err(|e| match e {
         crate::LearnError::Io { path, source } => EpisodesIoError::Io { path, source },
@@ -662,7 +661,10 @@ mod tests {
         write_shard_file(&path, &h, &eps).unwrap();
         let back = read_shard_file(&path, &expected(&c, 1, 2)).unwrap();
         assert!(eps.iter().zip(&back).all(|(a, b)| same(a, b)));
-        let names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names.len(), 1, "no temporary file left: {names:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -675,7 +677,10 @@ mod tests {
         let bytes = encode_shard(&h, &eps).unwrap();
         // Every truncation is an error, never a panic.
         for cut in [0, 3, 7] {
-            assert!(matches!(decode_shard(&bytes[..cut]).unwrap_err(), EpisodesIoError::BadMagic));
+            assert!(matches!(
+                decode_shard(&bytes[..cut]).unwrap_err(),
+                EpisodesIoError::BadMagic
+            ));
         }
         for cut in [8, 12, 19, 20, 40, bytes.len() / 2, bytes.len() - 33, bytes.len() - 1] {
             let e = decode_shard(&bytes[..cut]).unwrap_err();
@@ -689,27 +694,63 @@ mod tests {
         assert!(matches!(decode_shard(&bad).unwrap_err(), EpisodesIoError::BadMagic));
         let mut bad = bytes.clone();
         bad[8] = 9;
-        assert!(matches!(decode_shard(&bad).unwrap_err(), EpisodesIoError::Version { found: 9 }));
+        assert!(matches!(
+            decode_shard(&bad).unwrap_err(),
+            EpisodesIoError::Version { found: 9 }
+        ));
         // A flipped bit anywhere in the body: the digest catches it.
         for at in [20, bytes.len() / 3, bytes.len() - 40] {
             let mut bad = bytes.clone();
             bad[at] ^= 0x10;
-            assert!(matches!(decode_shard(&bad).unwrap_err(), EpisodesIoError::Corrupt(_)), "at {at}");
+            assert!(
+                matches!(decode_shard(&bad).unwrap_err(), EpisodesIoError::Corrupt(_)),
+                "at {at}"
+            );
         }
         // A huge length with a valid digest fails before allocating.
         let mut bad = bytes[..bytes.len() - 32].to_vec();
         bad[20..24].copy_from_slice(&u32::MAX.to_le_bytes());
         let d = sha256(&bad);
         bad.extend_from_slice(&d);
-        assert!(matches!(decode_shard(&bad).unwrap_err(), EpisodesIoError::Truncated { .. }));
+        assert!(matches!(
+            decode_shard(&bad).unwrap_err(),
+            EpisodesIoError::Truncated { .. }
+        ));
         // Foreign shards.
         let (h2, eps2) = decode_shard(&bytes).unwrap();
         let x = expected(&c, 0, 2);
-        let e = check_shard(&h2, &eps2, &Expected { key: "other", ..x.clone() }).unwrap_err();
+        let e = check_shard(
+            &h2,
+            &eps2,
+            &Expected {
+                key: "other",
+                ..x.clone()
+            },
+        )
+        .unwrap_err();
         assert!(matches!(e, EpisodesIoError::ForeignKey { .. }), "{e}");
-        let e = check_shard(&h2, &eps2, &Expected { iteration: 5, ..x.clone() }).unwrap_err();
-        assert!(matches!(e, EpisodesIoError::ForeignIteration { expected: 5, found: 4 }), "{e}");
-        let e = check_shard(&h2, &eps2, &Expected { shard_index: 1, ..x.clone() }).unwrap_err();
+        let e = check_shard(
+            &h2,
+            &eps2,
+            &Expected {
+                iteration: 5,
+                ..x.clone()
+            },
+        )
+        .unwrap_err();
+        assert!(
+            matches!(e, EpisodesIoError::ForeignIteration { expected: 5, found: 4 }),
+            "{e}"
+        );
+        let e = check_shard(
+            &h2,
+            &eps2,
+            &Expected {
+                shard_index: 1,
+                ..x.clone()
+            },
+        )
+        .unwrap_err();
         assert!(matches!(e, EpisodesIoError::ForeignShard { .. }), "{e}");
         let e = check_shard(
             &h2,

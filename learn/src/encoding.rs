@@ -295,7 +295,13 @@ const RELATIVE_SLACK: f64 = 1e-9;
 /// `ego_lane_speed_limit`, skipping lanes whose bounding box (`boxes[i]` of
 /// `map[i]`, when given) is farther than `LANE_REACH`: no segment of such a
 /// lane can pass the exact test, so the result is the same.
-fn lane_speed_limit(map: &[MapPolyline], boxes: Option<(&[Option<BBox>], f64)>, x: f64, y: f64, yaw: f64) -> Option<f64> {
+fn lane_speed_limit(
+    map: &[MapPolyline],
+    boxes: Option<(&[Option<BBox>], f64)>,
+    x: f64,
+    y: f64,
+    yaw: f64,
+) -> Option<f64> {
     let mut best: Option<(f64, Option<f64>)> = None;
     for (i, lane) in map.iter().enumerate() {
         if !lane.kind.is_lane() {
@@ -303,7 +309,7 @@ fn lane_speed_limit(map: &[MapPolyline], boxes: Option<(&[Option<BBox>], f64)>, 
         }
         if let Some((boxes, tol)) = boxes {
             match boxes.get(i).copied().flatten() {
-                Some(b) if b.distance(x, y) <= LANE_REACH + tol => {}
+                Some(b) if b.within(x, y, LANE_REACH + tol) => {}
                 // No finite point (every segment's distance is NaN) or too far.
                 _ => continue,
             }
@@ -346,12 +352,13 @@ impl BBox {
         self.0.iter().fold(0.0, |m, v| m.max(v.abs()))
     }
 
-    /// Euclidean distance from (x, y) to the box (0 inside).
-    fn distance(&self, x: f64, y: f64) -> f64 {
+    /// Whether (x, y) is within `reach` of the box (squared distances: no
+    /// square root in a rejection test).
+    fn within(&self, x: f64, y: f64, reach: f64) -> bool {
         let [x0, y0, x1, y1] = self.0;
         let dx = (x0 - x).max(x - x1).max(0.0);
         let dy = (y0 - y).max(y - y1).max(0.0);
-        dx.hypot(dy)
+        dx * dx + dy * dy <= reach * reach
     }
 }
 
@@ -482,7 +489,19 @@ impl MapIndex {
 /// few MB for real maps).
 const INDEX_CACHE: usize = 64;
 
-type CachedIndex = (Vec<MapPolyline>, std::rc::Rc<MapIndex>);
+type CachedIndex = (MapSummary, Vec<MapPolyline>, std::rc::Rc<MapIndex>);
+
+/// A cheap summary that tells most unequal maps apart before `same_map`:
+/// polyline count, point count, and the bits of the first polyline's first point.
+type MapSummary = (usize, usize, [u64; 2]);
+
+fn summary(map: &[MapPolyline]) -> MapSummary {
+    let first = map
+        .iter()
+        .find_map(|p| p.points.first())
+        .map_or([0; 2], |q| [q[0].to_bits(), q[1].to_bits()]);
+    (map.len(), map.iter().map(|p| p.points.len()).sum(), first)
+}
 
 thread_local! {
     static INDEXES: std::cell::RefCell<Vec<CachedIndex>> = const { std::cell::RefCell::new(Vec::new()) };
@@ -492,12 +511,13 @@ thread_local! {
 fn cached_index(cfg: &EncoderConfig, map: &[MapPolyline]) -> std::rc::Rc<MapIndex> {
     INDEXES.with(|cell| {
         let mut cache = cell.borrow_mut();
+        let sum = summary(map);
         if let Some(at) = cache
             .iter()
-            .rposition(|(m, ix)| ix.fits(cfg) && m.as_slice() == map)
+            .rposition(|(s, m, ix)| *s == sum && ix.fits(cfg) && same_map(m, map))
         {
             let entry = cache.remove(at);
-            let ix = entry.1.clone();
+            let ix = entry.2.clone();
             cache.push(entry);
             return ix;
         }
@@ -505,9 +525,51 @@ fn cached_index(cfg: &EncoderConfig, map: &[MapPolyline]) -> std::rc::Rc<MapInde
         if cache.len() >= INDEX_CACHE {
             cache.remove(0);
         }
-        cache.push((map.to_vec(), ix.clone()));
+        cache.push((sum, map.to_vec(), ix.clone()));
         ix
     })
+}
+
+/// The distance from (x, y) to the nearest point of a chunk, bit for bit
+/// the reference's `min` over every point's `hypot`, or `None` when the
+/// nearest point is clearly beyond `reach`. Squared distances pick the
+/// candidates; `hypot` runs only on points within a relative 1e-6 of the
+/// smallest square (far beyond rounding), so the minimum is the same value.
+/// Points whose square is NaN are skipped: their `hypot` is NaN or
+/// infinite, which a `min` starting from infinity ignores.
+fn chunk_distance(points: &[([f64; 2], [f64; 2])], x: f64, y: f64, reach: f64) -> Option<f64> {
+    let sq = |q: &[f64; 2]| {
+        let (dx, dy) = (q[0] - x, q[1] - y);
+        dx * dx + dy * dy
+    };
+    let min_sq = points.iter().map(|(q, _)| sq(q)).fold(f64::INFINITY, f64::min);
+    if min_sq > reach * reach * (1.0 + 1e-6) && min_sq.is_finite() {
+        return None;
+    }
+    let near = min_sq * (1.0 + 1e-6);
+    Some(
+        points
+            .iter()
+            .filter(|(q, _)| sq(q) <= near)
+            .map(|(q, _)| (q[0] - x).hypot(q[1] - y))
+            .fold(f64::INFINITY, f64::min),
+    )
+}
+
+/// Whether two maps are equal bit for bit (what `MapIndex::new` reads;
+/// unlike `==`, NaN points compare equal to themselves, and the point
+/// comparison has no early exit, so it vectorizes).
+fn same_map(a: &[MapPolyline], b: &[MapPolyline]) -> bool {
+    a.len() == b.len()
+        && a.iter().zip(b).all(|(p, q)| {
+            p.id == q.id
+                && p.kind == q.kind
+                && p.speed_limit.map(f64::to_bits) == q.speed_limit.map(f64::to_bits)
+                && p.points.len() == q.points.len()
+                && p.points.iter().zip(&q.points).fold(0u64, |acc, (u, v)| {
+                    acc | (u[0].to_bits() ^ v[0].to_bits()) | (u[1].to_bits() ^ v[1].to_bits())
+                }) == 0
+        })
 }
 
 /// The `max_polylines` nearest chunks within `map_radius`, encoded, nearest
@@ -519,18 +581,18 @@ fn map_chunks(cfg: &EncoderConfig, view: &EgoView<'_>, frame: &Frame, index: &Ma
     for (range, bbox) in &index.polys {
         // Rejection tests first: the polyline's box, then each chunk's
         // circle (|e - q| >= |e - c| - r for every point q of the chunk).
-        if !bbox.is_some_and(|b| b.distance(frame.x, frame.y) <= reach) {
+        if !bbox.is_some_and(|b| b.within(frame.x, frame.y, reach)) {
             continue;
         }
         for k in range.clone() {
             let ch = &index.chunks[k];
-            if (ch.centre[0] - frame.x).hypot(ch.centre[1] - frame.y) - ch.radius > reach {
+            let (dx, dy) = (ch.centre[0] - frame.x, ch.centre[1] - frame.y);
+            if dx * dx + dy * dy > (reach + ch.radius) * (reach + ch.radius) {
                 continue;
             }
-            let d = index.points[k * p..(k + 1) * p]
-                .iter()
-                .map(|(q, _)| (q[0] - frame.x).hypot(q[1] - frame.y))
-                .fold(f64::INFINITY, f64::min);
+            let Some(d) = chunk_distance(&index.points[k * p..(k + 1) * p], frame.x, frame.y, reach) else {
+                continue;
+            };
             if !(d <= cfg.map_radius) {
                 continue;
             }
@@ -874,11 +936,10 @@ mod tests {
                 cv: [f(v[0]), f(v[1])],
             }
         }
-
     }
-    use reference::encode_reference;
     use harness_core::SceneGeometry;
     use harness_scenarios::{ProceduralParams, generate_scene};
+    use reference::encode_reference;
 
     fn scene(index: u64) -> Scene {
         generate_scene(&ProceduralParams::default(), 11, index)
@@ -977,6 +1038,51 @@ mod tests {
             }
         }
         assert!(real > 50, "{real} NGSIM decisions");
+    }
+
+    /// Timing, not a check: `cargo test --release -p harness-learn --lib
+    /// encoding_speed -- --ignored --nocapture` prints the reference and
+    /// the fast encoder's time per decision on the SDCs of 64 procedural
+    /// scenes at their current index (as `examples/bc_latency.rs` does).
+    #[test]
+    #[ignore]
+    fn encoding_speed() {
+        let cfg = EncoderConfig::default();
+        let scenes: Vec<Scene> = (0..64)
+            .map(|i| generate_scene(&ProceduralParams::default(), 99, i))
+            .collect();
+        let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
+        let views: Vec<EgoView> = scenes
+            .iter()
+            .zip(&geos)
+            .map(|(s, g)| EgoView {
+                scene: s,
+                traj: &s.log,
+                step: s.current_index,
+                ego: s.sdc,
+                route: &g.route,
+            })
+            .collect();
+        for (name, run) in [
+            (
+                "reference",
+                &(|v: &EgoView| encode_reference(&cfg, v)) as &dyn Fn(&EgoView) -> Encoded,
+            ),
+            ("fast", &|v: &EgoView| encode(&cfg, v)),
+        ] {
+            for batch in [1usize, 64] {
+                let reps = 512 / batch;
+                let t = std::time::Instant::now();
+                for r in 0..reps {
+                    let start = (r * batch) % (64 - batch + 1);
+                    for v in &views[start..start + batch] {
+                        std::hint::black_box(run(v));
+                    }
+                }
+                let us = t.elapsed().as_secs_f64() * 1e6 / (reps * batch) as f64;
+                eprintln!("{name:>9} encoding, batch {batch:>2}: {us:.1} us per decision");
+            }
+        }
     }
 
     #[test]

@@ -637,6 +637,9 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
     if raw.agents.is_empty() {
         return Err(invalid("`agents` lists no agent".into()));
     }
+    // Learned agents' training data paths resolve like sources' paths:
+    // against this suite's folder, or the --data-root override.
+    harness_learn::bc::train::set_data_context(file.dir.clone(), overrides.data_root.clone());
     let mut agents = Vec::new();
     let mut agent_names = std::collections::BTreeSet::new();
     for a in &raw.agents {

@@ -1,13 +1,15 @@
 //! Training the BC network inside harness: examples from procedural scenes
-//! (every logged vehicle with a full valid future, at decision steps every
-//! `step_stride` steps from the current index, seen in its own frame),
-//! winner-takes-all regression (smooth L1 on the mode closest to the log
-//! by ADE) plus cross-entropy on the winner's logit (MultiPath/MTR style),
-//! Adam, a train/validation split by scene index and open-loop minADE /
-//! minFDE / miss rate on validation. Everything random (weights, batch
+//! or from recorded logs (`train.data`: the recordings a `log_replay`
+//! source selects, e.g. NGSIM in CommonRoad XML): every logged vehicle with
+//! a full valid future, at decision steps every `step_stride` steps from
+//! the current index, seen in its own frame. Winner-takes-all regression
+//! (smooth L1 on the mode closest to the log by ADE) plus cross-entropy on
+//! the winner's logit (MultiPath/MTR style), Adam, a train/validation split
+//! by scene (procedural) or recording (logs) and open-loop minADE / minFDE
+//! / miss rate on validation. Everything random (weights, batch
 //! order) comes from `harness_core::rng` keyed by the config's seed, so a
 //! config fixes the checkpoint bytes. Checkpoints are cached under a key
-//! hashing (training config, data config, code version), written
+//! hashing (training config, data content, code version), written
 //! atomically, with the learning curve (CSV) and the metrics (JSON) beside
 //! them; a cached checkpoint is reused unless `retrain` is set.
 //!
@@ -111,10 +113,10 @@ pub struct TrainConfig {
 /// ```
 ///
 /// Relative `data_root`s resolve against the folder set by
-/// `set_data_context` (the suite file's folder, when the suite resolver
-/// sets it), else the current directory; `--data-root` /
-/// `HARNESS_DATA_ROOT` replace `data_root` as for sources (the
-/// environment variable is read here too).
+/// `set_data_context` (the suite file's folder, once the suite resolver
+/// sets it), else the current directory; the override given there (the
+/// CLI's `--data-root`), else `HARNESS_DATA_ROOT` from the environment,
+/// replaces `data_root` as for sources.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainData {
@@ -387,15 +389,7 @@ fn every_vehicle_parts(cfg: &TrainConfig, data: &ResolvedData) -> Result<Vec<(u6
 
 fn recording_examples(cfg: &TrainConfig, rec: Recording, source: String) -> Dataset {
     let routes: Vec<ArcPolyline> = (0..rec.objects.len())
-        .map(|j| {
-            ArcPolyline::new(&ego_route(
-                &rec.log,
-                j,
-                rec.current_index,
-                &rec.map,
-                ROUTE_EXTENSION_M,
-            ))
-        })
+        .map(|j| ArcPolyline::new(&ego_route(&rec.log, j, rec.current_index, &rec.map, ROUTE_EXTENSION_M)))
         .collect();
     let scene = Scene {
         id: format!("{source}/{}", rec.name),
@@ -1203,6 +1197,148 @@ mod tests {
         train_or_load(&cfg, Some(&path), false, false).unwrap();
         assert!(!partial.exists());
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The NGSIM folder of the shared data, or `None` with a notice.
+    fn ngsim() -> Option<PathBuf> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/commonroad");
+        if root.join("ngsim").is_dir() {
+            Some(root)
+        } else {
+            eprintln!("notice: {} is absent: NGSIM training tests skipped", root.display());
+            None
+        }
+    }
+
+    fn ngsim_config(root: &Path, files: serde_json::Value) -> TrainConfig {
+        TrainConfig {
+            data: Some(TrainData {
+                kind: "log_replay".into(),
+                params: serde_json::json!({"format": "commonroad", "data_root": root, "files": files}),
+                examples: ExampleVehicles::EveryVehicle,
+            }),
+            ..tiny()
+        }
+    }
+
+    #[test]
+    fn the_default_config_keeps_its_key_and_serialization() {
+        // suites/waymax.yaml's BC checkpoint is cached under this key.
+        assert_eq!(
+            TrainConfig::default().key(),
+            "e07969210b3bf19d9c2d5320b1ceb565631441bffa054d1f6ed367bf56a8cee8"
+        );
+        let json = serde_json::to_value(TrainConfig::default()).unwrap();
+        assert!(json.get("data").is_none(), "{json}");
+    }
+
+    #[test]
+    fn data_configs_round_trip_and_validate() {
+        let yaml = serde_json::json!({
+            "steps": 10,
+            "data": {"kind": "log_replay", "params": {"format": "commonroad", "data_root": "x", "files": ["a*"]},
+                     "examples": "source_egos"}
+        });
+        let cfg: TrainConfig = serde_json::from_value(yaml).unwrap();
+        let data = cfg.data.as_ref().unwrap();
+        assert_eq!(data.examples, ExampleVehicles::SourceEgos);
+        let back: TrainConfig = serde_json::from_value(serde_json::to_value(&cfg).unwrap()).unwrap();
+        assert_eq!(back, cfg);
+        // Strict fields, known kinds, a clear error for a missing folder.
+        let typo = serde_json::json!({"data": {"kind": "log_replay", "params": {}, "exmaples": "x"}});
+        assert!(serde_json::from_value::<TrainConfig>(typo).is_err());
+        let other = TrainConfig {
+            data: Some(TrainData {
+                kind: "procedural".into(),
+                ..data.clone()
+            }),
+            ..cfg.clone()
+        };
+        assert!(other.validate().unwrap_err().contains("unknown data kind"));
+        let missing = TrainConfig {
+            data: Some(TrainData {
+                params: serde_json::json!({"format": "commonroad", "data_root": "/nonexistent/harness-data"}),
+                ..data.clone()
+            }),
+            ..cfg.clone()
+        };
+        let err = missing.validate().unwrap_err();
+        assert!(err.contains("data folder is missing"), "{err}");
+        assert!(matches!(datasets(&missing), Err(LearnError::Config(_))));
+        let bad = TrainConfig {
+            data: Some(TrainData {
+                params: serde_json::json!({"format": "commonroad", "data_root": "/tmp", "min_lenght": 3}),
+                ..data.clone()
+            }),
+            ..cfg
+        };
+        assert!(bad.validate().unwrap_err().contains("min_lenght"));
+    }
+
+    #[test]
+    fn keys_change_with_the_data_selection() {
+        let Some(root) = ngsim() else { return };
+        let a = ngsim_config(&root, serde_json::json!(["ngsim/USA_US101-1_1_T-1.xml"]));
+        let b = ngsim_config(&root, serde_json::json!(["ngsim/USA_US101-1_2_T-1.xml"]));
+        a.validate().unwrap();
+        assert_ne!(a.key(), b.key());
+        assert_ne!(
+            a.key(),
+            TrainConfig {
+                data: None,
+                ..a.clone()
+            }
+            .key()
+        );
+        let egos = TrainConfig {
+            data: a.data.clone().map(|d| TrainData {
+                examples: ExampleVehicles::SourceEgos,
+                ..d
+            }),
+            ..a.clone()
+        };
+        assert_ne!(a.key(), egos.key());
+        // The same files through another path to the root: the same key.
+        let other_root = root.join("ngsim/..");
+        assert_eq!(
+            a.key(),
+            ngsim_config(&other_root, serde_json::json!(["ngsim/USA_US101-1_1_T-1.xml"])).key()
+        );
+    }
+
+    #[test]
+    fn a_tiny_ngsim_run_learns() {
+        let Some(root) = ngsim() else { return };
+        let cfg = TrainConfig {
+            steps: 40,
+            validation_every: 2,
+            step_stride: 10,
+            ..ngsim_config(
+                &root,
+                serde_json::json!(["ngsim/USA_US101-1_1_T-1.xml", "ngsim/USA_Lanker-1_2_T-1.xml"]),
+            )
+        };
+        let (train_set, val_set) = datasets(&cfg).unwrap();
+        assert!(
+            train_set.len() > 50 && !val_set.is_empty(),
+            "{} / {}",
+            train_set.len(),
+            val_set.len()
+        );
+        let t = train(&cfg, false).unwrap();
+        let (first, last) = (t.curve.first().unwrap().train_loss, t.curve.last().unwrap().train_loss);
+        assert!(last < first, "loss {first} -> {last}");
+        assert!(t.validation.examples == val_set.len() && t.validation.min_ade.is_finite());
+        // Source egos only: fewer examples, the same recordings.
+        let egos = TrainConfig {
+            data: cfg.data.clone().map(|d| TrainData {
+                examples: ExampleVehicles::SourceEgos,
+                ..d
+            }),
+            ..cfg.clone()
+        };
+        let (egos_train, _) = datasets(&egos).unwrap();
+        assert!(!egos_train.is_empty() && egos_train.len() < train_set.len());
     }
 
     #[test]

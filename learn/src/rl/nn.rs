@@ -241,7 +241,10 @@ mod slice_tests {
     #[test]
     fn values_of_a_column_slice_are_the_slice() {
         let d = Device::flex();
-        let t = Tensor::<2>::from_data(TensorData::new((0..8).map(|v| v as f32).collect::<Vec<_>>(), [2, 4]), &d);
+        let t = Tensor::<2>::from_data(
+            TensorData::new((0..8).map(|v| v as f32).collect::<Vec<_>>(), [2, 4]),
+            &d,
+        );
         assert_eq!(values(t.clone().slice([0..2, 0..2])).unwrap(), vec![0.0, 1.0, 4.0, 5.0]);
         assert_eq!(values(t.slice([0..2, 2..4])).unwrap(), vec![2.0, 3.0, 6.0, 7.0]);
     }

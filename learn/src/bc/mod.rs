@@ -220,6 +220,11 @@ impl Agent for BcAgent {
         &self.name
     }
 
+    fn candidates(&self, obs: &Observation<'_>) -> Result<Vec<Vec<[f64; 3]>>, AgentError> {
+        let sets = self.generator.propose(std::slice::from_ref(obs))?;
+        Ok(sets.into_iter().flatten().map(|c| c.waypoints).collect())
+    }
+
     fn act(&self, batch: &mut [Decision<'_>]) -> Result<Vec<Action>, AgentError> {
         let obs: Vec<Observation> = batch.iter().map(|d| d.obs).collect();
         let sets = self.generator.propose(&obs)?;

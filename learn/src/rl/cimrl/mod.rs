@@ -365,6 +365,11 @@ impl Agent for CimrlAgent {
         &self.name
     }
 
+    fn candidates(&self, obs: &Observation<'_>) -> Result<Vec<Vec<[f64; 3]>>, AgentError> {
+        let sets = self.policy.priors.propose(std::slice::from_ref(obs))?;
+        Ok(sets.into_iter().flatten().map(|c| c.waypoints).collect())
+    }
+
     fn act(&self, batch: &mut [Decision<'_>]) -> Result<Vec<Action>, AgentError> {
         let obs: Vec<Observation> = batch.iter().map(|d| d.obs).collect();
         let scored = self.policy.score(&obs)?;

@@ -209,26 +209,10 @@ pub fn cimrl_model(params: &CimrlAgentParams) -> Result<rl::cimrl::model::CimrlN
         true,
         None,
     )?;
-    bc::train::write_atomic(&path, &rl::nn::module_bytes(&trained.net)?)?;
-    let curve_path = path.with_extension("curve.csv");
-    bc::train::write_atomic(&curve_path, trained.curve.csv().as_bytes())?;
-    trained.curve.write_png(
-        &path.with_extension("curve.png"),
-        "CIMRL learning curve (rates per episode; eval on held-out scenes)",
-        &["train_collision", "eval_collision", "eval_offroad", "recovery_share"],
-    )?;
+    let curve_path = trained.write(&path, &train::CURVE_PLOT)?;
     eprintln!(
-        "cimrl: trained {} in {:.0} s ({} env steps, {:.0} env steps/s; {} updates, {:.1} updates/s{}); curve {}",
-        path.display(),
-        started.elapsed().as_secs_f64(),
-        trained.env_steps,
-        trained.env_steps_per_second,
-        trained.updates,
-        trained.updates_per_second,
-        trained
-            .resumed_from
-            .map_or(String::new(), |i| format!("; resumed at iteration {i}")),
-        curve_path.display()
+        "{}",
+        trained.summary("cimrl", &path, started.elapsed().as_secs_f64(), &curve_path)
     );
     memo.insert(path, trained.net.clone());
     Ok(trained.net)
@@ -281,26 +265,10 @@ pub fn sac_model(params: &SacAgentParams) -> Result<rl::sac::model::SacNet, Lear
     }
     let started = std::time::Instant::now();
     let trained = train::train(cfg, Some(&path), true, None)?;
-    bc::train::write_atomic(&path, &rl::nn::module_bytes(&trained.net)?)?;
-    let curve_path = path.with_extension("curve.csv");
-    bc::train::write_atomic(&curve_path, trained.curve.csv().as_bytes())?;
-    trained.curve.write_png(
-        &path.with_extension("curve.png"),
-        "SAC learning curve (rates per episode; eval on held-out scenes)",
-        &["train_collision", "train_offroad", "eval_collision", "eval_offroad"],
-    )?;
+    let curve_path = trained.write(&path, &train::CURVE_PLOT)?;
     eprintln!(
-        "sac: trained {} in {:.0} s ({} env steps, {:.0} env steps/s; {} updates, {:.1} updates/s{}); curve {}",
-        path.display(),
-        started.elapsed().as_secs_f64(),
-        trained.env_steps,
-        trained.env_steps_per_second,
-        trained.updates,
-        trained.updates_per_second,
-        trained
-            .resumed_from
-            .map_or(String::new(), |i| format!("; resumed at iteration {i}")),
-        curve_path.display()
+        "{}",
+        trained.summary("sac", &path, started.elapsed().as_secs_f64(), &curve_path)
     );
     memo.insert(path, trained.net.clone());
     Ok(trained.net)

@@ -309,3 +309,44 @@ fn ngsim_scenes_and_ego_candidates() {
         "worst trackable expert log ADE {worst:.4} m"
     );
 }
+
+/// The lane lattice proposes lane changes on the real WOMD scenes now that
+/// the JSON reader infers lane neighbours: over the SDC's decisions along
+/// its logged path, some candidate set of some multi-lane scene holds a
+/// left or right change.
+#[test]
+fn lattice_proposes_lane_changes_on_real_womd_scenes() {
+    use harness_agents::MotionGenerator;
+    let Some(dir) = shared_data("womd-json") else { return };
+    let root = dir.display().to_string();
+    let sdc =
+        source(serde_json::json!({"format": "womd_json", "data_root": root, "files": ["gpudrive-*", "tfrecord-*"]}));
+    let lattice = harness_agents::lattice::LaneLattice::new(Default::default());
+    let mut changes = 0;
+    let mut decisions = 0;
+    for i in 0..sdc.len() {
+        let scene = sdc.scene(i).unwrap_or_else(|e| panic!("{e}"));
+        let geo = SceneGeometry::new(&scene);
+        let log = &scene.log;
+        for t in (scene.current_index..log.num_steps).step_by(10) {
+            if !log.is_valid(scene.sdc, t) {
+                continue;
+            }
+            let obs = harness_core::Observation {
+                scene: &scene,
+                geometry: &geo,
+                sim: log,
+                step: t,
+                action_repeat: 5,
+            };
+            let set = lattice.propose(std::slice::from_ref(&obs)).unwrap();
+            decisions += 1;
+            changes += set[0]
+                .iter()
+                .filter(|c| c.label.starts_with("left") || c.label.starts_with("right"))
+                .count();
+        }
+    }
+    eprintln!("lattice on real WOMD SDC logs: {changes} lane-change candidates over {decisions} decisions");
+    assert!(changes > 0);
+}

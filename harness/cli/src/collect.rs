@@ -356,14 +356,7 @@ pub fn learn(
         log(&r, waited, bytes);
     }
     let trained = learner.finish();
-    harness_learn::bc::train::write_atomic(&checkpoint, &harness_learn::rl::nn::module_bytes(&trained.net)?)?;
-    let curve_path = checkpoint.with_extension("curve.csv");
-    harness_learn::bc::train::write_atomic(&curve_path, trained.curve.csv().as_bytes())?;
-    trained.curve.write_png(
-        &checkpoint.with_extension("curve.png"),
-        "CIMRL learning curve (rates per episode; eval on held-out scenes)",
-        &["train_collision", "eval_collision", "eval_offroad", "recovery_share"],
-    )?;
+    trained.write(&checkpoint, &harness_learn::rl::cimrl::train::CURVE_PLOT)?;
     let last = cfg.iterations.saturating_sub(1);
     let _ = std::fs::remove_file(dir.join(weights_file_name(last)));
     harness_learn::bc::train::write_atomic(&dir.join(DONE_FILE), format!("{}\n", checkpoint.display()).as_bytes())?;

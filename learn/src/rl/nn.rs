@@ -195,6 +195,52 @@ impl Curve {
     }
 }
 
+/// What a finished RL training (SAC or CIMRL) produced.
+pub struct Trained<N> {
+    /// On the inference device.
+    pub net: N,
+    pub curve: Curve,
+    pub env_steps: u64,
+    pub updates: u64,
+    pub env_steps_per_second: f64,
+    pub updates_per_second: f64,
+    pub resumed_from: Option<usize>,
+}
+
+/// How a learning curve is drawn: the title and the columns plotted.
+pub struct CurvePlot {
+    pub title: &'static str,
+    pub columns: &'static [&'static str],
+}
+
+impl<N: Module> Trained<N> {
+    /// Writes the checkpoint at `path` and the learning curve beside it
+    /// (`.curve.csv`, `.curve.png`), each atomically; returns the CSV path.
+    pub fn write(&self, path: &std::path::Path, plot: &CurvePlot) -> Result<std::path::PathBuf, LearnError> {
+        crate::bc::train::write_atomic(path, &module_bytes(&self.net)?)?;
+        let csv = path.with_extension("curve.csv");
+        crate::bc::train::write_atomic(&csv, self.curve.csv().as_bytes())?;
+        self.curve
+            .write_png(&path.with_extension("curve.png"), plot.title, plot.columns)?;
+        Ok(csv)
+    }
+
+    /// The one stderr line after a training of `what` that took `secs`.
+    pub fn summary(&self, what: &str, path: &std::path::Path, secs: f64, curve: &std::path::Path) -> String {
+        format!(
+            "{what}: trained {} in {secs:.0} s ({} env steps, {:.0} env steps/s; {} updates, {:.1} updates/s{}); curve {}",
+            path.display(),
+            self.env_steps,
+            self.env_steps_per_second,
+            self.updates,
+            self.updates_per_second,
+            self.resumed_from
+                .map_or(String::new(), |i| format!("; resumed at iteration {i}")),
+            curve.display()
+        )
+    }
+}
+
 pub(crate) fn init(seed: u64, device: &Device) -> Init {
     Init::new(seed, device)
 }

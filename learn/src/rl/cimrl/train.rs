@@ -613,16 +613,13 @@ impl Trainer {
 }
 
 /// What a finished training produced.
-pub struct Trained {
-    /// On the inference device.
-    pub net: CimrlNet,
-    pub curve: Curve,
-    pub env_steps: u64,
-    pub updates: u64,
-    pub env_steps_per_second: f64,
-    pub updates_per_second: f64,
-    pub resumed_from: Option<usize>,
-}
+pub type Trained = crate::rl::nn::Trained<CimrlNet>;
+
+/// The CIMRL learning-curve picture.
+pub const CURVE_PLOT: crate::rl::nn::CurvePlot = crate::rl::nn::CurvePlot {
+    title: "CIMRL learning curve (rates per episode; eval on held-out scenes)",
+    columns: &["train_collision", "eval_collision", "eval_offroad", "recovery_share"],
+};
 
 /// What one learner iteration reports (the progress line).
 #[derive(Clone, Copy, Debug)]

@@ -471,16 +471,13 @@ impl Trainer {
 }
 
 /// What a finished training produced.
-pub struct Trained {
-    /// On the inference device.
-    pub net: SacNet,
-    pub curve: Curve,
-    pub env_steps: u64,
-    pub updates: u64,
-    pub env_steps_per_second: f64,
-    pub updates_per_second: f64,
-    pub resumed_from: Option<usize>,
-}
+pub type Trained = crate::rl::nn::Trained<SacNet>;
+
+/// The SAC learning-curve picture.
+pub const CURVE_PLOT: crate::rl::nn::CurvePlot = crate::rl::nn::CurvePlot {
+    title: "SAC learning curve (rates per episode; eval on held-out scenes)",
+    columns: &["train_collision", "train_offroad", "eval_collision", "eval_offroad"],
+};
 
 /// Trains SAC. With `checkpoint`, resumable partial checkpoints are
 /// written beside it (and picked up on restart); `stop_after` ends early

@@ -365,3 +365,39 @@ fn sweeps_write_plots_and_tables_identically_from_run_and_merge() {
         assert_eq!(file_hash(&plain.join(f)), file_hash(&out.join(f)), "{f}");
     }
 }
+
+/// Shards of a suite whose included file changed between them do not
+/// merge: the included text is part of the shard hash.
+#[test]
+fn editing_an_included_suite_between_shards_is_caught_at_merge() {
+    let dir = temp_dir("include-shards");
+    let base = "name: base\nseed: 3\nscenarios:\n  - { name: a, kind: procedural, count: 4 }\n";
+    write(&dir, "base.yaml", base);
+    let top = write(
+        &dir,
+        "top.yaml",
+        &format!("name: top\nscenarios:\n  - include: base.yaml\n{AGENTS}"),
+    );
+    let run_shard = |k: u32| {
+        let suite = load(&top).unwrap();
+        let shard = Shard::new(k, 2).unwrap();
+        let opts = harness::RunOptions {
+            threads: 1,
+            progress: false,
+            shard: Some(shard),
+        };
+        let records = harness::run_suite(&suite, &opts).unwrap();
+        let d = temp_dir(&format!("include-shard-{k}"));
+        write_shard(&suite, shard, &records, &d).unwrap();
+        (d, harness::shard::suite_hash(&suite))
+    };
+    let (d0, h0) = run_shard(0);
+    // Same top-level text, different included source.
+    write(&dir, "base.yaml", &base.replace("count: 4", "count: 5"));
+    let (d1, h1) = run_shard(1);
+    assert_ne!(h0, h1);
+    let err = merge_shards(&[d0, d1], &Default::default())
+        .err()
+        .expect("must not merge");
+    assert!(err.to_string().contains("suite hash"), "{err}");
+}

@@ -140,6 +140,10 @@ pub struct ShardManifest {
 pub fn suite_hash(suite: &Suite) -> String {
     let mut h = Sha256::new();
     h.update(suite.text.as_bytes());
+    for t in &suite.included_texts {
+        h.update(b"\n--- included suite ---\n");
+        h.update(t.as_bytes());
+    }
     h.update(
         format!(
             "\nseed={} episodes={} steps={}",

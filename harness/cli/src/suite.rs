@@ -496,6 +496,10 @@ pub struct Suite {
     pub export_steps: bool,
     /// The suite file's text, for hashing and error positions.
     pub text: String,
+    /// The text of every suite file pulled in by `include:`, in resolution
+    /// order (part of the shard hash, so editing an included file between
+    /// shards is caught at merge).
+    pub included_texts: Vec<String>,
 }
 
 impl Suite {
@@ -627,6 +631,7 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
     let mut resolver = Resolver {
         overrides,
         stack: vec![canonical(path)],
+        included: Vec::new(),
     };
     let mut sources = Vec::new();
     resolver.entries(&raw.scenarios, &file, &mut sources)?;
@@ -711,6 +716,7 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         tables: raw.tables,
         gates: raw.gates,
         export_steps: raw.output.steps,
+        included_texts: resolver.included,
         text: text.to_string(),
     })
 }
@@ -733,6 +739,7 @@ fn canonical(path: &Path) -> PathBuf {
 struct Resolver<'o> {
     overrides: &'o Overrides,
     stack: Vec<PathBuf>,
+    included: Vec<String>,
 }
 
 fn err_at<T>(file: &FileCtx, span: &Spanned<T>, message: String) -> SuiteError {
@@ -1102,6 +1109,7 @@ impl Resolver<'_> {
         })?;
         let tp = target.display().to_string();
         let raw: RawSourceFile = serde_saphyr::from_str(&text).map_err(|err| yaml_error(&tp, &err))?;
+        self.included.push(text.clone());
         let inner = FileCtx {
             path: tp,
             text: &text,

@@ -16,7 +16,7 @@
 //! SAC baselines do not get them; the closing note says so.
 
 use harness_agents::lattice::{LaneLattice, LatticeParams};
-use harness_agents::{Candidate, MotionGenerator};
+use harness_agents::{Candidate, MotionGenerator, UnionGenerator};
 use harness_core::geometry::{OrientedBox, boxes_overlap};
 use harness_core::metrics::max_corner_edge_distance;
 use harness_core::{AgentError, DT, Observation};
@@ -39,32 +39,30 @@ pub enum PriorKind {
     BcHeuristic,
 }
 
-/// The generators of one run.
+/// The generators of one run: their union (BC modes first, then the
+/// lattice), capped.
 pub struct Priors {
     pub kind: PriorKind,
-    bc: crate::bc::BcGenerator,
-    lattice: Option<LaneLattice>,
+    generators: UnionGenerator,
     max_candidates: usize,
 }
 
 impl Priors {
     pub fn new(kind: PriorKind, bc: crate::bc::BcGenerator, lattice: LatticeParams, max_candidates: usize) -> Self {
+        let mut parts: Vec<Box<dyn MotionGenerator>> = vec![Box::new(bc)];
+        if kind == PriorKind::BcHeuristic {
+            parts.push(Box::new(LaneLattice::new(lattice)));
+        }
         Self {
             kind,
-            bc,
-            lattice: (kind == PriorKind::BcHeuristic).then(|| LaneLattice::new(lattice)),
+            generators: UnionGenerator::new("priors", parts),
             max_candidates: max_candidates.max(1),
         }
     }
 
     /// One candidate set per observation, never empty.
     pub fn propose(&self, batch: &[Observation<'_>]) -> Result<Vec<Vec<Candidate>>, AgentError> {
-        let mut sets = self.bc.propose(batch)?;
-        if let Some(l) = &self.lattice {
-            for (set, mut more) in sets.iter_mut().zip(l.propose(batch)?) {
-                set.append(&mut more);
-            }
-        }
+        let mut sets = self.generators.propose(batch)?;
         for set in &mut sets {
             set.truncate(self.max_candidates);
         }

@@ -195,6 +195,59 @@ impl Curve {
     }
 }
 
+/// The three files of a resumable RL checkpoint beside the final one
+/// (`<stem>.partial.<net>.bpk`, `<stem>.partial.target.bpk`,
+/// `<stem>.partial.json`), written atomically and read back together:
+/// SAC and CIMRL keep their own metadata type, the file handling is here.
+pub struct PartialFiles {
+    net: std::path::PathBuf,
+    target: std::path::PathBuf,
+    meta: std::path::PathBuf,
+}
+
+impl PartialFiles {
+    /// The partial files of `final_path`; `net` names the online network's file.
+    pub fn beside(final_path: &std::path::Path, net: &str) -> Self {
+        let base = final_path.with_extension("").to_string_lossy().to_string();
+        Self {
+            net: format!("{base}.partial.{net}.bpk").into(),
+            target: format!("{base}.partial.target.bpk").into(),
+            meta: format!("{base}.partial.json").into(),
+        }
+    }
+
+    pub fn save<A: Module, B: Module, M: serde::Serialize>(
+        &self,
+        net: &A,
+        target: &B,
+        meta: &M,
+    ) -> Result<(), LearnError> {
+        crate::bc::train::write_atomic(&self.net, &module_bytes(net)?)?;
+        crate::bc::train::write_atomic(&self.target, &module_bytes(target)?)?;
+        let json = serde_json::to_vec(meta).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+        crate::bc::train::write_atomic(&self.meta, &json)
+    }
+
+    /// `(net bytes, target bytes, metadata)` when all three files exist.
+    pub fn load<M: serde::de::DeserializeOwned>(&self) -> Result<Option<(Vec<u8>, Vec<u8>, M)>, LearnError> {
+        let (Ok(net), Ok(target), Ok(meta)) = (
+            std::fs::read(&self.net),
+            std::fs::read(&self.target),
+            std::fs::read(&self.meta),
+        ) else {
+            return Ok(None);
+        };
+        let meta = serde_json::from_slice(&meta).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+        Ok(Some((net, target, meta)))
+    }
+
+    pub fn remove(&self) {
+        for p in [&self.net, &self.target, &self.meta] {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
 /// What a finished RL training (SAC or CIMRL) produced.
 pub struct Trained<N> {
     /// On the inference device.

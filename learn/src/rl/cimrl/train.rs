@@ -36,14 +36,13 @@
 //! docs/sharding.md) gives the same bytes.
 
 use super::model::CimrlNet;
-use super::{CimrlAgent, CimrlConfig, CimrlPolicy, RiskData, Scored, argmax, candidate_tensor};
+use super::{CimrlAgent, CimrlConfig, CimrlPolicy, RiskData, Scored, candidate_tensor};
 use crate::LearnError;
 use crate::bc::model::BcInput;
-use crate::bc::train::write_atomic;
 use crate::encoding::Encoded;
 use crate::rl::candidates::{CAND_DIM, Priors};
 use crate::rl::env::Env;
-use crate::rl::nn::{Curve, load_module, module_bytes, polyak, scalar, values};
+use crate::rl::nn::{Curve, PartialFiles, load_module, module_bytes, polyak, scalar, values};
 use crate::rl::targets::{Acting, EpisodeEnd, StepValues, episode_targets, suppressed};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
@@ -257,7 +256,6 @@ pub struct UpdateStats {
 }
 
 struct Batch {
-    input_rows: Vec<usize>,
     n_max: usize,
     state: BcInput,
     cands: Tensor<3>,
@@ -276,7 +274,6 @@ fn batch_tensors(rows: &[&StoredStep], cfg: &CimrlConfig, device: &Device) -> Ba
         }
     }
     Batch {
-        input_rows: (0..rows.len()).collect(),
         n_max,
         state,
         cands,
@@ -370,7 +367,7 @@ impl Trainer {
     /// 8, with the current online weights.
     pub fn collect_iteration(&mut self, priors_for: &dyn Fn() -> Priors) -> Result<Vec<StoredEpisode>, LearnError> {
         let started = Instant::now();
-        let policy = CimrlPolicy::new(self.target_like_online(), self.cfg.clone(), priors_for());
+        let policy = CimrlPolicy::new(self.online_for_inference(), self.cfg.clone(), priors_for());
         let all: Vec<usize> = (0..chunks_per_iteration(&self.cfg)).collect();
         let eps = collect_chunks(&policy, self.iteration, &all)?;
         self.collect_secs += started.elapsed().as_secs_f64();
@@ -378,7 +375,7 @@ impl Trainer {
     }
 
     /// The online weights on the inference device.
-    fn target_like_online(&self) -> CimrlNet {
+    fn online_for_inference(&self) -> CimrlNet {
         self.online.valid()
     }
 
@@ -451,7 +448,6 @@ impl Trainer {
             }
             r0 += e.steps.len();
         }
-        let _ = tb.input_rows;
 
         // Online forward with gradients.
         let d = &self.device;
@@ -559,20 +555,11 @@ impl Trainer {
         })
     }
 
-    fn partial_paths(final_path: &Path) -> (PathBuf, PathBuf, PathBuf) {
-        let s = final_path.with_extension("");
-        let base = s.to_string_lossy().to_string();
-        (
-            PathBuf::from(format!("{base}.partial.online.bpk")),
-            PathBuf::from(format!("{base}.partial.target.bpk")),
-            PathBuf::from(format!("{base}.partial.json")),
-        )
+    fn partial_files(final_path: &Path) -> PartialFiles {
+        PartialFiles::beside(final_path, "online")
     }
 
     fn save_partial(&self, final_path: &Path) -> Result<(), LearnError> {
-        let (on, tg, meta) = Self::partial_paths(final_path);
-        write_atomic(&on, &module_bytes(&self.online.valid())?)?;
-        write_atomic(&tg, &module_bytes(&self.target)?)?;
         let m = PartialMeta {
             iteration: self.iteration,
             log_alpha_task: self.log_alpha_task,
@@ -581,17 +568,14 @@ impl Trainer {
             env_steps: self.env_steps,
             updates: self.updates,
         };
-        let json = serde_json::to_vec(&m).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-        write_atomic(&meta, &json)
+        Self::partial_files(final_path).save(&self.online.valid(), &self.target, &m)
     }
 
     /// Continues from a partial checkpoint of the same key, if one exists.
     fn try_resume(&mut self, final_path: &Path) -> Result<bool, LearnError> {
-        let (on, tg, meta) = Self::partial_paths(final_path);
-        let (Ok(on_b), Ok(tg_b), Ok(meta_b)) = (std::fs::read(&on), std::fs::read(&tg), std::fs::read(&meta)) else {
+        let Some((on_b, tg_b, m)) = Self::partial_files(final_path).load::<PartialMeta>()? else {
             return Ok(false);
         };
-        let m: PartialMeta = serde_json::from_slice(&meta_b).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         let net = self.cfg.net();
         self.online = load_module(net.init(0, &self.device), on_b)?;
         self.target = load_module(net.init(0, &Device::flex()), tg_b)?;
@@ -602,13 +586,6 @@ impl Trainer {
         self.env_steps = m.env_steps;
         self.updates = m.updates;
         Ok(true)
-    }
-
-    fn remove_partial(final_path: &Path) {
-        let (a, b, c) = Self::partial_paths(final_path);
-        for p in [a, b, c] {
-            let _ = std::fs::remove_file(p);
-        }
     }
 }
 
@@ -697,7 +674,7 @@ impl Learner {
                 self.tr.iteration
             )));
         }
-        module_bytes(&self.tr.target_like_online())
+        module_bytes(&self.tr.online_for_inference())
     }
 
     /// Collects the current iteration in this process (what `train` does).
@@ -839,7 +816,7 @@ impl Learner {
         if let Some(p) = &self.checkpoint
             && tr.iteration >= tr.cfg.iterations
         {
-            Trainer::remove_partial(p);
+            Trainer::partial_files(p).remove();
         }
         Trained {
             net: tr.online.valid(),
@@ -915,12 +892,6 @@ pub fn train(
     }
     bar.finish_and_clear();
     Ok(learner.finish())
-}
-
-/// The deterministic policy's choice at one scored decision.
-pub fn greedy(s: &Scored, cfg: &CimrlConfig) -> usize {
-    let (_, pi) = s.policy(cfg.eps_risk, cfg.recovery);
-    argmax(&pi)
 }
 
 #[cfg(test)]

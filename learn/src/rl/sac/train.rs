@@ -42,10 +42,9 @@ use super::model::{ACTION_DIM, Critic, SacNet, squash, to_bicycle};
 use super::{SacAgent, SacConfig, SacPolicy};
 use crate::LearnError;
 use crate::bc::model::BcInput;
-use crate::bc::train::write_atomic;
 use crate::encoding::{Encoded, encode_observation};
 use crate::rl::env::Env;
-use crate::rl::nn::{Curve, load_module, module_bytes, polyak, scalar, values};
+use crate::rl::nn::{Curve, PartialFiles, load_module, polyak, scalar, values};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use harness_core::rng::{HarnessRng, derive_rng, mix, rng_from_seed};
@@ -56,7 +55,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::VecDeque;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -417,20 +416,11 @@ impl Trainer {
         ))
     }
 
-    fn partial_paths(final_path: &Path) -> (PathBuf, PathBuf, PathBuf) {
-        let s = final_path.with_extension("");
-        let base = s.to_string_lossy().to_string();
-        (
-            PathBuf::from(format!("{base}.partial.net.bpk")),
-            PathBuf::from(format!("{base}.partial.target.bpk")),
-            PathBuf::from(format!("{base}.partial.json")),
-        )
+    fn partial_files(final_path: &Path) -> PartialFiles {
+        PartialFiles::beside(final_path, "net")
     }
 
     fn save_partial(&self, nets: &Nets, final_path: &Path) -> Result<(), LearnError> {
-        let (net, tg, meta) = Self::partial_paths(final_path);
-        write_atomic(&net, &module_bytes(&nets.net.valid())?)?;
-        write_atomic(&tg, &module_bytes(&nets.target)?)?;
         let m = PartialMeta {
             iteration: self.iteration,
             log_alpha: self.log_alpha,
@@ -439,17 +429,14 @@ impl Trainer {
             env_steps: self.env_steps,
             updates: self.updates,
         };
-        let json = serde_json::to_vec(&m).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-        write_atomic(&meta, &json)
+        Self::partial_files(final_path).save(&nets.net.valid(), &nets.target, &m)
     }
 
     /// Continues from a partial checkpoint of the same key, if one exists.
     fn try_resume(&mut self, final_path: &Path) -> Result<Option<Nets>, LearnError> {
-        let (net, tg, meta) = Self::partial_paths(final_path);
-        let (Ok(net_b), Ok(tg_b), Ok(meta_b)) = (std::fs::read(&net), std::fs::read(&tg), std::fs::read(&meta)) else {
+        let Some((net_b, tg_b, m)) = Self::partial_files(final_path).load::<PartialMeta>()? else {
             return Ok(None);
         };
-        let m: PartialMeta = serde_json::from_slice(&meta_b).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         let cfg = self.cfg.net();
         let net = load_module(cfg.init(0, &self.device), net_b)?;
         let target = load_module(cfg.init(0, &Device::flex()).critic, tg_b)?;
@@ -460,13 +447,6 @@ impl Trainer {
         self.env_steps = m.env_steps;
         self.updates = m.updates;
         Ok(Some(Nets { net, target }))
-    }
-
-    fn remove_partial(final_path: &Path) {
-        let (a, b, c) = Self::partial_paths(final_path);
-        for p in [a, b, c] {
-            let _ = std::fs::remove_file(p);
-        }
     }
 }
 
@@ -579,7 +559,7 @@ pub fn train(
     if let Some(p) = checkpoint
         && tr.iteration >= cfg.iterations
     {
-        Trainer::remove_partial(p);
+        Trainer::partial_files(p).remove();
     }
     Ok(Trained {
         net: nets.net.valid(),
@@ -596,6 +576,7 @@ pub fn train(
 mod tests {
     use super::*;
     use crate::encoding::EncoderConfig;
+    use crate::rl::nn::module_bytes;
 
     fn tiny() -> SacConfig {
         SacConfig {

@@ -7,16 +7,24 @@
 //! what a collision is.
 //!
 //! # Reward and cost (documented weights)
-//! - Task reward of a decision: route progress gained over the decision's
-//!   steps, divided by `delta* = speed_limit * repeat * DT` (the most
-//!   progress a decision can make at the reference speed limit), minus
-//!   `log_divergence_weight` times the distance to the logged ego at the
-//!   decision's last step (also in units of delta*), clipped to [0, 1]. So
-//!   `R_max = 1 / (1 - gamma_task)`. The divergence term is SPEC's
-//!   optional one: without it, progress alone pays for driving faster
-//!   than the log, and against non-reactive log playback that buys
-//!   rear-end collisions with the logged leader; 0.3 makes 10 m of
-//!   divergence cost about a quarter of a full-speed decision.
+//! - Task reward of a decision (the default, `log_anchored: true`): the
+//!   route progress gained over the decision's steps, capped by the
+//!   logged ego's route progress over the same steps plus
+//!   `progress_slack` m, times `exp(-d / log_divergence_scale)` where `d`
+//!   is the distance to the logged ego at the decision's last step, all
+//!   over `delta* = speed_limit * repeat * DT` (the most progress a
+//!   decision can make at the reference speed limit), clipped to [0, 1].
+//!   So `R_max = 1 / (1 - gamma_task)` still bounds the return and the
+//!   suppression stays valid. Why anchored: against non-reactive log
+//!   playback, progress beyond the log's buys rear-end collisions with
+//!   the logged leader, and a reward that pays for progress at any
+//!   distance from the log lets a policy drift metres off it at no cost
+//!   (the paper's SAC log ADE of 0.58 m implies a log-anchored reward).
+//!   Where the log is invalid at the decision's end the cap and the decay
+//!   are dropped (plain progress).
+//! - The earlier linear form (`log_anchored: false`): progress minus
+//!   `log_divergence_weight` times the divergence, both over delta*,
+//!   clipped to [0, 1] (kept for ablations).
 //! - Risk cost `C`: 1 on a decision during which the ego overlaps an
 //!   object (the overlap metric) or leaves the road (the offroad metric),
 //!   else 0. Binary, so `Q_risk` reads as a discounted probability of a
@@ -44,8 +52,15 @@ pub struct RewardConfig {
     pub terminate_on_violation: bool,
     /// SAC only: reward subtracted per unit of risk cost.
     pub violation_penalty: f64,
-    /// Weight of the distance to the log in the task reward.
+    /// Weight of the distance to the log in the linear task reward
+    /// (`log_anchored: false`).
     pub log_divergence_weight: f64,
+    /// The log-anchored task reward (module doc); false = the linear form.
+    pub log_anchored: bool,
+    /// Distance to the log at which the anchored reward falls to 1/e, m.
+    pub log_divergence_scale: f64,
+    /// Progress beyond the log's that the anchored reward still pays, m.
+    pub progress_slack: f64,
 }
 
 impl Default for RewardConfig {
@@ -55,6 +70,9 @@ impl Default for RewardConfig {
             terminate_on_violation: true,
             violation_penalty: 5.0,
             log_divergence_weight: 0.3,
+            log_anchored: true,
+            log_divergence_scale: 4.0,
+            progress_slack: 0.5,
         }
     }
 }
@@ -70,6 +88,12 @@ impl RewardConfig {
         if !(self.log_divergence_weight.is_finite() && self.log_divergence_weight >= 0.0) {
             return Err("reward.log_divergence_weight must be >= 0".into());
         }
+        if !(self.log_divergence_scale.is_finite() && self.log_divergence_scale > 0.0) {
+            return Err("reward.log_divergence_scale must be > 0".into());
+        }
+        if !(self.progress_slack.is_finite() && self.progress_slack >= 0.0) {
+            return Err("reward.progress_slack must be >= 0".into());
+        }
         Ok(())
     }
 }
@@ -77,8 +101,7 @@ impl RewardConfig {
 /// What one decision produced.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Outcome {
-    /// The task reward in [0, 1] (normalized progress minus the weighted
-    /// log divergence).
+    /// The task reward in [0, 1] (see the module doc).
     pub progress: f64,
     /// Distance to the logged ego at the decision's last step, m (0 where
     /// the log is invalid).
@@ -140,6 +163,7 @@ impl<'a> Env<'a> {
         let before = self.sim.records().len();
         let start_progress = self.sim.records().last().map_or(0.0, |r| r.progress);
         let delta_star = self.delta_star();
+        let start_step = self.sim.step();
         self.sim.apply(action);
         let new = &self.sim.records()[before..];
         let collided = new.iter().any(|r| r.overlap);
@@ -149,8 +173,19 @@ impl<'a> Env<'a> {
         let violation = collided || offroad;
         let violation_end = violation && self.reward.terminate_on_violation;
         self.done = violation_end || self.sim.done();
+        let task = if self.reward.log_anchored {
+            match self.log_progress(start_step, self.sim.step()) {
+                Some(log_m) => {
+                    let capped = progress_m.min(log_m.max(0.0) + self.reward.progress_slack);
+                    capped * (-divergence_m / self.reward.log_divergence_scale).exp()
+                }
+                None => progress_m,
+            }
+        } else {
+            progress_m - self.reward.log_divergence_weight * divergence_m
+        };
         Outcome {
-            progress: ((progress_m - self.reward.log_divergence_weight * divergence_m) / delta_star).clamp(0.0, 1.0),
+            progress: (task / delta_star).clamp(0.0, 1.0),
             divergence_m,
             cost: if violation { 1.0 } else { 0.0 },
             collided,
@@ -159,6 +194,22 @@ impl<'a> Env<'a> {
             done: self.done,
             violation_end,
         }
+    }
+
+    /// The logged ego's route progress from step `from` to step `to`
+    /// (None when the log is invalid at either end).
+    fn log_progress(&self, from: usize, to: usize) -> Option<f64> {
+        let obs = self.sim.observation();
+        let (scene, route) = (obs.scene, &obs.geometry.route);
+        let log = &scene.log;
+        let at = |t: usize| -> Option<f64> {
+            if !log.is_valid(scene.sdc, t) {
+                return None;
+            }
+            let i = log.idx(scene.sdc, t);
+            route.project([log.x[i], log.y[i]]).map(|p| p.s)
+        };
+        Some(at(to)? - at(from)?)
     }
 
     /// SAC's scalar reward for an outcome.
@@ -236,5 +287,45 @@ mod tests {
         assert_eq!(decisions, 16);
         assert!((total - 80.0).abs() < 1e-6);
         assert!(env.step(&Action::Bicycle(BicycleAction::default())).done);
+    }
+
+    #[test]
+    fn the_anchored_reward_pays_no_more_than_the_log_and_decays_off_it() {
+        let ego = SyntheticVehicle {
+            lane: 0,
+            x: 0.0,
+            speed: 10.0,
+            accel: 0.0,
+        };
+        let scene = straight_road_scene(1, 400.0, 1.0, &[ego]);
+        let geo = SceneGeometry::new(&scene);
+        let reward = RewardConfig::default();
+        assert!(reward.log_anchored);
+        // Flat out: the ego outruns the 10 m/s log, which pays at most the
+        // log's 5 m (+ slack) per decision, less the further it gets ahead.
+        let mut env = Env::new(&scene, &geo, SimConfig::default(), reward.clone());
+        let fast = Action::Bicycle(BicycleAction {
+            accel: 6.0,
+            curvature: 0.0,
+        });
+        let mut last = f64::INFINITY;
+        for _ in 0..4 {
+            let o = env.step(&fast);
+            assert!(o.progress_m > 5.0);
+            assert!(o.progress <= (5.0 + reward.progress_slack) / 12.5 + 1e-9, "{o:?}");
+            let expected = (5.0 + reward.progress_slack) * (-o.divergence_m / reward.log_divergence_scale).exp() / 12.5;
+            assert!((o.progress - expected).abs() < 1e-6, "{o:?}");
+            assert!(o.progress < last);
+            last = o.progress;
+        }
+        // The linear form pays the extra progress minus 0.3 x divergence.
+        let linear = RewardConfig {
+            log_anchored: false,
+            ..RewardConfig::default()
+        };
+        let mut env = Env::new(&scene, &geo, SimConfig::default(), linear);
+        let o = env.step(&fast);
+        let expected = (o.progress_m - 0.3 * o.divergence_m) / 12.5;
+        assert!((o.progress - expected).abs() < 1e-6, "{o:?}");
     }
 }

@@ -6,6 +6,11 @@
 //! permutes every output the same way (order-equivariant), and padding
 //! rows never leak into real ones.
 //!
+//! The two policy logits read the joint features detached (their own
+//! last layer, `policy_head`): the policy losses then never reshape the
+//! features the critics regress on, as SAC-AE / DrQ detach their actor's
+//! input and as our SAC does.
+//!
 //! Output bounds: `Q_task = R_max * sigmoid(.)` with `R_max = 1 / (1 -
 //! gamma_task)` (the normalized progress reward is at most 1 per
 //! decision); `Q_risk = softplus(. + b)` with `b` chosen so that an
@@ -41,6 +46,7 @@ pub struct CimrlNet {
     joint1: Linear,
     joint2: Linear,
     head: Linear,
+    policy_head: Linear,
     r_max: f64,
     risk_bias: f64,
 }
@@ -64,18 +70,23 @@ impl CimrlNetConfig {
         // near uniform.
         // (Scaled on the host: an op on the parameter would make it a
         // non-leaf node of the autodiff graph.)
-        let mut head = i.linear(h, 4);
-        let w: Vec<f32> = head
-            .weight
-            .val()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .unwrap_or_default()
-            .iter()
-            .map(|v| v * 0.01)
-            .collect();
-        head.weight = i.param(TensorData::new(w, [h, 4]));
+        let small = |i: &mut crate::bc::model::Init| {
+            let mut head = i.linear(h, 2);
+            let w: Vec<f32> = head
+                .weight
+                .val()
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .unwrap_or_default()
+                .iter()
+                .map(|v| v * 0.01)
+                .collect();
+            head.weight = i.param(TensorData::new(w, [h, 2]));
+            head
+        };
+        let head = small(&mut i);
+        let policy_head = small(&mut i);
         CimrlNet {
             state: StateEncoder::new(&mut i, &self.encoder, h),
             action1: i.linear(CAND_DIM, h),
@@ -83,6 +94,7 @@ impl CimrlNetConfig {
             joint1: i.linear(2 * h, h),
             joint2: i.linear(h, h),
             head,
+            policy_head,
             r_max: self.r_max,
             // softplus(b) = q  <=>  b = ln(e^q - 1)
             risk_bias: q.exp_m1().ln(),
@@ -99,13 +111,14 @@ impl CimrlNet {
         let s = s.reshape([b, 1, h]).expand([b, n, h]);
         let x = relu(self.joint1.forward(Tensor::cat(vec![s, a], 2)));
         let x = relu(self.joint2.forward(x));
-        let out = self.head.forward(x);
-        let part = |k: usize| out.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
+        let q = self.head.forward(x.clone());
+        let pi = self.policy_head.forward(x.detach());
+        let part = |t: &Tensor<3>, k: usize| t.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
         CimrlOutput {
-            q_task: sigmoid(part(0)).mul_scalar(self.r_max),
-            q_risk: softplus(part(1).add_scalar(self.risk_bias), 1.0),
-            task_logits: part(2),
-            recov_logits: part(3),
+            q_task: sigmoid(part(&q, 0)).mul_scalar(self.r_max),
+            q_risk: softplus(part(&q, 1).add_scalar(self.risk_bias), 1.0),
+            task_logits: part(&pi, 0),
+            recov_logits: part(&pi, 1),
         }
     }
 }

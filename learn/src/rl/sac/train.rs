@@ -60,7 +60,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// Bumped when training semantics change (part of the key).
-pub const CODE_VERSION: &str = "sac-1";
+pub const CODE_VERSION: &str = "sac-2";
 
 /// The checkpoint key: SHA-256 of (config, code version).
 pub fn key(cfg: &SacConfig) -> String {

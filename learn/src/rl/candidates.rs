@@ -24,6 +24,9 @@ use serde::{Deserialize, Serialize};
 
 /// Features per candidate.
 pub const CAND_DIM: usize = 25;
+/// Index of the prior's probability among the features (the next one is
+/// the BC one-hot).
+pub const PROB_FEATURE: usize = 18;
 
 /// Sample times of the shape features, as waypoint indices (0.5 s .. 3 s).
 const SAMPLES: [usize; 6] = [4, 9, 14, 19, 24, 29];
@@ -90,9 +93,9 @@ pub fn candidate_features(obs: &Observation<'_>, cand: &Candidate) -> [f32; CAND
         f[12 + j] = (speed(k) / 10.0) as f32;
     }
     let is_bc = cand.label.starts_with("bc/");
-    f[18] = cand.probability.unwrap_or(0.0) as f32;
-    f[19] = is_bc as u8 as f32;
-    f[20] = (!is_bc) as u8 as f32;
+    f[PROB_FEATURE] = cand.probability.unwrap_or(0.0) as f32;
+    f[PROB_FEATURE + 1] = is_bc as u8 as f32;
+    f[PROB_FEATURE + 2] = (!is_bc) as u8 as f32;
 
     let ego = obs.ego();
     let (sy, cy) = ego.yaw.sin_cos();

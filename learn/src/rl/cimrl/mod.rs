@@ -79,6 +79,11 @@ pub struct CimrlConfig {
     /// Polyak rate of the target network per update.
     pub polyak: f64,
     pub q_risk_init: f64,
+    /// Weight of the prior's log-probability in the task logits (the
+    /// task policy starts at the motion prior's choice; 0 = uniform start).
+    pub prior_weight: f64,
+    /// Probability standing for candidates the prior gives none (lattice).
+    pub prior_floor: f64,
     /// Target entropy of both policies = ratio * ln |A(s)|.
     pub target_entropy_ratio: f64,
     pub initial_alpha: f64,
@@ -132,6 +137,8 @@ impl Default for CimrlConfig {
             suppress_rho: 0.05,
             polyak: 0.05,
             q_risk_init: 0.02,
+            prior_weight: 1.0,
+            prior_floor: 0.02,
             target_entropy_ratio: 0.4,
             initial_alpha: 0.05,
             alpha_lr: 0.01,
@@ -164,6 +171,9 @@ impl CimrlConfig {
         }
         if !(self.violation_weight.is_finite() && self.violation_weight >= 1.0) {
             return Err("violation_weight must be >= 1".into());
+        }
+        if !(self.prior_weight.is_finite() && self.prior_weight >= 0.0 && self.prior_floor > 0.0 && self.prior_floor < 1.0) {
+            return Err("prior_weight >= 0, prior_floor in (0, 1)".into());
         }
         if !(self.suppress_tau >= 0.0 && self.suppress_rho > 0.0 && self.q_risk_init > 0.0) {
             return Err("suppress_tau >= 0, suppress_rho > 0, q_risk_init > 0".into());
@@ -201,6 +211,8 @@ impl CimrlConfig {
             hidden: self.hidden,
             r_max: self.r_max(),
             q_risk_init: self.q_risk_init,
+            prior_weight: self.prior_weight,
+            prior_floor: self.prior_floor,
         }
     }
 

@@ -21,7 +21,7 @@
 //! State as `BcInput` (batch `B`); candidates `[B, N, CAND_DIM]` and their
 //! mask `[B, N]` (1 real, 0 padding). Outputs `[B, N]` each.
 
-use super::super::candidates::CAND_DIM;
+use super::super::candidates::{CAND_DIM, PROB_FEATURE};
 use super::super::nn::{StateEncoder, init};
 use crate::bc::model::BcInput;
 use crate::encoding::EncoderConfig;
@@ -36,6 +36,11 @@ pub struct CimrlNetConfig {
     pub hidden: usize,
     pub r_max: f64,
     pub q_risk_init: f64,
+    /// Weight of the motion prior's log-probability added to the task
+    /// logits (0 = none).
+    pub prior_weight: f64,
+    /// The probability standing for candidates without one (the lattice).
+    pub prior_floor: f64,
 }
 
 #[derive(Module, Debug)]
@@ -49,6 +54,8 @@ pub struct CimrlNet {
     policy_head: Linear,
     r_max: f64,
     risk_bias: f64,
+    prior_weight: f64,
+    prior_floor: f64,
 }
 
 /// The four per-candidate outputs.
@@ -96,6 +103,8 @@ impl CimrlNetConfig {
             head,
             policy_head,
             r_max: self.r_max,
+            prior_weight: self.prior_weight,
+            prior_floor: self.prior_floor,
             // softplus(b) = q  <=>  b = ln(e^q - 1)
             risk_bias: q.exp_m1().ln(),
         }
@@ -106,6 +115,7 @@ impl CimrlNet {
     pub fn forward(&self, state: &BcInput, cands: Tensor<3>) -> CimrlOutput {
         let s = self.state.forward(state);
         let [b, n, _] = cands.dims();
+        let prior = self.prior_logits(&cands);
         let h = s.dims()[1];
         let a = relu(self.action2.forward(relu(self.action1.forward(cands))));
         let s = s.reshape([b, 1, h]).expand([b, n, h]);
@@ -117,9 +127,31 @@ impl CimrlNet {
         CimrlOutput {
             q_task: sigmoid(part(&q, 0)).mul_scalar(self.r_max),
             q_risk: softplus(part(&q, 1).add_scalar(self.risk_bias), 1.0),
-            task_logits: part(&pi, 0),
+            task_logits: match prior {
+                Some(p) => part(&pi, 0) + p,
+                None => part(&pi, 0),
+            },
             recov_logits: part(&pi, 1),
         }
+    }
+
+    /// `prior_weight * ln p` per candidate, `p` the prior's probability
+    /// (candidate feature 18) for BC modes (feature 19) and `prior_floor`
+    /// for the others; None when the weight is 0. The task policy then
+    /// starts at the prior (an untrained network's logits are near 0) and
+    /// learns a residual over it, which is how CIMRL starts from BC's
+    /// choice instead of a uniform draw over the candidates.
+    fn prior_logits(&self, cands: &Tensor<3>) -> Option<Tensor<2>> {
+        if self.prior_weight == 0.0 {
+            return None;
+        }
+        let [b, n, _] = cands.dims();
+        let col = |k: usize| cands.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
+        let (p, is_bc) = (col(PROB_FEATURE), col(PROB_FEATURE + 1));
+        let floor = self.prior_floor.max(1e-6);
+        let ln_p = p.clamp_min(floor).log();
+        let mixed = ln_p.clone() * is_bc.clone() + is_bc.neg().add_scalar(1.0).mul_scalar(floor.ln());
+        Some(mixed.mul_scalar(self.prior_weight))
     }
 }
 
@@ -141,6 +173,8 @@ mod tests {
             hidden: 16,
             r_max: 20.0,
             q_risk_init: 0.05,
+            prior_weight: 0.0,
+            prior_floor: 0.02,
         };
         (cfg.init(3, &Device::flex()), cfg)
     }

@@ -145,7 +145,8 @@ fn collect_with_bytes(
     let policy = train::policy_from_weights(cfg, bytes, priors)
         .map_err(|e| anyhow!("weights of iteration {iteration} do not fit the config: {e}"))?;
     let chunks = shard_chunks(cfg, shard.index, shard.count);
-    let episodes = collect_chunks(&policy, iteration, &chunks)?;
+    let scenes = cfg.scene_set()?;
+    let episodes = collect_chunks(&policy, &scenes, iteration, &chunks)?;
     let header = ShardHeader {
         key: key.clone(),
         iteration: iteration as u64,

@@ -71,7 +71,7 @@ impl Default for RewardConfig {
             violation_penalty: 5.0,
             log_divergence_weight: 0.3,
             log_anchored: true,
-            log_divergence_scale: 4.0,
+            log_divergence_scale: 2.5,
             progress_slack: 0.5,
         }
     }

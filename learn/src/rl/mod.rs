@@ -1,5 +1,6 @@
 //! Reinforcement learning inside harness: the simulator as an environment
-//! at decision granularity (`env`), the shared state encoder and training
+//! at decision granularity (`env`), the trainers' scenes (`scenes`:
+//! procedural or recorded), the shared state encoder and training
 //! utilities (`nn`), the candidate sets and their features (`candidates`),
 //! CIMRL's equations as plain arithmetic (`targets`), and the CIMRL
 //! network, trainer and agent (`cimrl`) with the episode shard files its
@@ -14,4 +15,5 @@ pub mod env;
 pub mod episodes_io;
 pub mod nn;
 pub mod sac;
+pub mod scenes;
 pub mod targets;

@@ -52,6 +52,11 @@ pub struct CimrlConfig {
     /// Seed of the procedural scenes (keep it away from the suites' seeds).
     pub scene_seed: u64,
     pub procedural: ProceduralParams,
+    /// Train on recorded logs instead of the procedural corpus (the same
+    /// selection as BC's `train.data`; `rl::scenes` has the split). Absent
+    /// by default, and then not serialized, so default keys stay.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub data: Option<crate::bc::train::TrainData>,
     pub priors: PriorKind,
     pub max_candidates: usize,
     pub lattice: LatticeParams,
@@ -112,6 +117,7 @@ impl Default for CimrlConfig {
             eval_scenes: 48,
             scene_seed: 9001,
             procedural: ProceduralParams::default(),
+            data: None,
             priors: PriorKind::Bc,
             max_candidates: 32,
             lattice: LatticeParams::default(),
@@ -125,7 +131,7 @@ impl Default for CimrlConfig {
             hidden: 64,
             iterations: 30,
             episodes_per_iteration: 32,
-            updates_per_iteration: 24,
+            updates_per_iteration: 48,
             batch_episodes: 12,
             buffer_episodes: 1500,
             warmup_iterations: 2,
@@ -172,7 +178,11 @@ impl CimrlConfig {
         if !(self.violation_weight.is_finite() && self.violation_weight >= 1.0) {
             return Err("violation_weight must be >= 1".into());
         }
-        if !(self.prior_weight.is_finite() && self.prior_weight >= 0.0 && self.prior_floor > 0.0 && self.prior_floor < 1.0) {
+        if !(self.prior_weight.is_finite()
+            && self.prior_weight >= 0.0
+            && self.prior_floor > 0.0
+            && self.prior_floor < 1.0)
+        {
             return Err("prior_weight >= 0, prior_floor in (0, 1)".into());
         }
         if !(self.suppress_tau >= 0.0 && self.suppress_rho > 0.0 && self.q_risk_init > 0.0) {
@@ -201,6 +211,17 @@ impl CimrlConfig {
 
     /// `R_max = delta* / (1 - gamma)` in units of delta* (the normalized
     /// progress reward is at most 1).
+    /// The training and held-out scenes (recorded ones are read here).
+    pub fn scene_set(&self) -> Result<crate::rl::scenes::SceneSet, crate::LearnError> {
+        crate::rl::scenes::SceneSet::new(
+            &self.procedural,
+            self.scene_seed,
+            self.scenes,
+            self.eval_scenes,
+            self.data.as_ref(),
+        )
+    }
+
     pub fn r_max(&self) -> f64 {
         1.0 / (1.0 - self.gamma_task)
     }

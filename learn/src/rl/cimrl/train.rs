@@ -43,13 +43,13 @@ use crate::encoding::Encoded;
 use crate::rl::candidates::{CAND_DIM, Priors};
 use crate::rl::env::Env;
 use crate::rl::nn::{Curve, PartialFiles, load_module, module_bytes, polyak, scalar, values};
+use crate::rl::scenes::SceneSet;
 use crate::rl::targets::{Acting, EpisodeEnd, StepValues, episode_targets, suppressed};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 use harness_core::rng::{HarnessRng, derive_rng, mix, rng_from_seed};
 use harness_core::{Scene, SceneGeometry, SimConfig};
-use harness_scenarios::generate_scene;
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -91,7 +91,17 @@ pub struct StoredEpisode {
 
 /// The checkpoint key: SHA-256 of (config, code version, BC key).
 pub fn key(cfg: &CimrlConfig) -> String {
-    let json = serde_json::to_string(&(cfg, CODE_VERSION, cfg.bc.train.key())).unwrap_or_default();
+    let json = match crate::rl::scenes::data_key(&cfg.data) {
+        None => serde_json::to_string(&(cfg, CODE_VERSION, cfg.bc.train.key())),
+        Some(data) => {
+            let bare = CimrlConfig {
+                data: None,
+                ..cfg.clone()
+            };
+            serde_json::to_string(&(bare, CODE_VERSION, cfg.bc.train.key(), data))
+        }
+    }
+    .unwrap_or_default();
     Sha256::digest(json.as_bytes())
         .iter()
         .map(|b| format!("{b:02x}"))
@@ -207,9 +217,8 @@ pub fn chunk_episodes(cfg: &CimrlConfig, c: usize) -> std::ops::Range<usize> {
 }
 
 /// The training scene of an iteration's episode.
-pub fn train_scene(cfg: &CimrlConfig, iteration: usize, e: usize) -> Scene {
-    let index = (iteration * cfg.episodes_per_iteration + e) as u64 % cfg.scenes;
-    generate_scene(&cfg.procedural, cfg.scene_seed, index)
+pub fn train_scene(cfg: &CimrlConfig, scenes: &SceneSet, iteration: usize, e: usize) -> Scene {
+    scenes.train_scene((iteration * cfg.episodes_per_iteration + e) as u64)
 }
 
 /// The episodes of `chunks` (chunk indices, see `chunk_episodes`) of
@@ -220,6 +229,7 @@ pub fn train_scene(cfg: &CimrlConfig, iteration: usize, e: usize) -> Scene {
 /// whether it is collected alone, with others or in another process.
 pub fn collect_chunks(
     policy: &CimrlPolicy,
+    scenes: &SceneSet,
     iteration: usize,
     chunks: &[usize],
 ) -> Result<Vec<StoredEpisode>, LearnError> {
@@ -230,7 +240,9 @@ pub fn collect_chunks(
     let per_chunk: Result<Vec<Vec<StoredEpisode>>, LearnError> = chunks
         .par_iter()
         .map(|&c| {
-            let scenes: Vec<Scene> = chunk_episodes(cfg, c).map(|e| train_scene(cfg, iteration, e)).collect();
+            let scenes: Vec<Scene> = chunk_episodes(cfg, c)
+                .map(|e| train_scene(cfg, scenes, iteration, e))
+                .collect();
             let mut rngs: Vec<HarnessRng> = scenes
                 .iter()
                 .map(|s| derive_rng(seed, &s.id, iteration as u64, "cimrl-collect"))
@@ -296,6 +308,7 @@ pub struct Trainer {
     pub updates: u64,
     pub collect_secs: f64,
     pub update_secs: f64,
+    pub scenes: std::sync::Arc<SceneSet>,
     device: Device,
 }
 
@@ -330,13 +343,14 @@ pub const CURVE_COLUMNS: &[&str] = &[
 ];
 
 impl Trainer {
-    pub fn new(cfg: CimrlConfig) -> Self {
+    pub fn new(cfg: CimrlConfig) -> Result<Self, LearnError> {
+        let scenes = std::sync::Arc::new(cfg.scene_set()?);
         let device = Device::flex().autodiff();
         let net = cfg.net();
         let online = net.init(cfg.seed, &device);
         let target = net.init(cfg.seed, &Device::flex());
         let a = cfg.initial_alpha.ln();
-        Self {
+        Ok(Self {
             cfg,
             online,
             target,
@@ -349,8 +363,9 @@ impl Trainer {
             updates: 0,
             collect_secs: 0.0,
             update_secs: 0.0,
+            scenes,
             device,
-        }
+        })
     }
 
     fn sim(&self) -> SimConfig {
@@ -358,9 +373,7 @@ impl Trainer {
     }
 
     pub fn eval_scenes(&self) -> Vec<Scene> {
-        (0..self.cfg.eval_scenes)
-            .map(|i| generate_scene(&self.cfg.procedural, self.cfg.scene_seed, self.cfg.scenes + i))
-            .collect()
+        self.scenes.eval_scenes()
     }
 
     /// One collection phase: `episodes_per_iteration` episodes in chunks of
@@ -369,7 +382,7 @@ impl Trainer {
         let started = Instant::now();
         let policy = CimrlPolicy::new(self.online_for_inference(), self.cfg.clone(), priors_for());
         let all: Vec<usize> = (0..chunks_per_iteration(&self.cfg)).collect();
-        let eps = collect_chunks(&policy, self.iteration, &all)?;
+        let eps = collect_chunks(&policy, &self.scenes, self.iteration, &all)?;
         self.collect_secs += started.elapsed().as_secs_f64();
         Ok(eps)
     }
@@ -629,7 +642,7 @@ impl Learner {
     /// beside `checkpoint` (same key) when there is one.
     pub fn new(cfg: &CimrlConfig, checkpoint: Option<&Path>) -> Result<Self, LearnError> {
         cfg.validate().map_err(LearnError::Config)?;
-        let mut tr = Trainer::new(cfg.clone());
+        let mut tr = Trainer::new(cfg.clone())?;
         let resumed_from = match checkpoint {
             Some(p) if tr.try_resume(p)? => Some(tr.iteration),
             _ => None,
@@ -901,6 +914,7 @@ mod tests {
     use crate::bc::model::BcModelConfig;
     use crate::encoding::EncoderConfig;
     use crate::rl::candidates::PriorKind;
+    use harness_scenarios::generate_scene;
     use sha2::{Digest, Sha256};
 
     fn tiny() -> CimrlConfig {
@@ -1024,11 +1038,12 @@ mod tests {
         };
         assert_eq!(chunks_per_iteration(&cfg), 3);
         let policy = CimrlPolicy::new(cfg.net().init(3, &Device::flex()), cfg.clone(), priors(&cfg));
+        let scenes = cfg.scene_set().unwrap();
         for it in [0, 1] {
-            let all = collect_chunks(&policy, it, &[0, 1, 2]).unwrap();
+            let all = collect_chunks(&policy, &scenes, it, &[0, 1, 2]).unwrap();
             assert_eq!(all.len(), 20);
-            let mut alone = collect_chunks(&policy, it, &[2]).unwrap();
-            let mut first = collect_chunks(&policy, it, &[1, 0]).unwrap();
+            let mut alone = collect_chunks(&policy, &scenes, it, &[2]).unwrap();
+            let mut first = collect_chunks(&policy, &scenes, it, &[1, 0]).unwrap();
             // [1, 0] comes back in that order: chunk 1 (8..16), then chunk 0.
             let chunk0 = first.split_off(8);
             let pieced: Vec<StoredEpisode> = chunk0.into_iter().chain(first).chain(alone.drain(..)).collect();
@@ -1051,6 +1066,7 @@ mod tests {
         let local = train(&cfg, &|| priors(&cfg), None, false, None).unwrap();
         let key = key(&cfg);
         let mut learner = Learner::new(&cfg, None).unwrap();
+        let scenes = cfg.scene_set().unwrap();
         while !learner.done() {
             let it = learner.iteration();
             let weights = learner.weights_for_iteration(it).unwrap();
@@ -1061,7 +1077,7 @@ mod tests {
                 .map(|k| {
                     // What an actor does: weights from bytes, its chunks, a file.
                     let policy = policy_from_weights(&cfg, weights.clone(), priors(&cfg)).unwrap();
-                    let eps = collect_chunks(&policy, it, &shard_chunks(&cfg, k, n)).unwrap();
+                    let eps = collect_chunks(&policy, &scenes, it, &shard_chunks(&cfg, k, n)).unwrap();
                     let header = ShardHeader {
                         key: key.clone(),
                         iteration: it as u64,

@@ -1,0 +1,171 @@
+//! Where the RL trainers (SAC and CIMRL) take their scenes from: the
+//! procedural corpus (scene indices `0..scenes` of `scene_seed` for
+//! training, the `eval_scenes` indices after them held out), or recorded
+//! logs (`train.data:`, the same selection as BC's training data: a
+//! `log_replay` source's params). Recorded scenes are read once, when the
+//! trainer starts, because a source caches only a few files and the
+//! trainers visit scenes in a cycling order that would re-read them.
+//!
+//! The split of recorded scenes: every 8th scene of the source (index
+//! `i % 8 == 7`) is held out for the learning curve, up to `eval_scenes`
+//! of them; at most `scenes` of the others train, picked evenly over the
+//! source so that every selected file contributes. The suites evaluate on
+//! other files altogether; this split only keeps the learning curve from
+//! measuring the scenes it trained on.
+
+use crate::LearnError;
+use crate::bc::train::{TrainData, resolve_data};
+use harness_core::Scene;
+use harness_scenarios::{ProceduralParams, ScenarioSource, generate_scene};
+
+/// The training and held-out scenes of one RL run.
+pub enum SceneSet {
+    Procedural {
+        params: ProceduralParams,
+        seed: u64,
+        scenes: u64,
+        eval_scenes: u64,
+    },
+    Recorded {
+        train: Vec<Scene>,
+        eval: Vec<Scene>,
+    },
+}
+
+impl SceneSet {
+    /// The scenes of a trainer's config fields.
+    pub fn new(
+        procedural: &ProceduralParams,
+        scene_seed: u64,
+        scenes: u64,
+        eval_scenes: u64,
+        data: Option<&TrainData>,
+    ) -> Result<Self, LearnError> {
+        let Some(data) = data else {
+            return Ok(SceneSet::Procedural {
+                params: procedural.clone(),
+                seed: scene_seed,
+                scenes: scenes.max(1),
+                eval_scenes,
+            });
+        };
+        let resolved = resolve_data(data).map_err(|e| LearnError::Config(format!("train.data: {e}")))?;
+        let source = &resolved.source;
+        let n = source.len();
+        let held_out: Vec<u64> = (0..n).filter(|i| i % 8 == 7).take(eval_scenes as usize).collect();
+        let rest: Vec<u64> = (0..n).filter(|i| !held_out.contains(i)).collect();
+        if rest.is_empty() {
+            return Err(LearnError::Config(format!(
+                "train.data selects {n} scenes; RL training needs at least one besides the held-out ones"
+            )));
+        }
+        let take = (scenes as usize).clamp(1, rest.len());
+        let picked: Vec<u64> = (0..take).map(|k| rest[k * rest.len() / take]).collect();
+        let read = |ids: &[u64]| -> Result<Vec<Scene>, LearnError> {
+            ids.iter()
+                .map(|&i| {
+                    source
+                        .scene(i)
+                        .map_err(|e| LearnError::Config(format!("train.data: {e}")))
+                })
+                .collect()
+        };
+        Ok(SceneSet::Recorded {
+            train: read(&picked)?,
+            eval: read(&held_out)?,
+        })
+    }
+
+    /// Training scenes in the cycle (scene `index % len`).
+    pub fn len(&self) -> u64 {
+        match self {
+            SceneSet::Procedural { scenes, .. } => *scenes,
+            SceneSet::Recorded { train, .. } => train.len() as u64,
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The `index`-th training scene (cycling).
+    pub fn train_scene(&self, index: u64) -> Scene {
+        match self {
+            SceneSet::Procedural {
+                params, seed, scenes, ..
+            } => generate_scene(params, *seed, index % scenes),
+            SceneSet::Recorded { train, .. } => train[(index % train.len() as u64) as usize].clone(),
+        }
+    }
+
+    /// The held-out scenes of the learning curve.
+    pub fn eval_scenes(&self) -> Vec<Scene> {
+        match self {
+            SceneSet::Procedural {
+                params,
+                seed,
+                scenes,
+                eval_scenes,
+            } => (0..*eval_scenes)
+                .map(|i| generate_scene(params, *seed, scenes + i))
+                .collect(),
+            SceneSet::Recorded { eval, .. } => eval.clone(),
+        }
+    }
+}
+
+/// The part of a checkpoint key that stands for `data`: the selection
+/// without its `data_root` (the same files found elsewhere share the
+/// checkpoint) and the fingerprint of the selected files' content.
+pub fn data_key(data: &Option<TrainData>) -> Option<(TrainData, String)> {
+    let data = data.as_ref()?;
+    let mut bare = data.clone();
+    if let serde_json::Value::Object(m) = &mut bare.params {
+        m.remove("data_root");
+    }
+    let content = resolve_data(data).map_or_else(|e| format!("unresolved: {e}"), |r| r.fingerprint.clone());
+    Some((bare, content))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bc::train::ExampleVehicles;
+    use std::path::Path;
+
+    #[test]
+    fn procedural_scenes_cycle_and_hold_out_the_next_indices() {
+        let p = ProceduralParams::default();
+        let set = SceneSet::new(&p, 5, 3, 2, None).unwrap();
+        assert_eq!(set.len(), 3);
+        assert_eq!(set.train_scene(4).id, generate_scene(&p, 5, 1).id);
+        let eval: Vec<String> = set.eval_scenes().into_iter().map(|s| s.id).collect();
+        assert_eq!(eval, vec![generate_scene(&p, 5, 3).id, generate_scene(&p, 5, 4).id]);
+    }
+
+    #[test]
+    fn recorded_scenes_split_without_overlap() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/commonroad");
+        if !root.join("ngsim").is_dir() {
+            eprintln!("notice: {} is absent: recorded RL scene test skipped", root.display());
+            return;
+        }
+        let data = TrainData {
+            kind: "log_replay".into(),
+            params: serde_json::json!({"format": "commonroad", "data_root": root,
+                "files": ["ngsim/USA_US101-1*"], "ego": "every_vehicle", "limit": 60}),
+            examples: ExampleVehicles::EveryVehicle,
+        };
+        let set = SceneSet::new(&ProceduralParams::default(), 0, 20, 4, Some(&data)).unwrap();
+        assert_eq!(set.len(), 20);
+        let eval: Vec<String> = set.eval_scenes().into_iter().map(|s| s.id).collect();
+        assert_eq!(eval.len(), 4);
+        let train: Vec<String> = (0..20).map(|i| set.train_scene(i).id).collect();
+        assert!(train.iter().all(|id| !eval.contains(id)), "{train:?} / {eval:?}");
+        assert_eq!(set.train_scene(20).id, train[0]);
+        // The key part drops data_root and carries the content fingerprint.
+        let (bare, content) = data_key(&Some(data)).unwrap();
+        assert!(bare.params.get("data_root").is_none());
+        assert_eq!(content.len(), 64);
+    }
+}

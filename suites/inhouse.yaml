@@ -1,15 +1,21 @@
 # Skeleton of the paper's in-house comparison: collision and stuck relative
 # to BC = 100 on a long-tail flavoured scene set (the mined hardest 10% of
-# a procedural corpus, synthetic cut-ins, and stalled vehicles in the ego
-# lane — the stuck test), the paper's in-house table printed under ours.
-# Rows: BC (highest prob), CIMRL over the BC candidates, CIMRL over BC +
-# lane-lattice candidates (both trained inside harness on event-rich
-# procedural scenes: hard braking, cut-ins and stalled vehicles at 3-4x
-# their default rates), and the heuristic-best prior and IDM as references.
+# a procedural corpus, synthetic cut-ins, stalled vehicles injected into
+# the ego lane of a finished log, and blocked lanes: a nearly stopped ego
+# 10-20 m behind a stalled car or a crawler, with the open neighbour lane
+# the logged ego passes through and no logged follower, so stopping is the
+# easy wrong answer — the stuck test), the paper's in-house table printed
+# under ours. Rows: BC (highest prob), CIMRL over the BC candidates, CIMRL
+# over BC + lane-lattice candidates (both trained inside harness on
+# event-rich procedural scenes: hard braking, cut-ins, stalled vehicles
+# and blocked lanes), and the heuristic-best prior and IDM as references.
+# The lattice's lane changes blend over at least 8 m here (default 15 m),
+# so a slow ego can pass a blocker 10-20 m ahead.
 name: inhouse
 description: >
   Long-tail flavoured closed-loop evaluation: 100 mined hard procedural
-  scenes, 100 cut-ins and 100 stalled-vehicle scenes; rates relative to BC.
+  scenes, 100 cut-ins, 100 stalled-vehicle scenes and 100 blocked-lane
+  scenes; rates relative to BC.
 seed: 77
 scenarios:
   - name: mined-top-10pct
@@ -28,6 +34,12 @@ scenarios:
     params:
       event: stalled
       base: { kind: procedural, params: { families: { straight: 1, curved: 1, merge: 0, intersection: 0 } } }
+  - name: blocked-lane
+    kind: procedural
+    count: 100
+    params:
+      families: { straight: 1, curved: 1, merge: 0, intersection: 0 }
+      event_probability: { hard_brake: 0, cut_in: 0, stalled: 0, blocked_lane: 1 }
 agents:
   - name: bc
     kind: bc_highest
@@ -39,16 +51,18 @@ agents:
       train:
         priors: bc
         iterations: 30
-        procedural: { event_probability: { hard_brake: 0.3, cut_in: 0.4, stalled: 0.2 } }
+        procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-heuristics
     kind: cimrl
     params:
       train:
         priors: bc_heuristic
         iterations: 30
-        procedural: { event_probability: { hard_brake: 0.3, cut_in: 0.4, stalled: 0.2 } }
+        procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
+        lattice: { min_lane_change_distance: 8 }
   - name: heuristic-best
     kind: heuristic_best
+    params: { lattice: { min_lane_change_distance: 8 } }
   - kind: idm
 tables:
   - name: In-house comparison (relative to BC = 100)

@@ -33,6 +33,21 @@ pub struct LatticeParams {
     pub stop_decel: f64,
     /// Time over which a lane change moves across, s.
     pub lane_change_time: f64,
+    /// Shortest distance over which a lane change moves across, m: the
+    /// blend runs over max(speed x `lane_change_time`, this). The default
+    /// (15 m) keeps the outputs of existing suites; a slow ego passing a
+    /// blocker 10-20 m ahead needs less (suites/inhouse.yaml uses 6 m).
+    /// Left out of the serialised form while default, so the checkpoint
+    /// keys of configs that embed these parameters stay as they were.
+    #[serde(skip_serializing_if = "is_default_min_distance")]
+    pub min_lane_change_distance: f64,
+}
+
+/// Today's minimum lane-change blend distance, m.
+const DEFAULT_MIN_LANE_CHANGE_DISTANCE: f64 = 15.0;
+
+fn is_default_min_distance(v: &f64) -> bool {
+    *v == DEFAULT_MIN_LANE_CHANGE_DISTANCE
 }
 
 impl Default for LatticeParams {
@@ -45,6 +60,7 @@ impl Default for LatticeParams {
             slow_factor: 0.5,
             stop_decel: 3.0,
             lane_change_time: 3.5,
+            min_lane_change_distance: DEFAULT_MIN_LANE_CHANGE_DISTANCE,
         }
     }
 }
@@ -59,6 +75,12 @@ impl LatticeParams {
         }
         if !(0.0..=1.0).contains(&self.slow_factor) || self.stop_decel <= 0.0 || self.lane_change_time <= 0.0 {
             return Err("slow_factor in [0, 1], stop_decel > 0 and lane_change_time > 0".into());
+        }
+        if !(1.0..=100.0).contains(&self.min_lane_change_distance) {
+            return Err(format!(
+                "min_lane_change_distance must be in [1, 100] m, got {}",
+                self.min_lane_change_distance
+            ));
         }
         Ok(())
     }
@@ -247,7 +269,7 @@ impl LaneLattice {
             }
         }
         if self.params.lane_changes && !keep.is_empty() && !keep[0].is_empty() {
-            let distance = (v * self.params.lane_change_time).max(15.0);
+            let distance = (v * self.params.lane_change_time).max(self.params.min_lane_change_distance);
             for (side, ids) in [("left", &lane.left_neighbors), ("right", &lane.right_neighbors)] {
                 if let Some(nb) = ids.iter().filter_map(|id| lanes.get(id)).next() {
                     let target = chains(&lanes, nb, [ego.x, ego.y], length, 1)

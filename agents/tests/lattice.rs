@@ -107,3 +107,63 @@ fn every_candidate_is_feasible_on_procedural_scenes() {
     }
     assert!(branching > 0, "some scene offers a fork or turn");
 }
+
+/// A slow ego behind a stopped car 12 m ahead: with the default minimum
+/// blend distance (15 m) the lane-change paths reach the next lane only
+/// past the car; a shorter minimum moves across before it. The default is
+/// left out of the serialised parameters (checkpoint keys of configs that
+/// embed them stay as they were).
+#[test]
+fn the_minimum_lane_change_distance_is_a_parameter() {
+    let scene = straight_road_scene(
+        2,
+        400.0,
+        1.0,
+        &[
+            SyntheticVehicle {
+                lane: 0,
+                x: 0.0,
+                speed: 1.0,
+                accel: 0.0,
+            },
+            SyntheticVehicle {
+                lane: 0,
+                x: 16.5,
+                speed: 0.0,
+                accel: 0.0,
+            },
+        ],
+    );
+    let geo = SceneGeometry::new(&scene);
+    let sim = Simulation::new(&scene, &geo, SimConfig::default());
+    let lateral_at = |min: f64, x: f64| {
+        let lattice = LaneLattice::new(LatticeParams {
+            min_lane_change_distance: min,
+            ..Default::default()
+        });
+        let paths = lattice.lane_paths(&sim.observation());
+        let left = paths.iter().find(|p| p.label == "left").expect("a left option");
+        let ego = sim.observation().ego();
+        let q = left.path.project([ego.x + x, ego.y]).unwrap();
+        let (p, _) = left.path.at(q.s);
+        (p[1] - ego.y).abs()
+    };
+    assert!(lateral_at(15.0, 8.0) < 2.5, "default: {}", lateral_at(15.0, 8.0));
+    assert!(lateral_at(8.0, 8.0) > 3.0, "8 m: {}", lateral_at(8.0, 8.0));
+    let json = serde_json::to_value(LatticeParams::default()).unwrap();
+    assert!(json.get("min_lane_change_distance").is_none(), "{json}");
+    let short = LatticeParams {
+        min_lane_change_distance: 8.0,
+        ..Default::default()
+    };
+    let back: LatticeParams = serde_json::from_value(serde_json::to_value(&short).unwrap()).unwrap();
+    assert_eq!(back, short);
+    assert!(
+        LatticeParams {
+            min_lane_change_distance: 0.0,
+            ..Default::default()
+        }
+        .validate()
+        .is_err()
+    );
+}

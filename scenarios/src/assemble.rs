@@ -15,6 +15,7 @@ use crate::road::{Family, Road};
 use crate::spawn::{Reserved, assign_speeds, draw_body, draw_driver, make_vehicle, normalize, populate};
 use crate::traffic::{Control, Traffic, Vehicle};
 use harness_core::DT;
+use harness_core::dynamics::ObjectState;
 use harness_core::rng::{mix, rng_from_seed};
 use harness_core::scene::{MapPolyline, ObjectInfo, Scene, TrafficLight, Trajectories};
 
@@ -147,6 +148,8 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
         Some(EventKind::CutIn)
     } else if u < e.hard_brake + e.cut_in + e.stalled {
         Some(EventKind::Stalled)
+    } else if u < e.hard_brake + e.cut_in + e.stalled + e.blocked_lane {
+        Some(EventKind::BlockedLane)
     } else {
         None
     };
@@ -155,12 +158,28 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
         total_steps,
     };
     let mut event = None;
+    let mut closed_lanes = Vec::new();
     if let Some(kind) = kind
-        && let Some(setup) = events::plan(kind, &road, &vehicles[0], &mut rng, timing, truck_fraction)
+        && let Some(setup) = events::plan(
+            kind,
+            &road,
+            &vehicles[0],
+            &mut rng,
+            timing,
+            truck_fraction,
+            &params.blocked_lane,
+        )
     {
         vehicles[0].mobil = setup.sdc_mobil;
+        if let Some(script) = setup.sdc_script {
+            let v = &mut vehicles[0];
+            v.state = ObjectState::along(v.state.x, v.state.y, v.state.yaw, script.speed);
+            v.control = script.control;
+            v.pass = script.pass;
+        }
         vehicles.extend(setup.vehicles);
         reserved.extend(setup.reserved);
+        closed_lanes = setup.closed_lanes;
         event = Some(kind);
     }
     // Most scenes without an event start the SDC behind a leader.
@@ -190,6 +209,7 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
         v.log.reserve_exact(num_steps);
     }
     let mut traffic = Traffic::new(&road, vehicles);
+    traffic.closed_lanes = closed_lanes;
     let mut gap_at_current = Vec::new();
     let mut changes_at_current = Vec::new();
     for t in 0..total_steps {
@@ -253,10 +273,15 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
         if let Some(kind) = event {
             let happened = match kind {
                 EventKind::CutIn => vehicles[1].forced_change.is_none() && !vehicles[1].log.is_empty(),
+                EventKind::BlockedLane => !vehicles[1].log.is_empty() && vehicles[0].pass.is_some_and(|p| p.started),
                 _ => !vehicles[1].log.is_empty(),
             };
             if happened {
                 tags.push(kind.tag().to_string());
+                if kind == EventKind::BlockedLane {
+                    let crawls = vehicles[1].control != Control::Stalled;
+                    tags.push(format!("blocked_lane:{}", if crawls { "crawler" } else { "stalled" }));
+                }
             }
         }
     }

@@ -17,7 +17,8 @@
 //! feed-forward, stopping for red and yellow lights. Every logged state is a
 //! `harness_core::dynamics::bicycle_step` of the previous one, so inverse
 //! dynamics reproduces the logs exactly. Occasional injected events (hard
-//! braking leader, cut-in, stalled vehicle) put the SDC in harder
+//! braking leader, cut-in, stalled vehicle; on request a blocked lane that
+//! a nearly stopped SDC passes, the stuck test) put the SDC in harder
 //! situations in the logged future. After an unlogged burn-in the scene
 //! logs `num_steps` steps at 10 Hz; the SDC is a moving logged vehicle that
 //! interacts with traffic (a close leader, an event, a turn or a merge).

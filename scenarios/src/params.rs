@@ -100,6 +100,17 @@ pub struct EventProbabilities {
     /// A stopped vehicle blocks the SDC's lane 30-90 m ahead of it at the
     /// current step. Freeway families only.
     pub stalled: f64,
+    /// A stalled car or a crawler close ahead of a slow SDC, which passes it
+    /// by changing into an open neighbour lane (the stuck test; see
+    /// `BlockedLaneParams`). Straight and curved freeways with >= 2 lanes.
+    /// Off by default and then left out of the serialised form, so the
+    /// checkpoint keys of configs that embed these parameters stay as they were.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub blocked_lane: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for EventProbabilities {
@@ -108,7 +119,68 @@ impl Default for EventProbabilities {
             hard_brake: 0.1,
             cut_in: 0.1,
             stalled: 0.05,
+            blocked_lane: 0.0,
         }
+    }
+}
+
+/// Which neighbour lane the SDC of a `blocked_lane` event passes through.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PassSide {
+    Left,
+    Right,
+    /// Drawn per scene among the usable neighbours.
+    Either,
+}
+
+/// The `blocked_lane` event (`event_probability.blocked_lane`): a scene
+/// where stopping is the easy wrong answer. At the current index the SDC
+/// drives slowly (`ego_speed`) towards a stalled car or a crawler in its
+/// lane (`distance` ahead), the neighbour lane it passes through is open,
+/// and no vehicle follows it in its lane; `pass_delay` after the current
+/// index the logged SDC changes into the neighbour lane and drives on, so
+/// the log moves far while an ego that stops makes almost no progress.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BlockedLaneParams {
+    /// SDC front to the blocker's rear at the current index, m (7-60: the
+    /// logged pass needs ~5 m of travel to move across).
+    pub distance: Range<f64>,
+    /// SDC speed at the current index, m/s (0-15).
+    pub ego_speed: Range<f64>,
+    /// Constant deceleration of the SDC before the current index (burn-in
+    /// and logged history), m/s^2 (0-3): a driver braking behind the blocker,
+    /// so the history says "slow down", as a logged driver's would.
+    pub approach_decel: Range<f64>,
+    /// Share of blockers that crawl instead of standing still (0-1).
+    pub crawler_fraction: f64,
+    /// Speed of a crawling blocker, m/s (0.5-5).
+    pub crawler_speed: Range<f64>,
+    /// The logged SDC starts its lane change this long after the current
+    /// index, s (0-5), but no later than with 7 m left to the blocker.
+    pub pass_delay: Range<f64>,
+    /// The neighbour lane used to pass.
+    pub side: PassSide,
+}
+
+impl Default for BlockedLaneParams {
+    fn default() -> Self {
+        Self {
+            distance: Range::new(10.0, 20.0),
+            ego_speed: Range::new(0.0, 0.5),
+            approach_decel: Range::new(1.0, 2.0),
+            crawler_fraction: 0.3,
+            crawler_speed: Range::new(0.5, 1.2),
+            pass_delay: Range::new(0.0, 1.0),
+            side: PassSide::Either,
+        }
+    }
+}
+
+impl BlockedLaneParams {
+    fn is_default(&self) -> bool {
+        *self == Self::default()
     }
 }
 
@@ -133,6 +205,10 @@ pub struct ProceduralParams {
     pub truck_fraction: f64,
     /// Per-scene probabilities of the injected events.
     pub event_probability: EventProbabilities,
+    /// Settings of the `blocked_lane` event (left out of the serialised
+    /// form while default, as `event_probability.blocked_lane`).
+    #[serde(skip_serializing_if = "BlockedLaneParams::is_default")]
+    pub blocked_lane: BlockedLaneParams,
     /// Logged steps per scene at 10 Hz (WOMD: 91).
     pub num_steps: i64,
     /// The step the closed loop starts from (WOMD: 10); < num_steps.
@@ -151,6 +227,7 @@ impl Default for ProceduralParams {
             street_speed_limit: Range::new(11.2, 15.6),
             truck_fraction: 0.08,
             event_probability: EventProbabilities::default(),
+            blocked_lane: BlockedLaneParams::default(),
             num_steps: 91,
             current_index: 10,
             burn_in_steps: 50,
@@ -270,13 +347,21 @@ impl ProceduralParams {
             ("event_probability.hard_brake", e.hard_brake),
             ("event_probability.cut_in", e.cut_in),
             ("event_probability.stalled", e.stalled),
+            ("event_probability.blocked_lane", e.blocked_lane),
         ] {
             check_f(key, p, 0.0, 1.0)?;
         }
-        let sum = e.hard_brake + e.cut_in + e.stalled;
+        let sum = e.hard_brake + e.cut_in + e.stalled + e.blocked_lane;
         if sum > 1.0 + 1e-12 {
             return Err(ParamError::EventSumAboveOne { sum });
         }
+        let b = &self.blocked_lane;
+        check_range_f("blocked_lane.distance", &b.distance, 7.0, 60.0)?;
+        check_range_f("blocked_lane.ego_speed", &b.ego_speed, 0.0, 15.0)?;
+        check_range_f("blocked_lane.approach_decel", &b.approach_decel, 0.0, 3.0)?;
+        check_f("blocked_lane.crawler_fraction", b.crawler_fraction, 0.0, 1.0)?;
+        check_range_f("blocked_lane.crawler_speed", &b.crawler_speed, 0.5, 5.0)?;
+        check_range_f("blocked_lane.pass_delay", &b.pass_delay, 0.0, 5.0)?;
         check("num_steps", self.num_steps, 2, MAX_STEPS)?;
         check("current_index", self.current_index, 0, MAX_STEPS)?;
         if self.current_index >= self.num_steps {
@@ -334,6 +419,7 @@ mod tests {
             hard_brake: 0.5,
             cut_in: 0.4,
             stalled: 0.3,
+            blocked_lane: 0.0,
         };
         assert!(matches!(p.validate(), Err(ParamError::EventSumAboveOne { .. })));
         p = ProceduralParams::default();

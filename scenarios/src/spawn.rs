@@ -146,6 +146,7 @@ pub fn make_vehicle(
         active: true,
         control: Control::Idm,
         forced_change: None,
+        pass: None,
         yellow: None,
         lane_changes: 0,
         last_gap: None,

@@ -2,7 +2,8 @@
 //! (`harness_core::idm::idm_accel`) against vehicles, red/yellow stop lines,
 //! dead-end lanes and merging vehicles ahead on the route; MOBIL lane
 //! changes (incentive with politeness, safety criterion on the new
-//! follower) executed as smooth lateral motion; and a path-tracking
+//! follower) and scripted ones (cut-ins, a slow SDC's pass around a
+//! blocker) executed as smooth lateral motion; and a path-tracking
 //! steering law (curvature feed-forward plus heading/lateral feedback).
 //! Every state after a vehicle's first is produced by
 //! `harness_core::dynamics::bicycle_step` from a sanitized action, with the
@@ -49,6 +50,31 @@ pub enum Control {
         until: usize,
         decel: f64,
     },
+    /// Constant acceleration `accel` before sim step `until` whatever is
+    /// ahead, IDM from then on: brings the SDC of a `blocked_lane` event to
+    /// a chosen speed and distance behind the blocker at the current index
+    /// (the lane between them is kept free, so nothing else is in the way).
+    Scripted {
+        accel: f64,
+        until: usize,
+    },
+}
+
+/// A scripted pass around an obstacle in the own lane (the SDC of a
+/// `blocked_lane` event): a lane change into `target` from sim step
+/// `earliest` on, as soon as the target lane has room. A slow car swerves
+/// more sharply than a MOBIL lane change at speed, so the heading relative
+/// to the lane may reach `max_heading` (MOBIL changes: 0.25 rad); and while
+/// it moves across, the leader of the lane it leaves constrains it only as
+/// long as their bodies still overlap laterally, otherwise a car 10 m
+/// behind a stalled one would stop half-way across and never finish.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pass {
+    pub target: u32,
+    pub earliest: usize,
+    pub max_heading: f64,
+    /// Set when the lane change starts.
+    pub started: bool,
 }
 
 /// A scripted lane change into `target` once the gap from this vehicle's
@@ -90,6 +116,7 @@ pub struct Vehicle {
     pub active: bool,
     pub control: Control,
     pub forced_change: Option<ForcedChange>,
+    pub pass: Option<Pass>,
     /// Stop decision taken at the onset of a yellow: (signal, stop?).
     pub yellow: Option<(u32, bool)>,
     /// Lane changes completed or started (for tags).
@@ -127,6 +154,14 @@ const MOBIL_PERIOD: usize = 10;
 const FREE_ROAD_GAP: f64 = 80.0;
 /// Steps after a lane change before the next.
 const CHANGE_COOLDOWN: u32 = 40;
+/// Heading cap relative to the lane during MOBIL and scripted cut-in lane changes, rad.
+const CHANGE_HEADING: f64 = 0.25;
+/// Lateral clearance between bodies at which a passing vehicle no longer
+/// treats the leader of the lane it leaves as an obstacle, m.
+const PASS_CLEARANCE: f64 = 0.3;
+/// Bumper gap a passing vehicle may close in to behind the obstacle it
+/// passes while still overlapping it laterally, m.
+const PASS_STOP_GAP: f64 = 0.5;
 
 /// IDM against several obstacles: the free-road term (decelerating at most
 /// `FREE_DECEL` above the desired speed) plus the interaction term of the
@@ -177,6 +212,9 @@ pub struct Traffic<'r> {
     /// Per lane, (arc length on that lane, vehicle) sorted by arc length.
     buckets: Vec<Vec<(f64, u32)>>,
     accel: Vec<f64>,
+    /// Lanes no vehicle may enter by MOBIL (the blocked and the passing lane
+    /// of a `blocked_lane` event, so nobody ends up following the SDC there).
+    pub closed_lanes: Vec<u32>,
 }
 
 impl<'r> Traffic<'r> {
@@ -187,6 +225,7 @@ impl<'r> Traffic<'r> {
             vehicles,
             buckets: vec![Vec::new(); road.lanes.len()],
             accel: vec![0.0; n],
+            closed_lanes: Vec::new(),
         }
     }
 
@@ -219,7 +258,8 @@ impl<'r> Traffic<'r> {
         for i in 0..self.vehicles.len() {
             // Scripted cut-ins check their gap every step: the window is short.
             let v = &self.vehicles[i];
-            if v.active && ((t + i).is_multiple_of(MOBIL_PERIOD) || v.forced_change.is_some()) {
+            let scripted = v.forced_change.is_some() || v.pass.is_some_and(|p| !p.started);
+            if v.active && ((t + i).is_multiple_of(MOBIL_PERIOD) || scripted) {
                 self.consider_lane_change(i, t);
             }
         }
@@ -331,7 +371,17 @@ impl<'r> Traffic<'r> {
         if let Some((lane_i, at)) = leaving {
             if let Some((j, sj)) = self.leader_in(lane_i, at.s, me) {
                 let o = &self.vehicles[j];
-                acc.consider(sj - at.s - half - 0.5 * o.length, o.state.speed());
+                let gap = sj - at.s - half - 0.5 * o.length;
+                if v.pass.is_some_and(|p| p.started) {
+                    // Passing: an obstacle only until laterally clear, and one
+                    // it may close in on to PASS_STOP_GAP (IDM would stop at
+                    // its min_gap) while it moves across.
+                    if at.lateral.abs() <= 0.5 * (v.width + o.width) + PASS_CLEARANCE {
+                        acc.consider(gap + (p.min_gap - PASS_STOP_GAP).max(0.0), o.state.speed());
+                    }
+                } else {
+                    acc.consider(gap, o.state.speed());
+                }
             }
             let lane = self.lane(lane_i);
             if lane.dead_end {
@@ -380,6 +430,10 @@ impl<'r> Traffic<'r> {
         let v = &self.vehicles[i];
         match v.control {
             Control::Stalled => (-MAX_ACCEL, None, None),
+            Control::Scripted { accel, until } if t < until => {
+                let (_, y, g) = self.idm_on_route(i, &v.route, v.pos, v.at.s, Some(t), v.leaving);
+                (accel, y, g)
+            }
             Control::Brake { from, until, decel } if t >= from && t < until => {
                 let (_, y, g) = self.idm_on_route(i, &v.route, v.pos, v.at.s, Some(t), v.leaving);
                 (-decel, y, g)
@@ -422,6 +476,19 @@ impl<'r> Traffic<'r> {
                         v.driver.lane_change_rate = rate.max(2.0);
                         v.forced_change = None;
                     }
+                }
+            }
+            return;
+        }
+        if let Some(pass) = v.pass {
+            if !pass.started && t >= pass.earliest {
+                let at = self.project_neighbour(i, pass.target);
+                if self.has_room(i, pass.target, at) {
+                    let rate = v.driver.lane_change_rate;
+                    self.start_change(i, pass.target, at);
+                    let v = &mut self.vehicles[i];
+                    v.driver.lane_change_rate = rate.max(2.0);
+                    v.pass = Some(Pass { started: true, ..pass });
                 }
             }
             return;
@@ -469,7 +536,7 @@ impl<'r> Traffic<'r> {
         for (target, bias) in [(lane.left, 0.0), (lane.right, 0.1)] {
             let Some(target) = target else { continue };
             let tl = self.lane(target);
-            if !tl.changes_in {
+            if !tl.changes_in || self.closed_lanes.contains(&target) {
                 continue;
             }
             let at = self.project_neighbour(i, target);
@@ -521,6 +588,28 @@ impl<'r> Traffic<'r> {
         }
         if let Some((_, target, at)) = best {
             self.start_change(i, target, at);
+        }
+    }
+
+    /// Whether `me` can move into `lane` at `at` now: 2 m of bumper room
+    /// ahead and behind, and the new follower needs to brake less than both
+    /// drivers' safe deceleration (MOBIL's safety criterion).
+    fn has_room(&self, me: usize, lane: u32, at: LanePos) -> bool {
+        let v = &self.vehicles[me];
+        if self.gap_ahead_on(lane, at.s, me) < 2.0 {
+            return false;
+        }
+        match self.follower(lane, at.s, me) {
+            Some((j, sj)) => {
+                let n = &self.vehicles[j];
+                let gap = at.s - sj - 0.5 * (v.length + n.length);
+                let leader = Leader {
+                    gap,
+                    speed: v.state.speed(),
+                };
+                idm_accel(&n.driver.idm, n.state.speed(), Some(leader)) >= -v.driver.safe_decel.min(n.driver.safe_decel)
+            }
+            None => true,
         }
     }
 
@@ -587,12 +676,24 @@ impl<'r> Traffic<'r> {
         let speed = v.state.speed();
         let travel_ds = speed * DT;
         // Heading loop length ~0.4 s of travel; lateral loop 4x longer (critical damping).
-        let l_heading = (0.4 * speed).max(2.0);
-        let l_lateral = 4.0 * l_heading;
-        let max_rel_heading = if v.leaving.is_some() {
-            (v.driver.lane_change_rate / speed.max(1.0)).atan().min(0.25)
+        // A pass around a blocker close ahead tightens both loops (same
+        // damping) so the lateral move is done within a few metres at low speed.
+        let passing = v.leaving.is_some() && v.pass.is_some_and(|p| p.started);
+        let l_heading = if passing {
+            (0.25 * speed).max(1.0)
         } else {
-            0.25
+            (0.4 * speed).max(2.0)
+        };
+        let l_lateral = 4.0 * l_heading;
+        let change_cap = if passing {
+            v.pass.map_or(CHANGE_HEADING, |p| p.max_heading)
+        } else {
+            CHANGE_HEADING
+        };
+        let max_rel_heading = if v.leaving.is_some() {
+            (v.driver.lane_change_rate / speed.max(1.0)).atan().min(change_cap)
+        } else {
+            CHANGE_HEADING
         };
         let desired_rel = (-v.at.lateral / l_lateral).clamp(-max_rel_heading, max_rel_heading);
         let seg = lane.segment_at(v.at.s, v.at.seg);

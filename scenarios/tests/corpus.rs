@@ -304,7 +304,7 @@ mod props {
             limit in (3.0..45.0f64, 0.0..10.0f64),
             street in (3.0..45.0f64, 0.0..10.0f64),
             trucks in 0.0..1.0f64,
-            events in (0.0..0.34f64, 0.0..0.33f64, 0.0..0.33f64),
+            events in (0.0..0.25f64, 0.0..0.25f64, 0.0..0.25f64, 0.0..0.25f64),
             steps in (2i64..200, 0i64..200, 0i64..120),
             seed in any::<u64>(), index in any::<u64>(),
         ) {
@@ -316,7 +316,8 @@ mod props {
                 freeway_speed_limit: harness_scenarios::Range::new(limit.0, (limit.0 + limit.1).min(45.0)),
                 street_speed_limit: harness_scenarios::Range::new(street.0, (street.0 + street.1).min(45.0)),
                 truck_fraction: trucks,
-                event_probability: harness_scenarios::EventProbabilities { hard_brake: events.0, cut_in: events.1, stalled: events.2 },
+                event_probability: harness_scenarios::EventProbabilities { hard_brake: events.0, cut_in: events.1, stalled: events.2, blocked_lane: events.3 },
+                blocked_lane: Default::default(),
                 num_steps: steps.0,
                 current_index: steps.1 % steps.0,
                 burn_in_steps: steps.2,

@@ -58,6 +58,11 @@ agents:
       train:
         priors: bc_heuristic
         iterations: 30
+        # A uniform start over the candidates (no BC prior in the task
+        # logits): anchored to BC's choice, CIMRL rarely tries the lattice's
+        # lane changes in blocked lanes and stops as BC does (stuck 15.75%
+        # with prior_weight 0.5, 10.50% with 0, BC 16.00%).
+        prior_weight: 0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
   - name: heuristic-best

@@ -1,18 +1,27 @@
-# The RL regression gate (minutes): CIMRL over the BC + lattice priors
-# must collide less than BC (highest prob) on held-out procedural scenes.
-# Both learned agents use exactly the configs of suites/waymax.yaml, so
-# they share its checkpoints (cache keys) and train only when the cache is
-# cold. Run by the README test command through tests/integration/quick_rl.rs,
-# so CI gates on it.
+# The RL regression gates (minutes), on held-out scenes:
+# - CIMRL over the BC + lattice priors (suites/waymax.yaml's config) must
+#   collide less than BC (highest prob);
+# - CIMRL (BC + heuristics) of the in-house suites (trained on event-rich
+#   scenes with blocked lanes) must be stuck less often than BC.
+# Every learned agent uses exactly the config of the suite it comes from,
+# so they share its checkpoints (cache keys) and train only when the cache
+# is cold. Run by the README test command through
+# tests/integration/quick_rl.rs, so CI gates on collision and stuck.
 name: quick-rl
 description: >
-  CIMRL (BC + lattice priors, short training) against BC on 96 held-out procedural
-  scenes; gates on collision.
+  CIMRL against BC on 96 held-out procedural scenes and 48 blocked-lane
+  scenes; gates on collision and stuck.
 seed: 4242
 scenarios:
   - name: procedural
     kind: procedural
     count: 96
+  - name: blocked-lane
+    kind: procedural
+    count: 48
+    params:
+      families: { straight: 1, curved: 1, merge: 0, intersection: 0 }
+      event_probability: { hard_brake: 0, cut_in: 0, stalled: 0, blocked_lane: 1 }
 agents:
   - name: bc-highest
     kind: bc_highest
@@ -22,9 +31,19 @@ agents:
     kind: cimrl
     params:
       train: { priors: bc_heuristic, iterations: 30 }
+  - name: cimrl-bc-heuristics
+    kind: cimrl
+    params:
+      train:
+        priors: bc_heuristic
+        iterations: 30
+        prior_weight: 0
+        procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
+        lattice: { min_lane_change_distance: 8 }
 tables:
   - name: CIMRL against BC
     kind: summary
     metrics: [log_ade, collision, at_fault_collision, offroad, progress_ratio, stuck]
 gates:
   - { name: cimrl-collides-less-than-bc, agent: cimrl, metric: collision, below_agent: bc-highest }
+  - { name: cimrl-heuristics-stuck-less-than-bc, agent: cimrl-bc-heuristics, metric: stuck, below_agent: bc-highest }

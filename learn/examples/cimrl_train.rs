@@ -32,8 +32,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         trained.updates,
         trained.updates_per_second
     );
-    let tr = train::Trainer::new(cfg.clone());
-    let scenes = tr.eval_scenes();
+    let scenes = cfg.scene_set()?.eval_scenes();
     let bc = harness_learn::bc_model(&cfg.bc)?;
     let bc_agent = harness_learn::bc::BcAgent::new(
         "bc",

@@ -259,15 +259,20 @@ mod tests {
     use harness_core::BicycleAction;
     use harness_core::synthetic::{SyntheticVehicle, straight_road_scene};
 
-    #[test]
-    fn progress_is_normalized_and_episodes_end() {
+    /// One lane, the logged ego alone at a constant 10 m/s.
+    fn lone_ego_at_10_m_s() -> Scene {
         let ego = SyntheticVehicle {
             lane: 0,
             x: 0.0,
             speed: 10.0,
             accel: 0.0,
         };
-        let scene = straight_road_scene(1, 400.0, 1.0, &[ego]);
+        straight_road_scene(1, 400.0, 1.0, &[ego])
+    }
+
+    #[test]
+    fn progress_is_normalized_and_episodes_end() {
+        let scene = lone_ego_at_10_m_s();
         let geo = SceneGeometry::new(&scene);
         let reward = RewardConfig {
             log_divergence_weight: 0.0,
@@ -291,13 +296,7 @@ mod tests {
 
     #[test]
     fn the_anchored_reward_pays_no_more_than_the_log_and_decays_off_it() {
-        let ego = SyntheticVehicle {
-            lane: 0,
-            x: 0.0,
-            speed: 10.0,
-            accel: 0.0,
-        };
-        let scene = straight_road_scene(1, 400.0, 1.0, &[ego]);
+        let scene = lone_ego_at_10_m_s();
         let geo = SceneGeometry::new(&scene);
         let reward = RewardConfig::default();
         assert!(reward.log_anchored);

@@ -47,6 +47,22 @@ impl Default for IdmAgentParams {
     }
 }
 
+impl IdmAgentParams {
+    /// Checks every parameter's physical meaning (harness-core's IDM bounds,
+    /// and a corridor margin of at least 0).
+    pub fn validate(&self) -> Result<(), String> {
+        use harness_core::idm::{Bound, check_idm_value};
+        if let Some(v0) = self.desired_speed {
+            check_idm_value("desired_speed", v0, Bound::Positive)?;
+        }
+        check_idm_value("min_gap", self.min_gap, Bound::NonNegative)?;
+        check_idm_value("headway", self.headway, Bound::NonNegative)?;
+        check_idm_value("max_accel", self.max_accel, Bound::Positive)?;
+        check_idm_value("comfort_decel", self.comfort_decel, Bound::Positive)?;
+        check_idm_value("corridor_margin", self.corridor_margin, Bound::NonNegative)
+    }
+}
+
 pub struct IdmAgent {
     name: String,
     params: IdmAgentParams,

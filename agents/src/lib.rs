@@ -74,7 +74,11 @@ pub fn registry() -> &'static [AgentKind] {
         AgentKind {
             kind: "idm",
             summary: "follows the route with pure pursuit, IDM speed behind the leader and red lights",
-            build: |name, p| Ok(Box::new(IdmAgent::new(name, params::<IdmAgentParams>(p)?))),
+            build: |name, p| {
+                let params = params::<IdmAgentParams>(p)?;
+                params.validate()?;
+                Ok(Box::new(IdmAgent::new(name, params)))
+            },
         },
         AgentKind {
             kind: "heuristic_best",

@@ -551,10 +551,13 @@ pub fn summary_json(summary: &SummaryTable) -> Result<String> {
 /// Read a stored summary JSON (e.g. for `baseline_file` gates).
 pub fn load_summary_json(path: impl AsRef<Path>) -> Result<SummaryJson> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|source| ReportError::Io {
-        path: path.into(),
-        source,
-    })?;
+    // Bounded: a gate baseline is a small JSON file, never /dev/zero.
+    let text = harness_core::fsio::read_to_string_bounded(path, harness_core::fsio::MAX_TEXT_FILE_BYTES).map_err(
+        |source| ReportError::Io {
+            path: path.into(),
+            source,
+        },
+    )?;
     SummaryJson::parse(&text, Some(path))
 }
 

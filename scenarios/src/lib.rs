@@ -35,6 +35,7 @@ pub mod families;
 pub mod freeway;
 pub mod intersection;
 pub mod mcap_corpus;
+pub mod mcap_read;
 pub mod mining;
 pub mod params;
 pub mod path;

@@ -68,13 +68,13 @@ pub fn write_corpus(scenes: &[Scene], path: &Path) -> Result<u64, CorpusError> {
         path: p.clone(),
         message: e.to_string(),
     };
-    let file = std::fs::File::create(path).map_err(|e| CorpusError::Io {
+    // Written under a temporary name and renamed when complete: a killed
+    // export never leaves a truncated corpus under the final name.
+    let file = harness_core::fsio::AtomicFile::create(path).map_err(|e| CorpusError::Io {
         path: p.clone(),
         message: format!("cannot create: {e}"),
     })?;
-    let mut w = write_options()
-        .create(std::io::BufWriter::new(file))
-        .map_err(mcap_err)?;
+    let mut w = write_options().create(file).map_err(mcap_err)?;
     let schema = w
         .add_schema(SCENE_SCHEMA, "jsonschema", scene_json_schema())
         .map_err(mcap_err)?;
@@ -95,26 +95,30 @@ pub fn write_corpus(scenes: &[Scene], path: &Path) -> Result<u64, CorpusError> {
         w.write_to_known_channel(&header, &data).map_err(mcap_err)?;
     }
     w.finish().map_err(mcap_err)?;
-    drop(w);
+    let file = w.into_inner();
+    file.commit().map_err(|e| CorpusError::Io {
+        path: p.clone(),
+        message: format!("cannot write: {e}"),
+    })?;
     Ok(std::fs::metadata(path).map(|m| m.len()).unwrap_or(0))
 }
 
 /// Every message of an MCAP buffer as (topic, log time, data), in file
-/// order; a malformed file is an error, never a panic.
+/// order; a malformed file is an error, never a panic or an abort
+/// (`mcap_read`: every length checked before it is trusted).
 pub fn read_messages(bytes: &[u8], path: &str) -> Result<Vec<(String, u64, Vec<u8>)>, CorpusError> {
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| CorpusError::Mcap {
+    crate::mcap_read::read_messages(bytes).map_err(|message| CorpusError::Mcap {
         path: path.to_string(),
-        message: e.to_string(),
-    })?;
-    let mut out = Vec::new();
-    for m in stream {
-        let m = m.map_err(|e| CorpusError::Mcap {
-            path: path.to_string(),
-            message: e.to_string(),
-        })?;
-        out.push((m.channel.topic.clone(), m.log_time, m.data.into_owned()));
-    }
-    Ok(out)
+        message,
+    })
+}
+
+/// An MCAP file's bytes, at most `harness_core::fsio::MAX_MCAP_FILE_BYTES`.
+pub fn read_mcap_file(path: &Path) -> Result<Vec<u8>, CorpusError> {
+    harness_core::fsio::read_bounded(path, harness_core::fsio::MAX_MCAP_FILE_BYTES).map_err(|e| CorpusError::Io {
+        path: path.display().to_string(),
+        message: format!("cannot read: {e}"),
+    })
 }
 
 /// Decodes one JSON message into `T` with exact float parsing.
@@ -127,10 +131,7 @@ pub fn decode_json<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, Str
 /// Reads every scene on the scene channel of the MCAP file at `path`.
 pub fn read_corpus(path: &Path) -> Result<Vec<Scene>, CorpusError> {
     let p = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| CorpusError::Io {
-        path: p.clone(),
-        message: format!("cannot read: {e}"),
-    })?;
+    let bytes = read_mcap_file(path)?;
     let mut scenes = Vec::new();
     for (index, (topic, _, data)) in read_messages(&bytes, &p)?.into_iter().enumerate() {
         if topic != SCENE_TOPIC {

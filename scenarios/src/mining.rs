@@ -388,7 +388,7 @@ pub fn selection_json(selected: &[(u64, Scores)]) -> serde_json::Value {
 pub fn write_selection_json(path: &std::path::Path, selected: &[(u64, Scores)]) -> std::io::Result<()> {
     let mut text = serde_json::to_string_pretty(&selection_json(selected)).map_err(std::io::Error::other)?;
     text.push('\n');
-    std::fs::write(path, text)
+    harness_core::fsio::write_atomic(path, text.as_bytes())
 }
 
 /// `kind: long_tail` as a source: scene i is the i-th selected base scene,
@@ -417,6 +417,9 @@ impl ScenarioSource for LongTailSource {
     }
 }
 
+/// The most base scenes a `long_tail` source scores.
+pub const MAX_MINED_BASE: u64 = 100_000;
+
 /// Builds `kind: long_tail` (mines the base at build time).
 pub fn build(
     count: Option<u64>,
@@ -428,6 +431,17 @@ pub fn build(
     config.seed = ctx.seed;
     config.validate()?;
     let base = build_base(&base_spec, count, ctx)?;
+    // Every base scene is generated and scored when the suite resolves
+    // (also by `check`): bound that work before starting it.
+    if base.len() > MAX_MINED_BASE {
+        return Err(SourceError::BadParams {
+            field: Some("base".into()),
+            message: format!(
+                "the long_tail base has {} scenes; at most {MAX_MINED_BASE} are scored (lower the base `count`)",
+                base.len()
+            ),
+        });
+    }
     let selected = mine(base.as_ref(), &config)?;
     Ok(Box::new(LongTailSource { base, selected }))
 }

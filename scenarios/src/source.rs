@@ -85,6 +85,10 @@ fn parse<T: serde::de::DeserializeOwned + Default>(params: &serde_json::Value) -
     })
 }
 
+/// The most scenes one source may have (`count`, also a family's base):
+/// a run holds an index entry per scene and a record per episode.
+pub const MAX_SOURCE_COUNT: u64 = 1_000_000;
+
 /// Builds the source of `kind` with its `count` (scenes; for dataset kinds
 /// a limit) and kind-specific `params`.
 pub fn build_source(
@@ -93,6 +97,14 @@ pub fn build_source(
     params: &serde_json::Value,
     ctx: &SourceContext,
 ) -> Result<Box<dyn ScenarioSource>, SourceError> {
+    if let Some(c) = count
+        && c > MAX_SOURCE_COUNT
+    {
+        return Err(SourceError::BadParams {
+            field: Some("count".into()),
+            message: format!("`count` {c} is more than the {MAX_SOURCE_COUNT} scenes a source may have"),
+        });
+    }
     match kind {
         "procedural" => {
             let params: ProceduralParams = parse(params)?;

@@ -170,7 +170,11 @@ fn a_multi_scene_file_streams_back_in_order() {
     let path = dir.join("scenes.tfrecord");
     let size = write_file(&path, &scenes).unwrap();
     assert_eq!(size, std::fs::metadata(&path).unwrap().len());
-    assert!(!dir.join("scenes.tfrecord.partial").exists());
+    let names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, ["scenes.tfrecord"], "no temporary file is left");
 
     let start = Instant::now();
     let entries: Vec<_> = ScenarioReader::open(&path, true)

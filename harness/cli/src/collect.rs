@@ -50,17 +50,23 @@ fn parse_weights_name(name: &str) -> Option<usize> {
 /// The CIMRL params of agent `agent` (its `name:`, or its kind when it has
 /// none) in the suite file, read from the YAML alone.
 pub fn cimrl_params(suite: &Path, agent: &str) -> Result<CimrlAgentParams> {
-    let text = std::fs::read_to_string(suite).with_context(|| format!("cannot read {}", suite.display()))?;
+    let text = harness_core::fsio::read_to_string_bounded(suite, harness_core::fsio::MAX_TEXT_FILE_BYTES)
+        .with_context(|| format!("cannot read {}", suite.display()))?;
     let raw: RawSuite = serde_saphyr::from_str(&text).map_err(|e| anyhow!("{}: {e}", suite.display()))?;
     let names: Vec<String> = raw
         .agents
+        .value
         .iter()
-        .map(|a| a.name.clone().unwrap_or_else(|| a.kind.value.clone()))
+        .map(|a| {
+            a.name
+                .as_ref()
+                .map_or_else(|| a.kind.value.clone(), |n| n.value.clone())
+        })
         .collect();
     let Some(pos) = names.iter().position(|n| n == agent) else {
         bail!("{}: no agent `{agent}` (agents: {})", suite.display(), names.join(", "));
     };
-    let a = &raw.agents[pos];
+    let a = &raw.agents.value[pos];
     if a.kind.value != "cimrl" {
         bail!(
             "{}: agent `{agent}` is of kind `{}`; distributed collection trains `cimrl` agents",

@@ -5,6 +5,7 @@
 //! crate below it and nothing reads it.
 
 pub mod collect;
+pub mod outdir;
 pub mod output;
 pub mod runner;
 pub mod shard;
@@ -12,6 +13,6 @@ pub mod suite;
 pub mod sweep;
 pub mod trace;
 
-pub use output::{RunOutputs, write_outputs};
+pub use output::{RunOutputs, Visuals, write_outputs, write_run};
 pub use runner::{RunOptions, run_suite};
 pub use suite::{Overrides, Suite, SuiteError, load_suite, parse_suite};

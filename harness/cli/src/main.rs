@@ -5,7 +5,8 @@
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
-use harness::shard::{Shard, merge_shards, shard_from_env, wait_for_manifests, write_shard};
+use harness::output::{Visuals, write_run};
+use harness::shard::{Shard, check_merge_target, merge_shards, shard_from_env, wait_for_manifests, write_shard_with};
 use harness::{Overrides, RunOptions, RunOutputs, load_suite, run_suite, write_outputs};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -45,8 +46,8 @@ enum Command {
     Run {
         /// The suite YAML file.
         suite: PathBuf,
-        /// Worker threads (0 = all cores). Results do not depend on it.
-        #[arg(long, default_value_t = 0)]
+        /// Worker threads (0 = all cores; at most 256). Results do not depend on it.
+        #[arg(long, default_value_t = 0, value_parser = parse_threads)]
         threads: usize,
         /// Output folder (default: out/<suite name>, or out/<suite name>/shard-K-of-N).
         #[arg(long)]
@@ -240,35 +241,29 @@ fn report(outputs: &RunOutputs) -> ExitCode {
     }
 }
 
-/// The opt-in visual outputs of a run: recordings and thumbnails.
-fn visuals(
-    s: &harness::Suite,
-    records: &[harness_core::EpisodeRecord],
-    out_dir: &std::path::Path,
-    record: Option<harness::trace::RecordMode>,
-    thumbnails: bool,
-) -> Result<()> {
-    if let Some(mode) = record {
-        let started = Instant::now();
-        let r = harness::trace::record_episodes(s, records, mode, out_dir)?;
+/// `--threads N`: a number within `harness::runner::MAX_THREADS`.
+fn parse_threads(v: &str) -> Result<usize, String> {
+    let max = harness::runner::MAX_THREADS;
+    let n: u64 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{v}` is not a whole number of threads"))?;
+    if n > max as u64 {
+        return Err(format!("{n} threads: at most {max} (0 = all cores)"));
+    }
+    Ok(n as usize)
+}
+
+/// Says what the recordings of a run or shard came to.
+fn print_recordings(r: Option<&harness::trace::RecordSummary>, out_dir: &std::path::Path) {
+    if let Some(r) = r {
         eprintln!(
-            "{} recording(s), {} KB, in {:.2} s under {}",
+            "{} recording(s), {} KB under {}",
             r.files,
             r.bytes / 1024,
-            started.elapsed().as_secs_f64(),
             out_dir.join("recordings").display()
         );
     }
-    if thumbnails {
-        let started = Instant::now();
-        harness::trace::write_worst_episodes(s, records, out_dir)?;
-        eprintln!(
-            "worst-episode thumbnails in {:.2} s; see {}",
-            started.elapsed().as_secs_f64(),
-            out_dir.join("report.html").display()
-        );
-    }
-    Ok(())
 }
 
 fn is_mcap(p: &std::path::Path) -> bool {
@@ -506,6 +501,17 @@ fn real_main() -> Result<ExitCode> {
             config.validate()?;
             let out_dir = out.unwrap_or_else(|| PathBuf::from("out").join(&s.name).join("mined"));
             std::fs::create_dir_all(&out_dir)?;
+            // Source names become file names: one safe path segment each
+            // (a swept value may bring a `/`), before anything is scored.
+            for src in &s.sources {
+                harness::suite::check_segment(&src.name).map_err(|m| {
+                    anyhow::anyhow!(
+                        "source name `{}` cannot name the mined index under {}: {m}",
+                        src.name,
+                        out_dir.display()
+                    )
+                })?;
+            }
             for src in &s.sources {
                 let all = harness_scenarios::mining::score_corpus(src.scenes.as_ref())?;
                 if all.is_empty() {
@@ -531,7 +537,8 @@ fn real_main() -> Result<ExitCode> {
                     "spec": src.spec,
                 });
                 let path = out_dir.join(format!("{}.json", src.name));
-                std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
+                harness_core::fsio::write_atomic(&path, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
+                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
                 println!(
                     "{}: {} candidates, score min {:.3} q1 {:.3} median {:.3} q3 {:.3} max {:.3}; kept {} -> {}",
                     src.name,
@@ -553,6 +560,7 @@ fn real_main() -> Result<ExitCode> {
             data,
             wait,
         } => {
+            check_merge_target(&out, &shards)?;
             if wait > 0 {
                 wait_for_manifests(&shards, std::time::Duration::from_secs(wait))?;
             }
@@ -590,6 +598,10 @@ fn real_main() -> Result<ExitCode> {
                 s.export_steps = true;
                 s.sim.record_steps = true;
             }
+            if record.is_some() || thumbnails {
+                // Before the run, not after it: colliding file names.
+                harness::trace::check_agent_file_names(&s)?;
+            }
             let shard = match shard {
                 Some(sh) => Some(sh),
                 None => shard_from_env(|k| std::env::var(k).ok())?,
@@ -612,9 +624,8 @@ fn real_main() -> Result<ExitCode> {
             };
             if let Some(sh) = shard {
                 let out_dir = out.unwrap_or_else(|| default_out.join(format!("shard-{}-of-{}", sh.index, sh.count)));
-                let m = write_shard(&s, sh, &records, &out_dir)?;
-                // A shard records its own episodes; thumbnails need the whole run.
-                visuals(&s, &records, &out_dir, record, false)?;
+                let (m, recordings) = write_shard_with(&s, sh, &records, &out_dir, record)?;
+                print_recordings(recordings.as_ref(), &out_dir);
                 eprintln!(
                     "shard {}/{}: {} of {} episodes in {:.2} s ({threads} threads); outputs in {}",
                     sh.index,
@@ -627,14 +638,20 @@ fn real_main() -> Result<ExitCode> {
                 return Ok(ExitCode::SUCCESS);
             }
             let out_dir = out.unwrap_or(default_out);
-            let outputs = write_outputs(&s, &records, &out_dir)?;
+            let outputs = write_run(&s, &records, &out_dir, Visuals { record, thumbnails })?;
             eprintln!(
                 "{} episodes in {:.2} s ({threads} threads); outputs in {}",
                 records.len(),
                 elapsed.as_secs_f64(),
                 out_dir.display()
             );
-            visuals(&s, &records, &out_dir, record, thumbnails)?;
+            print_recordings(outputs.recordings.as_ref(), &out_dir);
+            if thumbnails {
+                eprintln!(
+                    "worst-episode thumbnails: see {}",
+                    out_dir.join("report.html").display()
+                );
+            }
             Ok(report(&outputs))
         }
     }

@@ -2,19 +2,26 @@
 //! episodes.parquet/.csv (one row per episode), steps.parquet (per-step ego
 //! states, when asked), summary.json, report.md with every table of the
 //! suite (the paper's values beside ours where the table names a paper),
-//! gates.xml (JUnit) when the suite has gates, and for sweeps
-//! sweep-<param>.png (`crate::sweep`). Everything written is a
-//! pure function of the sorted records, so it is byte-identical across
-//! thread counts and runs.
+//! gates.xml (JUnit) when the suite has gates, for sweeps
+//! sweep-<param>.png (`crate::sweep`), on request recordings and
+//! thumbnails with report.html (`crate::trace`), and last `run.json`, the
+//! manifest with every file's SHA-256. The folder is written as a unit
+//! (`crate::outdir`): staged, renamed into place, manifest last, after
+//! clearing what an earlier run left. Everything written is a pure
+//! function of the sorted records, so it is byte-identical across thread
+//! counts and runs.
 
+use crate::outdir::{OutputDir, RUN_MANIFEST, run_manifest_json};
 use crate::suite::Suite;
-use anyhow::{Context, Result};
+use crate::trace::{RecordMode, RecordSummary};
+use anyhow::Result;
 use harness_core::EpisodeRecord;
 use harness_reports::render::{Format, render_tables};
 use harness_reports::{GateResult, SummaryJson, SummaryTable, TableSpec, evaluate_gates, junit_xml, load_summary_json};
 use std::path::Path;
 
-/// Every file an unsharded run (or a merge) can write, in a fixed order.
+/// Every file an unsharded run (or a merge) can write at the top of its
+/// folder, in a fixed order; `run.json` (the manifest) is written last.
 pub const OUTPUT_FILES: &[&str] = &[
     "episodes.parquet",
     "episodes.csv",
@@ -22,7 +29,17 @@ pub const OUTPUT_FILES: &[&str] = &[
     "summary.json",
     "report.md",
     "gates.xml",
+    RUN_MANIFEST,
 ];
+
+/// The opt-in visual outputs of a run.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Visuals {
+    /// MCAP recordings of every episode or of the failed ones.
+    pub record: Option<RecordMode>,
+    /// Worst-episode thumbnails, their report.md section and report.html.
+    pub thumbnails: bool,
+}
 
 /// What a run produced, for the CLI to print and to decide its exit code.
 pub struct RunOutputs {
@@ -30,6 +47,8 @@ pub struct RunOutputs {
     /// The tables rendered for a terminal.
     pub terminal: String,
     pub gates: Vec<GateResult>,
+    /// What `Visuals::record` wrote.
+    pub recordings: Option<RecordSummary>,
 }
 
 /// The tables a suite reports (a full summary when it names none).
@@ -91,27 +110,54 @@ pub fn markdown_report(
 
 /// Writes every output of a run into `out_dir` and evaluates the gates.
 pub fn write_outputs(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path) -> Result<RunOutputs> {
-    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+    write_run(suite, records, out_dir, Visuals::default())
+}
+
+/// [`write_outputs`] with the visual outputs: every file is staged, then
+/// moved into place, `run.json` last (`crate::outdir`).
+pub fn write_run(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path, visuals: Visuals) -> Result<RunOutputs> {
+    let mut out = OutputDir::begin(out_dir)?;
     let episodes = harness_reports::episodes_frame(records)?;
-    harness_reports::write_parquet(&episodes, out_dir.join("episodes.parquet"))?;
-    harness_reports::write_csv(&episodes, out_dir.join("episodes.csv"))?;
+    harness_reports::write_parquet(&episodes, out.add("episodes.parquet")?)?;
+    harness_reports::write_csv(&episodes, out.add("episodes.csv")?)?;
     if suite.export_steps {
         let steps = harness_reports::steps_frame(records)?;
-        harness_reports::write_parquet(&steps, out_dir.join("steps.parquet"))?;
+        harness_reports::write_parquet(&steps, out.add("steps.parquet")?)?;
     }
     let summary = SummaryTable::from_records(records)?;
-    SummaryJson::from_summary(&summary).write(out_dir.join("summary.json"))?;
+    SummaryJson::from_summary(&summary).write(out.add("summary.json")?)?;
     let suite_dir = suite.path.parent().map(Path::to_path_buf).unwrap_or_default();
     let gates = evaluate_gates(&summary, &suite.gates, |p| load_summary_json(suite_dir.join(p)));
     if !suite.gates.is_empty() {
-        std::fs::write(out_dir.join("gates.xml"), junit_xml(&suite.name, &gates))
-            .with_context(|| format!("cannot write {}", out_dir.join("gates.xml").display()))?;
+        out.write("gates.xml", junit_xml(&suite.name, &gates).as_bytes())?;
     }
     // Sweeps only: sweep-<param>.png (the run and the merge both come here).
-    crate::sweep::write_sweep_plots(suite, &crate::sweep::sweep_tables(suite, records), out_dir)?;
-    let md = markdown_report(suite, records, &summary, &gates)?;
-    std::fs::write(out_dir.join("report.md"), md)
-        .with_context(|| format!("cannot write report.md in {}", out_dir.display()))?;
+    for name in crate::sweep::write_sweep_plots(suite, &crate::sweep::sweep_tables(suite, records), out.staging())? {
+        out.add(&name)?;
+    }
+    let mut md = markdown_report(suite, records, &summary, &gates)?;
+    let recordings = match visuals.record {
+        Some(mode) => {
+            let r = crate::trace::record_episodes(suite, records, mode, out.staging())?;
+            for rel in &r.paths {
+                out.add(rel)?;
+            }
+            Some(r)
+        }
+        None => None,
+    };
+    if visuals.thumbnails {
+        let worst = crate::trace::write_worst_episodes(suite, records, out.staging(), &md)?;
+        for rel in &worst.paths {
+            out.add(rel)?;
+        }
+        md.push_str(&worst.markdown);
+        out.write("report.html", worst.html.as_bytes())?;
+    }
+    out.write("report.md", md.as_bytes())?;
+    out.commit(RUN_MANIFEST, |files| {
+        run_manifest_json(suite, records.len() as u64, files)
+    })?;
     let mut terminal = render_tables(&summary, &suite_tables(suite), Format::Terminal)?;
     if let Some(by_source) = source_breakdown(suite, records, Format::Terminal)? {
         terminal.push('\n');
@@ -121,5 +167,6 @@ pub fn write_outputs(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path) -
         summary,
         terminal,
         gates,
+        recordings,
     })
 }

@@ -15,6 +15,9 @@ use rayon::prelude::*;
 
 /// Scenes per work chunk (and the largest agent batch).
 pub const SCENES_PER_CHUNK: usize = 8;
+/// The most worker threads a run starts (`--threads`): far beyond any
+/// machine's cores, far below what exhausts a process's threads.
+pub const MAX_THREADS: usize = 256;
 
 /// How to run.
 #[derive(Clone, Debug, Default)]
@@ -39,6 +42,12 @@ pub enum RunError {
 
 /// Runs the suite and returns its episode records in report order.
 pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>, RunError> {
+    if opts.threads > MAX_THREADS {
+        return Err(RunError::Threads {
+            threads: opts.threads,
+            message: format!("at most {MAX_THREADS} (0 = all cores)"),
+        });
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads)
         .build()

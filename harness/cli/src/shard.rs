@@ -8,6 +8,7 @@
 //! sources or agents, and a unit's result never depends on its shard
 //! because every RNG stream derives from the scene id and episode.
 
+use crate::outdir::{FileDigest, OutputDir, SHARD_MANIFEST, same_dir, verify_files};
 use crate::suite::{Overrides, Suite, parse_suite};
 use anyhow::{Context, Result, anyhow, bail};
 use harness_core::EpisodeRecord;
@@ -98,8 +99,8 @@ pub fn shard_from_env(get: impl Fn(&str) -> Option<String>) -> Result<Option<Sha
     Ok(None)
 }
 
-/// The format tag of shard manifests.
-pub const MANIFEST_FORMAT: &str = "harness-shard/1";
+/// The format tag of shard manifests (2: with the digest of every file).
+pub const MANIFEST_FORMAT: &str = "harness-shard/2";
 
 /// The code version recorded in manifests: merge refuses to mix versions.
 pub fn code_version() -> String {
@@ -134,6 +135,11 @@ pub struct ShardManifest {
     /// merge can rebuild the reports without the original checkout.
     pub suite_file: String,
     pub suite_text: String,
+    /// Every file of the shard folder this manifest vouches for
+    /// (episodes.parquet, steps.parquet, recordings) with its SHA-256:
+    /// merge reads only files that match, so a parquet from another run
+    /// (or a re-run killed mid-write) beside this manifest is refused.
+    pub files: Vec<FileDigest>,
 }
 
 /// Hash of what makes two runs of a suite the same run.
@@ -161,15 +167,39 @@ pub fn total_episodes(suite: &Suite) -> u64 {
 
 /// Writes a shard's episodes (and steps) and its manifest into `out_dir`.
 pub fn write_shard(suite: &Suite, shard: Shard, records: &[EpisodeRecord], out_dir: &Path) -> Result<ShardManifest> {
-    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
-    harness_reports::write_parquet(
-        &harness_reports::episodes_frame(records)?,
-        out_dir.join("episodes.parquet"),
-    )?;
+    write_shard_with(suite, shard, records, out_dir, None).map(|(m, _)| m)
+}
+
+/// [`write_shard`], with the shard's own recordings when asked. The
+/// folder is replaced as a unit (`crate::outdir`): what an earlier run
+/// left is cleared (its manifest first), every file is staged and moved
+/// into place, and the manifest with every file's digest comes last: a
+/// manifest means the shard is complete, which is what `merge --wait`
+/// polls for.
+pub fn write_shard_with(
+    suite: &Suite,
+    shard: Shard,
+    records: &[EpisodeRecord],
+    out_dir: &Path,
+    record: Option<crate::trace::RecordMode>,
+) -> Result<(ShardManifest, Option<crate::trace::RecordSummary>)> {
+    let mut out = OutputDir::begin(out_dir)?;
+    harness_reports::write_parquet(&harness_reports::episodes_frame(records)?, out.add("episodes.parquet")?)?;
     if suite.export_steps {
-        harness_reports::write_parquet(&harness_reports::steps_frame(records)?, out_dir.join("steps.parquet"))?;
+        harness_reports::write_parquet(&harness_reports::steps_frame(records)?, out.add("steps.parquet")?)?;
     }
-    let manifest = ShardManifest {
+    // A shard records its own episodes; thumbnails need the whole run.
+    let recordings = match record {
+        Some(mode) => {
+            let r = crate::trace::record_episodes(suite, records, mode, out.staging())?;
+            for rel in &r.paths {
+                out.add(rel)?;
+            }
+            Some(r)
+        }
+        None => None,
+    };
+    let mut manifest = ShardManifest {
         format: MANIFEST_FORMAT.into(),
         suite_name: suite.name.clone(),
         suite_hash: suite_hash(suite),
@@ -182,30 +212,37 @@ pub fn write_shard(suite: &Suite, shard: Shard, records: &[EpisodeRecord], out_d
         steps: suite.export_steps,
         suite_file: suite.path.display().to_string(),
         suite_text: suite.text.clone(),
+        files: Vec::new(),
     };
-    // Written last and atomically: a manifest means the shard is complete,
-    // which is what `merge --wait` polls for.
-    let text = serde_json::to_string_pretty(&manifest)? + "\n";
-    let tmp = out_dir.join("manifest.json.tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, out_dir.join("manifest.json"))
-        .with_context(|| format!("cannot write {}", out_dir.join("manifest.json").display()))?;
-    Ok(manifest)
+    let files = out.commit(SHARD_MANIFEST, |files| {
+        let m = ShardManifest {
+            files: files.to_vec(),
+            ..manifest.clone()
+        };
+        Ok((serde_json::to_string_pretty(&m)? + "\n").into_bytes())
+    })?;
+    manifest.files = files;
+    Ok((manifest, recordings))
 }
 
 /// Reads a shard folder's manifest.
 pub fn read_manifest(dir: &Path) -> Result<ShardManifest> {
-    let path = dir.join("manifest.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: no shard manifest", path.display()))?;
-    let m: ShardManifest =
-        serde_json::from_str(&text).with_context(|| format!("{}: not a shard manifest", path.display()))?;
-    if m.format != MANIFEST_FORMAT {
+    let path = dir.join(SHARD_MANIFEST);
+    let text = harness_core::fsio::read_to_string_bounded(&path, harness_core::fsio::MAX_TEXT_FILE_BYTES)
+        .with_context(|| format!("{}: no shard manifest", path.display()))?;
+    // The format first, so an older manifest is named as such rather than
+    // as a missing field.
+    let format = serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .and_then(|v| v.get("format").and_then(|f| f.as_str()).map(str::to_string));
+    if let Some(f) = format.filter(|f| f != MANIFEST_FORMAT) {
         bail!(
-            "{}: manifest format `{}`, expected `{MANIFEST_FORMAT}`",
-            path.display(),
-            m.format
+            "{}: manifest format `{f}`, expected `{MANIFEST_FORMAT}` (written by another harness version: rerun the shard)",
+            path.display()
         );
     }
+    let m: ShardManifest =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a shard manifest", path.display()))?;
     Ok(m)
 }
 
@@ -214,7 +251,7 @@ pub fn read_manifest(dir: &Path) -> Result<ShardManifest> {
 pub fn wait_for_manifests(dirs: &[PathBuf], timeout: std::time::Duration) -> Result<()> {
     let start = std::time::Instant::now();
     loop {
-        let missing: Vec<&PathBuf> = dirs.iter().filter(|d| !d.join("manifest.json").exists()).collect();
+        let missing: Vec<&PathBuf> = dirs.iter().filter(|d| !d.join(SHARD_MANIFEST).exists()).collect();
         if missing.is_empty() {
             return Ok(());
         }
@@ -236,8 +273,28 @@ pub struct Merged {
     pub records: Vec<EpisodeRecord>,
 }
 
+/// Refuses a merge whose output folder is one of its shard folders (the
+/// merge would replace that shard's files) or holds a shard manifest.
+pub fn check_merge_target(out: &Path, dirs: &[PathBuf]) -> Result<()> {
+    if let Some(d) = dirs.iter().find(|d| same_dir(out, d)) {
+        bail!(
+            "the merge output {} is the shard folder {}: merging into it would overwrite that shard; choose another OUT",
+            out.display(),
+            d.display()
+        );
+    }
+    if out.join(SHARD_MANIFEST).exists() {
+        bail!(
+            "the merge output {} holds a shard manifest (it is a shard folder): choose another OUT",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
 /// Checks that `dirs` hold every shard of one run exactly once (same suite
-/// hash, code version and shard count) and reads their records back.
+/// hash, code version and shard count), that every file a shard's manifest
+/// vouches for is the one it was written with, and reads their records back.
 pub fn merge_shards(dirs: &[PathBuf], overrides: &Overrides) -> Result<Merged> {
     if dirs.is_empty() {
         bail!("merge needs at least one shard folder");
@@ -288,6 +345,17 @@ pub fn merge_shards(dirs: &[PathBuf], overrides: &Overrides) -> Result<Merged> {
     }
     let mut records = Vec::new();
     for (d, m) in dirs.iter().zip(&manifests) {
+        // Only files the manifest vouches for, with matching digests.
+        let manifest_path = d.join(SHARD_MANIFEST);
+        for needed in ["episodes.parquet"]
+            .into_iter()
+            .chain(m.steps.then_some("steps.parquet"))
+        {
+            if !m.files.iter().any(|f| f.path == needed) {
+                bail!("{}: does not vouch for {needed}", manifest_path.display());
+            }
+        }
+        verify_files(d, &m.files, &manifest_path)?;
         let steps = m.steps.then(|| d.join("steps.parquet"));
         let mut r = harness_reports::records_from_parquet(&d.join("episodes.parquet"), steps.as_deref())
             .with_context(|| format!("reading shard {}", d.display()))?;

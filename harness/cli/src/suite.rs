@@ -19,6 +19,7 @@ use harness_core::rng::derive_rng;
 use harness_core::sim::{MetricScope, OtherAgents, SimConfig};
 use harness_core::{Agent, DEFAULT_ACTION_REPEAT};
 use harness_reports::{GateSpec, TableSpec};
+use harness_scenarios::source::MAX_SOURCE_COUNT;
 use harness_scenarios::source::field_of;
 use harness_scenarios::{ScenarioSource, SourceContext, SourceError, build_source};
 use rand::Rng;
@@ -52,32 +53,69 @@ pub enum SuiteError {
     Invalid { path: String, message: String },
 }
 
-fn default_episodes() -> u32 {
-    1
+/// The most episodes per (scene, agent) (`episodes:`).
+pub const MAX_EPISODES: u32 = 1000;
+/// The most (scene, agent, episode) units of one suite: its records are
+/// held in memory (about 1 KB each) and written as one table.
+pub const MAX_TOTAL_EPISODES: u64 = 2_000_000;
+/// The deepest chain of `include:`s (a suite including one including ...).
+pub const MAX_INCLUDE_DEPTH: usize = 16;
+/// The most suite files one suite may read through `include:` in total: a
+/// chain of files each including the next twice doubles at every level.
+pub const MAX_INCLUDED_FILES: usize = 256;
+/// The most scenario sources of one suite, after sweeps and includes.
+pub const MAX_SOURCES: usize = 10_000;
+
+/// Checks that `name` can be one path segment of an output path: not
+/// empty, not `.` or `..`, no `/`, backslash or `:` (a drive on Windows)
+/// and no control character. Suite names become `out/<name>`, source names
+/// `mine`'s `<name>.json`; this keeps both inside their folder.
+pub fn check_segment(name: &str) -> Result<(), String> {
+    if name.trim().is_empty() {
+        return Err("must not be empty".into());
+    }
+    if name == "." || name == ".." {
+        return Err(format!("`{name}` is not a file name"));
+    }
+    if let Some(c) = name.chars().find(|c| matches!(c, '/' | '\\' | ':') || c.is_control()) {
+        return Err(format!(
+            "must be a single file name, without {} (it names a folder or file of the outputs)",
+            match c {
+                '/' => "`/`".to_string(),
+                '\\' => "a backslash".to_string(),
+                ':' => "`:`".to_string(),
+                other => format!("the control character {:?}", other),
+            }
+        ));
+    }
+    if name.trim() != name {
+        return Err("must not start or end with white space".into());
+    }
+    Ok(())
 }
 
 /// The suite as written.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawSuite {
-    /// Suite name (output folder, report titles).
-    pub name: String,
+    /// Suite name (output folder, report titles): one safe file name.
+    pub name: Spanned<String>,
     #[serde(default)]
     pub description: Option<String>,
     /// Root seed every RNG stream of the run derives from.
     #[serde(default)]
     pub seed: u64,
     /// Episodes per (scene, agent); more than 1 only matters for stochastic agents.
-    #[serde(default = "default_episodes")]
-    pub episodes: u32,
+    #[serde(default)]
+    pub episodes: Option<Spanned<u32>>,
     #[serde(default)]
     pub sim: RawSim,
-    pub scenarios: Vec<Spanned<RawSource>>,
-    pub agents: Vec<RawAgent>,
+    pub scenarios: Spanned<Vec<Spanned<RawSource>>>,
+    pub agents: Spanned<Vec<RawAgent>>,
     #[serde(default)]
-    pub tables: Vec<TableSpec>,
+    pub tables: Vec<Spanned<TableSpec>>,
     #[serde(default)]
-    pub gates: Vec<GateSpec>,
+    pub gates: Vec<Spanned<GateSpec>>,
     #[serde(default)]
     pub output: RawOutput,
 }
@@ -85,8 +123,8 @@ pub struct RawSuite {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RawSim {
-    /// Steps between decisions (5 = 2 Hz decisions).
-    pub action_repeat: usize,
+    /// Steps between decisions (5 = 2 Hz decisions; default).
+    pub action_repeat: Option<Spanned<usize>>,
     /// `log_playback` (default) or `{idm: {...}}` for reactive objects.
     pub other_agents: OtherAgents,
 }
@@ -94,7 +132,7 @@ pub struct RawSim {
 impl Default for RawSim {
     fn default() -> Self {
         Self {
-            action_repeat: DEFAULT_ACTION_REPEAT,
+            action_repeat: None,
             other_agents: OtherAgents::LogPlayback,
         }
     }
@@ -114,7 +152,7 @@ pub struct RawOutput {
 pub struct RawSource {
     /// Source name (reports break results down by it); defaults to the kind.
     #[serde(default)]
-    pub name: Option<String>,
+    pub name: Option<Spanned<String>>,
     /// Source kind (`procedural`; see `harness_scenarios::source::SOURCE_KINDS`,
     /// plus `mix` and `mined`, resolved here).
     #[serde(default)]
@@ -433,9 +471,10 @@ impl ScenarioSource for MinedSource {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawAgent {
-    /// Row name in reports; defaults to the kind. Unique within the suite.
+    /// Row name in reports; defaults to the kind. Unique within the suite,
+    /// one safe file name (recordings/<agent>/).
     #[serde(default)]
-    pub name: Option<String>,
+    pub name: Option<Spanned<String>>,
     /// Registry kind (`harness agents` lists them).
     pub kind: Spanned<String>,
     #[serde(default)]
@@ -455,6 +494,10 @@ pub struct Source {
     /// `harness mine` records so that `kind: mined` can regenerate scenes;
     /// null for mixes.
     pub spec: Value,
+    /// The suite file and position of the entry it came from (for errors
+    /// about it, such as a name used twice across included files).
+    pub declared_in: String,
+    pub declared_at: SourcePos,
 }
 
 impl Source {
@@ -526,10 +569,12 @@ pub struct Overrides {
 
 /// Reads, parses and resolves a suite file.
 pub fn load_suite(path: &Path, overrides: &Overrides) -> Result<Suite, SuiteError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
+    let text = harness_core::fsio::read_to_string_bounded(path, harness_core::fsio::MAX_TEXT_FILE_BYTES).map_err(
+        |source| SuiteError::Io {
+            path: path.display().to_string(),
+            source,
+        },
+    )?;
     parse_suite(&text, path, overrides)
 }
 
@@ -602,25 +647,48 @@ fn params_value(p: &Option<Spanned<serde_json::Value>>) -> serde_json::Value {
 
 fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Result<Suite, SuiteError> {
     let p = path.display().to_string();
-    let invalid = |message: String| SuiteError::Invalid {
+    let here = |span_line: u64, span_col: u64, message: String| SuiteError::At {
         path: p.clone(),
+        line: span_line,
+        column: span_col,
         message,
     };
-    if raw.name.trim().is_empty() {
-        return Err(invalid("`name` must not be empty".into()));
+    check_segment(&raw.name.value).map_err(|m| at(&p, text, &raw.name, format!("`name` {m}")))?;
+    let episodes = raw.episodes.as_ref().map_or(1, |e| e.value);
+    if let Some(e) = &raw.episodes
+        && !(1..=MAX_EPISODES).contains(&e.value)
+    {
+        return Err(at(
+            &p,
+            text,
+            e,
+            format!("`episodes` must be in 1..={MAX_EPISODES}, got {}", e.value),
+        ));
     }
-    if raw.episodes == 0 {
-        return Err(invalid("`episodes` must be at least 1".into()));
+    let action_repeat = raw
+        .sim
+        .action_repeat
+        .as_ref()
+        .map_or(DEFAULT_ACTION_REPEAT, |a| a.value);
+    if let Some(a) = &raw.sim.action_repeat
+        && !(1..=80).contains(&a.value)
+    {
+        return Err(at(
+            &p,
+            text,
+            a,
+            format!("`sim.action_repeat` must be in 1..=80, got {}", a.value),
+        ));
     }
-    if raw.sim.action_repeat == 0 || raw.sim.action_repeat > 80 {
-        return Err(invalid(format!(
-            "`sim.action_repeat` must be in 1..=80, got {}",
-            raw.sim.action_repeat
-        )));
+    if let OtherAgents::Idm(idm) = &raw.sim.other_agents {
+        idm.validate().map_err(|m| {
+            let (line, column) = find_key_after(text, "other_agents", 1).unwrap_or((1, 1));
+            here(line, column, format!("`sim.other_agents.idm`: {m}"))
+        })?;
     }
     let seed = overrides.seed.unwrap_or(raw.seed);
-    if raw.scenarios.is_empty() {
-        return Err(invalid("`scenarios` lists no source".into()));
+    if raw.scenarios.value.is_empty() {
+        return Err(at(&p, text, &raw.scenarios, "`scenarios` lists no source".into()));
     }
     let file = FileCtx {
         path: p.clone(),
@@ -634,21 +702,52 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         included: Vec::new(),
     };
     let mut sources = Vec::new();
-    resolver.entries(&raw.scenarios, &file, &mut sources)?;
-    let mut names = std::collections::BTreeSet::new();
-    if sources.iter().any(|s| !names.insert(s.name().to_string())) {
-        return Err(invalid("scenario source names must be unique (set `name:`)".into()));
+    resolver.entries(&raw.scenarios.value, &file, &mut sources)?;
+    let mut names: BTreeMap<&str, &Source> = BTreeMap::new();
+    for src in &sources {
+        if let Some(first) = names.insert(src.name(), src) {
+            return Err(SuiteError::At {
+                path: src.declared_in.clone(),
+                line: src.declared_at.line,
+                column: src.declared_at.column,
+                message: format!(
+                    "scenario source name `{}` is used twice (first at {}:{}:{}); set `name:`",
+                    src.name, first.declared_in, first.declared_at.line, first.declared_at.column
+                ),
+            });
+        }
     }
-    if raw.agents.is_empty() {
-        return Err(invalid("`agents` lists no agent".into()));
+    if raw.agents.value.is_empty() {
+        return Err(at(&p, text, &raw.agents, "`agents` lists no agent".into()));
+    }
+    let num_scenes: u64 = sources.iter().map(Source::count).sum();
+    let units = num_scenes
+        .checked_mul(raw.agents.value.len() as u64)
+        .and_then(|u| u.checked_mul(episodes as u64));
+    if units.is_none_or(|u| u > MAX_TOTAL_EPISODES) {
+        let what = format!(
+            "{num_scenes} scenes x {} agents x {episodes} episode(s) is more than the {MAX_TOTAL_EPISODES} episodes a suite may run; \
+             lower `count` or `episodes`, or split the suite",
+            raw.agents.value.len()
+        );
+        return Err(match &raw.episodes {
+            Some(e) if episodes > 1 => at(&p, text, e, what),
+            _ => at(&p, text, &raw.scenarios, what),
+        });
     }
     // Learned agents' training data paths resolve like sources' paths:
     // against this suite's folder, or the --data-root override.
     harness_learn::bc::train::set_data_context(file.dir.clone(), overrides.data_root.clone());
     let mut agents = Vec::new();
     let mut agent_names = std::collections::BTreeSet::new();
-    for a in &raw.agents {
-        let name = a.name.clone().unwrap_or_else(|| a.kind.value.clone());
+    for a in &raw.agents.value {
+        let name = a
+            .name
+            .as_ref()
+            .map_or_else(|| a.kind.value.clone(), |n| n.value.clone());
+        if let Some(n) = &a.name {
+            check_segment(&n.value).map_err(|m| at(&p, text, n, format!("agent `name` {m}")))?;
+        }
         if !agent_names.insert(name.clone()) {
             return Err(at(
                 &p,
@@ -674,7 +773,7 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                 harness_agents::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|e| {
                     match (&e, &a.params) {
                         (harness_agents::RegistryError::BadParams { message, .. }, Some(ps)) => {
-                            at_key(&p, text, ps, e.to_string(), field_of(message).as_deref())
+                            at_key(&p, text, ps, e.to_string(), param_field(message).as_deref())
                         }
                         // The registry lists its own kinds; add the learned ones.
                         (harness_agents::RegistryError::UnknownKind { .. }, _) => {
@@ -694,30 +793,61 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
     }
     let names: Vec<String> = agents.iter().map(|a| a.name.clone()).collect();
     for t in &raw.tables {
-        t.validate(&names).map_err(|e| invalid(format!("table: {e}")))?;
+        t.value.validate(&names).map_err(|e| {
+            let m = e.to_string();
+            at_key(&p, text, t, format!("table: {m}"), spec_field(&m, "metrics"))
+        })?;
     }
-    for g in &raw.gates {
-        g.validate(&names).map_err(|e| invalid(format!("gate: {e}")))?;
+    for (i, g) in raw.gates.iter().enumerate() {
+        g.value.validate(&names).map_err(|e| {
+            let m = e.to_string();
+            at_key(&p, text, g, format!("gate: {m}"), spec_field(&m, "agent"))
+        })?;
+        let name = g.value.display_name();
+        if raw.gates[..i].iter().any(|h| h.value.display_name() == name) {
+            return Err(at(&p, text, g, format!("gate: two gates are named {name:?}")));
+        }
     }
     Ok(Suite {
-        name: raw.name,
+        name: raw.name.value,
         description: raw.description,
         path: path.to_path_buf(),
         seed,
-        episodes: raw.episodes,
+        episodes,
         sim: SimConfig {
-            action_repeat: raw.sim.action_repeat,
+            action_repeat,
             other_agents: raw.sim.other_agents,
             metric_scope: MetricScope::Ego,
             record_steps: raw.output.steps,
         },
         sources,
         agents,
-        tables: raw.tables,
-        gates: raw.gates,
+        tables: raw.tables.into_iter().map(|t| t.value).collect(),
+        gates: raw.gates.into_iter().map(|g| g.value).collect(),
         export_steps: raw.output.steps,
         included_texts: resolver.included,
         text: text.to_string(),
+    })
+}
+
+/// The key of a table or gate an error is about, from its message:
+/// `baseline`, `below_agent`, `paper_rows` when it names one, else `fallback`.
+fn spec_field(message: &str, fallback: &'static str) -> Option<&'static str> {
+    ["below_agent", "baseline", "paper_rows"]
+        .into_iter()
+        .find(|k| message.contains(k))
+        .or(Some(fallback))
+}
+
+/// The parameter an agent's params error is about: serde's unknown field,
+/// or a validation message that starts with "`key` ...".
+fn param_field(message: &str) -> Option<String> {
+    field_of(message).or_else(|| {
+        message
+            .strip_prefix('`')
+            .and_then(|r| r.split('`').next())
+            .filter(|k| !k.is_empty() && k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+            .map(str::to_string)
     })
 }
 
@@ -740,6 +870,13 @@ struct Resolver<'o> {
     overrides: &'o Overrides,
     stack: Vec<PathBuf>,
     included: Vec<String>,
+}
+
+fn pos_of<T>(span: &Spanned<T>) -> SourcePos {
+    SourcePos {
+        line: span.referenced.line(),
+        column: span.referenced.column(),
+    }
 }
 
 fn err_at<T>(file: &FileCtx, span: &Spanned<T>, message: String) -> SuiteError {
@@ -792,9 +929,16 @@ impl Resolver<'_> {
                 ));
             }
             if let Some(c) = &s.count
-                && c.value == 0
+                && !(1..=MAX_SOURCE_COUNT).contains(&c.value)
             {
-                return Err(err_at(file, c, "`count` must be at least 1".into()));
+                return Err(err_at(
+                    file,
+                    c,
+                    format!("`count` must be in 1..={MAX_SOURCE_COUNT}, got {}", c.value),
+                ));
+            }
+            if let Some(n) = &s.name {
+                check_segment(&n.value).map_err(|m| err_at(file, n, format!("source `name` {m}")))?;
             }
             match kind.value.as_str() {
                 "mix" => out.push(self.mix(s, kind, file)?),
@@ -817,7 +961,8 @@ impl Resolver<'_> {
         file: &FileCtx,
         out: &mut Vec<Source>,
     ) -> Result<(), SuiteError> {
-        let name = s.name.clone().unwrap_or_else(|| kind.value.clone());
+        let name = s.name.as_ref().map_or_else(|| kind.value.clone(), |n| n.value.clone());
+        let declared_at = s.name.as_ref().map_or_else(|| pos_of(kind), pos_of);
         let ctx = self.ctx(file, s.seed);
         let params = params_value(&s.params);
         let variants = match &s.sweep {
@@ -833,6 +978,13 @@ impl Resolver<'_> {
                 v
             }
         };
+        if out.len() + variants.len() > MAX_SOURCES {
+            return Err(err_at(
+                file,
+                kind,
+                format!("the suite expands into more than {MAX_SOURCES} scenario sources"),
+            ));
+        }
         for (vname, ps, point) in variants {
             let count = s.count.as_ref().map(|c| c.value);
             let scenes = if kind.value == "mined" {
@@ -858,6 +1010,8 @@ impl Resolver<'_> {
                 entry: name.clone(),
                 sweep: point,
                 spec,
+                declared_in: file.path.clone(),
+                declared_at: declared_at.clone(),
             });
         }
         Ok(())
@@ -865,7 +1019,8 @@ impl Resolver<'_> {
 
     /// `kind: mix`: weighted components sharing the mix's `count`.
     fn mix(&mut self, s: &RawSource, kind: &Spanned<String>, file: &FileCtx) -> Result<Source, SuiteError> {
-        let name = s.name.clone().unwrap_or_else(|| kind.value.clone());
+        let name = s.name.as_ref().map_or_else(|| kind.value.clone(), |n| n.value.clone());
+        let declared_at = s.name.as_ref().map_or_else(|| pos_of(kind), pos_of);
         let Some(list) = &s.mix else {
             return Err(err_at(
                 file,
@@ -925,7 +1080,10 @@ impl Resolver<'_> {
             if !(w.value.is_finite() && w.value > 0.0) {
                 return Err(err_at(file, w, format!("`weight` must be positive, got {}", w.value)));
             }
-            let cname = cs.name.clone().unwrap_or_else(|| ck.value.clone());
+            if let Some(n) = &cs.name {
+                check_segment(&n.value).map_err(|m| err_at(file, n, format!("mix component `name` {m}")))?;
+            }
+            let cname = cs.name.as_ref().map_or_else(|| ck.value.clone(), |n| n.value.clone());
             if !names.insert(cname.clone()) {
                 return Err(err_at(
                     file,
@@ -944,7 +1102,7 @@ impl Resolver<'_> {
             if k == 0 {
                 continue;
             }
-            let cname = cs.name.clone().unwrap_or_else(|| ck.value.clone());
+            let cname = cs.name.as_ref().map_or_else(|| ck.value.clone(), |n| n.value.clone());
             let ctx = self.ctx(file, Some(cs.seed.unwrap_or(mix_seed)));
             let ps = params_value(&cs.params);
             let src = if ck.value == "mined" {
@@ -968,6 +1126,8 @@ impl Resolver<'_> {
             entry: name,
             sweep: None,
             spec: Value::Null,
+            declared_in: file.path.clone(),
+            declared_at,
         })
     }
 
@@ -1001,7 +1161,8 @@ impl Resolver<'_> {
         })?;
         let path = file.dir.join(index);
         let bad = |m: String| at_params(format!("{}: {m}", path.display()), Some("index"));
-        let text = std::fs::read_to_string(&path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let text = harness_core::fsio::read_to_string_bounded(&path, harness_core::fsio::MAX_TEXT_FILE_BYTES)
+            .map_err(|e| bad(format!("cannot read: {e}")))?;
         let doc: Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
         let spec = doc
             .get("spec")
@@ -1100,13 +1261,30 @@ impl Resolver<'_> {
                 .collect();
             return Err(err_at(file, inc, format!("include cycle: {}", chain.join(" -> "))));
         }
-        let text = std::fs::read_to_string(&target).map_err(|err| {
-            err_at(
+        // Bounded work from a small input: a chain of files each including
+        // the next twice reads 2^depth files without these limits.
+        if self.stack.len() > MAX_INCLUDE_DEPTH {
+            return Err(err_at(
                 file,
                 inc,
-                format!("cannot read included suite {}: {err}", target.display()),
-            )
-        })?;
+                format!("includes nest more than {MAX_INCLUDE_DEPTH} files deep"),
+            ));
+        }
+        if self.included.len() >= MAX_INCLUDED_FILES {
+            return Err(err_at(
+                file,
+                inc,
+                format!("the suite reads more than {MAX_INCLUDED_FILES} included suite files"),
+            ));
+        }
+        let text = harness_core::fsio::read_to_string_bounded(&target, harness_core::fsio::MAX_TEXT_FILE_BYTES)
+            .map_err(|err| {
+                err_at(
+                    file,
+                    inc,
+                    format!("cannot read included suite {}: {err}", target.display()),
+                )
+            })?;
         let tp = target.display().to_string();
         let raw: RawSourceFile = serde_saphyr::from_str(&text).map_err(|err| yaml_error(&tp, &err))?;
         self.included.push(text.clone());

@@ -30,6 +30,9 @@ pub enum TraceError {
     Agent(#[from] harness_core::AgentError),
     #[error("{0}")]
     Viz(#[from] harness_viz::VizError),
+    /// Two outputs would be written to one file.
+    #[error("{0}")]
+    NameCollision(String),
 }
 
 /// Which episodes `run --record` keeps.
@@ -202,12 +205,38 @@ pub fn sanitize(name: &str) -> String {
     s.trim_matches('.').to_string()
 }
 
+/// The recording of an episode relative to the output folder:
+/// `recordings/<agent>/<scene id>-e<episode>.mcap`, names sanitized.
+pub fn recording_rel(agent: &str, scene_id: &str, episode: u32) -> String {
+    format!("recordings/{}/{}-e{episode}.mcap", sanitize(agent), sanitize(scene_id))
+}
+
 /// Where `run --record` writes the recording of an episode.
 pub fn recording_path(out_dir: &Path, agent: &str, scene_id: &str, episode: u32) -> PathBuf {
-    out_dir
-        .join("recordings")
-        .join(sanitize(agent))
-        .join(format!("{}-e{episode}.mcap", sanitize(scene_id)))
+    out_dir.join(recording_rel(agent, scene_id, episode))
+}
+
+/// Checks that the suite's agent names stay distinct as file names
+/// (`recordings/<agent>/`, `thumbnails/<agent>-k.png`): "a b" and "a_b"
+/// would write the same files. Cheap, so the CLI calls it before running.
+pub fn check_agent_file_names(suite: &Suite) -> Result<(), TraceError> {
+    let mut seen: std::collections::BTreeMap<String, &str> = std::collections::BTreeMap::new();
+    for a in &suite.agents {
+        let file = sanitize(&a.name);
+        if file.is_empty() {
+            return Err(TraceError::NameCollision(format!(
+                "agent `{}` has no usable file name for recordings and thumbnails; rename it",
+                a.name
+            )));
+        }
+        if let Some(other) = seen.insert(file.clone(), &a.name) {
+            return Err(TraceError::NameCollision(format!(
+                "agents `{other}` and `{}` both become `{file}` as file names (recordings, thumbnails); rename one",
+                a.name
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// What `record_episodes` wrote.
@@ -215,32 +244,52 @@ pub fn recording_path(out_dir: &Path, agent: &str, scene_id: &str, episode: u32)
 pub struct RecordSummary {
     pub files: u64,
     pub bytes: u64,
+    /// The recordings, relative to the folder they were written into.
+    pub paths: Vec<String>,
 }
 
-/// Writes one MCAP recording per selected episode of a run (records in
-/// report order; each file depends only on its episode).
+/// Writes one MCAP recording per selected episode of a run under `root`
+/// (records in report order; each file depends only on its episode).
+/// Two episodes whose file names collide (same agent and scene id after
+/// sanitizing, e.g. two sources generating the same scene ids) are an
+/// error before anything is written, not a silent overwrite.
 pub fn record_episodes(
     suite: &Suite,
     records: &[EpisodeRecord],
     mode: RecordMode,
-    out_dir: &Path,
+    root: &Path,
 ) -> Result<RecordSummary, TraceError> {
+    check_agent_file_names(suite)?;
     let chosen: Vec<&EpisodeRecord> = records
         .iter()
         .filter(|r| mode == RecordMode::All || harness_viz::trace::failed(&r.metrics))
         .collect();
+    let rels: Vec<String> = chosen
+        .iter()
+        .map(|r| recording_rel(&r.agent, &r.scenario_id, r.episode))
+        .collect();
+    let mut seen: std::collections::BTreeMap<&str, &EpisodeRecord> = std::collections::BTreeMap::new();
+    for (rel, r) in rels.iter().zip(&chosen) {
+        if let Some(prev) = seen.insert(rel.as_str(), r) {
+            return Err(TraceError::NameCollision(format!(
+                "{rel}: the recordings of {} scene `{}` (source {}) and scene `{}` (source {}) episode {} would                  share this file; give the sources distinct seeds or record fewer episodes",
+                r.agent, prev.scenario_id, prev.source, r.scenario_id, r.source, r.episode
+            )));
+        }
+    }
     let sizes: Result<Vec<u64>, TraceError> = chosen
         .par_iter()
-        .map(|r| {
+        .zip(&rels)
+        .map(|(r, rel)| {
             let trace = trace_episode(suite, r.scenario_index, r.agent_index as usize, r.episode)?;
-            let path = recording_path(out_dir, &r.agent, &r.scenario_id, r.episode);
-            Ok(harness_viz::write_recording(&trace, &path)?.bytes)
+            Ok(harness_viz::write_recording(&trace, &root.join(rel))?.bytes)
         })
         .collect();
     let sizes = sizes?;
     Ok(RecordSummary {
         files: sizes.len() as u64,
         bytes: sizes.iter().sum(),
+        paths: rels,
     })
 }
 
@@ -278,14 +327,30 @@ fn fmt_opt(v: Option<f64>) -> String {
     v.map_or("-".into(), |x| format!("{x:.3}"))
 }
 
+/// What `write_worst_episodes` made.
+pub struct WorstEpisodes {
+    /// The "Worst episodes" section to append to report.md.
+    pub markdown: String,
+    /// report.html: the section with pictures, then the whole report.
+    pub html: String,
+    /// The thumbnails, relative to the folder they were written into.
+    pub paths: Vec<String>,
+}
+
 /// Renders the worst episodes of every agent as thumbnails
-/// `<out>/thumbnails/<agent>-<k>.png`, appends a "Worst episodes" section to
-/// report.md and writes report.html beside it. Returns the section.
-pub fn write_worst_episodes(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path) -> anyhow::Result<String> {
-    use anyhow::Context;
+/// `<root>/thumbnails/<agent>-<k>.png` and returns the "Worst episodes"
+/// section for report.md (`report_md`, the report so far) and report.html.
+pub fn write_worst_episodes(
+    suite: &Suite,
+    records: &[EpisodeRecord],
+    root: &Path,
+    report_md: &str,
+) -> anyhow::Result<WorstEpisodes> {
+    check_agent_file_names(suite)?;
     let mut md = String::from("\n## Worst episodes\n\n");
     md.push_str("Per agent: collisions first, then offroad, then largest log ADE. Blue: ego and its trail; green: the log; red: contact; orange dots: offroad.\n\n");
     let mut html_rows = String::new();
+    let mut paths = Vec::new();
     let opts = RenderOptions {
         width: THUMBNAIL_SIZE,
         height: THUMBNAIL_SIZE,
@@ -314,7 +379,7 @@ pub fn write_worst_episodes(suite: &Suite, records: &[EpisodeRecord], out_dir: &
                 &trace.scene,
                 Some(&trace),
                 &RenderOptions { step, focus, ..opts },
-                &out_dir.join(&rel),
+                &root.join(&rel),
             )?;
             let m = &r.metrics;
             let stuck = m.stuck.map_or("-".to_string(), |s| s.to_string());
@@ -338,21 +403,21 @@ pub fn write_worst_episodes(suite: &Suite, records: &[EpisodeRecord], out_dir: &
                 fmt_opt(m.log_ade),
                 fmt_opt(m.progress_ratio)
             ));
+            paths.push(rel);
         }
         md.push('\n');
     }
-    let report = out_dir.join("report.md");
-    let mut text = std::fs::read_to_string(&report).with_context(|| format!("cannot read {}", report.display()))?;
-    text.push_str(&md);
-    std::fs::write(&report, &text).with_context(|| format!("cannot write {}", report.display()))?;
+    let text = format!("{report_md}{md}");
     let html = format!(
         "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>{name}</title></head><body>\n<h1>{name}</h1>\n<h2>Worst episodes</h2>\n<table border=\"1\" cellspacing=\"0\" cellpadding=\"4\">\n<tr><th></th><th>agent</th><th>scene</th><th>episode</th><th>collision</th><th>offroad</th><th>stuck</th><th>log ADE</th><th>progress ratio</th></tr>\n{html_rows}</table>\n<h2>Report</h2>\n<pre>{}</pre>\n</body></html>\n",
         html_escape(&text),
         name = html_escape(&suite.name),
     );
-    std::fs::write(out_dir.join("report.html"), html)
-        .with_context(|| format!("cannot write report.html in {}", out_dir.display()))?;
-    Ok(md)
+    Ok(WorstEpisodes {
+        markdown: md,
+        html,
+        paths,
+    })
 }
 
 fn html_escape(s: &str) -> String {

@@ -35,6 +35,48 @@ impl Default for IdmParams {
     }
 }
 
+impl IdmParams {
+    /// Checks the physical meaning of every parameter (all finite; v0, a_max,
+    /// b and delta positive; s0 and T not negative): a negative headway
+    /// would otherwise run, shrinking every desired gap, and change results.
+    pub fn validate(&self) -> Result<(), String> {
+        check_idm_value("desired_speed", self.desired_speed, Bound::Positive)?;
+        check_idm_value("min_gap", self.min_gap, Bound::NonNegative)?;
+        check_idm_value("headway", self.headway, Bound::NonNegative)?;
+        check_idm_value("max_accel", self.max_accel, Bound::Positive)?;
+        check_idm_value("comfort_decel", self.comfort_decel, Bound::Positive)?;
+        check_idm_value("delta", self.delta, Bound::Positive)
+    }
+}
+
+/// What an IDM parameter must be.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Bound {
+    Positive,
+    NonNegative,
+}
+
+/// One IDM parameter against its bound; the message starts with the
+/// parameter's name in backticks (so suites can point at its key).
+pub fn check_idm_value(name: &str, v: f64, bound: Bound) -> Result<(), String> {
+    let ok = v.is_finite()
+        && match bound {
+            Bound::Positive => v > 0.0,
+            Bound::NonNegative => v >= 0.0,
+        };
+    if ok {
+        Ok(())
+    } else {
+        Err(format!(
+            "`{name}` must be {}, got {v}",
+            match bound {
+                Bound::Positive => "a positive number",
+                Bound::NonNegative => "a number at least 0",
+            }
+        ))
+    }
+}
+
 /// A vehicle ahead: bumper-to-bumper gap (m) and its speed (m/s).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Leader {

@@ -10,6 +10,7 @@ pub mod agent;
 pub mod contract;
 pub mod dynamics;
 pub mod episode;
+pub mod fsio;
 pub mod geometry;
 pub mod idm;
 pub mod metrics;

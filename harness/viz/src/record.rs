@@ -303,12 +303,11 @@ pub fn write_recording(trace: &EpisodeTrace, path: &Path) -> Result<RecordingSta
         path: p.clone(),
         message: m,
     };
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| io(format!("cannot create folder: {e}")))?;
-    }
-    let file = std::fs::File::create(path).map_err(|e| io(format!("cannot create: {e}")))?;
+    // A temporary file renamed when complete (harness-core's AtomicFile):
+    // a killed run never leaves a truncated recording under a final name.
+    let file = harness_core::fsio::AtomicFile::create(path).map_err(|e| io(format!("cannot create: {e}")))?;
     let mut w = harness_scenarios::mcap_corpus::write_options()
-        .create(std::io::BufWriter::new(file))
+        .create(file)
         .map_err(|e| io(e.to_string()))?;
     let fox = <SceneUpdate as Encode>::get_schema().ok_or_else(|| io("foxglove.SceneUpdate has no schema".into()))?;
     let channel = |w: &mut mcap::Writer<_>, name: &str, encoding: &str, data: &[u8], topic: &str, msg: &str| {
@@ -407,7 +406,7 @@ pub fn write_recording(trace: &EpisodeTrace, path: &Path) -> Result<RecordingSta
         }
     }
     w.finish().map_err(|e| io(e.to_string()))?;
-    drop(w);
+    w.into_inner().commit().map_err(|e| io(format!("cannot write: {e}")))?;
     let bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
     Ok(RecordingStats { bytes, messages })
 }
@@ -432,9 +431,12 @@ pub fn read_recording(path: &Path) -> Result<Recording, VizError> {
         path: p.clone(),
         message: m,
     };
-    let bytes = std::fs::read(path).map_err(|e| VizError::Io {
-        path: p.clone(),
-        message: format!("cannot read: {e}"),
+    let bytes = harness_scenarios::mcap_corpus::read_mcap_file(path).map_err(|e| match e {
+        harness_scenarios::mcap_corpus::CorpusError::Io { message, .. } => VizError::Io {
+            path: p.clone(),
+            message,
+        },
+        other => bad(other.to_string()),
     })?;
     let messages = read_messages(&bytes, &p).map_err(|e| bad(e.to_string()))?;
     let (mut meta, mut scene, mut decisions) = (None, None, Vec::new());

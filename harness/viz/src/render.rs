@@ -257,8 +257,9 @@ fn write_png(rgb: &[u8], width: u32, height: u32, path: &Path) -> Result<(), Viz
         path: p.clone(),
         message: m,
     };
-    let file = std::fs::File::create(path).map_err(|e| err(format!("cannot create: {e}")))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    // Encoded in memory, then written atomically (temporary name + rename).
+    let mut bytes = Vec::new();
+    let mut enc = png::Encoder::new(&mut bytes, width, height);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
     // fdeflate, not flate2: flate2's backend (miniz_oxide or zlib-rs) is
@@ -268,5 +269,5 @@ fn write_png(rgb: &[u8], width: u32, height: u32, path: &Path) -> Result<(), Viz
     let mut w = enc.write_header().map_err(|e| err(e.to_string()))?;
     w.write_image_data(rgb).map_err(|e| err(e.to_string()))?;
     w.finish().map_err(|e| err(e.to_string()))?;
-    Ok(())
+    harness_core::fsio::write_atomic(path, &bytes).map_err(|e| err(format!("cannot write: {e}")))
 }

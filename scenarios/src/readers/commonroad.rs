@@ -58,6 +58,10 @@ const MAX_STEPS: usize = 100_000;
 const RASTER_CELL_M: f64 = 0.2;
 /// Most raster cells (larger maps get coarser cells).
 const MAX_RASTER_CELLS: f64 = 8e6;
+/// The widest drivable area the road-edge raster covers, m (the NGSIM maps
+/// span under 1 km). Coordinates may reach `MAX_ABS_VALUE`, but a map that
+/// wide traces contours of tens of millions of points (4.8 GB at 9e6 m).
+pub const MAX_MAP_EXTENT_M: f64 = 100_000.0;
 /// Radius of the closing of the lanelet union, m: gaps narrower than twice
 /// this between lanelets are road, concave corners are rounded to it.
 const CLOSING_RADIUS_M: f64 = 1.0;
@@ -142,6 +146,10 @@ pub fn parse_str(text: &str, name: &str, path: &str, with_map: bool) -> Result<R
     let (map, traffic_lights) = if with_map {
         read_map(root, num_steps).map_err(invalid)?
     } else {
+        // Without the map (indexing ego candidates, so also `check`), the
+        // lanelets are still read and their extent checked: what would
+        // fail when a scene is built fails here, before anything runs.
+        check_map_extent(&read_lanelets(root).map_err(invalid)?).map_err(invalid)?;
         (Vec::new(), Vec::new())
     };
     Ok(Recording {
@@ -197,6 +205,22 @@ fn point(node: Node<'_, '_>) -> Option<[f64; 2]> {
     Some([number(child(node, "x")?)?, number(child(node, "y")?)?])
 }
 
+/// A coordinate that parses as a number but lies beyond the readers'
+/// plausibility limit, as an error saying so (`point` alone would make it
+/// look missing).
+fn implausible_coordinate(node: Node<'_, '_>) -> Option<String> {
+    ["x", "y"].into_iter().find_map(|axis| {
+        let v: f64 = child(node, axis)?.text()?.trim().parse().ok()?;
+        (!super::is_plausible(v)).then(|| {
+            format!(
+                "{axis} = {v} is outside the plausible range |{axis}| <= {} m (line {})",
+                super::MAX_ABS_VALUE,
+                line_of(node)
+            )
+        })
+    })
+}
+
 struct Track {
     info: ObjectInfo,
     states: Vec<(usize, ObjectState)>,
@@ -248,8 +272,11 @@ fn read_tracks(root: Node<'_, '_>) -> Result<Vec<Track>, String> {
             if time < 0.0 || time.fract() != 0.0 || time >= MAX_STEPS as f64 {
                 return Err(what(&format!("time step {time} (line {})", line_of(s))));
             }
-            let p = child(s, "position")
-                .and_then(|p| child(p, "point"))
+            let pnode = child(s, "position").and_then(|p| child(p, "point"));
+            if let Some(m) = pnode.and_then(implausible_coordinate) {
+                return Err(what(&format!("a state's position: {m}")));
+            }
+            let p = pnode
                 .and_then(point)
                 .ok_or_else(|| what(&format!("a state without a position point (line {})", line_of(s))))?;
             let yaw = exact_value(s, "orientation").ok_or_else(|| what("a state without orientation"))?;
@@ -303,6 +330,9 @@ fn refs(node: Node<'_, '_>, tag: &'static str) -> Vec<i64> {
 
 fn bound(l: Node<'_, '_>, tag: &'static str, id: i64) -> Result<(Vec<[f64; 2]>, Option<String>), String> {
     let b = child(l, tag).ok_or_else(|| format!("lanelet {id} has no <{tag}>"))?;
+    if let Some(m) = children(b, "point").find_map(implausible_coordinate) {
+        return Err(format!("lanelet {id}: <{tag}>: {m}"));
+    }
     let pts: Vec<[f64; 2]> = children(b, "point").filter_map(point).collect();
     if pts.len() < 2 {
         return Err(format!("lanelet {id}: <{tag}> has fewer than two points"));
@@ -706,6 +736,30 @@ fn path_length(pts: &[[f64; 2]]) -> f64 {
         .sum()
 }
 
+/// Checks that the drivable lanelets fit within `MAX_MAP_EXTENT_M` each way.
+fn check_map_extent(lanelets: &[Lanelet]) -> Result<(), String> {
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for p in lanelets
+        .iter()
+        .filter(|l| l.drivable)
+        .flat_map(|l| l.left.iter().chain(&l.right))
+    {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let span = [hi[0] - lo[0], hi[1] - lo[1]];
+    if span.iter().any(|s| *s > MAX_MAP_EXTENT_M) {
+        return Err(format!(
+            "the drivable lanelets span {:.0} m x {:.0} m, more than the {MAX_MAP_EXTENT_M:.0} m road edges are traced over",
+            span[0], span[1]
+        ));
+    }
+    Ok(())
+}
+
 /// Road edges: the outer boundary of the drivable lanelet union, road on
 /// their left (see the module doc), every `EDGE_SPACING_M`.
 fn road_edges(lanelets: &[Lanelet]) -> Vec<Vec<[f64; 2]>> {
@@ -864,6 +918,7 @@ type MapAndLights = (Vec<MapPolyline>, Vec<TrafficLight>);
 
 fn read_map(root: Node<'_, '_>, num_steps: usize) -> Result<MapAndLights, String> {
     let lanelets = read_lanelets(root)?;
+    check_map_extent(&lanelets)?;
     let speed_signs: BTreeMap<i64, f64> = children(root, "trafficSign")
         .filter_map(|s| {
             let id: i64 = s.attribute("id")?.trim().parse().ok()?;

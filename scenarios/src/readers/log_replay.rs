@@ -347,14 +347,7 @@ pub fn build(
         );
     }
     if entries.is_empty() {
-        return Err(data_error(
-            &root,
-            format!(
-                "no scene: no file has an ego for `ego: {}` with at least {} valid steps",
-                ego_rule_name(ego_rule),
-                params.min_length
-            ),
-        ));
+        return Err(data_error(&root, no_ego_message(ego_rule, &params)));
     }
     Ok(LogReplaySource {
         format: params.format,
@@ -364,6 +357,32 @@ pub fn build(
         skipped,
         cache: Mutex::new(Vec::new()),
     })
+}
+
+/// Why no scene was found, stating the whole rule an ego must meet.
+fn no_ego_message(rule: EgoRule, params: &LogReplayParams) -> String {
+    let who = match rule {
+        EgoRule::Sdc => "its SDC".to_string(),
+        EgoRule::ObjectId(id) => format!("object {id}"),
+        EgoRule::EveryVehicle => {
+            let types: Vec<String> = params
+                .object_types
+                .iter()
+                .map(|t| format!("{t:?}").to_lowercase())
+                .collect();
+            format!(
+                "an object of type {} that moves more than {MOVING_DISPLACEMENT_M} m",
+                types.join(" or ")
+            )
+        }
+    };
+    format!(
+        "no scene: for `ego: {}` a file needs {who} with an unbroken logged future: valid at the current index and \
+         at every step after it until its last valid step (no gap, no reappearance), at least `min_length: {}` steps; \
+         no selected file has one",
+        ego_rule_name(rule),
+        params.min_length
+    )
 }
 
 fn ego_rule_name(rule: EgoRule) -> String {

@@ -194,12 +194,16 @@ fn truncate_steps(log: &Trajectories, num_steps: usize) -> Trajectories {
     out
 }
 
-/// A file's text and its stem (the scene name), or an I/O error naming it.
+/// A file's text and its stem (the scene name), or an I/O error naming it
+/// (also for a file larger than `harness_core::fsio::MAX_LOG_FILE_BYTES`).
 pub(crate) fn read_named(path: &std::path::Path) -> Result<(String, String), ReadError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ReadError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
+    let text =
+        harness_core::fsio::read_to_string_bounded(path, harness_core::fsio::MAX_LOG_FILE_BYTES).map_err(|source| {
+            ReadError::Io {
+                path: path.display().to_string(),
+                source,
+            }
+        })?;
     let name = path
         .file_stem()
         .map_or_else(String::new, |s| s.to_string_lossy().into_owned());

@@ -52,7 +52,7 @@ use harness_core::{
 use prost::Message;
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufRead, BufReader, BufWriter, Seek, SeekFrom, Write};
+use std::io::{BufRead, BufReader, Seek, SeekFrom, Write};
 use std::path::Path;
 
 /// Metres per second in one mile per hour (exact by definition).
@@ -733,23 +733,11 @@ pub fn write_file<'a>(path: &Path, scenes: impl IntoIterator<Item = &'a Scene>) 
         path: name.clone(),
         source,
     };
-    let mut tmp_name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    tmp_name.push(".partial");
-    let tmp = path.with_file_name(tmp_name);
-    let result = (|| {
-        let mut out = BufWriter::new(File::create(&tmp).map_err(io)?);
-        let written = write_scenes(&mut out, scenes, &name)?;
-        out.into_inner()
-            .map_err(|e| io(e.into_error()))?
-            .sync_all()
-            .map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)?;
-        Ok(written)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    // harness-core's atomic file: dropped on an error, it removes itself.
+    let mut out = harness_core::fsio::AtomicFile::create(path).map_err(io)?;
+    let written = write_scenes(&mut out, scenes, &name)?;
+    out.commit().map_err(io)?;
+    Ok(written)
 }
 
 /// The scene the reader returns for `scene` after a write, less what the

@@ -1,0 +1,362 @@
+//! Output folders written as a unit. A run, a shard or a merge writes
+//! every file into a hidden staging folder inside the output folder first;
+//! only when all are complete are they renamed to their final names, and a
+//! manifest listing each file with its SHA-256 (`run.json` for a run or a
+//! merge, the shard manifest for a shard) is written last, atomically. So a
+//! process killed at any moment leaves either a complete run under its
+//! manifest, or no manifest and no truncated file under a final name; and
+//! a folder's manifest always vouches for exactly the bytes beside it.
+//!
+//! Before the new files are staged, whatever a previous run, shard or merge
+//! left in the folder is cleared (its manifest first, so the folder stops
+//! claiming to be complete): the known output files, `sweep-*.png`,
+//! recordings and thumbnails, leftover temporary files and staging
+//! folders. Nothing else in the folder is touched, so `--out` may point at
+//! a folder that holds other things.
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+/// The manifest of a complete unsharded run or merge.
+pub const RUN_MANIFEST: &str = "run.json";
+/// The manifest of a complete shard (`crate::shard`).
+pub const SHARD_MANIFEST: &str = "manifest.json";
+/// The format tag of run manifests.
+pub const RUN_MANIFEST_FORMAT: &str = "harness-run/1";
+
+/// Prefix of staging folders (hidden; the process id follows).
+const STAGING_PREFIX: &str = ".harness-staging-";
+
+/// Files any earlier run, shard or merge may have written at the top of a
+/// folder (besides `sweep-*.png`), manifests first.
+const PREVIOUS_FILES: &[&str] = &[
+    RUN_MANIFEST,
+    SHARD_MANIFEST,
+    "episodes.parquet",
+    "episodes.csv",
+    "steps.parquet",
+    "summary.json",
+    "report.md",
+    "report.html",
+    "gates.xml",
+];
+
+/// Folders of per-episode files and the extension of what harness puts
+/// there (anything else in them is left alone).
+const PREVIOUS_DIRS: &[(&str, &str)] = &[("recordings", "mcap"), ("thumbnails", "png")];
+
+/// One file a manifest vouches for.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileDigest {
+    /// Relative to the folder, `/`-separated.
+    pub path: String,
+    pub bytes: u64,
+    /// SHA-256, lowercase hex.
+    pub sha256: String,
+}
+
+/// SHA-256 of bytes, lowercase hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The digest of the file at `dir/rel`.
+pub fn digest_file(dir: &Path, rel: &str) -> Result<FileDigest> {
+    let path = dir.join(rel);
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(FileDigest {
+        path: rel.to_string(),
+        bytes: bytes.len() as u64,
+        sha256: sha256_hex(&bytes),
+    })
+}
+
+/// Checks that each listed file under `dir` has the recorded size and
+/// SHA-256; the error names the file and says what differs.
+pub fn verify_files(dir: &Path, files: &[FileDigest], manifest: &Path) -> Result<()> {
+    for f in files {
+        let rel = Path::new(&f.path);
+        if rel.is_absolute() || rel.components().any(|c| !matches!(c, std::path::Component::Normal(_))) {
+            bail!(
+                "{}: lists `{}`, which is not a path inside the folder",
+                manifest.display(),
+                f.path
+            );
+        }
+        let path = dir.join(rel);
+        let bytes = std::fs::read(&path).with_context(|| {
+            format!(
+                "{}: vouches for {}, which cannot be read",
+                manifest.display(),
+                path.display()
+            )
+        })?;
+        let sha = sha256_hex(&bytes);
+        if bytes.len() as u64 != f.bytes || sha != f.sha256 {
+            bail!(
+                "{}: {} bytes with SHA-256 {sha}, but {} records {} bytes with SHA-256 {}: the file is not the one \
+                 this manifest was written with (replaced or damaged since)",
+                path.display(),
+                bytes.len(),
+                manifest.display(),
+                f.bytes,
+                f.sha256
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The manifest of a complete run or merge (`run.json`): a pure function
+/// of the outputs, so it is byte-identical across thread counts, runs and
+/// merges like they are.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunManifest {
+    pub format: String,
+    pub suite_name: String,
+    pub suite_hash: String,
+    pub code_version: String,
+    /// Episodes of the run.
+    pub episodes: u64,
+    /// Every other file of the run, sorted by path.
+    pub files: Vec<FileDigest>,
+}
+
+/// An output folder being written (see the module doc).
+pub struct OutputDir {
+    dir: PathBuf,
+    staging: PathBuf,
+    files: BTreeSet<String>,
+    committed: bool,
+}
+
+fn remove_file_if_there(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(e).with_context(|| format!("cannot remove the earlier {}", path.display())),
+    }
+}
+
+/// Removes `dir`'s files with extension `ext` (and temporary files), one
+/// level of subfolders deep, then the folders left empty.
+fn clear_dir_of(dir: &Path, ext: &str, depth: usize) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for e in entries {
+        let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
+        let path = e.path();
+        let name = e.file_name().to_string_lossy().into_owned();
+        let ft = e
+            .file_type()
+            .with_context(|| format!("cannot inspect {}", path.display()))?;
+        if ft.is_dir() && depth > 0 {
+            clear_dir_of(&path, ext, depth - 1)?;
+        } else if ft.is_file()
+            && (harness_core::fsio::is_temp_name(&name)
+                || path.extension().is_some_and(|x| x.eq_ignore_ascii_case(ext)))
+        {
+            remove_file_if_there(&path)?;
+        }
+    }
+    // Only removes the folder when nothing else is in it.
+    let _ = std::fs::remove_dir(dir);
+    Ok(())
+}
+
+impl OutputDir {
+    /// Opens `dir` for new outputs: creates it, clears what an earlier
+    /// run left (manifests first) and makes a fresh staging folder.
+    pub fn begin(dir: &Path) -> Result<Self> {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for f in PREVIOUS_FILES {
+            remove_file_if_there(&dir.join(f))?;
+        }
+        for (sub, ext) in PREVIOUS_DIRS {
+            clear_dir_of(&dir.join(sub), ext, 1)?;
+        }
+        for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+            let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
+            let name = e.file_name().to_string_lossy().into_owned();
+            let path = e.path();
+            if name.starts_with(STAGING_PREFIX) && e.file_type().is_ok_and(|t| t.is_dir()) {
+                // A killed writer's staging folder.
+                std::fs::remove_dir_all(&path).with_context(|| format!("cannot remove {}", path.display()))?;
+            } else if harness_core::fsio::is_temp_name(&name) || (name.starts_with("sweep-") && name.ends_with(".png"))
+            {
+                remove_file_if_there(&path)?;
+            }
+        }
+        let staging = dir.join(format!("{STAGING_PREFIX}{}", std::process::id()));
+        std::fs::create_dir_all(&staging).with_context(|| format!("cannot create {}", staging.display()))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            staging,
+            files: BTreeSet::new(),
+            committed: false,
+        })
+    }
+
+    /// The output folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The staging folder: write `rel` at `staging().join(rel)`, then [`add`](Self::add) it.
+    pub fn staging(&self) -> &Path {
+        &self.staging
+    }
+
+    /// Registers the output `rel` (`/`-separated, relative) and returns
+    /// where to write it now; two outputs with one name are an error.
+    pub fn add(&mut self, rel: &str) -> Result<PathBuf> {
+        if rel.is_empty() || rel.split('/').any(|s| s.is_empty() || s == "." || s == "..") {
+            bail!("`{rel}` is not a relative output path");
+        }
+        if !self.files.insert(rel.to_string()) {
+            bail!(
+                "two outputs would be written to {}: their names collide (after unsafe characters become `_`); \
+                 rename one",
+                self.dir.join(rel).display()
+            );
+        }
+        let path = self.staging.join(rel);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+        }
+        Ok(path)
+    }
+
+    /// Stages the output `rel` with these bytes.
+    pub fn write(&mut self, rel: &str, bytes: &[u8]) -> Result<()> {
+        let path = self.add(rel)?;
+        std::fs::write(&path, bytes).with_context(|| format!("cannot write {}", path.display()))
+    }
+
+    /// Moves every staged file to its final name, then writes the manifest
+    /// `manifest_name` (made by `manifest` from the files' digests, in path
+    /// order) atomically, last; returns the digests.
+    pub fn commit(
+        mut self,
+        manifest_name: &str,
+        manifest: impl FnOnce(&[FileDigest]) -> Result<Vec<u8>>,
+    ) -> Result<Vec<FileDigest>> {
+        let mut digests = Vec::with_capacity(self.files.len());
+        for rel in &self.files {
+            digests.push(digest_file(&self.staging, rel)?);
+        }
+        let text = manifest(&digests)?;
+        for rel in &self.files {
+            let (from, to) = (self.staging.join(rel), self.dir.join(rel));
+            if let Some(parent) = to.parent() {
+                std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+            }
+            std::fs::rename(&from, &to).with_context(|| format!("cannot move {} into place", to.display()))?;
+        }
+        let path = self.dir.join(manifest_name);
+        harness_core::fsio::write_atomic(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+        self.committed = true;
+        let _ = std::fs::remove_dir_all(&self.staging);
+        Ok(digests)
+    }
+}
+
+impl Drop for OutputDir {
+    /// A failed write removes its staging folder (a killed one is removed
+    /// by the next writer of the folder).
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_dir_all(&self.staging);
+        }
+    }
+}
+
+/// The run manifest's bytes for `files` (pretty JSON, trailing newline).
+pub fn run_manifest_json(suite: &crate::Suite, episodes: u64, files: &[FileDigest]) -> Result<Vec<u8>> {
+    let m = RunManifest {
+        format: RUN_MANIFEST_FORMAT.into(),
+        suite_name: suite.name.clone(),
+        suite_hash: crate::shard::suite_hash(suite),
+        code_version: crate::shard::code_version(),
+        episodes,
+        files: files.to_vec(),
+    };
+    Ok((serde_json::to_string_pretty(&m)? + "\n").into_bytes())
+}
+
+/// Whether two paths name the same folder (through `..`, symlinks and
+/// relative spellings); a path that does not exist is no existing folder.
+pub fn same_dir(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("harness-outdir-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn a_new_run_clears_what_an_earlier_one_left_and_nothing_else() {
+        let d = temp("clear");
+        for f in [
+            "summary.json",
+            "steps.parquet",
+            "report.html",
+            "manifest.json",
+            "sweep-gap.png",
+            "notes.txt",
+        ] {
+            std::fs::write(d.join(f), b"old").unwrap();
+        }
+        std::fs::create_dir_all(d.join("recordings/idm")).unwrap();
+        std::fs::write(d.join("recordings/idm/x-e0.mcap"), b"old").unwrap();
+        std::fs::create_dir_all(d.join("thumbnails")).unwrap();
+        std::fs::write(d.join("thumbnails/idm-1.png"), b"old").unwrap();
+        std::fs::write(d.join("thumbnails/keep.txt"), b"mine").unwrap();
+        std::fs::create_dir_all(d.join(".harness-staging-1")).unwrap();
+        let mut out = OutputDir::begin(&d).unwrap();
+        out.write("summary.json", b"new").unwrap();
+        assert!(out.write("summary.json", b"again").is_err(), "one name, one output");
+        let files = out
+            .commit(RUN_MANIFEST, |f| Ok(format!("{}\n", f.len()).into_bytes()))
+            .unwrap();
+        assert_eq!(files.len(), 1);
+        let mut left: Vec<String> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["notes.txt", "run.json", "summary.json", "thumbnails"]);
+        assert_eq!(std::fs::read(d.join("summary.json")).unwrap(), b"new");
+        assert!(d.join("thumbnails/keep.txt").exists());
+        verify_files(&d, &files, &d.join(RUN_MANIFEST)).unwrap();
+        std::fs::write(d.join("summary.json"), b"NEW").unwrap();
+        let e = verify_files(&d, &files, &d.join(RUN_MANIFEST)).unwrap_err().to_string();
+        assert!(e.contains("not the one this manifest was written with"), "{e}");
+    }
+
+    #[test]
+    fn a_failed_write_leaves_no_staging_folder() {
+        let d = temp("fail");
+        {
+            let mut out = OutputDir::begin(&d).unwrap();
+            out.write("report.md", b"half").unwrap();
+        }
+        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 0);
+    }
+}

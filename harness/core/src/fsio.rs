@@ -1,0 +1,222 @@
+//! Files in and out, the two ways every crate of harness touches the file
+//! system: reads bounded by an explicit size limit (a suite, a log or an
+//! MCAP file that turns out to be `/dev/zero`, or a 40 GB file given by
+//! mistake, fails at once with the limit in the message instead of growing
+//! until the machine kills the process), and writes that replace a file
+//! only once it is complete (temporary name beside it, then a rename), so a
+//! process killed mid-write never leaves a truncated file under a final
+//! name. It is the one copy of these helpers below every other crate;
+//! directories written as a unit (a run's outputs) build on it in the CLI.
+
+use std::fs::File;
+use std::io::{BufWriter, Read, Seek, Write};
+use std::path::{Path, PathBuf};
+
+/// Largest suite file, included suite, `harness mine` index, shard or run
+/// manifest, or gate baseline read (16 MiB: hand-written YAML and JSON).
+pub const MAX_TEXT_FILE_BYTES: u64 = 16 << 20;
+/// Largest recorded log file (WOMD JSON, CommonRoad XML) read whole
+/// (256 MiB; the real files are a few MB).
+pub const MAX_LOG_FILE_BYTES: u64 = 256 << 20;
+/// Largest MCAP file (recording or scene corpus) read whole (256 MiB).
+pub const MAX_MCAP_FILE_BYTES: u64 = 256 << 20;
+
+/// `n` bytes for messages: "16 MiB", "1.5 KiB", "7 bytes".
+pub fn human_bytes(n: u64) -> String {
+    const UNITS: [(&str, u64); 3] = [("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)];
+    for (unit, size) in UNITS {
+        if n >= size {
+            return if n % size == 0 {
+                format!("{} {unit}", n / size)
+            } else {
+                format!("{:.1} {unit}", n as f64 / size as f64)
+            };
+        }
+    }
+    format!("{n} bytes")
+}
+
+/// The error of a read that went past `limit`.
+fn too_large(limit: u64) -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::FileTooLarge,
+        format!("larger than the {} limit for this kind of file", human_bytes(limit)),
+    )
+}
+
+/// Reads at most `limit` bytes of `path`; a longer file (or an endless one,
+/// such as a device) is an error naming the limit. Memory stays within the
+/// limit plus one chunk whatever the file claims to be.
+pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    let file = File::open(path)?;
+    // Regular files announce their size: refuse before reading anything.
+    let announced = file.metadata().map(|m| m.len()).unwrap_or(0);
+    if announced > limit {
+        return Err(too_large(limit));
+    }
+    // Reading one byte past the limit proves it is exceeded. The buffer
+    // grows by doubling but never past limit + 1 (a plain read_to_end
+    // would double past it), so an endless file costs at most the limit.
+    let cap_max = limit.saturating_add(1);
+    let mut reader = file;
+    let mut cap = announced.saturating_add(1).clamp(8 << 10, cap_max);
+    let mut bytes: Vec<u8> = Vec::new();
+    loop {
+        let before = bytes.len() as u64;
+        bytes.reserve_exact((cap - before) as usize);
+        (&mut reader).take(cap - before).read_to_end(&mut bytes)?;
+        if bytes.len() as u64 > limit {
+            return Err(too_large(limit));
+        }
+        if (bytes.len() as u64) < cap {
+            return Ok(bytes);
+        }
+        cap = cap.saturating_mul(2).min(cap_max);
+    }
+}
+
+/// [`read_bounded`] as UTF-8 text.
+pub fn read_to_string_bounded(path: &Path, limit: u64) -> std::io::Result<String> {
+    String::from_utf8(read_bounded(path, limit)?)
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("not UTF-8 text: {e}")))
+}
+
+/// The temporary name a file is written under before it replaces `path`:
+/// a hidden name in the same folder (so the rename stays on one file
+/// system), tagged with the process id (two writers never share one).
+pub fn temp_path_for(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.tmp{}", std::process::id()))
+}
+
+/// Whether a file name is one [`temp_path_for`] makes (a leftover of a
+/// killed writer when found later).
+pub fn is_temp_name(name: &str) -> bool {
+    name.starts_with('.')
+        && name
+            .rsplit_once(".tmp")
+            .is_some_and(|(_, pid)| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// A file being written under its temporary name; [`AtomicFile::commit`]
+/// renames it into place. Dropped without a commit (an error on the way),
+/// the temporary file is removed and `path` is untouched.
+pub struct AtomicFile {
+    path: PathBuf,
+    tmp: PathBuf,
+    out: Option<BufWriter<File>>,
+}
+
+impl AtomicFile {
+    /// Starts writing `path` (its folder is created).
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        let tmp = temp_path_for(path);
+        let out = BufWriter::new(File::create(&tmp)?);
+        Ok(Self {
+            path: path.to_path_buf(),
+            tmp,
+            out: Some(out),
+        })
+    }
+
+    /// The final path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Flushes, syncs and renames the file into place.
+    pub fn commit(mut self) -> std::io::Result<()> {
+        let out = self.out.take().expect("an AtomicFile is committed once");
+        let file = out.into_inner().map_err(|e| e.into_error())?;
+        file.sync_all()?;
+        drop(file);
+        std::fs::rename(&self.tmp, &self.path)
+    }
+}
+
+impl Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.out.as_mut().expect("not committed").write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.out.as_mut().expect("not committed").flush()
+    }
+}
+
+/// Seekable, for writers that patch what they wrote (the MCAP writer).
+impl Seek for AtomicFile {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.out.as_mut().expect("not committed").seek(pos)
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.out.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// Writes `bytes` to `path` atomically: a reader (or a later run) sees the
+/// old file or the whole new one, never a part.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut f = AtomicFile::create(path)?;
+    f.write_all(bytes)?;
+    f.commit()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("harness-fsio-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn bounded_reads_refuse_endless_and_large_files() {
+        let d = dir("bounded");
+        let p = d.join("f.txt");
+        std::fs::write(&p, b"0123456789").unwrap();
+        assert_eq!(read_bounded(&p, 10).unwrap(), b"0123456789");
+        let e = read_bounded(&p, 9).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::FileTooLarge);
+        assert!(e.to_string().contains("9 bytes limit"), "{e}");
+        if Path::new("/dev/zero").exists() {
+            let started = std::time::Instant::now();
+            let e = read_bounded(Path::new("/dev/zero"), 1 << 20).unwrap_err();
+            assert!(e.to_string().contains("1 MiB limit"), "{e}");
+            assert!(started.elapsed().as_secs() < 5);
+        }
+    }
+
+    #[test]
+    fn an_atomic_write_leaves_the_old_file_until_it_is_complete() {
+        let d = dir("atomic");
+        let p = d.join("a.json");
+        write_atomic(&p, b"old").unwrap();
+        {
+            let mut f = AtomicFile::create(&p).unwrap();
+            f.write_all(b"half").unwrap();
+            // Dropped without commit: as if the write failed midway.
+        }
+        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+        let left: Vec<_> = std::fs::read_dir(&d).unwrap().collect();
+        assert_eq!(left.len(), 1, "the temporary file is removed");
+        write_atomic(&p, b"new").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"new");
+        assert!(is_temp_name(&temp_path_for(&p).file_name().unwrap().to_string_lossy()));
+        assert!(!is_temp_name("a.json"));
+    }
+}

@@ -2,6 +2,7 @@
 //! contract: thread-count determinism, the quick suite's report snapshot,
 //! suite errors, closed-loop behaviour on hand-built scenes.
 
+mod bounded_inputs;
 mod composition;
 mod determinism;
 mod quick_rl;

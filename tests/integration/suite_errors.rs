@@ -140,3 +140,117 @@ fn grid_sweeps_expand_into_named_sources() {
     let e = err(&GOOD.replace("    count: 2\n", "    count: 2\n    sweep:\n      lanez: [2]\n"));
     assert!(e.to_string().contains("lanez"), "{e}");
 }
+
+/// Every resolution error names the file, line and column: the errors
+/// that used to name only the file (issue 12), each at the key or value
+/// it is about.
+#[test]
+fn every_suite_error_has_a_line_and_column() {
+    let table = "tables:\n  - { name: x, kind: relative, baseline: bc, metrics: [collision] }\n";
+    let cases: Vec<(String, u64, &str)> = vec![
+        (GOOD.replace("name: t", "name: \"\""), 1, "`name`"),
+        (GOOD.replace("seed: 1", "seed: 1\nepisodes: 0"), 3, "`episodes`"),
+        (
+            GOOD.replace("seed: 1", "seed: 1\nsim: { action_repeat: 0 }"),
+            3,
+            "action_repeat",
+        ),
+        (
+            GOOD.replace("seed: 1", "seed: 1\nsim: { action_repeat: 81 }"),
+            3,
+            "action_repeat",
+        ),
+        (
+            "name: t\nscenarios: []\nagents:\n  - kind: expert\n".into(),
+            2,
+            "lists no source",
+        ),
+        (
+            "name: t\nscenarios:\n  - { kind: procedural, count: 2 }\nagents: []\n".into(),
+            4,
+            "lists no agent",
+        ),
+        (
+            GOOD.replace("    count: 2\n", "    count: 2\n  - kind: procedural\n    count: 3\n"),
+            6,
+            "used twice",
+        ),
+        (
+            format!("{GOOD}gates:\n  - {{ agent: bc, metric: collision, max: 0.1 }}\n"),
+            12,
+            "bc",
+        ),
+        (
+            format!("{GOOD}gates:\n  - {{ agent: idm, metric: collision, below_agent: cv }}\n"),
+            12,
+            "cv",
+        ),
+        (format!("{GOOD}{table}"), 12, "baseline"),
+        (
+            format!("{GOOD}tables:\n  - {{ name: x, kind: summary, metrics: [collision, collision] }}\n"),
+            12,
+            "twice",
+        ),
+        (
+            format!("{GOOD}tables:\n  - {{ name: x, kind: relative, metrics: [collision] }}\n"),
+            12,
+            "baseline",
+        ),
+        (
+            format!(
+                "{GOOD}gates:\n  - {{ name: g, agent: idm, metric: collision, max: 0.1 }}\n  - {{ name: g, agent: expert, metric: collision, max: 0.1 }}\n"
+            ),
+            13,
+            "two gates",
+        ),
+    ];
+    for (text, line, needle) in cases {
+        let e = err(&text);
+        let (l, c) = position(&e);
+        assert_eq!(l, line, "{e}\n---\n{text}");
+        assert!(c >= 1, "{e}");
+        assert!(e.to_string().starts_with(&format!("bad.yaml:{line}:")), "{e}");
+        assert!(e.to_string().contains(needle), "{e} lacks {needle}");
+    }
+}
+
+/// Suite, source and agent names become path segments of outputs
+/// (out/<suite>/, mine's <source>.json, recordings/<agent>/): each must be
+/// one safe file name, or the suite does not resolve.
+#[test]
+fn names_used_as_paths_must_be_single_safe_segments() {
+    for bad in ["../../X", "/tmp/abs", "a/b", "..", ".", " ", "a\\\\b", "c:x"] {
+        let e = err(&GOOD.replace("name: t", &format!("name: \"{bad}\"")));
+        assert_eq!(position(&e).0, 1, "{bad}: {e}");
+        assert!(e.to_string().contains("`name`"), "{e}");
+    }
+    let e = err(&GOOD.replace("  - kind: procedural\n", "  - name: ../up\n    kind: procedural\n"));
+    assert_eq!(position(&e).0, 4, "{e}");
+    assert!(e.to_string().contains("source `name`"), "{e}");
+    let e = err(&GOOD.replace("  - kind: expert\n", "  - name: a/b\n    kind: expert\n"));
+    assert_eq!(position(&e).0, 7, "{e}");
+    assert!(e.to_string().contains("agent `name`"), "{e}");
+    let e = err(&GOOD.replace("  - kind: expert\n", "  - name: \"\"\n    kind: expert\n"));
+    assert!(e.to_string().contains("must not be empty"), "{e}");
+}
+
+/// IDM parameters are checked for their physical meaning: a negative
+/// headway used to run (and change the results).
+#[test]
+fn idm_params_are_validated() {
+    let e = err(&GOOD.replace("headway: 1.5", "headway: -5"));
+    assert_eq!(position(&e), (10, 7), "{e}");
+    assert!(e.to_string().contains("`headway`"), "{e}");
+    for bad in [
+        "max_accel: 0",
+        "comfort_decel: -1",
+        "desired_speed: -3",
+        "min_gap: -0.5",
+    ] {
+        let e = err(&GOOD.replace("headway: 1.5", bad));
+        assert!(e.to_string().contains(bad.split(':').next().unwrap()), "{bad}: {e}");
+    }
+    let e = err(&GOOD.replace("seed: 1", "seed: 1\nsim:\n  other_agents: { idm: { headway: -5 } }"));
+    assert!(e.to_string().contains("headway"), "{e}");
+    assert_eq!(position(&e).0, 4, "{e}");
+}

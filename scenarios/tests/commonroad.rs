@@ -274,3 +274,91 @@ fn logged_egos_stay_on_the_derived_road() {
     );
     assert!(q(0.0) < 2.0, "a logged ego {:.2} m off the derived road", q(0.0));
 }
+
+/// A minimal CommonRoad file: one lanelet along x (at `offset` m, with
+/// `left_points` points on its left bound) and one car driving it.
+fn tiny_xml(offset: f64, left_points: usize, car_x: &str) -> String {
+    let bound = |y: f64, n: usize| -> String {
+        (0..n)
+            .map(|k| {
+                format!(
+                    "<point><x>{}</x><y>{y}</y></point>",
+                    offset + 100.0 * k as f64 / (n.max(2) - 1) as f64
+                )
+            })
+            .collect()
+    };
+    let state = |t: u32, x: &str| {
+        format!(
+            "<time><exact>{t}</exact></time><position><point><x>{x}</x><y>{}</y></point></position>\
+             <orientation><exact>0</exact></orientation><velocity><exact>10</exact></velocity>",
+            offset + 1.75
+        )
+    };
+    let traj: String = (1..30)
+        .map(|t| format!("<state>{}</state>", state(t, &format!("{}", offset + 5.0 + t as f64))))
+        .collect();
+    format!(
+        "<?xml version=\"1.0\"?><commonRoad timeStepSize=\"0.1\" commonRoadVersion=\"2020a\">\
+         <lanelet id=\"1\"><leftBound>{}</leftBound><rightBound>{}</rightBound><laneletType>urban</laneletType></lanelet>\
+         <dynamicObstacle id=\"7\"><type>car</type><shape><rectangle><length>4.5</length><width>1.8</width></rectangle></shape>\
+         <initialState>{}</initialState><trajectory>{traj}</trajectory></dynamicObstacle></commonRoad>",
+        bound(offset + 3.5, left_points),
+        bound(offset, 2),
+        state(0, car_x)
+    )
+}
+
+#[test]
+fn the_tiny_file_reads() {
+    let rec = parse_str(&tiny_xml(0.0, 2, "5"), "tiny", "tiny.xml", true).unwrap();
+    assert_eq!(rec.objects.len(), 1);
+}
+
+/// A coordinate of 1e20 is reported as out of range, not as "a state
+/// without a position point".
+#[test]
+fn an_implausible_coordinate_is_reported_as_such() {
+    let e = parse_str(&tiny_xml(0.0, 2, "1e20"), "tiny", "tiny.xml", false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("1e20") || e.contains("100000000000000000000"), "{e}");
+    assert!(e.contains("plausible") && !e.contains("without a position"), "{e}");
+}
+
+/// A lanelet bound with one point used to pass `check` (which reads no
+/// map) and fail in `run`; the map-less read now checks the lanelets too.
+#[test]
+fn a_lanelet_with_one_boundary_point_fails_without_the_map_too() {
+    for with_map in [false, true] {
+        let e = parse_str(&tiny_xml(0.0, 1, "5"), "tiny", "tiny.xml", with_map)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("fewer than two points"), "{with_map}: {e}");
+    }
+    let dir = std::env::temp_dir().join(format!("harness-cr-one-point-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("one.xml"), tiny_xml(0.0, 1, "5")).unwrap();
+    let params = serde_json::json!({"format": "commonroad", "data_root": dir, "ego": "every_vehicle"});
+    let e = harness_scenarios::build_source("log_replay", None, &params, &Default::default())
+        .err()
+        .expect("refused at build time")
+        .to_string();
+    assert!(e.contains("fewer than two points"), "{e}");
+}
+
+/// A map 9e6 m across (inside the coordinate limit) blew the edge raster
+/// up to 4.8 GB; its extent is now refused with the limit, quickly.
+#[test]
+fn a_map_wider_than_the_raster_limit_is_refused_fast() {
+    let started = std::time::Instant::now();
+    let mut text = tiny_xml(0.0, 2, "5");
+    // Stretch the left bound's last point to 9e6 m.
+    let at = text.find("<x>100</x>").unwrap();
+    text.replace_range(at..at + "<x>100</x>".len(), "<x>9000000</x>");
+    for with_map in [false, true] {
+        let e = parse_str(&text, "wide", "wide.xml", with_map).unwrap_err().to_string();
+        assert!(e.contains("100000 m"), "{e}");
+    }
+    assert!(started.elapsed().as_secs() < 5, "{:?}", started.elapsed());
+}

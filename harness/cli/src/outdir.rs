@@ -1,18 +1,17 @@
 //! Output folders written as a unit. A run, a shard or a merge writes
 //! every file into a hidden staging folder inside the output folder first;
-//! only when all are complete are they renamed to their final names, and a
-//! manifest listing each file with its SHA-256 (`run.json` for a run or a
-//! merge, the shard manifest for a shard) is written last, atomically. So a
-//! process killed at any moment leaves either a complete run under its
-//! manifest, or no manifest and no truncated file under a final name; and
-//! a folder's manifest always vouches for exactly the bytes beside it.
-//!
-//! Before the new files are staged, whatever a previous run, shard or merge
-//! left in the folder is cleared (its manifest first, so the folder stops
-//! claiming to be complete): the known output files, `sweep-*.png`,
-//! recordings and thumbnails, leftover temporary files and staging
-//! folders. Nothing else in the folder is touched, so `--out` may point at
-//! a folder that holds other things.
+//! only when all are complete is whatever an earlier run, shard or merge
+//! left in the folder cleared (its manifest first, so the folder stops
+//! claiming to be complete: the known output files, `sweep-*.png`,
+//! recordings and thumbnails), the new files renamed to their final names,
+//! and a manifest listing each with its SHA-256 (`run.json` for a run or a
+//! merge, the shard manifest for a shard) written last, atomically. So a
+//! process killed at any moment leaves the earlier complete run, the new
+//! complete run, or no manifest and files of one run only, none truncated;
+//! and a folder's manifest always vouches for exactly the bytes beside it.
+//! Staging folders and temporary files of killed writers are removed by
+//! the next writer of the folder. Nothing else in the folder is touched,
+//! so `--out` may point at a folder that holds other things.
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
@@ -171,25 +170,18 @@ fn clear_dir_of(dir: &Path, ext: &str, depth: usize) -> Result<()> {
 }
 
 impl OutputDir {
-    /// Opens `dir` for new outputs: creates it, clears what an earlier
-    /// run left (manifests first) and makes a fresh staging folder.
+    /// Opens `dir` for new outputs: creates it, removes what killed
+    /// writers left (staging folders, temporary files) and makes a fresh
+    /// staging folder. An earlier complete run stays until [`commit`](Self::commit).
     pub fn begin(dir: &Path) -> Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        for f in PREVIOUS_FILES {
-            remove_file_if_there(&dir.join(f))?;
-        }
-        for (sub, ext) in PREVIOUS_DIRS {
-            clear_dir_of(&dir.join(sub), ext, 1)?;
-        }
         for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
             let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
             let name = e.file_name().to_string_lossy().into_owned();
             let path = e.path();
             if name.starts_with(STAGING_PREFIX) && e.file_type().is_ok_and(|t| t.is_dir()) {
-                // A killed writer's staging folder.
                 std::fs::remove_dir_all(&path).with_context(|| format!("cannot remove {}", path.display()))?;
-            } else if harness_core::fsio::is_temp_name(&name) || (name.starts_with("sweep-") && name.ends_with(".png"))
-            {
+            } else if harness_core::fsio::is_temp_name(&name) {
                 remove_file_if_there(&path)?;
             }
         }
@@ -252,6 +244,7 @@ impl OutputDir {
             digests.push(digest_file(&self.staging, rel)?);
         }
         let text = manifest(&digests)?;
+        self.clear_previous()?;
         for rel in &self.files {
             let (from, to) = (self.staging.join(rel), self.dir.join(rel));
             if let Some(parent) = to.parent() {
@@ -264,6 +257,27 @@ impl OutputDir {
         self.committed = true;
         let _ = std::fs::remove_dir_all(&self.staging);
         Ok(digests)
+    }
+}
+
+impl OutputDir {
+    /// Removes what an earlier run, shard or merge wrote (manifests first).
+    fn clear_previous(&self) -> Result<()> {
+        let dir = &self.dir;
+        for f in PREVIOUS_FILES {
+            remove_file_if_there(&dir.join(f))?;
+        }
+        for (sub, ext) in PREVIOUS_DIRS {
+            clear_dir_of(&dir.join(sub), ext, 1)?;
+        }
+        for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+            let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with("sweep-") && name.ends_with(".png") {
+                remove_file_if_there(&e.path())?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -351,12 +365,15 @@ mod tests {
     }
 
     #[test]
-    fn a_failed_write_leaves_no_staging_folder() {
+    fn a_failed_write_leaves_the_earlier_run_and_no_staging_folder() {
         let d = temp("fail");
+        std::fs::write(d.join("report.md"), b"earlier").unwrap();
+        std::fs::write(d.join("run.json"), b"earlier").unwrap();
         {
             let mut out = OutputDir::begin(&d).unwrap();
             out.write("report.md", b"half").unwrap();
         }
-        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 0);
+        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 2);
+        assert_eq!(std::fs::read(d.join("report.md")).unwrap(), b"earlier");
     }
 }

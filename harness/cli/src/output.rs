@@ -6,8 +6,8 @@
 //! sweep-<param>.png (`crate::sweep`), on request recordings and
 //! thumbnails with report.html (`crate::trace`), and last `run.json`, the
 //! manifest with every file's SHA-256. The folder is written as a unit
-//! (`crate::outdir`): staged, renamed into place, manifest last, after
-//! clearing what an earlier run left. Everything written is a pure
+//! (`crate::outdir`): staged, then (clearing what an earlier run left)
+//! renamed into place, manifest last. Everything written is a pure
 //! function of the sorted records, so it is byte-identical across thread
 //! counts and runs.
 

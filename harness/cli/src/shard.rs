@@ -171,11 +171,11 @@ pub fn write_shard(suite: &Suite, shard: Shard, records: &[EpisodeRecord], out_d
 }
 
 /// [`write_shard`], with the shard's own recordings when asked. The
-/// folder is replaced as a unit (`crate::outdir`): what an earlier run
-/// left is cleared (its manifest first), every file is staged and moved
-/// into place, and the manifest with every file's digest comes last: a
-/// manifest means the shard is complete, which is what `merge --wait`
-/// polls for.
+/// folder is replaced as a unit (`crate::outdir`): every file is staged;
+/// then what an earlier run left is cleared (its manifest first), the
+/// files are moved into place, and the manifest with every file's digest
+/// comes last: a manifest means the shard is complete, which is what
+/// `merge --wait` polls for.
 pub fn write_shard_with(
     suite: &Suite,
     shard: Shard,

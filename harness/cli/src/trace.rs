@@ -272,7 +272,8 @@ pub fn record_episodes(
     for (rel, r) in rels.iter().zip(&chosen) {
         if let Some(prev) = seen.insert(rel.as_str(), r) {
             return Err(TraceError::NameCollision(format!(
-                "{rel}: the recordings of {} scene `{}` (source {}) and scene `{}` (source {}) episode {} would                  share this file; give the sources distinct seeds or record fewer episodes",
+                "{rel}: the recordings of {} scene `{}` (source {}) and scene `{}` (source {}) episode {} would \
+                 share this file; give the sources distinct seeds or record fewer episodes",
                 r.agent, prev.scenario_id, prev.source, r.scenario_id, r.source, r.episode
             )));
         }

@@ -3,9 +3,9 @@
 //! already hold a complete older run, and what they leave is checked
 //! against clean runs (issue 12). The contract: a folder with a manifest
 //! (`run.json`, or a shard's `manifest.json`) holds exactly a complete run,
-//! byte for byte; a folder without one holds files of one run only (the
-//! older one being cleared, or the new one being moved into place), each
-//! complete, never truncated, never mixed. Hidden names (the staging
+//! the older one or the new one, byte for byte; a folder without one holds
+//! files of one run only (the older one being cleared, or the new one being
+//! moved into place), each complete, never truncated, never mixed. Hidden names (the staging
 //! folder, temporary files) are not outputs. And a merge never succeeds
 //! with numbers other than the clean run's: a shard re-run with another
 //! seed and killed midway is either still the old complete shard or is

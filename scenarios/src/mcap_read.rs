@@ -1,9 +1,10 @@
 //! A strict, bounded reader of the MCAP files harness itself writes (scene
 //! corpora and episode recordings), used instead of the `mcap` crate's
 //! readers. Those trust the file: a damaged footer panics inside the
-//! crate's linear reader, and one flipped bit in a chunk's
-//! `uncompressed_size` asks the allocator for exabytes, which aborts the
-//! process (an abort cannot be caught). Here every length is checked
+//! crate's linear reader, and one flipped bit in a chunk's zstd frame
+//! header (its content size) asks the allocator for exabytes, which aborts
+//! the process (an abort cannot be caught, so `catch_unwind` around the
+//! crate would not do). Here every length is checked
 //! against the bytes that are really there, and against explicit limits,
 //! before anything is allocated; chunks are decompressed into a buffer of
 //! at most their declared size, and their CRC is checked when the writer

@@ -59,7 +59,7 @@ pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
     // would double past it), so an endless file costs at most the limit.
     let cap_max = limit.saturating_add(1);
     let mut reader = file;
-    let mut cap = announced.saturating_add(1).clamp(8 << 10, cap_max);
+    let mut cap = announced.saturating_add(1).max(8 << 10).min(cap_max);
     let mut bytes: Vec<u8> = Vec::new();
     loop {
         let before = bytes.len() as u64;

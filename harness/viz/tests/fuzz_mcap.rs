@@ -6,7 +6,8 @@
 //! overwrites the length fields the format trusts (record lengths, a
 //! chunk's compressed and decompressed sizes, the footer), which is where
 //! the `mcap` crate's own readers panicked (a damaged footer) or aborted
-//! (one flipped bit asking for a 3.2e18-byte allocation). Every input must
+//! (one flipped bit in a zstd frame header asking for an exabyte-scale
+//! allocation). Every input must
 //! give `Ok` or `Err`; whatever reads is also replayed. The regressions
 //! of those two crashes are pinned by name below. `FUZZ_CASES=N` runs N
 //! cases per property for a longer search.
@@ -41,9 +42,10 @@ fn recording_bytes() -> &'static Vec<u8> {
             other_agents: Default::default(),
             metrics: Default::default(),
         };
-        let decisions: Vec<DecisionTrace> = (0..6)
-            .map(|k| DecisionTrace {
-                step: (scene.current_index + 5 * k) as u32,
+        let decisions: Vec<DecisionTrace> = (scene.current_index..scene.num_steps() - 1)
+            .step_by(5)
+            .map(|step| DecisionTrace {
+                step: step as u32,
                 action: RecordedAction::Bicycle {
                     accel: 1.0,
                     curvature: 0.01,
@@ -75,8 +77,8 @@ fn corpus_bytes() -> &'static Vec<u8> {
 /// (offset, opcode) of every top-level record of a well-formed file.
 fn top_records(bytes: &[u8]) -> Vec<(usize, u8)> {
     let mut out = Vec::new();
-    let mut at = 8;
-    while bytes.len() >= 8 && at + 9 <= bytes.len() - 8 {
+    let mut at: usize = 8;
+    while bytes.len() >= 8 && at.checked_add(9).is_some_and(|end| end <= bytes.len() - 8) {
         let op = bytes[at];
         let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
         out.push((at, op));
@@ -252,6 +254,27 @@ fn a_chunk_declaring_exabytes_is_an_error_not_an_abort() {
         e.contains("big.mcap") && e.contains("chunk") && e.contains("limit"),
         "{e}"
     );
+}
+
+/// One flipped bit in a chunk's zstd frame header (its content size) made
+/// the crate allocate 6e18 bytes and abort; every flip of the frame's
+/// first bytes is now an error (or, where the bit is not checked, a read).
+#[test]
+fn a_flipped_bit_in_a_zstd_frame_header_is_an_error_not_an_abort() {
+    let good = recording_bytes();
+    let (chunk, _) = *top_records(good).iter().find(|(_, op)| *op == 0x06).expect("a chunk");
+    let frame = (chunk..good.len() - 4)
+        .find(|&i| good[i..i + 4] == [0x28, 0xb5, 0x2f, 0xfd])
+        .expect("a zstd frame in the chunk");
+    let mut errors = 0;
+    for at in frame + 4..frame + 16 {
+        for bit in 0..8 {
+            let mut bytes = good.clone();
+            bytes[at] ^= 1 << bit;
+            errors += read_messages(&bytes, "flip.mcap").is_err() as u32;
+        }
+    }
+    assert!(errors > 48, "{errors} of 96 flips detected");
 }
 
 /// A damaged footer panicked inside the crate's linear reader (replay,

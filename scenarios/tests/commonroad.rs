@@ -362,3 +362,19 @@ fn a_map_wider_than_the_raster_limit_is_refused_fast() {
     }
     assert!(started.elapsed().as_secs() < 5, "{:?}", started.elapsed());
 }
+
+/// When no file has an ego, the message states the whole rule (an unbroken
+/// logged future of at least `min_length` steps), not only a step count.
+#[test]
+fn no_ego_states_the_unbroken_future_rule() {
+    let dir = std::env::temp_dir().join(format!("harness-cr-no-ego-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("tiny.xml"), tiny_xml(0.0, 2, "5")).unwrap();
+    let params =
+        serde_json::json!({"format": "commonroad", "data_root": dir, "ego": "every_vehicle", "min_length": 500});
+    let e = harness_scenarios::build_source("log_replay", None, &params, &Default::default())
+        .err()
+        .expect("no ego")
+        .to_string();
+    assert!(e.contains("unbroken") && e.contains("min_length: 500"), "{e}");
+}

@@ -40,8 +40,10 @@ pub struct SourcePos {
 /// line and column where the YAML says where.
 #[derive(Debug, thiserror::Error)]
 pub enum SuiteError {
-    #[error("{path}: cannot read: {source}")]
-    Io { path: String, source: std::io::Error },
+    /// The I/O error is in the message, not a `source` (the CLI prints
+    /// error chains, which would repeat it).
+    #[error("{path}: cannot read: {message}")]
+    Io { path: String, message: String },
     #[error("{path}:{line}:{column}: {message}")]
     At {
         path: String,
@@ -569,12 +571,13 @@ pub struct Overrides {
 
 /// Reads, parses and resolves a suite file.
 pub fn load_suite(path: &Path, overrides: &Overrides) -> Result<Suite, SuiteError> {
-    let text = harness_core::fsio::read_to_string_bounded(path, harness_core::fsio::MAX_TEXT_FILE_BYTES).map_err(
-        |source| SuiteError::Io {
-            path: path.display().to_string(),
-            source,
-        },
-    )?;
+    let text =
+        harness_core::fsio::read_to_string_bounded(path, harness_core::fsio::MAX_TEXT_FILE_BYTES).map_err(|e| {
+            SuiteError::Io {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            }
+        })?;
     parse_suite(&text, path, overrides)
 }
 

@@ -52,6 +52,11 @@ pub struct CimrlConfig {
     /// Seed of the procedural scenes (keep it away from the suites' seeds).
     pub scene_seed: u64,
     pub procedural: ProceduralParams,
+    /// Train on recorded logs instead of the procedural corpus (the same
+    /// selection as BC's `train.data`; `rl::scenes` has the split). Absent
+    /// by default, and then not serialized, so default keys stay.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub data: Option<crate::bc::train::TrainData>,
     pub priors: PriorKind,
     pub max_candidates: usize,
     pub lattice: LatticeParams,
@@ -79,6 +84,11 @@ pub struct CimrlConfig {
     /// Polyak rate of the target network per update.
     pub polyak: f64,
     pub q_risk_init: f64,
+    /// Weight of the prior's log-probability in the task logits (the
+    /// task policy starts at the motion prior's choice; 0 = uniform start).
+    pub prior_weight: f64,
+    /// Probability standing for candidates the prior gives none (lattice).
+    pub prior_floor: f64,
     /// Target entropy of both policies = ratio * ln |A(s)|.
     pub target_entropy_ratio: f64,
     pub initial_alpha: f64,
@@ -107,6 +117,7 @@ impl Default for CimrlConfig {
             eval_scenes: 48,
             scene_seed: 9001,
             procedural: ProceduralParams::default(),
+            data: None,
             priors: PriorKind::Bc,
             max_candidates: 32,
             lattice: LatticeParams::default(),
@@ -131,8 +142,10 @@ impl Default for CimrlConfig {
             suppress_tau: 1.0,
             suppress_rho: 0.05,
             polyak: 0.05,
-            q_risk_init: 0.05,
-            target_entropy_ratio: 0.98,
+            q_risk_init: 0.02,
+            prior_weight: 2.0,
+            prior_floor: 0.005,
+            target_entropy_ratio: 0.4,
             initial_alpha: 0.05,
             alpha_lr: 0.01,
             tree_backup: true,
@@ -165,6 +178,13 @@ impl CimrlConfig {
         if !(self.violation_weight.is_finite() && self.violation_weight >= 1.0) {
             return Err("violation_weight must be >= 1".into());
         }
+        if !(self.prior_weight.is_finite()
+            && self.prior_weight >= 0.0
+            && self.prior_floor > 0.0
+            && self.prior_floor < 1.0)
+        {
+            return Err("prior_weight >= 0, prior_floor in (0, 1)".into());
+        }
         if !(self.suppress_tau >= 0.0 && self.suppress_rho > 0.0 && self.q_risk_init > 0.0) {
             return Err("suppress_tau >= 0, suppress_rho > 0, q_risk_init > 0".into());
         }
@@ -191,6 +211,17 @@ impl CimrlConfig {
 
     /// `R_max = delta* / (1 - gamma)` in units of delta* (the normalized
     /// progress reward is at most 1).
+    /// The training and held-out scenes (recorded ones are read here).
+    pub fn scene_set(&self) -> Result<crate::rl::scenes::SceneSet, crate::LearnError> {
+        crate::rl::scenes::SceneSet::new(
+            &self.procedural,
+            self.scene_seed,
+            self.scenes,
+            self.eval_scenes,
+            self.data.as_ref(),
+        )
+    }
+
     pub fn r_max(&self) -> f64 {
         1.0 / (1.0 - self.gamma_task)
     }
@@ -201,6 +232,8 @@ impl CimrlConfig {
             hidden: self.hidden,
             r_max: self.r_max(),
             q_risk_init: self.q_risk_init,
+            prior_weight: self.prior_weight,
+            prior_floor: self.prior_floor,
         }
     }
 

@@ -6,6 +6,11 @@
 //! permutes every output the same way (order-equivariant), and padding
 //! rows never leak into real ones.
 //!
+//! The two policy logits read the joint features detached (their own
+//! last layer, `policy_head`): the policy losses then never reshape the
+//! features the critics regress on, as SAC-AE / DrQ detach their actor's
+//! input and as our SAC does.
+//!
 //! Output bounds: `Q_task = R_max * sigmoid(.)` with `R_max = 1 / (1 -
 //! gamma_task)` (the normalized progress reward is at most 1 per
 //! decision); `Q_risk = softplus(. + b)` with `b` chosen so that an
@@ -16,7 +21,7 @@
 //! State as `BcInput` (batch `B`); candidates `[B, N, CAND_DIM]` and their
 //! mask `[B, N]` (1 real, 0 padding). Outputs `[B, N]` each.
 
-use super::super::candidates::CAND_DIM;
+use super::super::candidates::{CAND_DIM, PROB_FEATURE};
 use super::super::nn::{StateEncoder, init};
 use crate::bc::model::BcInput;
 use crate::encoding::EncoderConfig;
@@ -31,6 +36,11 @@ pub struct CimrlNetConfig {
     pub hidden: usize,
     pub r_max: f64,
     pub q_risk_init: f64,
+    /// Weight of the motion prior's log-probability added to the task
+    /// logits (0 = none).
+    pub prior_weight: f64,
+    /// The probability standing for candidates without one (the lattice).
+    pub prior_floor: f64,
 }
 
 #[derive(Module, Debug)]
@@ -41,8 +51,11 @@ pub struct CimrlNet {
     joint1: Linear,
     joint2: Linear,
     head: Linear,
+    policy_head: Linear,
     r_max: f64,
     risk_bias: f64,
+    prior_weight: f64,
+    prior_floor: f64,
 }
 
 /// The four per-candidate outputs.
@@ -64,18 +77,23 @@ impl CimrlNetConfig {
         // near uniform.
         // (Scaled on the host: an op on the parameter would make it a
         // non-leaf node of the autodiff graph.)
-        let mut head = i.linear(h, 4);
-        let w: Vec<f32> = head
-            .weight
-            .val()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .unwrap_or_default()
-            .iter()
-            .map(|v| v * 0.01)
-            .collect();
-        head.weight = i.param(TensorData::new(w, [h, 4]));
+        let small = |i: &mut crate::bc::model::Init| {
+            let mut head = i.linear(h, 2);
+            let w: Vec<f32> = head
+                .weight
+                .val()
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .unwrap_or_default()
+                .iter()
+                .map(|v| v * 0.01)
+                .collect();
+            head.weight = i.param(TensorData::new(w, [h, 2]));
+            head
+        };
+        let head = small(&mut i);
+        let policy_head = small(&mut i);
         CimrlNet {
             state: StateEncoder::new(&mut i, &self.encoder, h),
             action1: i.linear(CAND_DIM, h),
@@ -83,7 +101,10 @@ impl CimrlNetConfig {
             joint1: i.linear(2 * h, h),
             joint2: i.linear(h, h),
             head,
+            policy_head,
             r_max: self.r_max,
+            prior_weight: self.prior_weight,
+            prior_floor: self.prior_floor,
             // softplus(b) = q  <=>  b = ln(e^q - 1)
             risk_bias: q.exp_m1().ln(),
         }
@@ -94,19 +115,43 @@ impl CimrlNet {
     pub fn forward(&self, state: &BcInput, cands: Tensor<3>) -> CimrlOutput {
         let s = self.state.forward(state);
         let [b, n, _] = cands.dims();
+        let prior = self.prior_logits(&cands);
         let h = s.dims()[1];
         let a = relu(self.action2.forward(relu(self.action1.forward(cands))));
         let s = s.reshape([b, 1, h]).expand([b, n, h]);
         let x = relu(self.joint1.forward(Tensor::cat(vec![s, a], 2)));
         let x = relu(self.joint2.forward(x));
-        let out = self.head.forward(x);
-        let part = |k: usize| out.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
+        let q = self.head.forward(x.clone());
+        let pi = self.policy_head.forward(x.detach());
+        let part = |t: &Tensor<3>, k: usize| t.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
         CimrlOutput {
-            q_task: sigmoid(part(0)).mul_scalar(self.r_max),
-            q_risk: softplus(part(1).add_scalar(self.risk_bias), 1.0),
-            task_logits: part(2),
-            recov_logits: part(3),
+            q_task: sigmoid(part(&q, 0)).mul_scalar(self.r_max),
+            q_risk: softplus(part(&q, 1).add_scalar(self.risk_bias), 1.0),
+            task_logits: match prior {
+                Some(p) => part(&pi, 0) + p,
+                None => part(&pi, 0),
+            },
+            recov_logits: part(&pi, 1),
         }
+    }
+
+    /// `prior_weight * ln p` per candidate, `p` the prior's probability
+    /// (candidate feature 18) for BC modes (feature 19) and `prior_floor`
+    /// for the others; None when the weight is 0. The task policy then
+    /// starts at the prior (an untrained network's logits are near 0) and
+    /// learns a residual over it, which is how CIMRL starts from BC's
+    /// choice instead of a uniform draw over the candidates.
+    fn prior_logits(&self, cands: &Tensor<3>) -> Option<Tensor<2>> {
+        if self.prior_weight == 0.0 {
+            return None;
+        }
+        let [b, n, _] = cands.dims();
+        let col = |k: usize| cands.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
+        let (p, is_bc) = (col(PROB_FEATURE), col(PROB_FEATURE + 1));
+        let floor = self.prior_floor.max(1e-6);
+        let ln_p = p.clamp_min(floor).log();
+        let mixed = ln_p.clone() * is_bc.clone() + is_bc.neg().add_scalar(1.0).mul_scalar(floor.ln());
+        Some(mixed.mul_scalar(self.prior_weight))
     }
 }
 
@@ -128,6 +173,8 @@ mod tests {
             hidden: 16,
             r_max: 20.0,
             q_risk_init: 0.05,
+            prior_weight: 0.0,
+            prior_floor: 0.02,
         };
         (cfg.init(3, &Device::flex()), cfg)
     }

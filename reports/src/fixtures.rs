@@ -5,6 +5,11 @@
 //! - cimrl: collision 0, offroad 1, infeasible 1, stuck 0/3, log_ade null once.
 //!
 //! Scene s3's log moves less than 5 m, so stuck is null there for everyone.
+//! Scene s3 also has no lane near the ego's start, so the Waymax route
+//! metrics are null there; elsewhere `sdc_wrongway` = offroad,
+//! `sdc_off_route` = progress ratio < 0.5 and `sdc_progression` = 0.9 x
+//! the progress ratio: wrong-way 1/3 for every agent, off-route 0/3, 1/3
+//! (bc), 0/3.
 
 use harness_core::{EpisodeMetrics, EpisodeRecord, StepRecord};
 
@@ -92,6 +97,9 @@ pub(crate) fn records() -> Vec<EpisodeRecord> {
                 log_progress: *log_progress,
                 progress_ratio: Some(e.ratio),
                 stuck: moves.then_some(e.stuck),
+                sdc_wrongway: moves.then_some(e.offroad),
+                sdc_off_route: moves.then_some(e.ratio < 0.5),
+                sdc_progression: moves.then_some(0.9 * e.ratio),
                 replaced_actions: e.replaced,
                 clipped_actions: scenario_index as u32,
             };
@@ -113,6 +121,9 @@ pub(crate) fn records() -> Vec<EpisodeRecord> {
                         offroad: false,
                         infeasible: false,
                         progress: step as f64 * 0.5,
+                        wrongway_distance: Some(0.0),
+                        off_route_distance: Some(0.0),
+                        progression: Some(0.01 * step as f64),
                     })
                     .collect()
             } else {

@@ -39,6 +39,9 @@ pub const EPISODE_COLUMNS: &[&str] = &[
     "log_progress",
     "progress_ratio",
     "stuck",
+    "sdc_wrongway",
+    "sdc_off_route",
+    "sdc_progression",
     "replaced_actions",
     "clipped_actions",
     "flagged",
@@ -66,6 +69,9 @@ pub const STEP_COLUMNS: &[&str] = &[
     "offroad",
     "infeasible",
     "progress",
+    "wrongway_distance",
+    "off_route_distance",
+    "progression",
 ];
 
 fn finite(v: Option<f64>) -> Option<f64> {
@@ -122,6 +128,15 @@ pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
             "stuck",
             records.iter().map(|r| r.metrics.stuck).collect::<Vec<Option<bool>>>(),
         ),
+        column(
+            "sdc_wrongway",
+            records.iter().map(|r| r.metrics.sdc_wrongway).collect::<Vec<Option<bool>>>(),
+        ),
+        column(
+            "sdc_off_route",
+            records.iter().map(|r| r.metrics.sdc_off_route).collect::<Vec<Option<bool>>>(),
+        ),
+        column("sdc_progression", m(&|r| finite(r.metrics.sdc_progression))),
         column("replaced_actions", u(&|r| r.metrics.replaced_actions)),
         column("clipped_actions", u(&|r| r.metrics.clipped_actions)),
         column("flagged", b(&|r| r.metrics.flagged())),
@@ -175,6 +190,18 @@ pub fn steps_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
         column("offroad", b(&|s| s.offroad)),
         column("infeasible", b(&|s| s.infeasible)),
         column("progress", f(&|s| s.progress)),
+        column(
+            "wrongway_distance",
+            rows.iter().map(|(_, s)| finite(s.wrongway_distance)).collect::<Vec<_>>(),
+        ),
+        column(
+            "off_route_distance",
+            rows.iter().map(|(_, s)| finite(s.off_route_distance)).collect::<Vec<_>>(),
+        ),
+        column(
+            "progression",
+            rows.iter().map(|(_, s)| finite(s.progression)).collect::<Vec<_>>(),
+        ),
     ];
     Ok(DataFrame::new(rows.len(), columns)?)
 }

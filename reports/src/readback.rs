@@ -109,6 +109,11 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
         c.f64("progress_ratio")?,
     );
     let stuck = c.bool("stuck")?;
+    let (wrongway, off_route, progression) = (
+        c.bool("sdc_wrongway")?,
+        c.bool("sdc_off_route")?,
+        c.f64("sdc_progression")?,
+    );
     let (replaced, clipped) = (c.u32_req("replaced_actions")?, c.u32_req("clipped_actions")?);
 
     let mut step_map: BTreeMap<(u32, u32, u32), Vec<StepRecord>> = BTreeMap::new();
@@ -140,6 +145,11 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
             s.bool_req("infeasible")?,
             s.f64_req("progress")?,
         );
+        let (wrongway_d, off_route_d, progression_s) = (
+            s.f64("wrongway_distance")?,
+            s.f64("off_route_distance")?,
+            s.f64("progression")?,
+        );
         for k in 0..sdf.height() {
             step_map.entry((ai[k], si[k], ep[k])).or_default().push(StepRecord {
                 step: st[k],
@@ -157,6 +167,9 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
                 offroad: off[k],
                 infeasible: inf[k],
                 progress: prog[k],
+                wrongway_distance: wrongway_d[k],
+                off_route_distance: off_route_d[k],
+                progression: progression_s[k],
             });
         }
     }
@@ -189,6 +202,9 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
                 log_progress: log_progress[k],
                 progress_ratio: ratio[k],
                 stuck: stuck[k],
+                sdc_wrongway: wrongway[k],
+                sdc_off_route: off_route[k],
+                sdc_progression: progression[k],
                 replaced_actions: replaced[k],
                 clipped_actions: clipped[k],
             },
@@ -214,6 +230,9 @@ mod tests {
                 x: 1.0 / 3.0,
                 log_divergence: Some(0.1),
                 edge_distance: None,
+                wrongway_distance: Some(3.75),
+                off_route_distance: Some(0.0),
+                progression: Some(1.0 / 7.0),
                 ..Default::default()
             },
             StepRecord {

@@ -389,7 +389,7 @@ fn round_opt(v: Option<f64>) -> Option<f64> {
 }
 
 /// A rate in the summary JSON (fractions).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RateJson {
     pub value: Option<f64>,
     pub lo: Option<f64>,
@@ -399,7 +399,7 @@ pub struct RateJson {
 }
 
 /// A mean in the summary JSON (metric units).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct MeanJson {
     pub mean: Option<f64>,
     pub lo: Option<f64>,
@@ -446,6 +446,14 @@ pub struct AgentJson {
     pub kinematic_infeasible: RateJson,
     pub progress_ratio: MeanJson,
     pub stuck: RateJson,
+    /// Waymax's route metrics; absent in summaries written before them
+    /// (read as empty, so old baselines still load).
+    #[serde(default)]
+    pub sdc_wrongway: RateJson,
+    #[serde(default)]
+    pub sdc_off_route: RateJson,
+    #[serde(default)]
+    pub sdc_progression: MeanJson,
     pub flagged: RateJson,
 }
 
@@ -461,6 +469,9 @@ impl AgentJson {
             Metric::KinematicInfeasible => self.kinematic_infeasible.value,
             Metric::ProgressRatio => self.progress_ratio.mean,
             Metric::Stuck => self.stuck.value,
+            Metric::SdcWrongway => self.sdc_wrongway.value,
+            Metric::SdcOffRoute => self.sdc_off_route.value,
+            Metric::SdcProgression => self.sdc_progression.mean,
             Metric::Flagged => self.flagged.value,
         }
     }
@@ -480,6 +491,9 @@ impl From<&AgentSummary> for AgentJson {
             kinematic_infeasible: (&a.kinematic_infeasible).into(),
             progress_ratio: (&a.progress_ratio).into(),
             stuck: (&a.stuck).into(),
+            sdc_wrongway: (&a.sdc_wrongway).into(),
+            sdc_off_route: (&a.sdc_off_route).into(),
+            sdc_progression: (&a.sdc_progression).into(),
             flagged: (&a.flagged).into(),
         }
     }

@@ -33,6 +33,9 @@ pub enum Metric {
     KinematicInfeasible,
     ProgressRatio,
     Stuck,
+    SdcWrongway,
+    SdcOffRoute,
+    SdcProgression,
     Flagged,
 }
 
@@ -45,7 +48,7 @@ pub enum MetricKind {
 
 impl Metric {
     /// Every metric, in report column order.
-    pub const ALL: [Metric; 9] = [
+    pub const ALL: [Metric; 12] = [
         Metric::LogAde,
         Metric::LogFde,
         Metric::Collision,
@@ -54,16 +57,21 @@ impl Metric {
         Metric::KinematicInfeasible,
         Metric::ProgressRatio,
         Metric::Stuck,
+        Metric::SdcWrongway,
+        Metric::SdcOffRoute,
+        Metric::SdcProgression,
         Metric::Flagged,
     ];
 
     /// The rate metrics, in report column order.
-    pub const RATES: [Metric; 6] = [
+    pub const RATES: [Metric; 8] = [
         Metric::Collision,
         Metric::AtFaultCollision,
         Metric::Offroad,
         Metric::KinematicInfeasible,
         Metric::Stuck,
+        Metric::SdcWrongway,
+        Metric::SdcOffRoute,
         Metric::Flagged,
     ];
 
@@ -78,6 +86,9 @@ impl Metric {
             Metric::KinematicInfeasible => "kinematic_infeasible",
             Metric::ProgressRatio => "progress_ratio",
             Metric::Stuck => "stuck",
+            Metric::SdcWrongway => "sdc_wrongway",
+            Metric::SdcOffRoute => "sdc_off_route",
+            Metric::SdcProgression => "sdc_progression",
             Metric::Flagged => "flagged",
         }
     }
@@ -93,16 +104,19 @@ impl Metric {
             Metric::KinematicInfeasible => "Kin. infeasible",
             Metric::ProgressRatio => "Progress ratio",
             Metric::Stuck => "Stuck",
+            Metric::SdcWrongway => "Wrong-way",
+            Metric::SdcOffRoute => "Off-route",
+            Metric::SdcProgression => "Progression",
             Metric::Flagged => "Flagged",
         }
     }
 
     /// The unit shown in absolute tables: `%` for rates, `m` for the log
-    /// distances, none for the progress ratio.
+    /// distances, none for the progress ratio and Waymax's progression.
     pub fn unit(self) -> Option<&'static str> {
         match self {
             Metric::LogAde | Metric::LogFde => Some("m"),
-            Metric::ProgressRatio => None,
+            Metric::ProgressRatio | Metric::SdcProgression => None,
             _ => Some("%"),
         }
     }
@@ -110,15 +124,16 @@ impl Metric {
     /// Rate or mean.
     pub fn kind(self) -> MetricKind {
         match self {
-            Metric::LogAde | Metric::LogFde | Metric::ProgressRatio => MetricKind::Mean,
+            Metric::LogAde | Metric::LogFde | Metric::ProgressRatio | Metric::SdcProgression => MetricKind::Mean,
             _ => MetricKind::Rate,
         }
     }
 
-    /// True for metrics where a larger value is better (only `progress_ratio`);
-    /// baseline gates use it to decide which direction is "worse".
+    /// True for metrics where a larger value is better (`progress_ratio`,
+    /// `sdc_progression`); baseline gates use it to decide which direction
+    /// is "worse".
     pub fn higher_is_better(self) -> bool {
-        matches!(self, Metric::ProgressRatio)
+        matches!(self, Metric::ProgressRatio | Metric::SdcProgression)
     }
 
     /// The valid names, comma-separated (for error messages).
@@ -296,6 +311,12 @@ pub struct AgentSummary {
     pub progress_ratio: MeanStat,
     /// Denominator: episodes where `stuck` is not null (the log moves >= 5 m).
     pub stuck: RateStat,
+    /// Denominator: episodes whose scene has lane paths from the ego's start.
+    pub sdc_wrongway: RateStat,
+    /// Denominator: episodes whose scene has a route (on-route paths).
+    pub sdc_off_route: RateStat,
+    /// Mean of the last step's Waymax progression (scenes with a route).
+    pub sdc_progression: MeanStat,
     /// Episodes with `replaced_actions > 0`.
     pub flagged: RateStat,
 }
@@ -312,6 +333,9 @@ impl AgentSummary {
             Metric::KinematicInfeasible => Stat::Rate(&self.kinematic_infeasible),
             Metric::ProgressRatio => Stat::Mean(&self.progress_ratio),
             Metric::Stuck => Stat::Rate(&self.stuck),
+            Metric::SdcWrongway => Stat::Rate(&self.sdc_wrongway),
+            Metric::SdcOffRoute => Stat::Rate(&self.sdc_off_route),
+            Metric::SdcProgression => Stat::Mean(&self.sdc_progression),
             Metric::Flagged => Stat::Rate(&self.flagged),
         }
     }
@@ -337,6 +361,8 @@ pub(crate) fn summary_aggs() -> Vec<Expr> {
         "offroad",
         "kinematic_infeasible",
         "stuck",
+        "sdc_wrongway",
+        "sdc_off_route",
         "flagged",
     ] {
         aggs.push(
@@ -348,7 +374,7 @@ pub(crate) fn summary_aggs() -> Vec<Expr> {
         );
         aggs.push(col(name).count().cast(DataType::UInt64).alias(format!("{name}__n")));
     }
-    for name in ["log_ade", "log_fde", "progress_ratio"] {
+    for name in ["log_ade", "log_fde", "progress_ratio", "sdc_progression"] {
         aggs.push(col(name).mean().alias(format!("{name}__mean")));
         aggs.push(col(name).std(1).alias(format!("{name}__sd")));
         aggs.push(col(name).count().cast(DataType::UInt64).alias(format!("{name}__n")));
@@ -408,6 +434,9 @@ impl<'a> AggReader<'a> {
             kinematic_infeasible: self.rate("kinematic_infeasible", i)?,
             progress_ratio: self.mean("progress_ratio", i)?,
             stuck: self.rate("stuck", i)?,
+            sdc_wrongway: self.rate("sdc_wrongway", i)?,
+            sdc_off_route: self.rate("sdc_off_route", i)?,
+            sdc_progression: self.mean("sdc_progression", i)?,
             flagged: self.rate("flagged", i)?,
         })
     }
@@ -580,6 +609,15 @@ mod tests {
             assert_eq!((a.stuck.numerator, a.stuck.denominator), (stuck_k, stuck_n));
             let flagged = mine.iter().filter(|r| r.metrics.replaced_actions > 0).count() as u64;
             assert_eq!(a.flagged.numerator, flagged);
+            // The Waymax route metrics: null scenes leave the denominator.
+            let ww_n = mine.iter().filter(|r| r.metrics.sdc_wrongway.is_some()).count() as u64;
+            let ww_k = mine.iter().filter(|r| r.metrics.sdc_wrongway == Some(true)).count() as u64;
+            assert_eq!((a.sdc_wrongway.numerator, a.sdc_wrongway.denominator), (ww_k, ww_n));
+            assert_eq!((ww_k, ww_n), (1, 3), "{}", a.agent);
+            let or_k = mine.iter().filter(|r| r.metrics.sdc_off_route == Some(true)).count() as u64;
+            assert_eq!(a.sdc_off_route.numerator, or_k);
+            assert_eq!(a.sdc_off_route.denominator, 3);
+            assert_eq!(a.sdc_progression.n, 3);
             let ades: Vec<f64> = mine.iter().filter_map(|r| r.metrics.log_ade).collect();
             assert_eq!(a.log_ade.n, ades.len() as u64);
             if !ades.is_empty() {

@@ -34,6 +34,23 @@ pub struct EpisodeMetrics {
     pub progress_ratio: Option<f64>,
     /// Stuck per SPEC; None when the log moves less than 5 m (excluded).
     pub stuck: Option<bool>,
+    // The Waymax route metrics default to None when reading records (MCAP
+    // recordings) written before them.
+    /// Waymax `sdc_wrongway`: some step farther than 3.5 m from every lane
+    /// path the SDC could legally follow from its start; None when the
+    /// scene has no such path (no lane near the start).
+    #[serde(default)]
+    pub sdc_wrongway: Option<bool>,
+    /// Waymax `sdc_off_route`: some step off the logged route's paths
+    /// (more than 5 m from them, or 2 m farther than from an off-route
+    /// path); None when the scene has no route.
+    #[serde(default)]
+    pub sdc_off_route: Option<bool>,
+    /// Waymax `sdc_progression` at the last step: progress along the route
+    /// path, 0 at the logged start, 1 where the log ends; None when the
+    /// scene has no route.
+    #[serde(default)]
+    pub sdc_progression: Option<f64>,
     /// Decisions whose action was not finite and was replaced.
     pub replaced_actions: u32,
     /// Steps whose action was clipped to the limits.
@@ -70,6 +87,17 @@ pub struct StepRecord {
     pub infeasible: bool,
     /// Progress along the route so far, m.
     pub progress: f64,
+    /// Waymax's per-step `sdc_wrongway` value: 0 within 3.5 m of a lane
+    /// path, else the distance to the nearest path point, m (None: no paths).
+    #[serde(default)]
+    pub wrongway_distance: Option<f64>,
+    /// Waymax's per-step `sdc_off_route` value: 0 on route, else the
+    /// distance to the nearest on-route path point, m (None: no route).
+    #[serde(default)]
+    pub off_route_distance: Option<f64>,
+    /// Waymax's per-step `sdc_progression` (None: no route).
+    #[serde(default)]
+    pub progression: Option<f64>,
 }
 
 /// One (scene, agent, episode) result.

@@ -63,7 +63,11 @@ impl OrientedBox {
 }
 
 /// Separating-axis test on the 4 box axes. True iff the projections overlap
-/// with positive length on every axis (touching boxes do not overlap).
+/// with positive length on every axis (touching boxes do not overlap). A
+/// box of zero length or width projects to a point on one of its own axes,
+/// so it never overlaps anything, exactly as in Waymax's `has_overlap`
+/// (the zero-size pedestrians of GPUDrive/Nocturne conversions count as no
+/// collision there, and here).
 pub fn boxes_overlap(a: &OrientedBox, b: &OrientedBox) -> bool {
     let dx = b.x - a.x;
     let dy = b.y - a.y;
@@ -77,7 +81,10 @@ pub fn boxes_overlap(a: &OrientedBox, b: &OrientedBox) -> bool {
         let ra = ha * (ca * ax[0] + sa * ax[1]).abs() + wa * (-sa * ax[0] + ca * ax[1]).abs();
         let rb = hb * (cb * ax[0] + sb * ax[1]).abs() + wb * (-sb * ax[0] + cb * ax[1]).abs();
         let dist = (dx * ax[0] + dy * ax[1]).abs();
-        if dist >= ra + rb {
+        // With both half extents positive, the projections share a stretch
+        // of positive length iff the centres are closer than their sum; a
+        // zero extent shares at most a point.
+        if dist >= ra + rb || !(ra > 0.0 && rb > 0.0) {
             return false;
         }
     }
@@ -136,6 +143,22 @@ mod tests {
         assert!(boxes_overlap(&a, &c));
         let d = OrientedBox::new(0.0, 2.0, 4.0, 2.0, 0.0);
         assert!(!boxes_overlap(&a, &d));
+    }
+
+    /// Issue 11: a zero-size box (a pedestrian whose size the converter
+    /// lost) inside another never overlaps it, as in Waymax.
+    #[test]
+    fn zero_size_boxes_never_overlap() {
+        let ego = OrientedBox::new(0.0, 0.0, 4.5, 2.0, 0.3);
+        for (l, w) in [(0.0, 0.0), (0.0, 0.8), (0.8, 0.0)] {
+            for yaw in [0.0, 0.7, PI / 2.0] {
+                let ped = OrientedBox::new(0.2, -0.1, l, w, yaw);
+                assert!(!boxes_overlap(&ego, &ped), "{l} x {w} at {yaw}");
+                assert!(!boxes_overlap(&ped, &ego), "{l} x {w} at {yaw}");
+            }
+        }
+        // The same pedestrian with a size is a collision.
+        assert!(boxes_overlap(&ego, &OrientedBox::new(0.2, -0.1, 0.8, 0.8, 0.0)));
     }
 
     #[test]

@@ -15,6 +15,7 @@ pub mod idm;
 pub mod metrics;
 pub mod rng;
 pub mod roadgraph;
+pub mod route_paths;
 pub mod scene;
 pub mod sim;
 pub mod synthetic;

@@ -137,6 +137,22 @@ mod tests {
         assert_eq!(first_overlap(&ego, &boxes, &[true, false, true], 0), None);
     }
 
+    /// Issue 11: a pedestrian logged with a zero size standing inside the
+    /// ego's box is no collision (Waymax counts none); the imputed 0.8 m
+    /// box the readers used to give it was one.
+    #[test]
+    fn zero_size_pedestrian_inside_the_ego_is_not_a_collision() {
+        let ego = OrientedBox::new(10.0, 0.0, 4.5, 2.0, 0.0);
+        let logged = OrientedBox::new(10.5, 0.3, 0.0, 0.0, 1.0);
+        let (l, w) = crate::ObjectType::Pedestrian.typical_size();
+        let imputed = OrientedBox::new(10.5, 0.3, l, w, 1.0);
+        assert_eq!(first_overlap(&ego, &[ego, logged], &[true, true], 0), None);
+        assert_eq!(first_overlap(&ego, &[ego, imputed], &[true, true], 0), Some(1));
+        let edges = road();
+        let c = all_object_step(&edges, &[ego, logged], &[true, true], &mut AllObjectScratch::default());
+        assert_eq!(c.overlapping, 0);
+    }
+
     #[test]
     fn fault_front_versus_rear() {
         let ego = OrientedBox::new(0.0, 0.0, 4.0, 2.0, 0.0);

@@ -147,19 +147,31 @@ impl PointGrid {
 
 impl RoadEdgeIndex {
     /// Indexes every point of every road-edge polyline (boundary and median).
-    /// A point's direction is the unit vector to the next point of its
-    /// polyline; the last point repeats the last segment's direction.
+    /// A point's direction is the polyline's own (`MapPolyline::dirs`, as
+    /// WOMD tf.Example files store them) when it has one per point, else
+    /// the unit vector to the next point of its polyline, the last point
+    /// repeating the last segment's direction.
     pub fn new(map: &[MapPolyline]) -> Self {
         let mut points = Vec::new();
         let mut dirs = Vec::new();
         let mut polyline = Vec::new();
         for (pi, pl) in map.iter().enumerate().filter(|(_, p)| p.kind.is_road_edge()) {
-            let pts: Vec<[f64; 2]> = pl
-                .points
-                .iter()
-                .copied()
-                .filter(|p| p[0].is_finite() && p[1].is_finite())
-                .collect();
+            let finite = |p: &[f64; 2]| p[0].is_finite() && p[1].is_finite();
+            if pl.dirs.len() == pl.points.len() {
+                // The file's directions, exactly as stored (a non-finite one
+                // reads as no direction: its cross product is 0).
+                let kept: Vec<usize> = (0..pl.points.len()).filter(|&k| finite(&pl.points[k])).collect();
+                if kept.len() < 2 {
+                    continue;
+                }
+                for k in kept {
+                    points.push(pl.points[k]);
+                    dirs.push(if finite(&pl.dirs[k]) { pl.dirs[k] } else { [0.0, 0.0] });
+                    polyline.push(pi as u32);
+                }
+                continue;
+            }
+            let pts: Vec<[f64; 2]> = pl.points.iter().copied().filter(finite).collect();
             if pts.len() < 2 {
                 continue;
             }
@@ -210,9 +222,13 @@ impl RoadEdgeIndex {
     }
 
     /// Signed distance from `q` to the nearest road-edge point: positive is
-    /// off the road. Waymax rule: sign of cross(q - p, d) at the nearest
-    /// point p, or at the previous point of the same polyline when that one
-    /// gives a smaller |cross|. `None` when the map has no road edges.
+    /// off the road. Waymax rule (metrics/roadgraph.py): sign of
+    /// cross(q - p, d) at the nearest point p, or of the previous point's
+    /// cross product when that point is on the same polyline and its cross
+    /// is smaller, signed (`cross_prior < cross`). Signed, not by absolute
+    /// value: at a sharp corner of an edge the two crosses have opposite
+    /// signs and about the same size, and Waymax lets the more on-road one
+    /// (the negative) win. `None` when the map has no road edges.
     pub fn signed_distance(&self, q: [f64; 2]) -> Option<f64> {
         if !(q[0].is_finite() && q[1].is_finite()) {
             return None;
@@ -223,7 +239,7 @@ impl RoadEdgeIndex {
         let mut c = cross(to_q, self.dirs[i]);
         if i > 0 && self.polyline[i - 1] == self.polyline[i] {
             let cp = cross(to_q, self.dirs[i - 1]);
-            if cp.abs() < c.abs() {
+            if cp < c {
                 c = cp;
             }
         }
@@ -411,6 +427,48 @@ mod tests {
                 proptest::prop_assert!(got == brute || d(got) == d(brute));
             }
         }
+    }
+
+    /// Waymax's corner rule (issue 11): at the corner point of an edge that
+    /// turns right (the road wraps around the corner), a query on the road
+    /// beside the incoming segment has a positive cross with the corner's
+    /// own direction and a larger-magnitude negative cross with the prior
+    /// point's. The old |cross| comparison kept the positive one (offroad
+    /// at +0.5 m); Waymax's signed `cross_prior < cross` takes the prior's
+    /// (on the road, -0.5 m).
+    #[test]
+    fn right_angle_corner_uses_the_signed_smaller_cross() {
+        // East along y = 0 to the corner (10, 0), then south: the road is
+        // left of each segment, y > 0 or x > 10.
+        let mut pts: Vec<[f64; 2]> = (0..=10).map(|i| [i as f64, 0.0]).collect();
+        pts.extend((1..=10).map(|i| [10.0, -(i as f64)]));
+        let idx = RoadEdgeIndex::new(&[MapPolyline::new(1, MapFeatureKind::RoadEdgeBoundary, pts)]);
+        let q = [9.7, 0.4];
+        let i = idx.nearest_point(q).unwrap();
+        assert_eq!(idx.points[i], [10.0, 0.0], "the corner is the nearest point");
+        let to_q = [q[0] - 10.0, q[1]];
+        let (c, c_prior) = (cross(to_q, idx.dirs[i]), cross(to_q, idx.dirs[i - 1]));
+        assert!((c - 0.3).abs() < 1e-12 && (c_prior + 0.4).abs() < 1e-12, "{c} {c_prior}");
+        // The old rule (smaller |cross|) would keep +0.3: offroad at +0.5 m.
+        let old = if c_prior.abs() < c.abs() { c_prior } else { c };
+        assert!(old > 0.0);
+        let d = idx.signed_distance(q).unwrap();
+        assert!((d + 0.5).abs() < 1e-12, "Waymax: on the road at -0.5 m, got {d}");
+        // Where both crosses agree nothing changes: off the road in the
+        // corner's outside quadrant, on it past the corner.
+        assert!(idx.signed_distance([9.7, -0.4]).unwrap() > 0.0);
+        assert!(idx.signed_distance([10.3, 0.4]).unwrap() < 0.0);
+    }
+
+    #[test]
+    fn stored_directions_are_used_as_given() {
+        // The same straight edge, but the file says its points face west:
+        // the road side flips with them (no recomputation).
+        let mut edge = MapPolyline::new(1, MapFeatureKind::RoadEdgeBoundary, vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]);
+        let q = [1.0, 1.0];
+        assert!(RoadEdgeIndex::new(std::slice::from_ref(&edge)).signed_distance(q).unwrap() < 0.0);
+        edge.dirs = vec![[-1.0, 0.0]; 3];
+        assert!(RoadEdgeIndex::new(&[edge]).signed_distance(q).unwrap() > 0.0);
     }
 
     #[test]

@@ -27,9 +27,24 @@ impl ObjectType {
             ObjectType::Other => "other",
         }
     }
+
+    /// A typical (length, width) of the type, m: what pictures draw for an
+    /// object logged with a zero size. Never used by a metric.
+    pub fn typical_size(self) -> (f64, f64) {
+        match self {
+            ObjectType::Vehicle => (4.5, 2.0),
+            ObjectType::Pedestrian => (0.8, 0.8),
+            ObjectType::Cyclist => (1.8, 0.7),
+            ObjectType::Other => (1.0, 1.0),
+        }
+    }
 }
 
-/// Static per-object information.
+/// Static per-object information. `length` and `width` are the logged
+/// size as it is, zero included (GPUDrive/Nocturne conversions lost the
+/// size of some objects): the overlap metric uses them, and under its
+/// separating-axis rule a zero-length or zero-width box never overlaps, as
+/// in Waymax. Pictures use [`ObjectInfo::display_size`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ObjectInfo {
     pub id: i64,
@@ -37,6 +52,19 @@ pub struct ObjectInfo {
     pub length: f64,
     pub width: f64,
     pub height: f64,
+}
+
+impl ObjectInfo {
+    /// The size to draw: the logged one, or the type's typical size when
+    /// the log has a zero length or width (so the object stays visible).
+    /// Display only; metrics and planners use `length` and `width`.
+    pub fn display_size(&self) -> (f64, f64) {
+        if self.length > 0.0 && self.width > 0.0 {
+            (self.length, self.width)
+        } else {
+            self.kind.typical_size()
+        }
+    }
 }
 
 /// Logged (or simulated) states as a struct of arrays, row-major:
@@ -206,6 +234,12 @@ pub struct MapPolyline {
     pub exit_lanes: Vec<i64>,
     pub left_neighbors: Vec<i64>,
     pub right_neighbors: Vec<i64>,
+    /// Per-point directions as the source stored them (WOMD tf.Example's
+    /// `roadgraph_samples/dir`), one per point; empty when the source has
+    /// none and they derive from the points (`RoadEdgeIndex`). Offroad
+    /// signs use the stored ones, as Waymax does.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dirs: Vec<[f64; 2]>,
 }
 
 impl MapPolyline {
@@ -219,7 +253,30 @@ impl MapPolyline {
             exit_lanes: Vec::new(),
             left_neighbors: Vec::new(),
             right_neighbors: Vec::new(),
+            dirs: Vec::new(),
         }
+    }
+
+    /// The direction of each point: the stored ones when there is one per
+    /// point, else the unit vector to the next point (the last point
+    /// repeats the last segment's; a zero-length segment gives [0, 0]).
+    pub fn point_dirs(&self) -> Vec<[f64; 2]> {
+        if self.dirs.len() == self.points.len() {
+            return self.dirs.clone();
+        }
+        let pts = &self.points;
+        (0..pts.len())
+            .map(|k| {
+                let (a, b) = match (k.checked_sub(1), k + 1 < pts.len()) {
+                    (_, true) => (pts[k], pts[k + 1]),
+                    (Some(j), false) => (pts[j], pts[k]),
+                    (None, false) => return [0.0, 0.0],
+                };
+                let d = [b[0] - a[0], b[1] - a[1]];
+                let n = d[0].hypot(d[1]);
+                if n > 0.0 { [d[0] / n, d[1] / n] } else { [0.0, 0.0] }
+            })
+            .collect()
     }
 }
 

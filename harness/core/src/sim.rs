@@ -16,6 +16,7 @@ use crate::metrics::{
 };
 use crate::rng::HarnessRng;
 use crate::roadgraph::{ArcPolyline, RoadEdgeIndex};
+use crate::route_paths::SdcPaths;
 use crate::scene::{Scene, Trajectories};
 use crate::{DEFAULT_ACTION_REPEAT, DT};
 use serde::{Deserialize, Serialize};
@@ -68,6 +69,8 @@ impl Default for SimConfig {
 pub struct SceneGeometry {
     pub edges: RoadEdgeIndex,
     pub route: ArcPolyline,
+    /// The SDC's lane-graph paths, for Waymax's route metrics.
+    pub paths: SdcPaths,
     /// Route arc length of the logged ego at the current index.
     log_start_s: f64,
     /// Route progress of the logged ego at its last valid step, m.
@@ -99,6 +102,7 @@ impl SceneGeometry {
         Self {
             edges,
             route,
+            paths: SdcPaths::new(scene),
             log_start_s,
             log_progress,
             log_path_length: path,
@@ -129,6 +133,11 @@ struct Accum {
     replaced: u32,
     clipped: u32,
     progress: f64,
+    /// Route metrics: any step wrong-way / off-route (None until a step
+    /// has a value), progression at the last step.
+    wrongway: Option<bool>,
+    off_route: Option<bool>,
+    progression: Option<f64>,
     /// Objects the ego has touched so far (fault is judged at first contact).
     contacted: Vec<usize>,
     steps: u32,
@@ -407,6 +416,14 @@ impl<'a> Simulation<'a> {
             .project([next.x, next.y])
             .map_or(0.0, |p| p.s - self.geo.log_start_s);
         self.acc.progress = progress;
+        let route = self.geo.paths.step([next.x, next.y]);
+        if let Some(d) = route.wrongway {
+            self.acc.wrongway = Some(self.acc.wrongway.unwrap_or(false) || d > 0.0);
+        }
+        if let Some(d) = route.off_route {
+            self.acc.off_route = Some(self.acc.off_route.unwrap_or(false) || d > 0.0);
+        }
+        self.acc.progression = route.progression;
 
         if self.cfg.metric_scope == MetricScope::AllObjects {
             let mut c = all_object_step(&self.geo.edges, &self.boxes, &self.valid, &mut self.scratch);
@@ -438,6 +455,9 @@ impl<'a> Simulation<'a> {
                 offroad,
                 infeasible,
                 progress,
+                wrongway_distance: route.wrongway,
+                off_route_distance: route.off_route,
+                progression: route.progression,
             });
         }
     }
@@ -480,6 +500,9 @@ impl<'a> Simulation<'a> {
             log_progress: self.geo.log_progress,
             progress_ratio,
             stuck,
+            sdc_wrongway: a.wrongway,
+            sdc_off_route: a.off_route,
+            sdc_progression: a.progression,
             replaced_actions: a.replaced,
             clipped_actions: a.clipped,
         };

@@ -207,11 +207,13 @@ fn scene_update(trace: &EpisodeTrace, t: usize) -> SceneUpdate {
             role_color(o.kind, i == scene.sdc)
         };
         let h = if o.height > 0.0 { o.height } else { 1.5 };
+        // Zero-size objects (logged so, never colliding) drawn at a typical size.
+        let (length, width) = o.display_size();
         objects.cubes.push(CubePrimitive {
             pose: yaw_pose(s.x, s.y, 0.5 * h, s.yaw),
             size: Some(Vector3 {
-                x: o.length,
-                y: o.width,
+                x: length,
+                y: width,
                 z: h,
             }),
             color: color(r, g, b, 0.9),
@@ -221,12 +223,12 @@ fn scene_update(trace: &EpisodeTrace, t: usize) -> SceneUpdate {
     let ego = scene.sdc;
     if scene.log.is_valid(ego, t) {
         let s = scene.log.state(ego, t);
-        let o = &scene.objects[ego];
+        let (length, width) = scene.objects[ego].display_size();
         ghost.cubes.push(CubePrimitive {
             pose: yaw_pose(s.x, s.y, 0.05, s.yaw),
             size: Some(Vector3 {
-                x: o.length,
-                y: o.width,
+                x: length,
+                y: width,
                 z: 0.1,
             }),
             color: color(0.2, 0.85, 0.35, 0.35),

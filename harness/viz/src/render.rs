@@ -208,7 +208,9 @@ pub fn render_png(
             continue;
         }
         let s = states.state(i, step);
-        let b = harness_core::geometry::OrientedBox::new(s.x, s.y, o.length, o.width, s.yaw);
+        // Zero-size objects (logged so, never colliding) drawn at a typical size.
+        let (length, width) = o.display_size();
+        let b = harness_core::geometry::OrientedBox::new(s.x, s.y, length, width, s.yaw);
         let mut poly = path_of(&b.corners());
         let fill = if hit[i] {
             RGBColor(240, 30, 25)

@@ -46,7 +46,7 @@ use harness_core::roadgraph::ArcPolyline;
 use harness_core::{ObjectType, Scene};
 use harness_scenarios::readers::log_replay::{self, LogFormat, LogReplayParams, LogReplaySource};
 use harness_scenarios::readers::route::{ROUTE_EXTENSION_M, ego_route};
-use harness_scenarios::readers::{Recording, commonroad, womd_json, womd_tfrecord};
+use harness_scenarios::readers::{Recording, commonroad, womd_json, womd_tf_example, womd_tfrecord};
 use harness_scenarios::{ProceduralParams, ScenarioSource, SourceContext, generate_scene};
 use rand::Rng;
 use rayon::prelude::*;
@@ -355,6 +355,7 @@ fn read_recordings(format: LogFormat, path: &Path) -> Result<Vec<Recording>, Lea
         LogFormat::Commonroad => commonroad::read_file(path, true).map(|r| vec![r]),
         LogFormat::WomdJson => womd_json::read_file(path).map(|r| vec![r]),
         LogFormat::WomdTfrecord => womd_tfrecord::read_file(path),
+        LogFormat::WomdTfExample => womd_tf_example::read_file(path),
     }
     .map_err(data_error)
 }

@@ -1,5 +1,6 @@
 //! The `kind: log_replay` scenario source: recorded scenes from a folder of
-//! log files (WOMD JSON, CommonRoad XML or WOMD Scenario TFRecord). At build
+//! log files (WOMD JSON, CommonRoad XML, WOMD Scenario TFRecord or WOMD
+//! tf.Example TFRecord, the input Waymax reads). At build
 //! time it lists the selected files (sorted relative paths, so the scene
 //! order never depends on the file system), reads each once to find its ego
 //! candidates under the suite's `ego:` rule, and keeps only that index;
@@ -13,7 +14,7 @@
 //! kind: log_replay
 //! count: 20                   # optional, acts as `limit`
 //! params:
-//!   format: womd_json         # or commonroad, womd_tfrecord
+//!   format: womd_json         # or commonroad, womd_tfrecord, womd_tf_example
 //!   data_root: ../../shared/data/womd-json   # relative to the suite file
 //!   files: [tfrecord-*]       # optional: names, folders, `*`/`?` patterns
 //!   ego: sdc                  # sdc | every_vehicle | {object_id: 17}
@@ -24,10 +25,12 @@
 //!
 //! A CLI `--data-root` (`SourceContext::data_root`) replaces `data_root`:
 //! when the folder has a subfolder named after the format's usual folder
-//! (`womd-json`, `commonroad`, `womd-tfrecord`) that subfolder is used, so
-//! one flag pointing at a copy of `shared/data` serves every real-data suite.
+//! (`womd-json`, `commonroad`, `womd-tfrecord`, and WOMD's own `tf_example`
+//! for `womd_tf_example`) that subfolder is used, so one flag pointing at a
+//! copy of `shared/data`, or at WOMD's `uncompressed/` folder, serves every
+//! real-data suite.
 
-use super::{ReadError, Recording, commonroad, womd_json, womd_tfrecord};
+use super::{ReadError, Recording, commonroad, womd_json, womd_tf_example, womd_tfrecord};
 use crate::source::{ScenarioSource, SourceContext, SourceError, field_of};
 use harness_core::{ObjectType, Scene};
 use serde::Deserialize;
@@ -42,6 +45,8 @@ pub enum LogFormat {
     Commonroad,
     /// WOMD `Scenario` protos in TFRecord files, many scenes a file.
     WomdTfrecord,
+    /// WOMD `tf.Example` protos in TFRecord files (Waymax's input).
+    WomdTfExample,
 }
 
 impl LogFormat {
@@ -50,7 +55,7 @@ impl LogFormat {
         match self {
             LogFormat::WomdJson => ".json",
             LogFormat::Commonroad => ".xml",
-            LogFormat::WomdTfrecord => ".tfrecord (or .tfrecord-NNNNN-of-NNNNN)",
+            LogFormat::WomdTfrecord | LogFormat::WomdTfExample => ".tfrecord (or .tfrecord-NNNNN-of-NNNNN)",
         }
     }
 
@@ -60,7 +65,7 @@ impl LogFormat {
         match self {
             LogFormat::WomdJson => has_extension("json"),
             LogFormat::Commonroad => has_extension("xml"),
-            LogFormat::WomdTfrecord => path
+            LogFormat::WomdTfrecord | LogFormat::WomdTfExample => path
                 .file_name()
                 .is_some_and(|n| womd_tfrecord::is_tfrecord_name(&n.to_string_lossy())),
         }
@@ -72,12 +77,17 @@ impl LogFormat {
             LogFormat::WomdJson => "womd-json",
             LogFormat::Commonroad => "commonroad",
             LogFormat::WomdTfrecord => "womd-tfrecord",
+            // WOMD's own layout: uncompressed/tf_example/{training,validation}.
+            LogFormat::WomdTfExample => "tf_example",
         }
     }
 
     /// Prefix of scene ids.
     fn id_prefix(self) -> &'static str {
-        self.usual_folder()
+        match self {
+            LogFormat::WomdTfExample => "womd-tf-example",
+            other => other.usual_folder(),
+        }
     }
 
     /// Every recording of a file with where it is in the file, streamed
@@ -91,7 +101,7 @@ impl LogFormat {
         match self {
             LogFormat::WomdJson => whole(womd_json::read_file(path)),
             LogFormat::Commonroad => whole(commonroad::read_file(path, with_map)),
-            LogFormat::WomdTfrecord => match womd_tfrecord::ScenarioReader::open(path, with_map) {
+            LogFormat::WomdTfrecord | LogFormat::WomdTfExample => match self.open_records(path, with_map) {
                 Ok(reader) => Box::new(reader.map(|r| {
                     r.map(|e| {
                         let at = RecordAt {
@@ -112,12 +122,25 @@ impl LogFormat {
             LogFormat::WomdJson => womd_json::read_file(path),
             LogFormat::Commonroad => commonroad::read_file(path, with_map),
             LogFormat::WomdTfrecord => womd_tfrecord::read_record_at(path, at.offset, at.index, with_map),
+            LogFormat::WomdTfExample => womd_tf_example::read_record_at(path, at.offset, at.index, with_map),
+        }
+    }
+
+    /// The record stream of a TFRecord file of this format.
+    fn open_records(
+        self,
+        path: &Path,
+        with_map: bool,
+    ) -> Result<womd_tfrecord::ScenarioReader<std::io::BufReader<std::fs::File>>, ReadError> {
+        match self {
+            LogFormat::WomdTfExample => womd_tf_example::open(path, with_map),
+            _ => womd_tfrecord::ScenarioReader::open(path, with_map),
         }
     }
 
     /// Whether a file holds many recordings.
     fn is_multi_scene(self) -> bool {
-        self == LogFormat::WomdTfrecord
+        matches!(self, LogFormat::WomdTfrecord | LogFormat::WomdTfExample)
     }
 }
 
@@ -291,7 +314,7 @@ pub fn build(
         ));
     }
     let ego_rule = params.ego.unwrap_or(match params.format {
-        LogFormat::WomdJson | LogFormat::WomdTfrecord => EgoRule::Sdc,
+        LogFormat::WomdJson | LogFormat::WomdTfrecord | LogFormat::WomdTfExample => EgoRule::Sdc,
         LogFormat::Commonroad => EgoRule::EveryVehicle,
     });
     let limit = match (params.limit, count) {

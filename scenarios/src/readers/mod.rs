@@ -2,7 +2,8 @@
 //! of the Waymo Open Motion Dataset (`womd_json`) and CommonRoad XML
 //! scenarios such as the NGSIM recordings (`commonroad`), and WOMD's own
 //! `Scenario` TFRecord files (`womd_tfrecord`, many scenes a file; framing
-//! in `tfrecord`, the protobuf in `womd_proto`). Each reader turns one
+//! in `tfrecord`, the protobuf in `womd_proto`) and WOMD's tf.Example
+//! TFRecord files, Waymax's input (`womd_tf_example`, same framing). Each reader turns one
 //! file (one record of a TFRecord file) into a [`Recording`]: the objects,
 //! their logged states with a validity mask, the map in WOMD feature kinds
 //! (road edges oriented with the road on their left) and traffic lights.
@@ -17,6 +18,7 @@ pub mod route;
 pub mod tfrecord;
 pub mod womd_json;
 pub mod womd_proto;
+pub mod womd_tf_example;
 pub mod womd_tfrecord;
 
 use harness_core::{MapPolyline, ObjectInfo, Scene, TrafficLight, Trajectories};

@@ -13,8 +13,11 @@
 //! street), road lines (WOMD codes; missing codes read as broken single
 //! white, the most common line), road edges (median where the code says
 //! 16, boundary otherwise), stop signs, crosswalks, speed bumps and
-//! driveways. Objects the Nocturne converter left with a 0 x 0 size get
-//! the typical size of their type (tag `imputed-sizes:N`). The files carry
+//! driveways. Objects keep their logged size even when the Nocturne
+//! converter left it 0 x 0: the overlap metric must see what Waymax sees
+//! (a zero box never overlaps), so only pictures draw such objects at
+//! their type's typical size (`ObjectInfo::display_size`; tag
+//! `imputed-sizes-display-only:N` counts them). The files carry
 //! no lane connectivity, so lanes are connected where one ends at another's
 //! start, and left / right neighbours are inferred from the geometry:
 //! lanes running the same way 2-5 m to the side over a common stretch
@@ -37,8 +40,11 @@ use std::path::Path;
 pub const SENTINEL: f64 = -10000.0;
 /// Current index of a 91-step WOMD scene (10 steps of history).
 pub const WOMD_CURRENT_INDEX: usize = 10;
+/// Tag counting objects logged with a zero length or width: they keep it
+/// (the metric sees the logged size), pictures alone draw a typical size.
+pub const ZERO_SIZE_TAG: &str = "imputed-sizes-display-only";
 /// Lanes whose end and start are this close are connected, m.
-const LANE_JOIN_TOLERANCE_M: f64 = 0.5;
+pub(crate) const LANE_JOIN_TOLERANCE_M: f64 = 0.5;
 
 #[derive(Deserialize)]
 struct RawFile {
@@ -234,16 +240,6 @@ fn signal_state(s: &str) -> SignalState {
     }
 }
 
-/// Length and width (m) given to objects whose file size is zero.
-pub fn typical_size(kind: ObjectType) -> (f64, f64) {
-    match kind {
-        ObjectType::Vehicle => (4.5, 2.0),
-        ObjectType::Pedestrian => (0.8, 0.8),
-        ObjectType::Cyclist => (1.8, 0.7),
-        ObjectType::Other => (1.0, 1.0),
-    }
-}
-
 /// Per-object arrays after unpacking, before the heading unit is known.
 struct Unpacked {
     xy: Vec<[f64; 2]>,
@@ -270,7 +266,7 @@ fn convert(raw: RawFile, name: &str) -> Result<Recording, String> {
     }
     let mut objects = Vec::with_capacity(raw.objects.len());
     let mut unpacked = Vec::with_capacity(raw.objects.len());
-    let mut imputed_sizes = 0usize;
+    let mut zero_sizes = 0usize;
     for (i, o) in raw.objects.into_iter().enumerate() {
         let xy = o.position.into_xy(&format!("object {i} position"))?;
         let v = o.velocity.into_xy(&format!("object {i} velocity"))?;
@@ -296,16 +292,15 @@ fn convert(raw: RawFile, name: &str) -> Result<Recording, String> {
             .collect();
         let ever_valid = valid.iter().any(|&b| b);
         let kind = object_type(o.kind.as_deref());
-        let (mut length, mut width) = (o.length, o.width);
+        let (length, width) = (o.length, o.width);
         if ever_valid && !(length.is_finite() && width.is_finite() && length >= 0.0 && width >= 0.0) {
             return Err(format!("object {i}: invalid size {length} x {width}"));
         }
-        // The Nocturne converter lost the size of some objects (0 x 0); a
-        // zero box would be invisible to the overlap test, so such objects
-        // get the typical size of their type.
+        // The Nocturne converter lost the size of some objects (0 x 0).
+        // They stay zero: Waymax's overlap never counts them, and neither
+        // may ours; pictures impute a size (`display_size`).
         if ever_valid && (length == 0.0 || width == 0.0) {
-            (length, width) = typical_size(kind);
-            imputed_sizes += 1;
+            zero_sizes += 1;
         }
         objects.push(ObjectInfo {
             id: o.id.unwrap_or(i as i64),
@@ -413,8 +408,8 @@ fn convert(raw: RawFile, name: &str) -> Result<Recording, String> {
     if flipped > 0 {
         tags.push(format!("road-edges-reversed:{flipped}"));
     }
-    if imputed_sizes > 0 {
-        tags.push(format!("imputed-sizes:{imputed_sizes}"));
+    if zero_sizes > 0 {
+        tags.push(format!("{ZERO_SIZE_TAG}:{zero_sizes}"));
     }
     Ok(Recording {
         name: name.to_string(),
@@ -486,6 +481,8 @@ pub fn orient_road_edges(map: &mut [MapPolyline]) -> usize {
     for (e, (off, on)) in votes {
         if on == 0 && off >= 3 {
             map[edge_slots[e]].points.reverse();
+            // Stored directions (tf.Example) describe the old order.
+            map[edge_slots[e]].dirs.clear();
             flipped += 1;
         }
     }

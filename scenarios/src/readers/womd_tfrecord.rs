@@ -12,8 +12,8 @@
 //! valid when its `valid` bit is set and every value is finite and within
 //! `MAX_ABS_VALUE` (map points likewise; invalid
 //! steps stay zero, never filled), headings are wrapped to (-pi, pi], a
-//! zero-size object gets its type's typical size (tag `imputed-sizes:N`),
-//! lanes keep the file's graph (entry/exit lanes, neighbour ids), an
+//! zero-size object keeps its zero size (no collision, as in Waymax; tag
+//! `imputed-sizes-display-only:N`, pictures draw a typical size), lanes keep the file's graph (entry/exit lanes, neighbour ids), an
 //! undefined lane type reads as surface street and an unknown road-line
 //! type as broken single white, road edges are median or boundary and are
 //! checked against the lanes beside them (`womd_json::orient_road_edges`,
@@ -38,7 +38,7 @@
 //! int32, map features of unknown kind, stop signs that are not one point.
 
 use super::tfrecord::{self, FrameError, FrameProblem, RecordReader};
-use super::womd_json::{WOMD_CURRENT_INDEX, orient_road_edges, typical_size};
+use super::womd_json::{WOMD_CURRENT_INDEX, ZERO_SIZE_TAG, orient_road_edges};
 use super::womd_proto::{
     DynamicMapState, FeatureData, LaneCenter, LaneNeighbor, LaneSignalState, LaneType, MapFeature, MapPoint,
     ObjectState, Polygon, ROAD_EDGE_BOUNDARY, ROAD_EDGE_MEDIAN, RoadEdge, RoadLine, Scenario, Track, TrackObjectType,
@@ -65,7 +65,7 @@ pub const FORMAT_TAG: &str = "womd-tfrecord";
 /// byte here but as little as two bytes of input across lanes and steps,
 /// so a crafted record of a few MB could otherwise ask for gigabytes; real
 /// scenes have tens of lanes x 91 steps.
-const MAX_SIGNAL_CELLS: usize = 1 << 24;
+pub(crate) const MAX_SIGNAL_CELLS: usize = 1 << 24;
 
 /// What is wrong with one record of a TFRecord file (see
 /// `ReadError::Record`, which names the file and the record's offset).
@@ -75,6 +75,9 @@ pub enum RecordProblem {
     Frame(#[from] FrameProblem),
     #[error("not a WOMD Scenario: {0}")]
     Decode(#[from] prost::DecodeError),
+    /// Not a protobuf `tf.Example` (the `womd_tf_example` format).
+    #[error("not a tf.Example: {0}")]
+    DecodeExample(#[source] prost::DecodeError),
     /// A Scenario, but not a usable recording (inconsistent tracks, an
     /// out-of-range SDC or current index, no tracks).
     #[error("{0}")]
@@ -95,7 +98,7 @@ pub enum WriteError {
     Unrepresentable { scene: String, message: String },
 }
 
-fn record_error(path: &str, index: u64, offset: u64, problem: RecordProblem) -> ReadError {
+pub(crate) fn record_error(path: &str, index: u64, offset: u64, problem: RecordProblem) -> ReadError {
     ReadError::Record {
         path: path.to_string(),
         index,
@@ -104,7 +107,7 @@ fn record_error(path: &str, index: u64, offset: u64, problem: RecordProblem) -> 
     }
 }
 
-fn from_frame(path: &str, e: FrameError) -> ReadError {
+pub(crate) fn from_frame(path: &str, e: FrameError) -> ReadError {
     record_error(path, e.index, e.offset, RecordProblem::Frame(e.problem))
 }
 
@@ -139,6 +142,12 @@ pub struct ScenarioEntry {
     pub recording: Recording,
 }
 
+/// Turns one record's payload into a recording: `(data, file name, record
+/// index, with_map)`. [`decode_record`] reads a `Scenario`;
+/// `womd_tf_example` plugs in its tf.Example decoder, so both formats share
+/// the framing, the CRC checks and the byte-offset errors.
+pub type RecordDecoder = fn(&[u8], &str, u64, bool) -> Result<Recording, RecordProblem>;
+
 /// Streams the scenes of a TFRecord file, one record in memory at a time.
 /// A record that does not decode or convert is an error item and the
 /// stream goes on (its framing was sound); after a framing error (bad CRC,
@@ -149,11 +158,17 @@ pub struct ScenarioReader<R> {
     /// Names scenes without a `scenario_id`: `<file name>-<record index>`.
     file_name: String,
     with_map: bool,
+    decode: RecordDecoder,
 }
 
 impl ScenarioReader<BufReader<File>> {
     /// Opens a file; `with_map: false` skips converting the map (listing).
     pub fn open(path: &Path, with_map: bool) -> Result<Self, ReadError> {
+        Self::open_with(path, with_map, decode_record)
+    }
+
+    /// Opens a file whose records `decode` reads.
+    pub fn open_with(path: &Path, with_map: bool, decode: RecordDecoder) -> Result<Self, ReadError> {
         let io = |source| ReadError::Io {
             path: path.display().to_string(),
             source,
@@ -161,7 +176,7 @@ impl ScenarioReader<BufReader<File>> {
         let file = File::open(path).map_err(io)?;
         let size = file.metadata().map_err(io)?.len();
         let records = RecordReader::new(BufReader::with_capacity(1 << 16, file)).with_remaining(size);
-        Ok(Self::from_records(records, path, with_map))
+        Ok(Self::from_records(records, path, with_map).decoding(decode))
     }
 }
 
@@ -171,13 +186,20 @@ impl<R: BufRead> ScenarioReader<R> {
         Self::from_records(RecordReader::new(inner), path, with_map)
     }
 
-    fn from_records(records: RecordReader<R>, path: &Path, with_map: bool) -> Self {
+    pub(crate) fn from_records(records: RecordReader<R>, path: &Path, with_map: bool) -> Self {
         Self {
             records,
             path: path.display().to_string(),
             file_name: file_name_of(path),
             with_map,
+            decode: decode_record,
         }
+    }
+
+    /// The same reader with another record decoder.
+    pub fn decoding(mut self, decode: RecordDecoder) -> Self {
+        self.decode = decode;
+        self
     }
 }
 
@@ -190,7 +212,7 @@ impl<R: BufRead> Iterator for ScenarioReader<R> {
             Err(e) => return Some(Err(from_frame(&self.path, e))),
         };
         Some(
-            decode_record(&record.data, &self.file_name, record.index, self.with_map)
+            (self.decode)(&record.data, &self.file_name, record.index, self.with_map)
                 .map(|recording| ScenarioEntry {
                     index: record.index,
                     offset: record.offset,
@@ -201,13 +223,13 @@ impl<R: BufRead> Iterator for ScenarioReader<R> {
     }
 }
 
-fn file_name_of(path: &Path) -> String {
+pub(crate) fn file_name_of(path: &Path) -> String {
     path.file_name()
         .map_or_else(String::new, |s| s.to_string_lossy().into_owned())
 }
 
-/// One record's bytes to a recording.
-fn decode_record(data: &[u8], file_name: &str, index: u64, with_map: bool) -> Result<Recording, RecordProblem> {
+/// One record's bytes (a `Scenario`) to a recording.
+pub fn decode_record(data: &[u8], file_name: &str, index: u64, with_map: bool) -> Result<Recording, RecordProblem> {
     let scenario = Scenario::decode(data)?;
     let fallback = format!("{file_name}-{index:05}");
     scenario_to_recording(&scenario, &fallback, with_map).map_err(RecordProblem::Invalid)
@@ -232,6 +254,17 @@ pub fn parse_bytes(bytes: &[u8], path: &Path) -> Result<Vec<Recording>, ReadErro
 /// The record at `offset` (found by an earlier pass; `index` is its
 /// position, for error messages and the fallback name).
 pub fn read_record_at(path: &Path, offset: u64, index: u64, with_map: bool) -> Result<Recording, ReadError> {
+    read_record_at_with(path, offset, index, with_map, decode_record)
+}
+
+/// [`read_record_at`] for records that `decode` reads.
+pub fn read_record_at_with(
+    path: &Path,
+    offset: u64,
+    index: u64,
+    with_map: bool,
+    decode: RecordDecoder,
+) -> Result<Recording, ReadError> {
     let name = path.display().to_string();
     let io = |source| ReadError::Io {
         path: name.clone(),
@@ -258,10 +291,10 @@ pub fn read_record_at(path: &Path, offset: u64, index: u64, with_map: bool) -> R
             ));
         }
     };
-    decode_record(&record.data, &file_name_of(path), index, with_map).map_err(|p| record_error(&name, index, offset, p))
+    decode(&record.data, &file_name_of(path), index, with_map).map_err(|p| record_error(&name, index, offset, p))
 }
 
-fn object_type(code: i32) -> ObjectType {
+pub(crate) fn object_type(code: i32) -> ObjectType {
     match TrackObjectType::try_from(code) {
         Ok(TrackObjectType::TypeVehicle) => ObjectType::Vehicle,
         Ok(TrackObjectType::TypePedestrian) => ObjectType::Pedestrian,
@@ -270,7 +303,7 @@ fn object_type(code: i32) -> ObjectType {
     }
 }
 
-fn object_type_code(kind: ObjectType) -> TrackObjectType {
+pub(crate) fn object_type_code(kind: ObjectType) -> TrackObjectType {
     match kind {
         ObjectType::Vehicle => TrackObjectType::TypeVehicle,
         ObjectType::Pedestrian => TrackObjectType::TypePedestrian,
@@ -279,7 +312,7 @@ fn object_type_code(kind: ObjectType) -> TrackObjectType {
     }
 }
 
-fn signal_state(code: i32) -> SignalState {
+pub(crate) fn signal_state(code: i32) -> SignalState {
     use LaneSignalState::*;
     match LaneSignalState::try_from(code) {
         Ok(LaneStateStop | LaneStateArrowStop | LaneStateFlashingStop) => SignalState::Stop,
@@ -289,7 +322,7 @@ fn signal_state(code: i32) -> SignalState {
     }
 }
 
-fn signal_state_code(state: SignalState) -> LaneSignalState {
+pub(crate) fn signal_state_code(state: SignalState) -> LaneSignalState {
     match state {
         SignalState::Unknown => LaneSignalState::LaneStateUnknown,
         SignalState::Stop => LaneSignalState::LaneStateStop,
@@ -359,7 +392,7 @@ pub fn scenario_to_recording(s: &Scenario, fallback_name: &str, with_map: bool) 
     };
     let mut objects = Vec::with_capacity(s.tracks.len());
     let mut log = Trajectories::new(s.tracks.len(), num_steps);
-    let mut imputed_sizes = 0usize;
+    let mut zero_sizes = 0usize;
     for (i, track) in s.tracks.iter().enumerate() {
         if track.states.len() != num_steps {
             return Err(format!(
@@ -398,14 +431,14 @@ pub fn scenario_to_recording(s: &Scenario, fallback_name: &str, with_map: bool) 
         };
         let ever_valid = sized.is_some();
         let size_state = &track.states[sized.unwrap_or(0)];
-        let (mut length, mut width) = (f64::from(size_state.length), f64::from(size_state.width));
+        let (length, width) = (f64::from(size_state.length), f64::from(size_state.width));
         if ever_valid && !(length.is_finite() && width.is_finite() && length >= 0.0 && width >= 0.0) {
             return Err(format!("track {i} (id {}): invalid size {length} x {width}", track.id));
         }
-        // As in womd_json: a zero box would be invisible to the overlap test.
+        // As in womd_json: a zero size stays zero (Waymax's overlap never
+        // counts such a box); only pictures impute one.
         if ever_valid && (length == 0.0 || width == 0.0) {
-            (length, width) = typical_size(kind);
-            imputed_sizes += 1;
+            zero_sizes += 1;
         }
         let height = f64::from(size_state.height);
         objects.push(ObjectInfo {
@@ -433,8 +466,8 @@ pub fn scenario_to_recording(s: &Scenario, fallback_name: &str, with_map: bool) 
     if flipped > 0 {
         tags.push(format!("road-edges-reversed:{flipped}"));
     }
-    if imputed_sizes > 0 {
-        tags.push(format!("imputed-sizes:{imputed_sizes}"));
+    if zero_sizes > 0 {
+        tags.push(format!("{ZERO_SIZE_TAG}:{zero_sizes}"));
     }
     let name = if s.scenario_id.is_empty() {
         fallback_name.to_string()
@@ -758,14 +791,10 @@ pub fn write_file<'a>(path: &Path, scenes: impl IntoIterator<Item = &'a Scene>) 
 /// traffic-light states one per step.
 pub fn as_stored(scene: &Scene) -> Scene {
     let mut s = scene.clone();
-    for (i, o) in s.objects.iter_mut().enumerate() {
+    for o in s.objects.iter_mut() {
         o.length = stored_f32(o.length).max(0.0);
         o.width = stored_f32(o.width).max(0.0);
         o.height = stored_f32(o.height);
-        let ever_valid = (0..scene.log.num_steps).any(|t| scene.log.is_valid(i, t));
-        if ever_valid && (o.length == 0.0 || o.width == 0.0) {
-            (o.length, o.width) = typical_size(o.kind);
-        }
     }
     let log = &mut s.log;
     for k in 0..log.valid.len() {

@@ -52,6 +52,6 @@ tables:
       cimrl: CIMRL
   - name: All metrics
     kind: summary
-    metrics: [log_ade, log_fde, collision, at_fault_collision, offroad, kinematic_infeasible, progress_ratio, stuck, flagged]
+    metrics: [log_ade, log_fde, collision, at_fault_collision, offroad, kinematic_infeasible, progress_ratio, stuck, sdc_wrongway, sdc_off_route, sdc_progression, flagged]
 gates:
   - { name: expert-tracks-log, agent: expert, metric: log_ade, max: 0.05 }

@@ -1,5 +1,6 @@
-//! No-panic fuzzing of the three log parsers (`womd_json`, `commonroad`,
-//! `womd_tfrecord`) on mutated real and written files: proptest draws a
+//! No-panic fuzzing of the four log parsers (`womd_json`, `commonroad`,
+//! `womd_tfrecord`, `womd_tf_example`) on mutated real and written files:
+//! proptest draws a
 //! short list of byte mutations (bit flips, truncation, insertion of
 //! random bytes or of tokens that matter to the format, deletion of a
 //! range) and each parser must return `Ok` or `Err` without panicking;
@@ -9,7 +10,10 @@
 //! the protobuf decoder and the conversion; a third kind edits the decoded
 //! `Scenario` itself (out-of-range indices, non-finite and negative values,
 //! inconsistent lengths, lane graphs that loop) so that every check of the
-//! conversion is reached, not only the decoder's. The real files come from
+//! conversion is reached, not only the decoder's. tf.Example records get
+//! the same three treatments: payload mutations re-framed, and edits of the
+//! decoded features (dropped, shortened, lengthened, retyped, or given
+//! special values), so every shape check is reached. The real files come from
 //! ../shared/data (skipped with a notice when absent); the TFRecord input
 //! is written from the smallest real WOMD scene, or from a procedural
 //! scene when the data is absent. Case counts are modest (a few seconds in
@@ -19,6 +23,7 @@ mod common;
 
 use harness_scenarios::readers::tfrecord;
 use harness_scenarios::readers::womd_proto::{FeatureData, MapPoint, Scenario};
+use harness_scenarios::readers::womd_tf_example::{self, Example, Kind};
 use harness_scenarios::readers::womd_tfrecord::{self, ScenarioReader};
 use harness_scenarios::readers::{Recording, commonroad, womd_json};
 use harness_scenarios::{SourceContext, build_source};
@@ -189,6 +194,129 @@ fn tfrecord_sample() -> &'static Vec<u8> {
         }
         out
     })
+}
+
+/// The sample scene (real when the data is present) as one encoded tf.Example.
+fn example_payload() -> &'static Vec<u8> {
+    static PAYLOAD: OnceLock<Vec<u8>> = OnceLock::new();
+    PAYLOAD.get_or_init(|| {
+        use prost::Message;
+        let scenario = Scenario::decode(scenario_payload().as_slice()).unwrap();
+        let rec = womd_tfrecord::scenario_to_recording(&scenario, "sample", true).unwrap();
+        let scene = rec.into_scene(rec.sdc.unwrap_or(0), "sample".into(), "sample".into()).unwrap();
+        womd_tf_example::scene_to_example(&scene).unwrap().encode_to_vec()
+    })
+}
+
+fn sample_example() -> &'static Example {
+    static EXAMPLE: OnceLock<Example> = OnceLock::new();
+    EXAMPLE.get_or_init(|| {
+        use prost::Message;
+        Example::decode(example_payload().as_slice()).unwrap()
+    })
+}
+
+/// Both ways of reading tf.Example TFRecord bytes.
+fn read_tf_example(bytes: &[u8]) {
+    if let Ok(recs) = womd_tf_example::parse_bytes(bytes, Path::new("mutated.tfrecord")) {
+        recs.iter().for_each(make_scenes);
+    }
+    let reader = ScenarioReader::new(bytes, Path::new("mutated.tfrecord"), true).decoding(womd_tf_example::decode_record);
+    for entry in reader.take(4).flatten() {
+        make_scenes(&entry.recording);
+    }
+}
+
+/// A change to one feature of a decoded tf.Example; the feature is picked
+/// by a fraction of the sorted key list.
+#[derive(Clone, Debug)]
+enum FeatureEdit {
+    Drop(f64),
+    Truncate { feature: f64, keep: f64 },
+    Extend { feature: f64, extra: usize },
+    /// Float list <-> int64 list (values converted), bytes become floats.
+    Retype(f64),
+    Value { feature: f64, at: f64, value: f64 },
+}
+
+fn feature_edit() -> impl Strategy<Value = FeatureEdit> {
+    prop_oneof![
+        (0.0..1.0f64).prop_map(FeatureEdit::Drop),
+        (0.0..1.0f64, 0.0..1.0f64).prop_map(|(feature, keep)| FeatureEdit::Truncate { feature, keep }),
+        (0.0..1.0f64, 1usize..300).prop_map(|(feature, extra)| FeatureEdit::Extend { feature, extra }),
+        (0.0..1.0f64).prop_map(FeatureEdit::Retype),
+        (0.0..1.0f64, 0.0..1.0f64, special_value()).prop_map(|(feature, at, value)| FeatureEdit::Value {
+            feature,
+            at,
+            value
+        }),
+    ]
+}
+
+fn edit_example(e: &mut Example, edits: &[FeatureEdit]) {
+    let Some(features) = e.features.as_mut() else { return };
+    let map = &mut features.feature;
+    for edit in edits {
+        let keys: Vec<String> = map.keys().cloned().collect();
+        let key = |f: f64| pick(keys.len(), f).map(|k| keys[k].clone());
+        match edit {
+            FeatureEdit::Drop(f) => {
+                if let Some(k) = key(*f) {
+                    map.remove(&k);
+                }
+            }
+            FeatureEdit::Truncate { feature, keep } => {
+                if let Some(kind) = key(*feature).and_then(|k| map.get_mut(&k)).and_then(|f| f.kind.as_mut()) {
+                    match kind {
+                        Kind::FloatList(l) => l.value.truncate(position(l.value.len(), *keep)),
+                        Kind::Int64List(l) => l.value.truncate(position(l.value.len(), *keep)),
+                        Kind::BytesList(l) => l.value.truncate(position(l.value.len(), *keep)),
+                    }
+                }
+            }
+            FeatureEdit::Extend { feature, extra } => {
+                if let Some(kind) = key(*feature).and_then(|k| map.get_mut(&k)).and_then(|f| f.kind.as_mut()) {
+                    match kind {
+                        Kind::FloatList(l) => l.value.extend(std::iter::repeat_n(1.0, *extra)),
+                        Kind::Int64List(l) => l.value.extend(std::iter::repeat_n(1, *extra)),
+                        Kind::BytesList(l) => l.value.push(vec![0xff; *extra]),
+                    }
+                }
+            }
+            FeatureEdit::Retype(f) => {
+                if let Some(feature) = key(*f).and_then(|k| map.get_mut(&k)) {
+                    feature.kind = match feature.kind.take() {
+                        Some(Kind::FloatList(l)) => Some(Kind::Int64List(womd_tf_example::Int64List {
+                            value: l.value.iter().map(|&v| v as i64).collect(),
+                        })),
+                        Some(Kind::Int64List(l)) => Some(Kind::FloatList(womd_tf_example::FloatList {
+                            value: l.value.iter().map(|&v| v as f32).collect(),
+                        })),
+                        Some(Kind::BytesList(_)) | None => Some(Kind::FloatList(womd_tf_example::FloatList {
+                            value: vec![f32::NAN],
+                        })),
+                    };
+                }
+            }
+            FeatureEdit::Value { feature, at, value } => {
+                if let Some(kind) = key(*feature).and_then(|k| map.get_mut(&k)).and_then(|f| f.kind.as_mut()) {
+                    match kind {
+                        Kind::FloatList(l) => {
+                            if let Some(i) = pick(l.value.len(), *at) {
+                                l.value[i] = *value as f32;
+                            }
+                        }
+                        Kind::Int64List(l) => {
+                            if let Some(i) = pick(l.value.len(), *at) {
+                                l.value[i] = if value.is_finite() { *value as i64 } else { i64::MIN };
+                            }
+                        }
+                        Kind::BytesList(_) => {}
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Both ways of reading TFRecord bytes: collected and streamed record by record.
@@ -526,6 +654,43 @@ proptest! {
         let mut bytes = Vec::new();
         tfrecord::write_record(&mut bytes, &scenario.encode_to_vec()).unwrap();
         read_tfrecord(&bytes);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: cases(64), failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// Mutations inside a tf.Example payload, re-framed with valid CRCs.
+    #[test]
+    fn mutated_tf_example_bytes_never_panic(m in prop_oneof![mutations(), flips()]) {
+        let mut payload = example_payload().clone();
+        apply(&mut payload, &m);
+        let mut bytes = Vec::new();
+        tfrecord::write_record(&mut bytes, &payload).unwrap();
+        read_tf_example(&bytes);
+    }
+
+    /// Raw file bytes of a two-record tf.Example file (the CRCs catch most).
+    #[test]
+    fn mutated_tf_example_files_never_panic(m in mutations()) {
+        let mut bytes = Vec::new();
+        for _ in 0..2 {
+            tfrecord::write_record(&mut bytes, example_payload()).unwrap();
+        }
+        apply(&mut bytes, &m);
+        read_tf_example(&bytes);
+    }
+
+    /// Feature-level edits: every one converts to a recording or an error.
+    #[test]
+    fn edited_tf_examples_never_panic(edits in proptest::collection::vec(feature_edit(), 1..6)) {
+        let mut example = sample_example().clone();
+        edit_example(&mut example, &edits);
+        for with_map in [false, true] {
+            if let Ok(rec) = womd_tf_example::example_to_recording(&example, "edited", with_map) {
+                make_scenes(&rec);
+            }
+        }
     }
 }
 

@@ -1,6 +1,6 @@
 //! One integration-test binary (ripgrep's habit), with one module per
 //! contract: thread-count determinism, the quick suite's report snapshot,
-//! suite errors, closed-loop behaviour on hand-built scenes.
+//! suite errors, closed-loop behaviour on hand-built scenes, Waymax parity.
 
 mod composition;
 mod determinism;
@@ -10,3 +10,4 @@ mod real_logs;
 mod sharding;
 mod sim_closed_loop;
 mod suite_errors;
+mod waymax_parity;

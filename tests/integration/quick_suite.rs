@@ -36,6 +36,12 @@ fn every_repository_suite_resolves() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "yaml") {
             let text = std::fs::read_to_string(&path).unwrap();
+            // The user's own WOMD copy is never here: that suite resolves on
+            // a written WOMD tree in waymax_parity.rs instead.
+            if text.contains("format: womd_tf_example") {
+                eprintln!("notice: {} needs --data-root at a WOMD copy: resolved in waymax_parity", path.display());
+                continue;
+            }
             if text.contains("kind: log_replay") && !data.exists() {
                 eprintln!(
                     "notice: {} reads ../shared/data, which is absent here: skipped",

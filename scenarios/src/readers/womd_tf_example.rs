@@ -725,7 +725,11 @@ fn f32_of(v: f64) -> f64 {
 /// rounded geometry; no speed limits; one signal state per step.
 pub fn as_stored(scene: &Scene) -> Scene {
     let mut s = scene.clone();
-    for o in &mut s.objects {
+    for (i, o) in s.objects.iter_mut().enumerate() {
+        // Sizes are stored per valid step: a never-valid object has none.
+        if !(0..scene.log.num_steps).any(|t| scene.log.is_valid(i, t)) {
+            (o.length, o.width, o.height) = (0.0, 0.0, 0.0);
+        }
         o.length = f32_of(o.length);
         o.width = f32_of(o.width);
         o.height = f32_of(o.height);

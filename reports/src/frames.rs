@@ -130,11 +130,17 @@ pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
         ),
         column(
             "sdc_wrongway",
-            records.iter().map(|r| r.metrics.sdc_wrongway).collect::<Vec<Option<bool>>>(),
+            records
+                .iter()
+                .map(|r| r.metrics.sdc_wrongway)
+                .collect::<Vec<Option<bool>>>(),
         ),
         column(
             "sdc_off_route",
-            records.iter().map(|r| r.metrics.sdc_off_route).collect::<Vec<Option<bool>>>(),
+            records
+                .iter()
+                .map(|r| r.metrics.sdc_off_route)
+                .collect::<Vec<Option<bool>>>(),
         ),
         column("sdc_progression", m(&|r| finite(r.metrics.sdc_progression))),
         column("replaced_actions", u(&|r| r.metrics.replaced_actions)),
@@ -192,11 +198,15 @@ pub fn steps_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
         column("progress", f(&|s| s.progress)),
         column(
             "wrongway_distance",
-            rows.iter().map(|(_, s)| finite(s.wrongway_distance)).collect::<Vec<_>>(),
+            rows.iter()
+                .map(|(_, s)| finite(s.wrongway_distance))
+                .collect::<Vec<_>>(),
         ),
         column(
             "off_route_distance",
-            rows.iter().map(|(_, s)| finite(s.off_route_distance)).collect::<Vec<_>>(),
+            rows.iter()
+                .map(|(_, s)| finite(s.off_route_distance))
+                .collect::<Vec<_>>(),
         ),
         column(
             "progression",

@@ -203,7 +203,9 @@ fn example_payload() -> &'static Vec<u8> {
         use prost::Message;
         let scenario = Scenario::decode(scenario_payload().as_slice()).unwrap();
         let rec = womd_tfrecord::scenario_to_recording(&scenario, "sample", true).unwrap();
-        let scene = rec.into_scene(rec.sdc.unwrap_or(0), "sample".into(), "sample".into()).unwrap();
+        let scene = rec
+            .into_scene(rec.sdc.unwrap_or(0), "sample".into(), "sample".into())
+            .unwrap();
         womd_tf_example::scene_to_example(&scene).unwrap().encode_to_vec()
     })
 }
@@ -221,7 +223,8 @@ fn read_tf_example(bytes: &[u8]) {
     if let Ok(recs) = womd_tf_example::parse_bytes(bytes, Path::new("mutated.tfrecord")) {
         recs.iter().for_each(make_scenes);
     }
-    let reader = ScenarioReader::new(bytes, Path::new("mutated.tfrecord"), true).decoding(womd_tf_example::decode_record);
+    let reader =
+        ScenarioReader::new(bytes, Path::new("mutated.tfrecord"), true).decoding(womd_tf_example::decode_record);
     for entry in reader.take(4).flatten() {
         make_scenes(&entry.recording);
     }
@@ -232,11 +235,21 @@ fn read_tf_example(bytes: &[u8]) {
 #[derive(Clone, Debug)]
 enum FeatureEdit {
     Drop(f64),
-    Truncate { feature: f64, keep: f64 },
-    Extend { feature: f64, extra: usize },
+    Truncate {
+        feature: f64,
+        keep: f64,
+    },
+    Extend {
+        feature: f64,
+        extra: usize,
+    },
     /// Float list <-> int64 list (values converted), bytes become floats.
     Retype(f64),
-    Value { feature: f64, at: f64, value: f64 },
+    Value {
+        feature: f64,
+        at: f64,
+        value: f64,
+    },
 }
 
 fn feature_edit() -> impl Strategy<Value = FeatureEdit> {
@@ -266,7 +279,10 @@ fn edit_example(e: &mut Example, edits: &[FeatureEdit]) {
                 }
             }
             FeatureEdit::Truncate { feature, keep } => {
-                if let Some(kind) = key(*feature).and_then(|k| map.get_mut(&k)).and_then(|f| f.kind.as_mut()) {
+                if let Some(kind) = key(*feature)
+                    .and_then(|k| map.get_mut(&k))
+                    .and_then(|f| f.kind.as_mut())
+                {
                     match kind {
                         Kind::FloatList(l) => l.value.truncate(position(l.value.len(), *keep)),
                         Kind::Int64List(l) => l.value.truncate(position(l.value.len(), *keep)),
@@ -275,7 +291,10 @@ fn edit_example(e: &mut Example, edits: &[FeatureEdit]) {
                 }
             }
             FeatureEdit::Extend { feature, extra } => {
-                if let Some(kind) = key(*feature).and_then(|k| map.get_mut(&k)).and_then(|f| f.kind.as_mut()) {
+                if let Some(kind) = key(*feature)
+                    .and_then(|k| map.get_mut(&k))
+                    .and_then(|f| f.kind.as_mut())
+                {
                     match kind {
                         Kind::FloatList(l) => l.value.extend(std::iter::repeat_n(1.0, *extra)),
                         Kind::Int64List(l) => l.value.extend(std::iter::repeat_n(1, *extra)),
@@ -292,14 +311,17 @@ fn edit_example(e: &mut Example, edits: &[FeatureEdit]) {
                         Some(Kind::Int64List(l)) => Some(Kind::FloatList(womd_tf_example::FloatList {
                             value: l.value.iter().map(|&v| v as f32).collect(),
                         })),
-                        Some(Kind::BytesList(_)) | None => Some(Kind::FloatList(womd_tf_example::FloatList {
-                            value: vec![f32::NAN],
-                        })),
+                        Some(Kind::BytesList(_)) | None => {
+                            Some(Kind::FloatList(womd_tf_example::FloatList { value: vec![f32::NAN] }))
+                        }
                     };
                 }
             }
             FeatureEdit::Value { feature, at, value } => {
-                if let Some(kind) = key(*feature).and_then(|k| map.get_mut(&k)).and_then(|f| f.kind.as_mut()) {
+                if let Some(kind) = key(*feature)
+                    .and_then(|k| map.get_mut(&k))
+                    .and_then(|f| f.kind.as_mut())
+                {
                     match kind {
                         Kind::FloatList(l) => {
                             if let Some(i) = pick(l.value.len(), *at) {

@@ -13,13 +13,12 @@
 
 mod common;
 
-use harness_core::roadgraph::RoadEdgeIndex;
 use harness_core::Scene;
 use harness_scenarios::readers::route::{ROUTE_EXTENSION_M, ego_route};
 use harness_scenarios::readers::tfrecord::{self, FrameProblem};
 use harness_scenarios::readers::womd_tf_example::{
-    self, Example, FORMAT_TAG, Kind, ROADGRAPH_POINTS, as_stored, example_to_recording, parse_bytes, read_record_at,
-    scene_to_example, write_file,
+    self, Example, FORMAT_TAG, Kind, as_stored, example_to_recording, parse_bytes, read_record_at, scene_to_example,
+    write_file,
 };
 use harness_scenarios::readers::womd_tfrecord::RecordProblem;
 use harness_scenarios::readers::{ReadError, Recording, womd_json};
@@ -126,13 +125,22 @@ fn procedural_scenes_round_trip_through_tf_example() {
         // "Up to rounding": f32 positions stay within a few mm of the scene.
         let worst = (0..scene.log.valid.len())
             .filter(|&k| scene.log.valid[k])
-            .map(|k| (read.log.x[k] - scene.log.x[k]).abs().max((read.log.y[k] - scene.log.y[k]).abs()))
+            .map(|k| {
+                (read.log.x[k] - scene.log.x[k])
+                    .abs()
+                    .max((read.log.y[k] - scene.log.y[k]).abs())
+            })
             .fold(0.0, f64::max);
         assert!(worst < 1e-3, "{}: {worst}", scene.id);
         // The graph re-inferred from the geometry keeps the generator's exits.
         for (a, b) in read.map.iter().zip(&scene.map) {
             for exit in &b.exit_lanes {
-                assert!(a.exit_lanes.contains(exit), "{}: lane {} lost exit {exit}", scene.id, b.id);
+                assert!(
+                    a.exit_lanes.contains(exit),
+                    "{}: lane {} lost exit {exit}",
+                    scene.id,
+                    b.id
+                );
             }
         }
     }
@@ -155,14 +163,14 @@ fn real_scenes_round_trip_and_zero_sizes_stay_zero() {
             scene.objects.len(),
             bytes.len()
         );
-        assert!(points <= ROADGRAPH_POINTS || bytes.len() > 0);
     }
     // The Nocturne samples carry zero-size pedestrians; they read as logged.
     assert!(zero > 0);
 }
 
-/// The file's directions decide the offroad sign: reversing an edge's
-/// `dir` (and only that) flips which side is the road.
+/// The file's directions are kept as stored, never recomputed: edge
+/// directions turned by 30 degrees read back turned (and the offroad sign
+/// is computed from `MapPolyline::dirs`, see harness-core's roadgraph tests).
 #[test]
 fn the_files_dir_is_used_not_recomputed() {
     let scene = procedural_scenes(1).remove(0);
@@ -175,20 +183,30 @@ fn the_files_dir_is_used_not_recomputed() {
     let Some(Kind::FloatList(dir)) = &mut features.get_mut("roadgraph_samples/dir").unwrap().kind else {
         unreachable!()
     };
+    let (s, c) = 30f32.to_radians().sin_cos();
     for (k, t) in types.iter().enumerate() {
         if *t == 15 || *t == 16 {
-            dir.value[3 * k] = -dir.value[3 * k];
-            dir.value[3 * k + 1] = -dir.value[3 * k + 1];
+            let (x, y) = (dir.value[3 * k], dir.value[3 * k + 1]);
+            dir.value[3 * k] = c * x - s * y;
+            dir.value[3 * k + 1] = s * x + c * y;
         }
     }
-    let flipped = example_to_recording(&example, "x", true).unwrap();
-    let plain = example_to_recording(&scene_to_example(&scene).unwrap(), "x", true).unwrap();
-    let (a, b) = (RoadEdgeIndex::new(&plain.map), RoadEdgeIndex::new(&flipped.map));
-    let log = &plain.log;
-    let k = log.idx(plain.sdc.unwrap(), plain.current_index);
-    let q = [log.x[k], log.y[k]];
-    let (da, db) = (a.signed_distance(q).unwrap(), b.signed_distance(q).unwrap());
-    assert!(da < 0.0 && db > 0.0 && (da + db).abs() < 1e-9, "{da} {db}");
+    let stored: Vec<[f32; 2]> = dir.value.chunks(3).map(|d| [d[0], d[1]]).collect();
+    let rec = example_to_recording(&example, "x", true).unwrap();
+    let mut edges = 0;
+    let mut k = 0;
+    for p in &rec.map {
+        assert_eq!(p.dirs.len(), p.points.len());
+        for d in &p.dirs {
+            assert_eq!(*d, [f64::from(stored[k][0]), f64::from(stored[k][1])], "point {k}");
+            k += 1;
+        }
+        if p.kind.is_road_edge() {
+            edges += 1;
+            assert_ne!(p.dirs, p.derived_dirs(), "polyline {}: recomputed", p.id);
+        }
+    }
+    assert!(edges > 0);
 }
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -282,9 +300,14 @@ fn log_replay_reads_womd_tf_example_from_the_womd_layout() {
     let last = bytes.len() - 1;
     bytes[last] ^= 1;
     std::fs::write(&damaged, bytes).unwrap();
-    let e = build_source("log_replay", None, &params, &ctx).err().unwrap().to_string();
+    let e = build_source("log_replay", None, &params, &ctx)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(
-        e.contains("validation_tfexample.tfrecord-00001-of-00002") && e.contains("data CRC mismatch") && e.contains("at byte"),
+        e.contains("validation_tfexample.tfrecord-00001-of-00002")
+            && e.contains("data CRC mismatch")
+            && e.contains("at byte"),
         "{e}"
     );
     let _ = std::fs::remove_dir_all(&root);
@@ -310,21 +333,33 @@ fn damaged_records_are_typed_errors_at_their_offset() {
     let mut bytes = good.clone();
     bytes[second as usize + 100] ^= 0x55;
     let (p, offset, text) = read_error(&bytes);
-    assert!(matches!(p, RecordProblem::Frame(FrameProblem::DataCrc { .. })) && offset == second, "{text}");
+    assert!(
+        matches!(p, RecordProblem::Frame(FrameProblem::DataCrc { .. })) && offset == second,
+        "{text}"
+    );
     let (p, offset, text) = read_error(&good[..second as usize + 30]);
-    assert!(matches!(p, RecordProblem::Frame(FrameProblem::Truncated { .. })) && offset == second, "{text}");
+    assert!(
+        matches!(p, RecordProblem::Frame(FrameProblem::Truncated { .. })) && offset == second,
+        "{text}"
+    );
 
     // Not a protobuf: a decode error; a protobuf that is no WOMD example:
     // an error naming the missing feature.
     let mut bytes = good.clone();
     tfrecord::write_record(&mut bytes, &[0x0f, 0x01]).unwrap();
     let (p, offset, text) = read_error(&bytes);
-    assert!(matches!(p, RecordProblem::DecodeExample(_)) && offset == good.len() as u64, "{text}");
+    assert!(
+        matches!(p, RecordProblem::DecodeExample(_)) && offset == good.len() as u64,
+        "{text}"
+    );
     assert!(text.contains("not a tf.Example"), "{text}");
     let mut bytes = Vec::new();
     tfrecord::write_record(&mut bytes, &Example::default().encode_to_vec()).unwrap();
     let (p, _, text) = read_error(&bytes);
-    assert!(matches!(p, RecordProblem::Invalid(_)) && text.contains("missing feature `state/id`"), "{text}");
+    assert!(
+        matches!(p, RecordProblem::Invalid(_)) && text.contains("missing feature `state/id`"),
+        "{text}"
+    );
 
     // Shapes that disagree name the feature.
     let mut example = scene_to_example(&scenes[0]).unwrap();
@@ -341,13 +376,21 @@ fn damaged_records_are_typed_errors_at_their_offset() {
         l.value[0] = 1;
         l.value[1] = 1;
     }
-    assert!(example_to_recording(&example, "x", true).unwrap_err().contains("is_sdc"));
+    assert!(
+        example_to_recording(&example, "x", true)
+            .unwrap_err()
+            .contains("is_sdc")
+    );
     let mut example = scene_to_example(&scenes[0]).unwrap();
     let f = &mut example.features.as_mut().unwrap().feature;
     if let Some(Kind::FloatList(l)) = &mut f.get_mut("state/id").unwrap().kind {
         l.value[0] = 1.5;
     }
-    assert!(example_to_recording(&example, "x", true).unwrap_err().contains("not an integer id"));
+    assert!(
+        example_to_recording(&example, "x", true)
+            .unwrap_err()
+            .contains("not an integer id")
+    );
 }
 
 #[test]

@@ -39,7 +39,10 @@ fn every_repository_suite_resolves() {
             // The user's own WOMD copy is never here: that suite resolves on
             // a written WOMD tree in waymax_parity.rs instead.
             if text.contains("format: womd_tf_example") {
-                eprintln!("notice: {} needs --data-root at a WOMD copy: resolved in waymax_parity", path.display());
+                eprintln!(
+                    "notice: {} needs --data-root at a WOMD copy: resolved in waymax_parity",
+                    path.display()
+                );
                 continue;
             }
             if text.contains("kind: log_replay") && !data.exists() {

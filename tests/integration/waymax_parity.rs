@@ -46,7 +46,8 @@ fn suite_text(format: &str) -> String {
 /// reader's format tag.
 fn run(dir: &Path, format: &str, prefix: &str, tag: &str) -> Vec<EpisodeRecord> {
     let path = dir.join("suite.yaml");
-    let mut suite = harness::parse_suite(&suite_text(format), &path, &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+    let mut suite =
+        harness::parse_suite(&suite_text(format), &path, &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
     suite.sim.record_steps = true;
     let mut records = harness::run_suite(
         &suite,
@@ -92,8 +93,20 @@ fn scenario_and_tf_example_give_byte_identical_episode_rows() {
         suite_dir: dir.to_path_buf(),
         data_root: None,
     };
-    let sa = build_source("log_replay", None, &serde_json::json!({"format": "womd_tfrecord", "data_root": "logs"}), &ctx(&a)).unwrap();
-    let sb = build_source("log_replay", None, &serde_json::json!({"format": "womd_tf_example", "data_root": "logs"}), &ctx(&b)).unwrap();
+    let sa = build_source(
+        "log_replay",
+        None,
+        &serde_json::json!({"format": "womd_tfrecord", "data_root": "logs"}),
+        &ctx(&a),
+    )
+    .unwrap();
+    let sb = build_source(
+        "log_replay",
+        None,
+        &serde_json::json!({"format": "womd_tf_example", "data_root": "logs"}),
+        &ctx(&b),
+    )
+    .unwrap();
     assert_eq!(sa.len(), sb.len());
     assert!(sa.len() >= 12, "{} scenes", sa.len());
     // The scenes agree field by field, except the directions the tf.Example
@@ -126,7 +139,10 @@ fn scenario_and_tf_example_give_byte_identical_episode_rows() {
     }
     assert_eq!(steps(&ra), steps(&rb), "step rows differ");
     // The route metrics are defined on these scenes (lanes, a route).
-    assert!(ra.iter().all(|r| r.metrics.sdc_wrongway.is_some() && r.metrics.sdc_progression.is_some()));
+    assert!(
+        ra.iter()
+            .all(|r| r.metrics.sdc_wrongway.is_some() && r.metrics.sdc_progression.is_some())
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -185,7 +201,10 @@ fn waymax_overlap(a: &OrientedBox, b: &OrientedBox) -> bool {
         [[c, s], [-s, c]].iter().all(|ax| {
             let proj = |o: &OrientedBox| {
                 let ps = o.corners().map(|p| p[0] * ax[0] + p[1] * ax[1]);
-                (ps.iter().copied().fold(f64::INFINITY, f64::min), ps.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+                (
+                    ps.iter().copied().fold(f64::INFINITY, f64::min),
+                    ps.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                )
             };
             let ((amin, amax), (bmin, bmax)) = (proj(first), proj(second));
             amax.min(bmax) - amin.max(bmin) > 0.0
@@ -208,12 +227,21 @@ fn edges_of(scene: &Scene) -> Edges {
         line: Vec::new(),
     };
     for (li, pl) in scene.map.iter().enumerate().filter(|(_, p)| p.kind.is_road_edge()) {
-        let pts: Vec<[f64; 2]> = pl.points.iter().copied().filter(|p| p[0].is_finite() && p[1].is_finite()).collect();
+        let pts: Vec<[f64; 2]> = pl
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p[0].is_finite() && p[1].is_finite())
+            .collect();
         if pts.len() < 2 {
             continue;
         }
         for k in 0..pts.len() {
-            let (a, b) = if k + 1 < pts.len() { (pts[k], pts[k + 1]) } else { (pts[k - 1], pts[k]) };
+            let (a, b) = if k + 1 < pts.len() {
+                (pts[k], pts[k + 1])
+            } else {
+                (pts[k - 1], pts[k])
+            };
             let d = [b[0] - a[0], b[1] - a[1]];
             let n = d[0].hypot(d[1]);
             e.dirs.push(if n > 0.0 { [d[0] / n, d[1] / n] } else { [0.0, 0.0] });
@@ -239,14 +267,26 @@ fn signed_distance(e: &Edges, q: [f64; 2], signed: bool) -> Option<f64> {
             c = cp;
         }
     }
-    Some(to_q[0].hypot(to_q[1]) * if c > 0.0 { 1.0 } else if c < 0.0 { -1.0 } else { 0.0 })
+    Some(
+        to_q[0].hypot(to_q[1])
+            * if c > 0.0 {
+                1.0
+            } else if c < 0.0 {
+                -1.0
+            } else {
+                0.0
+            },
+    )
 }
 
 #[test]
 fn waymax_rules_agree_per_step_on_the_real_womd_samples() {
     let dir = harness_tests::repo_root().join("../shared/data/womd-json");
     if !dir.is_dir() {
-        eprintln!("NOTICE: {} is absent; skipping the per-step Waymax agreement", dir.display());
+        eprintln!(
+            "NOTICE: {} is absent; skipping the per-step Waymax agreement",
+            dir.display()
+        );
         return;
     }
     let source = build_source(
@@ -295,8 +335,15 @@ fn waymax_rules_agree_per_step_on_the_real_womd_samples() {
                     traj.is_valid(j, t).then(|| {
                         let s = traj.state(j, t);
                         let o = &scene.objects[j];
-                        let (il, iw) = if o.length == 0.0 || o.width == 0.0 { o.kind.typical_size() } else { (o.length, o.width) };
-                        (OrientedBox::new(s.x, s.y, o.length, o.width, s.yaw), OrientedBox::new(s.x, s.y, il, iw, s.yaw))
+                        let (il, iw) = if o.length == 0.0 || o.width == 0.0 {
+                            o.kind.typical_size()
+                        } else {
+                            (o.length, o.width)
+                        };
+                        (
+                            OrientedBox::new(s.x, s.y, o.length, o.width, s.yaw),
+                            OrientedBox::new(s.x, s.y, il, iw, s.yaw),
+                        )
                     })
                 })
                 .collect();
@@ -308,7 +355,11 @@ fn waymax_rules_agree_per_step_on_the_real_womd_samples() {
                 old |= waymax_overlap(&ego_imputed, &imputed);
             }
             let corners = ego_box.corners();
-            let off = |signed: bool| corners.iter().any(|&c| signed_distance(&edges, c, signed).is_some_and(|d| d > 0.0));
+            let off = |signed: bool| {
+                corners
+                    .iter()
+                    .any(|&c| signed_distance(&edges, c, signed).is_some_and(|d| d > 0.0))
+            };
             let (off_new, off_old) = (off(true), off(false));
             overlap_agree += (new == r.overlap) as u32;
             offroad_agree += (off_new == r.offroad) as u32;

@@ -448,7 +448,10 @@ mod tests {
         assert_eq!(idx.points[i], [10.0, 0.0], "the corner is the nearest point");
         let to_q = [q[0] - 10.0, q[1]];
         let (c, c_prior) = (cross(to_q, idx.dirs[i]), cross(to_q, idx.dirs[i - 1]));
-        assert!((c - 0.3).abs() < 1e-12 && (c_prior + 0.4).abs() < 1e-12, "{c} {c_prior}");
+        assert!(
+            (c - 0.3).abs() < 1e-12 && (c_prior + 0.4).abs() < 1e-12,
+            "{c} {c_prior}"
+        );
         // The old rule (smaller |cross|) would keep +0.3: offroad at +0.5 m.
         let old = if c_prior.abs() < c.abs() { c_prior } else { c };
         assert!(old > 0.0);
@@ -464,9 +467,18 @@ mod tests {
     fn stored_directions_are_used_as_given() {
         // The same straight edge, but the file says its points face west:
         // the road side flips with them (no recomputation).
-        let mut edge = MapPolyline::new(1, MapFeatureKind::RoadEdgeBoundary, vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]);
+        let mut edge = MapPolyline::new(
+            1,
+            MapFeatureKind::RoadEdgeBoundary,
+            vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]],
+        );
         let q = [1.0, 1.0];
-        assert!(RoadEdgeIndex::new(std::slice::from_ref(&edge)).signed_distance(q).unwrap() < 0.0);
+        assert!(
+            RoadEdgeIndex::new(std::slice::from_ref(&edge))
+                .signed_distance(q)
+                .unwrap()
+                < 0.0
+        );
         edge.dirs = vec![[-1.0, 0.0]; 3];
         assert!(RoadEdgeIndex::new(&[edge]).signed_distance(q).unwrap() > 0.0);
     }

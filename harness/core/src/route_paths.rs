@@ -110,7 +110,12 @@ impl PointSet {
 
     /// Index of the nearest point and its distance.
     fn nearest(&self, q: [f64; 2]) -> (usize, f64) {
-        let i = self.tree.query(&q).nearest_one::<SquaredEuclidean<f64>>().execute().item as usize;
+        let i = self
+            .tree
+            .query(&q)
+            .nearest_one::<SquaredEuclidean<f64>>()
+            .execute()
+            .item as usize;
         let p = self.points[i];
         (i, (p[0] - q[0]).hypot(p[1] - q[1]))
     }
@@ -272,7 +277,7 @@ fn lanes_of(scene: &Scene) -> Vec<(i64, &[[f64; 2]], &[i64])> {
     let mut out: Vec<(i64, &[[f64; 2]], &[i64])> = Vec::new();
     for p in scene.map.iter().filter(|p| p.kind.is_lane() && p.points.len() >= 2) {
         if p.points.iter().all(|q| q[0].is_finite() && q[1].is_finite()) && !out.iter().any(|l| l.0 == p.id) {
-            out.push((p.id, &p.points, &p.exit_lanes));
+            out.push((p.id, p.points.as_slice(), p.exit_lanes.as_slice()));
         }
     }
     out
@@ -334,12 +339,7 @@ fn build_paths(scene: &Scene, start: [f64; 2], heading: f64) -> Vec<SdcPath> {
 
 /// Depth-first over exit lanes: pushes every maximal chain (a leaf: no
 /// unvisited exit, the lane cap or the length cap reached).
-fn extend_chains(
-    lanes: &[(i64, &[[f64; 2]], &[i64])],
-    chain: &mut Vec<usize>,
-    length: f64,
-    out: &mut Vec<Vec<usize>>,
-) {
+fn extend_chains(lanes: &[(i64, &[[f64; 2]], &[i64])], chain: &mut Vec<usize>, length: f64, out: &mut Vec<Vec<usize>>) {
     if out.len() >= MAX_PATHS {
         return;
     }
@@ -434,7 +434,9 @@ fn mark_on_route(paths: &mut [SdcPath], logged: &[[f64; 2]]) {
         .map(|i| (score(&paths[i]), i))
         .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let Some((_, best)) = best else { return };
-    let Some((d2, k)) = nearest(&paths[best], end) else { return };
+    let Some((d2, k)) = nearest(&paths[best], end) else {
+        return;
+    };
     if d2.sqrt() > MAX_DISTANCE_TO_ROUTE_PATH_M {
         return;
     }
@@ -501,7 +503,11 @@ mod tests {
         assert_eq!(lanes, vec![(vec![1, 2], true), (vec![1, 3], false)]);
         let p = &paths.paths()[0];
         assert_eq!(p.points[0], [0.0, 0.0], "a path starts at the SDC's start");
-        assert!(p.points.windows(2).all(|w| dist2(w[0], w[1]).sqrt() <= POINT_SPACING_M + 1e-9));
+        assert!(
+            p.points
+                .windows(2)
+                .all(|w| dist2(w[0], w[1]).sqrt() <= POINT_SPACING_M + 1e-9)
+        );
         assert!((p.arc_length.last().unwrap() - 150.0).abs() < 1e-9);
     }
 

@@ -264,6 +264,11 @@ impl MapPolyline {
         if self.dirs.len() == self.points.len() {
             return self.dirs.clone();
         }
+        self.derived_dirs()
+    }
+
+    /// The directions derived from the points alone (see `point_dirs`).
+    pub fn derived_dirs(&self) -> Vec<[f64; 2]> {
         let pts = &self.points;
         (0..pts.len())
             .map(|k| {

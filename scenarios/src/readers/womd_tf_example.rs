@@ -223,12 +223,17 @@ pub fn example_to_recording(example: &Example, fallback_name: &str, with_map: bo
         let key = format!("state/{group}/x");
         let n = f.floats(&key)?.len();
         if n % slots != 0 {
-            return Err(format!("feature `{key}` has {n} values, not a multiple of {slots} objects"));
+            return Err(format!(
+                "feature `{key}` has {n} values, not a multiple of {slots} objects"
+            ));
         }
         steps[g] = n / slots;
     }
     if steps[1] != 1 {
-        return Err(format!("`state/current/x` holds {} steps per object, expected 1", steps[1]));
+        return Err(format!(
+            "`state/current/x` holds {} steps per object, expected 1",
+            steps[1]
+        ));
     }
     let current_index = steps[0];
     let num_steps = steps[0] + steps[1] + steps[2];
@@ -597,7 +602,8 @@ pub fn scene_to_example(scene: &Scene) -> Result<Example, WriteError> {
     }
 
     // Roadgraph samples, padded to WOMD's point count.
-    let (mut xyz, mut dir, mut rg_type, mut rg_id, mut rg_valid) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut xyz, mut dir, mut rg_type, mut rg_id, mut rg_valid) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (r, p) in scene.map.iter().enumerate() {
         if p.kind == MapFeatureKind::Unknown {
             return Err(unrepresentable(format!(

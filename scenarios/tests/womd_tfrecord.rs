@@ -82,6 +82,17 @@ fn expected_after_round_trip(written: &Scene) -> Scene {
         ROUTE_EXTENSION_M,
     );
     expected.tags = vec![FORMAT_TAG.to_string()];
+    // Zero-size objects keep their size and are counted in a tag.
+    let log = &expected.log;
+    let zero = (0..expected.objects.len())
+        .filter(|&i| {
+            let o = &expected.objects[i];
+            (o.length == 0.0 || o.width == 0.0) && (0..log.num_steps).any(|t| log.is_valid(i, t))
+        })
+        .count();
+    if zero > 0 {
+        expected.tags.push(format!("imputed-sizes-display-only:{zero}"));
+    }
     expected
 }
 

@@ -659,7 +659,9 @@ fn samples_along(pts: &[[f64; 2]], spacing: f64) -> Vec<([f64; 2], f64)> {
 /// heading) and its heading there, or None when the nearest point is one
 /// of its ends (`p` is before or after it, not beside it).
 fn beside(pts: &[[f64; 2]], p: [f64; 2], heading: f64) -> Option<(f64, f64)> {
-    let mut best: Option<(f64, [f64; 2], f64, bool)> = None;
+    // The segment direction is kept and its heading taken once at the end
+    // (an atan2 per improvement dominated reading large maps).
+    let mut best: Option<(f64, [f64; 2], [f64; 2], bool)> = None;
     let last = pts.len().saturating_sub(2);
     for (k, w) in pts.windows(2).enumerate() {
         let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
@@ -673,13 +675,13 @@ fn beside(pts: &[[f64; 2]], p: [f64; 2], heading: f64) -> Option<(f64, f64)> {
         let f = [w[0][0] + tc * d[0], w[0][1] + tc * d[1]];
         let dist2 = (p[0] - f[0]).powi(2) + (p[1] - f[1]).powi(2);
         if best.is_none_or(|b| dist2 < b.0) {
-            best = Some((dist2, f, d[1].atan2(d[0]), end));
+            best = Some((dist2, f, d, end));
         }
     }
-    let (_, f, h, end) = best?;
+    let (_, f, d, end) = best?;
     if end {
         return None;
     }
     let (s, c) = heading.sin_cos();
-    Some((c * (f[1] - p[1]) - s * (f[0] - p[0]), h))
+    Some((c * (f[1] - p[1]) - s * (f[0] - p[0]), d[1].atan2(d[0])))
 }

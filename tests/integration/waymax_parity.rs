@@ -19,7 +19,7 @@ use harness_core::geometry::{OrientedBox, cross};
 use harness_core::{Action, AgentMemory, Decision, EpisodeRecord, Scene, SceneGeometry, SimConfig, Simulation};
 use harness_reports::frames::{csv_bytes, episodes_frame, steps_frame};
 use harness_scenarios::readers::{womd_tf_example, womd_tfrecord};
-use harness_scenarios::{ScenarioSource, SourceContext, build_source};
+use harness_scenarios::{SourceContext, build_source};
 use std::path::{Path, PathBuf};
 
 fn procedural_scenes(count: u64, seed: u64) -> Vec<Scene> {

@@ -10,7 +10,7 @@
 //!   `has_overlap` corner projections on the logged sizes, its signed
 //!   `cross_prior < cross` offroad sign) agrees with the simulator's
 //!   per-step flags on every step of the expert's closed-loop episodes with
-//!   every moving vehicle as the ego, and the steps the two old rules
+//!   every vehicle valid at step 10 as the ego, and the steps the two old rules
 //!   (imputed sizes, the |cross| comparison) flagged differently are
 //!   counted and printed.
 
@@ -289,27 +289,36 @@ fn waymax_rules_agree_per_step_on_the_real_womd_samples() {
         );
         return;
     }
-    let source = build_source(
-        "log_replay",
-        None,
-        &serde_json::json!({"format": "womd_json", "data_root": dir, "ego": "every_vehicle", "min_length": 81}),
-        &SourceContext::default(),
-    )
-    .unwrap();
+    // Every vehicle valid at the current index is an ego in turn (parked
+    // ones too, unlike `ego: every_vehicle`), its episode as long as its log.
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    let mut scenes = Vec::new();
+    for f in &files {
+        let rec = harness_scenarios::readers::womd_json::read_file(f).unwrap();
+        let name = f.file_stem().unwrap().to_string_lossy().into_owned();
+        for i in 0..rec.objects.len() {
+            if rec.objects[i].kind == harness_core::ObjectType::Vehicle && rec.log.is_valid(i, rec.current_index) {
+                let id = format!("womd-json/{name}/ego{}", rec.objects[i].id);
+                scenes.push(rec.into_scene(i, id, name.clone()).unwrap());
+            }
+        }
+    }
     let expert = harness_agents::build_agent("expert", "expert", &serde_json::Value::Null).unwrap();
     let (mut episodes, mut steps) = (0, 0);
     let (mut overlap_agree, mut offroad_agree) = (0, 0);
     let (mut overlap_changed, mut offroad_changed) = (0, 0);
     let (mut overlap_old, mut overlap_new, mut offroad_old, mut offroad_new) = (0, 0, 0, 0);
     let mut examples: Vec<String> = Vec::new();
-    for i in 0..source.len() {
-        let scene = source.scene(i).unwrap();
-        let geo = SceneGeometry::new(&scene);
+    // Egos whose overlap count changed: (old, new) overlap steps.
+    let mut per_ego: std::collections::BTreeMap<String, (u32, u32)> = Default::default();
+    for scene in &scenes {
+        let geo = SceneGeometry::new(scene);
         let cfg = SimConfig {
             record_steps: true,
             ..SimConfig::default()
         };
-        let mut sim = Simulation::new(&scene, &geo, cfg);
+        let mut sim = Simulation::new(scene, &geo, cfg);
         let mut rng = harness_core::rng::derive_rng(0, &scene.id, 0, "agent");
         let mut mem: AgentMemory = expert.begin_episode(&sim.observation());
         while !sim.done() {
@@ -324,7 +333,7 @@ fn waymax_rules_agree_per_step_on_the_real_womd_samples() {
         }
         let traj = sim.trajectories().clone();
         let (_, records) = sim.finish();
-        let edges = edges_of(&scene);
+        let edges = edges_of(scene);
         episodes += 1;
         for r in &records {
             let t = r.step as usize;
@@ -372,16 +381,22 @@ fn waymax_rules_agree_per_step_on_the_real_womd_samples() {
             if off_new != off_old && examples.len() < 12 {
                 examples.push(format!("{} step {t}: offroad {off_old} -> {off_new}", scene.id));
             }
+            let e = per_ego.entry(scene.id.clone()).or_default();
+            e.0 += old as u32;
+            e.1 += new as u32;
         }
     }
     eprintln!(
-        "Waymax rules on the real WOMD samples: {episodes} expert episodes (every moving vehicle as ego), {steps} \
+        "Waymax rules on the real WOMD samples: {episodes} expert episodes (every vehicle valid at step 10 as ego), {steps} \
          steps.\n  simulator vs re-implemented Waymax rules: overlap agrees on {overlap_agree}/{steps} steps, offroad \
          on {offroad_agree}/{steps}.\n  old vs new rules: overlap steps {overlap_old} -> {overlap_new} \
          ({overlap_changed} steps changed), offroad steps {offroad_old} -> {offroad_new} ({offroad_changed} changed)."
     );
     for e in &examples {
         eprintln!("  {e}");
+    }
+    for (ego, (old, new)) in per_ego.iter().filter(|(_, (o, n))| o != n) {
+        eprintln!("  {ego}: overlap steps {old} -> {new}");
     }
     assert_eq!(overlap_agree, steps, "overlap disagrees with Waymax's rule");
     assert_eq!(offroad_agree, steps, "offroad disagrees with Waymax's rule");

@@ -10,7 +10,10 @@
 //!
 //! - roots: the lanes passing within 2.5 m (else 5 m) of the SDC's first
 //!   logged position whose direction there is within 60 degrees of its
-//!   logged heading;
+//!   logged heading, and the lanes beside them (their left / right
+//!   neighbours, transitively, equally aligned): changing lanes is legal
+//!   driving, and without them a logged lane change 3.6 m over would read
+//!   as wrong-way (3.5 m threshold);
 //! - paths: every chain of exit lanes from a root (no lane twice, at most
 //!   10 lanes after the root, at most 400 m, the 800 points x 0.5 m of
 //!   Waymax's `num_points_per_path`), starting at the root's nearest point
@@ -18,11 +21,12 @@
 //!   in map order; points are the lanes' own, with segments longer than
 //!   1 m resampled every <= 0.5 m so distances to points mean what they
 //!   mean on WOMD's 0.5 m roadgraph;
-//! - on route: the path closest to the logged SDC trajectory (least sum of
-//!   point distances over its valid steps) and every path that agrees
-//!   with it up to the lane where the log ends; a log that ends more than
-//!   5 m (Waymax's `MAX_DISTANCE_TO_ROUTE_PATH`) from that path has no
-//!   route (the lane graph does not hold where the SDC went).
+//! - on route: the paths that lead to where the logged SDC ends, i.e. pass
+//!   within 5 m (Waymax's `MAX_DISTANCE_TO_ROUTE_PATH`) of its last valid
+//!   position (so every lane of the road the log ends on, one lane over
+//!   included, is on the route, and a fork the log did not take is not);
+//!   a log that ends farther than that from every path has no route (the
+//!   lane graph does not hold where the SDC went).
 //!
 //! The metrics then follow Waymax's code: distances to path *points*
 //! (nearest by k-d tree), Waymax's thresholds, and a value per step that
@@ -68,8 +72,6 @@ pub struct SdcPath {
     pub arc_length: Vec<f64>,
     /// The lane ids the path runs along, in order.
     pub lanes: Vec<i64>,
-    /// For each point, the index in `lanes` of the lane it lies on.
-    pub point_lane: Vec<u32>,
     pub on_route: bool,
 }
 
@@ -272,36 +274,59 @@ fn nearest_on_lane(points: &[[f64; 2]], q: [f64; 2]) -> Option<(f64, usize, [f64
     best
 }
 
-/// Lanes of the map by id (the first polyline of an id wins), in map order.
-fn lanes_of(scene: &Scene) -> Vec<(i64, &[[f64; 2]], &[i64])> {
-    let mut out: Vec<(i64, &[[f64; 2]], &[i64])> = Vec::new();
+/// A lane of the map: id, points, exit lanes.
+type Lane<'a> = (i64, &'a [[f64; 2]], &'a [i64]);
+
+/// Lanes of the map by id (the first polyline of an id wins), in map order,
+/// with each lane's left and right neighbours.
+fn lanes_of(scene: &Scene) -> (Vec<Lane<'_>>, Vec<Vec<i64>>) {
+    let mut out: Vec<Lane<'_>> = Vec::new();
+    let mut beside: Vec<Vec<i64>> = Vec::new();
     for p in scene.map.iter().filter(|p| p.kind.is_lane() && p.points.len() >= 2) {
         if p.points.iter().all(|q| q[0].is_finite() && q[1].is_finite()) && !out.iter().any(|l| l.0 == p.id) {
             out.push((p.id, p.points.as_slice(), p.exit_lanes.as_slice()));
+            beside.push(p.left_neighbors.iter().chain(&p.right_neighbors).copied().collect());
         }
     }
-    out
+    (out, beside)
 }
 
 fn build_paths(scene: &Scene, start: [f64; 2], heading: f64) -> Vec<SdcPath> {
-    let lanes = lanes_of(scene);
+    let (lanes, beside) = lanes_of(scene);
     let (hs, hc) = heading.sin_cos();
+    // Where the SDC's start lies on lane `li`: (distance, segment, foot),
+    // when the lane runs the SDC's way there.
+    let aligned_foot = |li: usize| {
+        let points = lanes[li].1;
+        let (d, k, foot) = nearest_on_lane(points, start)?;
+        let (a, b) = (points[k], points[k + 1]);
+        let n = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let align = ((b[0] - a[0]) * hc + (b[1] - a[1]) * hs) / n;
+        (align > ROOT_ALIGNMENT).then_some((d, li, k, foot))
+    };
     let mut roots: Vec<(f64, usize, usize, [f64; 2])> = Vec::new();
     for radius in ROOT_RADII_M {
-        for (li, (_, points, _)) in lanes.iter().enumerate() {
-            let Some((d, k, foot)) = nearest_on_lane(points, start) else {
-                continue;
-            };
-            let (a, b) = (points[k], points[k + 1]);
-            let n = (b[0] - a[0]).hypot(b[1] - a[1]);
-            let align = ((b[0] - a[0]) * hc + (b[1] - a[1]) * hs) / n;
-            if d <= radius && align > ROOT_ALIGNMENT {
-                roots.push((d, li, k, foot));
-            }
-        }
+        roots = (0..lanes.len())
+            .filter_map(aligned_foot)
+            .filter(|r| r.0 <= radius)
+            .collect();
         if !roots.is_empty() {
             break;
         }
+    }
+    // The lanes beside the roots, transitively (a multi-lane road).
+    let mut k = 0;
+    while k < roots.len() {
+        let li = roots[k].1;
+        for id in &beside[li] {
+            if let Some(lj) = lanes.iter().position(|l| l.0 == *id)
+                && !roots.iter().any(|r| r.1 == lj)
+                && let Some(root) = aligned_foot(lj)
+            {
+                roots.push(root);
+            }
+        }
+        k += 1;
     }
     roots.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
     let mut chains: Vec<Vec<usize>> = Vec::new();
@@ -320,17 +345,16 @@ fn build_paths(scene: &Scene, start: [f64; 2], heading: f64) -> Vec<SdcPath> {
     for chain in chains {
         let root = roots.iter().find(|r| r.1 == chain[0]).copied();
         let Some((_, _, k, foot)) = root else { continue };
-        let mut raw: Vec<([f64; 2], u32)> = vec![(foot, 0)];
-        raw.extend(lanes[chain[0]].1[k + 1..].iter().map(|&p| (p, 0)));
-        for (n, &li) in chain.iter().enumerate().skip(1) {
-            raw.extend(lanes[li].1.iter().map(|&p| (p, n as u32)));
+        let mut raw = vec![foot];
+        raw.extend_from_slice(&lanes[chain[0]].1[k + 1..]);
+        for &li in &chain[1..] {
+            raw.extend_from_slice(lanes[li].1);
         }
-        let (points, arc_length, point_lane) = resample(&raw);
+        let (points, arc_length) = resample(&raw);
         paths.push(SdcPath {
             points,
             arc_length,
             lanes: chain.iter().map(|&li| lanes[li].0).collect(),
-            point_lane,
             on_route: false,
         });
     }
@@ -375,17 +399,14 @@ fn polyline_length(points: &[[f64; 2]]) -> f64 {
 }
 
 /// Drops repeated points, resamples long segments and cuts the path at
-/// [`MAX_PATH_LENGTH_M`]; returns the points, their arc lengths and their
-/// lanes (a resampled point belongs to its segment's end point's lane).
-fn resample(raw: &[([f64; 2], u32)]) -> (Vec<[f64; 2]>, Vec<f64>, Vec<u32>) {
+/// [`MAX_PATH_LENGTH_M`]; returns the points and their arc lengths.
+fn resample(raw: &[[f64; 2]]) -> (Vec<[f64; 2]>, Vec<f64>) {
     let mut points: Vec<[f64; 2]> = Vec::with_capacity(raw.len());
     let mut arc: Vec<f64> = Vec::with_capacity(raw.len());
-    let mut lane: Vec<u32> = Vec::with_capacity(raw.len());
-    for &(p, l) in raw {
+    for &p in raw {
         let Some(&a) = points.last() else {
             points.push(p);
             arc.push(0.0);
-            lane.push(l);
             continue;
         };
         let d = dist2(a, p).sqrt();
@@ -402,7 +423,7 @@ fn resample(raw: &[([f64; 2], u32)]) -> (Vec<[f64; 2]>, Vec<f64>, Vec<u32>) {
             let t = j as f64 / pieces as f64;
             let s = s0 + t * d;
             if s > MAX_PATH_LENGTH_M {
-                return (points, arc, lane);
+                return (points, arc);
             }
             points.push(if j == pieces {
                 p
@@ -410,42 +431,18 @@ fn resample(raw: &[([f64; 2], u32)]) -> (Vec<[f64; 2]>, Vec<f64>, Vec<u32>) {
                 [a[0] + t * (p[0] - a[0]), a[1] + t * (p[1] - a[1])]
             });
             arc.push(s);
-            lane.push(l);
         }
     }
-    (points, arc, lane)
+    (points, arc)
 }
 
-/// Flags the paths on the logged route (see the module doc).
+/// Flags the paths on the logged route (see the module doc): those within
+/// [`MAX_DISTANCE_TO_ROUTE_PATH_M`] of the log's last position.
 fn mark_on_route(paths: &mut [SdcPath], logged: &[[f64; 2]]) {
     let Some(&end) = logged.last() else { return };
-    let nearest = |p: &SdcPath, q: [f64; 2]| {
-        (0..p.points.len())
-            .map(|k| (dist2(p.points[k], q), k))
-            .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
-    };
-    let score = |p: &SdcPath| -> f64 {
-        logged
-            .iter()
-            .map(|&q| nearest(p, q).map_or(f64::INFINITY, |(d2, _)| d2.sqrt()))
-            .sum()
-    };
-    let best = (0..paths.len())
-        .map(|i| (score(&paths[i]), i))
-        .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    let Some((_, best)) = best else { return };
-    let Some((d2, k)) = nearest(&paths[best], end) else {
-        return;
-    };
-    if d2.sqrt() > MAX_DISTANCE_TO_ROUTE_PATH_M {
-        return;
-    }
-    // The lanes the log drives along: the best path's up to the lane its
-    // end point lies on (the lane holding the point nearest the log's end).
-    let end_lane = paths[best].point_lane[k] as usize;
-    let prefix: Vec<i64> = paths[best].lanes[..=end_lane].to_vec();
     for p in paths.iter_mut() {
-        p.on_route = p.lanes.len() >= prefix.len() && p.lanes[..prefix.len()] == prefix[..];
+        let nearest = p.points.iter().map(|&q| dist2(q, end)).fold(f64::INFINITY, f64::min);
+        p.on_route = nearest.sqrt() <= MAX_DISTANCE_TO_ROUTE_PATH_M;
     }
 }
 
@@ -548,6 +545,39 @@ mod tests {
         assert!(!paths.has_route());
         let s = paths.step([10.0, 0.0]);
         assert_eq!((s.wrongway, s.off_route, s.progression), (Some(0.0), None, None));
+    }
+
+    /// A logged lane change: the lane beside the start lane is a root too,
+    /// so the changed-to lane is neither wrong-way nor off the route (the
+    /// lanes within 5 m of where the log ends are on it), while a lane
+    /// farther over is off route.
+    #[test]
+    fn lanes_beside_the_start_lane_are_paths_too() {
+        let mut scene = fork_scene(10.0, 3.6);
+        let lane = |id, y: f64, left: Vec<i64>, right: Vec<i64>| {
+            let mut p = MapPolyline::new(id, MapFeatureKind::LaneSurfaceStreet, vec![[-50.0, y], [150.0, y]]);
+            (p.left_neighbors, p.right_neighbors) = (left, right);
+            p
+        };
+        scene.map = vec![
+            lane(10, 0.0, vec![11], vec![]),
+            lane(11, 3.6, vec![12], vec![10]),
+            lane(12, 7.2, vec![13], vec![11]),
+            lane(13, 10.8, vec![], vec![12]),
+        ];
+        let paths = SdcPaths::new(&scene);
+        let lanes: Vec<(Vec<i64>, bool)> = paths.paths().iter().map(|p| (p.lanes.clone(), p.on_route)).collect();
+        // The log ends on lane 11: lanes 10-12 lead within 5 m of it.
+        let expected = [(10, true), (11, true), (12, true), (13, false)];
+        assert_eq!(lanes, expected.map(|(l, on)| (vec![l], on)).to_vec());
+        for t in 0..91 {
+            let k = scene.log.idx(0, t);
+            let s = paths.step([scene.log.x[k], scene.log.y[k]]);
+            assert_eq!((s.wrongway, s.off_route), (Some(0.0), Some(0.0)), "step {t}");
+        }
+        // Two lanes over: legal, but 3.6 m closer to an off-route path.
+        assert_eq!(paths.wrongway([40.0, 10.8]), Some(0.0));
+        assert!((paths.off_route([40.0, 10.8]).unwrap() - 3.6).abs() < 1e-9);
     }
 
     #[test]

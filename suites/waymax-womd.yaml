@@ -78,4 +78,4 @@ tables:
     kind: summary
     metrics: [log_ade, log_fde, collision, at_fault_collision, offroad, kinematic_infeasible, progress_ratio, stuck, sdc_wrongway, sdc_off_route, sdc_progression, flagged]
 gates:
-  - { name: expert-tracks-log, agent: expert, metric: log_ade, max: 0.5 }
+  - { name: expert-tracks-log, agent: expert, metric: log_ade, max: 0.1 }

@@ -144,7 +144,8 @@ fn expert_tracks_every_real_womd_scene() {
         worst_trackable.1
     );
     assert!(ade_sum / (n as f64) < 0.05);
-    // Real logs put a few egos over the edges (measured: 3 of 51);
+    // Real logs put a few egos over the edges (measured: 1 of 51; 3 under
+    // the |cross| corner rule before Waymax's signed one, issue 11);
     // they are reported above, not hidden; the bound catches a regression
     // in the edges or their orientation.
     assert!(
@@ -209,7 +210,7 @@ fn sdc_rule_needs_an_sdc_and_missing_data_is_a_data_error() {
 }
 
 /// Bound on the expert's offroad share over the WOMD JSON every-vehicle
-/// egos (measured 3 of 51, 5.9%).
+/// egos (measured 1 of 51, 2.0%; 3 of 51 before Waymax's corner rule).
 const EXPERT_WOMD_OFFROAD_MAX: f64 = 0.10;
 /// Bound on the expert's offroad share over all NGSIM egos of
 /// suites/ngsim.yaml. Measured 14.6% (Lankershim 23.9%, Peachtree 33.8%,

@@ -58,7 +58,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Bumped when training semantics change (part of the key).
-pub const CODE_VERSION: &str = "cimrl-2";
+pub const CODE_VERSION: &str = "cimrl-3";
 
 /// One stored decision.
 #[derive(Clone, Debug)]

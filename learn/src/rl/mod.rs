@@ -13,5 +13,6 @@ pub mod cimrl;
 pub mod env;
 pub mod episodes_io;
 pub mod nn;
+pub mod route_features;
 pub mod sac;
 pub mod targets;

@@ -40,13 +40,14 @@
 //!   it, inside the 3-4 minutes the waymax suite allows it. (Doubling the
 //!   updates did not help in one trial.)
 
+pub mod labels;
 pub mod model;
 pub mod train;
 
 use super::env::RewardConfig;
-use crate::bc::model::BcInput;
-use crate::encoding::{Encoded, EncoderConfig, encode_observation};
+use super::route_features::{FEATURE_DIM, route_features};
 use burn::prelude::*;
+use harness_core::dynamics::MAX_CURVATURE;
 use harness_core::{Action, Agent, AgentError, Decision};
 use harness_scenarios::ProceduralParams;
 use model::{ACTION_DIM, SacNet, SacNetConfig, to_bicycle};
@@ -65,18 +66,22 @@ pub struct SacConfig {
     /// Seed of the procedural scenes (away from the suites' seeds).
     pub scene_seed: u64,
     pub procedural: ProceduralParams,
-    pub encoder: EncoderConfig,
+    /// Width of the actor's and the critics' hidden layers.
     pub hidden: usize,
+    /// Curvature at the edge of the normalized action box, 1/m (at most
+    /// the dynamics' 0.3).
+    pub max_curvature: f64,
     /// Collect / update iterations.
     pub iterations: usize,
     pub episodes_per_iteration: usize,
-    pub updates_per_iteration: usize,
+    /// Gradient updates per collected decision (rounded per iteration).
+    pub updates_per_decision: f64,
     /// Transitions per gradient batch.
     pub batch: usize,
-    /// Transitions kept in the replay buffer (oldest dropped first); about
-    /// 7 KB each with the default encoder.
+    /// Transitions kept in the replay buffer (oldest dropped first); under
+    /// 1 KB each.
     pub buffer_transitions: usize,
-    /// Collection iterations (with the untrained policy) before updates.
+    /// Collection iterations before updates start.
     pub warmup_iterations: usize,
     /// Adam learning rate of the actor and the critics.
     pub lr: f64,
@@ -88,6 +93,23 @@ pub struct SacConfig {
     pub alpha_lr: f64,
     /// Target entropy of the squashed policy (in the normalized box).
     pub target_entropy: f64,
+    /// Before SAC, one episode per training scene driven by the expert
+    /// labels (the log-tracking action of `labels`) goes into the replay
+    /// buffer: demonstrations with rewards, for the critics and the BC term.
+    pub demonstrations: bool,
+    /// Adam steps of behaviour cloning (the actor's mean on the labels)
+    /// on the demonstrations before SAC starts.
+    pub pretrain_steps: usize,
+    /// Weight of the behaviour-cloning term (squared error of `tanh(mean)`
+    /// to the label, in the normalized box) in the actor loss.
+    pub bc_weight: f64,
+    /// Weight of SAC's actor term, `(alpha log pi - min Q) / mean |min Q|`
+    /// (normalized by the batch's Q scale, as TD3+BC does, so `bc_weight`
+    /// means the same whatever the reward scale).
+    pub rl_weight: f64,
+    /// Updates at the start of SAC during which the actor learns only the
+    /// BC term, so the critics catch up with the pre-trained actor first.
+    pub actor_delay: usize,
     /// Iterations between held-out evaluations (learning-curve points).
     pub eval_every: usize,
     /// Iterations between resumable checkpoints.
@@ -103,25 +125,25 @@ impl Default for SacConfig {
             eval_scenes: 48,
             scene_seed: 9101,
             procedural: ProceduralParams::default(),
-            encoder: EncoderConfig {
-                max_agents: 8,
-                max_polylines: 24,
-                map_radius: 45.0,
-                ..EncoderConfig::default()
-            },
-            hidden: 64,
+            hidden: 128,
+            max_curvature: 0.15,
             iterations: 40,
             episodes_per_iteration: 16,
-            updates_per_iteration: 64,
+            updates_per_decision: 1.0,
             batch: 256,
             buffer_transitions: 40_000,
-            warmup_iterations: 2,
+            warmup_iterations: 0,
             lr: 3e-4,
             gamma: 0.9,
             tau: 0.01,
             initial_alpha: 0.1,
             alpha_lr: 1e-3,
             target_entropy: -(ACTION_DIM as f64),
+            demonstrations: true,
+            pretrain_steps: 2000,
+            bc_weight: 1.0,
+            rl_weight: 0.5,
+            actor_delay: 500,
             eval_every: 5,
             checkpoint_every: 5,
             reward: RewardConfig::default(),
@@ -131,7 +153,6 @@ impl Default for SacConfig {
 
 impl SacConfig {
     pub fn validate(&self) -> Result<(), String> {
-        self.encoder.validate()?;
         self.reward.validate()?;
         self.procedural.validate().map_err(|e| format!("procedural: {e}"))?;
         let unit = |v: f64| v.is_finite() && v > 0.0 && v < 1.0;
@@ -146,6 +167,16 @@ impl SacConfig {
         }
         if !(self.initial_alpha.is_finite() && self.initial_alpha > 0.0) || !self.target_entropy.is_finite() {
             return Err("initial_alpha > 0 and a finite target_entropy".into());
+        }
+        if !(self.max_curvature.is_finite() && self.max_curvature > 0.0 && self.max_curvature <= MAX_CURVATURE) {
+            return Err(format!("max_curvature must be in (0, {MAX_CURVATURE}]"));
+        }
+        let weight = |v: f64| v.is_finite() && v >= 0.0;
+        if !(weight(self.bc_weight) && weight(self.rl_weight) && weight(self.updates_per_decision)) {
+            return Err("bc_weight, rl_weight and updates_per_decision must be finite and >= 0".into());
+        }
+        if self.updates_per_decision > 64.0 {
+            return Err("updates_per_decision must be <= 64".into());
         }
         if self.scenes == 0
             || self.episodes_per_iteration == 0
@@ -166,7 +197,7 @@ impl SacConfig {
 
     pub fn net(&self) -> SacNetConfig {
         SacNetConfig {
-            encoder: self.encoder.clone(),
+            features: FEATURE_DIM,
             hidden: self.hidden,
         }
     }
@@ -189,14 +220,14 @@ impl SacPolicy {
         }
     }
 
-    /// The Gaussian (pre-tanh) of each already encoded decision, one
-    /// forward pass for the batch.
-    pub fn gaussians(&self, states: &[&Encoded]) -> Result<Vec<([f32; 2], [f32; 2])>, crate::LearnError> {
+    /// The Gaussian (pre-tanh) of each decision's features, one forward
+    /// pass for the batch.
+    pub fn gaussians(&self, states: &[&[f32]]) -> Result<Vec<([f32; 2], [f32; 2])>, crate::LearnError> {
         if states.is_empty() {
             return Ok(Vec::new());
         }
-        let input = BcInput::from_encoded(&self.cfg.encoder, states, &self.device);
-        let out = self.net.actor.forward(self.net.critic.encode(&input));
+        let x = train::feature_tensor(states, &self.device);
+        let out = self.net.actor.forward(x);
         let mean = super::nn::values(out.mean)?;
         let log_std = super::nn::values(out.log_std)?;
         Ok((0..states.len())
@@ -227,17 +258,14 @@ impl Agent for SacAgent {
     }
 
     fn act(&self, batch: &mut [Decision<'_>]) -> Result<Vec<Action>, AgentError> {
-        let states: Vec<Encoded> = batch
-            .iter()
-            .map(|d| encode_observation(&self.policy.cfg.encoder, &d.obs))
-            .collect();
-        let refs: Vec<&Encoded> = states.iter().collect();
+        let states: Vec<Vec<f32>> = batch.iter().map(|d| route_features(&d.obs)).collect();
+        let refs: Vec<&[f32]> = states.iter().map(|s| s.as_slice()).collect();
         let g = self.policy.gaussians(&refs).map_err(|e| AgentError::Failed {
             agent: self.name.clone(),
             message: e.to_string(),
         })?;
         Ok(g.iter()
-            .map(|(m, _)| Action::Bicycle(to_bicycle([m[0].tanh(), m[1].tanh()])))
+            .map(|(m, _)| Action::Bicycle(to_bicycle([m[0].tanh(), m[1].tanh()], self.policy.cfg.max_curvature)))
             .collect())
     }
 }
@@ -270,11 +298,6 @@ mod tests {
     #[test]
     fn the_agent_passes_the_contract() {
         let cfg = SacConfig {
-            encoder: EncoderConfig {
-                max_agents: 4,
-                max_polylines: 8,
-                ..EncoderConfig::default()
-            },
             hidden: 16,
             ..SacConfig::default()
         };

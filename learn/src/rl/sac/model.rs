@@ -1,26 +1,25 @@
-//! The SAC networks: a critic that owns the state encoder (the shared
-//! `StateEncoder` of `rl::nn`) and two Q heads over (state embedding,
-//! action), and an actor head that reads the critic's state embedding
-//! and outputs the mean and log standard deviation of a Gaussian that is
-//! squashed by tanh into the normalized action box `[-1, 1]^2`
-//! (`squash`). It also owns the mapping from that box to the bicycle
-//! action (`to_bicycle`).
+//! The SAC networks, small MLPs over the compact route features of
+//! `rl::route_features`: twin Q critics over (features, action), and an
+//! actor that outputs the mean and log standard deviation of a Gaussian
+//! squashed by tanh into the normalized action box `[-1, 1]^2` (`squash`).
+//! It also owns the mapping from that box to the bicycle action
+//! (`to_bicycle`, `from_bicycle`): acceleration over the full +-6 m/s^2,
+//! curvature over +-`max_curvature` (0.15 1/m by default, not the
+//! dynamics' 0.3: the same normalized noise then turns the car a half as
+//! much, and the logged drivers' curvatures, up to ~0.12 1/m in the
+//! intersections' right turns, still fit).
 //!
-//! Why the actor shares the critic's encoder (with the embedding detached
-//! in the actor's loss, as in SAC-AE / DrQ): one encoder pass per state
-//! instead of two, which is most of the cost of an update on this 2-core
-//! machine, and the encoder is shaped only by the critics' regression,
-//! which is the stabler signal (the actor's gradient through a shared
-//! encoder is known to hurt).
+//! Why separate actor and critic trunks (the PointNet version shared the
+//! critic's encoder): with ~90 input features there is nothing expensive to
+//! share, and the actor's behaviour-cloning term then shapes no critic
+//! features.
 //!
 //! # Shapes
-//! State as `BcInput` (batch `B`) -> embedding `[B, H]`; actions `[B, 2]`
+//! Features `[B, F]` (`F = route_features::FEATURE_DIM`); actions `[B, 2]`
 //! (normalized acceleration, normalized curvature); Q values and log
 //! probabilities `[B, 1]`.
 
-use super::super::nn::{StateEncoder, init};
-use crate::bc::model::BcInput;
-use crate::encoding::EncoderConfig;
+use super::super::nn::init;
 use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::activation::{relu, softplus};
@@ -43,10 +42,11 @@ pub const LOG_STD_MAX: f64 = 2.0;
 pub const INITIAL_LOG_STD: f64 = -3.0;
 
 /// A normalized action in `[-1, 1]^2` as the bicycle action it stands for:
-/// acceleration `* MAX_ACCEL` (6 m/s^2), curvature `* MAX_CURVATURE`
-/// (0.3 1/m), the limits of `harness_core::dynamics`. Non-finite inputs
-/// become 0 (the simulator would replace them anyway).
-pub fn to_bicycle(a: [f32; ACTION_DIM]) -> BicycleAction {
+/// acceleration `* MAX_ACCEL` (6 m/s^2, the limit of
+/// `harness_core::dynamics`), curvature `* max_curvature` (at most the
+/// dynamics' 0.3 1/m). Non-finite inputs become 0 (the simulator would
+/// replace them anyway).
+pub fn to_bicycle(a: [f32; ACTION_DIM], max_curvature: f64) -> BicycleAction {
     let c = |v: f32| {
         if v.is_finite() {
             (v as f64).clamp(-1.0, 1.0)
@@ -56,14 +56,22 @@ pub fn to_bicycle(a: [f32; ACTION_DIM]) -> BicycleAction {
     };
     BicycleAction {
         accel: c(a[0]) * MAX_ACCEL,
-        curvature: c(a[1]) * MAX_CURVATURE,
+        curvature: c(a[1]) * max_curvature.min(MAX_CURVATURE),
     }
+}
+
+/// The inverse of `to_bicycle`, clamped into the box (labels).
+pub fn from_bicycle(a: BicycleAction, max_curvature: f64) -> [f32; ACTION_DIM] {
+    let k = max_curvature.min(MAX_CURVATURE).max(1e-9);
+    let c = |v: f64| if v.is_finite() { v.clamp(-1.0, 1.0) as f32 } else { 0.0 };
+    [c(a.accel / MAX_ACCEL), c(a.curvature / k)]
 }
 
 /// Network sizes.
 #[derive(Clone, Debug)]
 pub struct SacNetConfig {
-    pub encoder: EncoderConfig,
+    /// Input features per state.
+    pub features: usize,
     pub hidden: usize,
 }
 
@@ -81,15 +89,14 @@ impl Mlp {
     }
 }
 
-/// The state encoder and the twin Q heads.
+/// The twin Q networks.
 #[derive(Module, Debug)]
 pub struct Critic {
-    encoder: StateEncoder,
     q1: Mlp,
     q2: Mlp,
 }
 
-/// The policy head over the (critic's) state embedding.
+/// The policy network over the state features.
 #[derive(Module, Debug)]
 pub struct Actor {
     head: Mlp,
@@ -114,8 +121,7 @@ impl SacNetConfig {
     /// has a distinct id for the optimizers).
     pub fn init(&self, seed: u64, device: &Device) -> SacNet {
         let mut i = init(seed, device);
-        let h = self.hidden;
-        let encoder = StateEncoder::new(&mut i, &self.encoder, h);
+        let (h, f) = (self.hidden, self.features);
         let mlp = |i: &mut crate::bc::model::Init, d_in: usize, d_out: usize, scale: f32| {
             let l1 = i.linear(d_in, h);
             let l2 = i.linear(h, h);
@@ -139,9 +145,9 @@ impl SacNetConfig {
             };
             Mlp { l1, l2, out }
         };
-        let q1 = mlp(&mut i, h + ACTION_DIM, 1, 0.1);
-        let q2 = mlp(&mut i, h + ACTION_DIM, 1, 0.1);
-        let mut head = mlp(&mut i, h, 2 * ACTION_DIM, 0.01);
+        let q1 = mlp(&mut i, f + ACTION_DIM, 1, 0.1);
+        let q2 = mlp(&mut i, f + ACTION_DIM, 1, 0.1);
+        let mut head = mlp(&mut i, f, 2 * ACTION_DIM, 0.01);
         // The log-std outputs' bias inverts the tanh rescaling at
         // INITIAL_LOG_STD (host data, for the same reason as above).
         let half = 0.5 * (LOG_STD_MAX - LOG_STD_MIN);
@@ -151,28 +157,23 @@ impl SacNetConfig {
             .collect();
         head.out.bias = Some(i.param(TensorData::new(bias, [2 * ACTION_DIM])));
         SacNet {
-            critic: Critic { encoder, q1, q2 },
+            critic: Critic { q1, q2 },
             actor: Actor { head },
         }
     }
 }
 
 impl Critic {
-    /// The state embedding `[B, H]`.
-    pub fn encode(&self, state: &BcInput) -> Tensor<2> {
-        self.encoder.forward(state)
-    }
-
-    /// Both Q values `[B, 1]` of (embedding, normalized action).
-    pub fn q(&self, embedding: Tensor<2>, action: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let x = Tensor::cat(vec![embedding, action], 1);
+    /// Both Q values `[B, 1]` of (features, normalized action).
+    pub fn q(&self, features: Tensor<2>, action: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let x = Tensor::cat(vec![features, action], 1);
         (self.q1.forward(x.clone()), self.q2.forward(x))
     }
 }
 
 impl Actor {
-    pub fn forward(&self, embedding: Tensor<2>) -> PolicyOutput {
-        let out = self.head.forward(embedding);
+    pub fn forward(&self, features: Tensor<2>) -> PolicyOutput {
+        let out = self.head.forward(features);
         let b = out.dims()[0];
         let mean = out.clone().slice([0..b, 0..ACTION_DIM]);
         let raw = out.slice([0..b, ACTION_DIM..2 * ACTION_DIM]);
@@ -187,8 +188,8 @@ impl Actor {
 
 impl SacNet {
     /// The deterministic (evaluation) action `tanh(mean)` in `[-1, 1]^2`, `[B, 2]`.
-    pub fn mean_action(&self, state: &BcInput) -> Tensor<2> {
-        self.actor.forward(self.critic.encode(state)).mean.tanh()
+    pub fn mean_action(&self, features: Tensor<2>) -> Tensor<2> {
+        self.actor.forward(features).mean.tanh()
     }
 }
 
@@ -280,26 +281,26 @@ mod tests {
     #[test]
     fn actions_stay_within_the_dynamics_limits() {
         for a in [[-1.0f32, 1.0], [5.0, -9.0], [f32::NAN, f32::INFINITY], [0.5, -0.25]] {
-            let b = to_bicycle(a);
-            assert!(b.accel.abs() <= MAX_ACCEL && b.curvature.abs() <= MAX_CURVATURE);
+            let b = to_bicycle(a, 0.1);
+            assert!(b.accel.abs() <= MAX_ACCEL && b.curvature.abs() <= 0.1);
             assert!(b.accel.is_finite() && b.curvature.is_finite());
+            assert!(to_bicycle(a, 9.0).curvature.abs() <= MAX_CURVATURE);
         }
-        assert_eq!(to_bicycle([0.5, -0.25]).accel, 3.0);
-        assert!((to_bicycle([0.5, -0.25]).curvature + 0.075).abs() < 1e-12);
+        assert_eq!(to_bicycle([0.5, -0.25], 0.3).accel, 3.0);
+        assert!((to_bicycle([0.5, -0.25], 0.3).curvature + 0.075).abs() < 1e-12);
+        assert_eq!(from_bicycle(to_bicycle([0.5, -0.25], 0.1), 0.1), [0.5, -0.25]);
+        assert_eq!(from_bicycle(BicycleAction::new(-9.0, 0.2), 0.1), [-1.0, 1.0]);
         // Extreme pre-activations squash into the open box with finite
         // log-probabilities, and the log std stays within its bounds.
         let d = Device::flex();
-        let cfg = SacNetConfig {
-            encoder: EncoderConfig::default(),
-            hidden: 8,
-        };
+        let cfg = SacNetConfig { features: 8, hidden: 8 };
         let net = cfg.init(1, &d);
         let pol = net
             .actor
             .forward(Tensor::<2>::from_data(TensorData::new(vec![50.0f32; 8], [1, 8]), &d));
         let ls = values(pol.log_std.clone()).unwrap();
         assert!(ls.iter().all(|v| (LOG_STD_MIN as f32..=LOG_STD_MAX as f32).contains(v)));
-        // A zero embedding reads the initial log std and a zero mean.
+        // Zero features read the initial log std and a zero mean.
         let pol0 = net.actor.forward(Tensor::<2>::zeros([1, 8], &d));
         assert!(
             values(pol0.log_std)

@@ -1,54 +1,64 @@
-//! SAC training at our scale: iterations of parallel closed-loop
-//! collection with the stochastic policy (the tanh-Gaussian sample held
-//! for each decision), one-step transitions into a bounded FIFO replay
-//! buffer, then gradient updates on uniformly drawn batches, a held-out
-//! evaluation of the mean action every `eval_every` iterations (collision,
-//! offroad, progress ratio into the learning curve), and resumable
-//! checkpoints.
+//! BC-regularised SAC training at our scale (BC-SAC, Lu et al. 2022):
+//! 1. demonstrations: one episode per training scene driven by the expert
+//!    labels (`labels::log_tracking_action`, the log-tracking action), its
+//!    transitions (with rewards) into the replay buffer;
+//! 2. behaviour-cloning pre-training of the actor's mean on those labels;
+//! 3. iterations of parallel closed-loop collection with the stochastic
+//!    policy (the tanh-Gaussian sample held for each decision), every
+//!    transition stored with the expert label at its state, then about one
+//!    gradient update per collected decision on uniformly drawn batches;
+//!    a held-out evaluation of the mean action every `eval_every`
+//!    iterations (and after pre-training) into the learning curve;
+//!    resumable checkpoints.
 //!
-//! One update (Haarnoja et al. 2018, with the shared encoder of `model`):
+//! One update (Haarnoja et al. 2018 on the compact features of
+//! `rl::route_features`, plus the BC term):
 //! - target `y = r + gamma (1 - terminal) (min(Q'_1, Q'_2)(s', a') - alpha
 //!   log pi(a'|s'))`, `a' ~ pi(.|s')` from the online actor, `Q'` the
 //!   Polyak-averaged target critics; `terminal` only on a violation end
 //!   (the time limit bootstraps);
-//! - critics: `0.5 (MSE(Q_1, y) + MSE(Q_2, y))`, through the encoder;
-//! - actor: `mean(alpha log pi(a|s) - min(Q_1, Q_2)(s, a))` with the
-//!   reparameterised `a`, on the detached state embedding (only the
-//!   actor's parameters step on it);
+//! - critics: `0.5 (MSE(Q_1, y) + MSE(Q_2, y))`;
+//! - actor: `rl_weight (alpha log pi(a|s) - min(Q_1, Q_2)(s, a)) / mean|min
+//!   Q| + bc_weight |tanh(mean(s)) - label(s)|^2 / 2` with the
+//!   reparameterised `a`; the labels of visited states make the BC term
+//!   DAgger-like (it says how to get back onto the log from where the
+//!   policy went); for the first `actor_delay` updates the actor learns the
+//!   BC term only while the critics catch up;
 //! - temperature: `J = -log(alpha) (log pi + target_entropy)`, Adam on
 //!   `log(alpha)`;
-//! - `target <- (1 - tau) target + tau online` (critics and encoder).
+//! - `target <- (1 - tau) target + tau online`.
 //!
 //! Memory: a transition holds its state and next state as shared
-//! `Arc<Encoded>` (consecutive transitions share one encoding), so the
-//! buffer costs about one encoding per transition and is capped at
-//! `buffer_transitions`.
+//! `Arc<Vec<f32>>` features (consecutive transitions share one), under 1 KB
+//! each.
 //!
 //! Determinism: collection runs in fixed chunks of 8 episodes on rayon,
 //! each episode's exploration noise from `derive_rng(seed, scene id,
 //! iteration, "sac-collect")`; transitions are appended in chunk and
-//! episode order; batches and update noise come from one seeded stream;
+//! episode order; batches and update noise come from seeded streams;
 //! updates run on one thread. So a run is byte-identical across runs and
 //! thread counts.
 //!
 //! Resume: every `checkpoint_every` iterations the networks, the target,
 //! the temperature (with its Adam moments), the iteration and the curve
 //! are written atomically to `<key>.partial.*`; a restart with the same
-//! key continues there. The replay buffer and the networks' Adam moments
-//! are not saved (hundreds of MB), so a resumed run is a valid
+//! key collects the demonstrations again (deterministic), skips the
+//! pre-training and continues there. The rest of the replay buffer and the
+//! networks' Adam moments are not saved, so a resumed run is a valid
 //! continuation, not a byte-identical one.
 
-use super::model::{ACTION_DIM, Critic, SacNet, squash, to_bicycle};
+use super::labels::log_tracking_action;
+use super::model::{ACTION_DIM, Critic, SacNet, from_bicycle, squash, to_bicycle};
 use super::{SacAgent, SacConfig, SacPolicy};
 use crate::LearnError;
-use crate::bc::model::BcInput;
-use crate::encoding::{Encoded, encode_observation};
 use crate::rl::env::Env;
 use crate::rl::nn::{Curve, PartialFiles, load_module, polyak, scalar, values};
+use crate::rl::route_features::{FEATURE_DIM, route_features};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use harness_core::rng::{HarnessRng, derive_rng, mix, rng_from_seed};
-use harness_core::{Action, Scene, SceneGeometry, SimConfig};
+use harness_core::sim::run_lockstep;
+use harness_core::{Action, Agent, BicycleAction, Scene, SceneGeometry, SimConfig, Simulation};
 use harness_scenarios::generate_scene;
 use rand::Rng;
 use rayon::prelude::*;
@@ -60,7 +70,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// Bumped when training semantics change (part of the key).
-pub const CODE_VERSION: &str = "sac-2";
+pub const CODE_VERSION: &str = "sac-3";
 
 /// The checkpoint key: SHA-256 of (config, code version).
 pub fn key(cfg: &SacConfig) -> String {
@@ -71,18 +81,34 @@ pub fn key(cfg: &SacConfig) -> String {
         .collect()
 }
 
+/// One state's features, shared between the transitions that hold it.
+pub type Features = Arc<Vec<f32>>;
+
+/// Rows of features as a `[B, FEATURE_DIM]` tensor (rows of another length
+/// are cut or zero-padded; `route_features` always gives the right one).
+pub fn feature_tensor(rows: &[&[f32]], device: &Device) -> Tensor<2> {
+    let mut data = Vec::with_capacity(rows.len() * FEATURE_DIM);
+    for r in rows {
+        data.extend(r.iter().copied().chain(std::iter::repeat(0.0)).take(FEATURE_DIM));
+    }
+    Tensor::from_data(TensorData::new(data, [rows.len(), FEATURE_DIM]), device)
+}
+
 /// One stored decision.
 #[derive(Clone, Debug)]
 pub struct Transition {
-    pub state: Arc<Encoded>,
-    /// The state after the decision (the same encoding as `state` when
+    pub state: Features,
+    /// The state after the decision (the same features as `state` when
     /// `terminal`, where it is never read).
-    pub next: Arc<Encoded>,
+    pub next: Features,
     /// The executed action in the normalized box.
     pub action: [f32; ACTION_DIM],
     pub reward: f32,
     /// Ended by a violation: no bootstrap.
     pub terminal: bool,
+    /// The expert label at `state` in the normalized box (None where the
+    /// log has ended).
+    pub label: Option<[f32; ACTION_DIM]>,
 }
 
 /// What one collected episode did (for the curve).
@@ -92,6 +118,18 @@ pub struct EpisodeStats {
     pub collided: bool,
     pub offroad: bool,
     pub progress_m: f64,
+    /// Mean distance to the logged ego at the decisions' ends, m.
+    pub log_divergence_m: f64,
+    pub decisions: usize,
+}
+
+/// Who acts during a collection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Behaviour {
+    /// The policy's tanh-Gaussian sample.
+    Policy,
+    /// The expert label (demonstrations); constant velocity where there is none.
+    Expert,
 }
 
 /// A standard normal draw (Box-Muller on our own stream, so the values are
@@ -106,26 +144,32 @@ fn normals(rng: &mut HarnessRng, n: usize) -> Vec<f32> {
     (0..n).map(|_| normal(rng) as f32).collect()
 }
 
-/// Episodes of the stochastic policy on `scenes`, one per scene, in
-/// lock-step batches: the transitions (in episode order) and each
-/// episode's stats.
+/// The features and the expert label of an environment's current state.
+fn observe(env: &Env<'_>, max_curvature: f64) -> (Features, Option<[f32; ACTION_DIM]>) {
+    let obs = env.observation();
+    let label = log_tracking_action(obs.scene, &obs.ego(), obs.step, obs.action_repeat, max_curvature)
+        .map(|a| from_bicycle(a, max_curvature));
+    (Arc::new(route_features(&obs)), label)
+}
+
+/// Episodes on `scenes`, one per scene, in lock-step batches: the
+/// transitions (in episode order) and each episode's stats.
 pub fn collect(
     policy: &SacPolicy,
     scenes: &[Scene],
     rngs: &mut [HarnessRng],
     sim: SimConfig,
+    behaviour: Behaviour,
 ) -> Result<(Vec<Transition>, Vec<EpisodeStats>), LearnError> {
     let cfg = &policy.cfg;
+    let kmax = cfg.max_curvature;
     let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
     let mut envs: Vec<Env> = scenes
         .iter()
         .zip(&geos)
         .map(|(s, g)| Env::new(s, g, sim, cfg.reward.clone()))
         .collect();
-    let mut current: Vec<Arc<Encoded>> = envs
-        .iter()
-        .map(|e| Arc::new(encode_observation(&cfg.encoder, &e.observation())))
-        .collect();
+    let mut current: Vec<(Features, Option<[f32; ACTION_DIM]>)> = envs.iter().map(|e| observe(e, kmax)).collect();
     let mut per_episode: Vec<Vec<Transition>> = vec![Vec::new(); envs.len()];
     let mut stats = vec![EpisodeStats::default(); envs.len()];
     loop {
@@ -133,40 +177,101 @@ pub fn collect(
         if live.is_empty() {
             break;
         }
-        let refs: Vec<&Encoded> = live.iter().map(|&k| current[k].as_ref()).collect();
-        let gaussians = policy.gaussians(&refs)?;
-        for (&k, (mean, log_std)) in live.iter().zip(gaussians) {
-            let mut a = [0f32; ACTION_DIM];
-            for (i, v) in a.iter_mut().enumerate() {
-                let u = mean[i] as f64 + (log_std[i] as f64).exp() * normal(&mut rngs[k]);
-                *v = u.tanh() as f32;
+        let actions: Vec<[f32; ACTION_DIM]> = match behaviour {
+            Behaviour::Expert => live.iter().map(|&k| current[k].1.unwrap_or([0.0; 2])).collect(),
+            Behaviour::Policy => {
+                let refs: Vec<&[f32]> = live.iter().map(|&k| current[k].0.as_slice()).collect();
+                let gaussians = policy.gaussians(&refs)?;
+                live.iter()
+                    .zip(gaussians)
+                    .map(|(&k, (mean, log_std))| {
+                        let mut a = [0f32; ACTION_DIM];
+                        for (i, v) in a.iter_mut().enumerate() {
+                            let u = mean[i] as f64 + (log_std[i] as f64).exp() * normal(&mut rngs[k]);
+                            *v = u.tanh() as f32;
+                        }
+                        a
+                    })
+                    .collect()
             }
-            let o = envs[k].step(&Action::Bicycle(to_bicycle(a)));
+        };
+        for (&k, a) in live.iter().zip(actions) {
+            let bicycle = match (behaviour, current[k].1) {
+                (Behaviour::Expert, None) => BicycleAction::default(),
+                _ => to_bicycle(a, kmax),
+            };
+            let o = envs[k].step(&Action::Bicycle(bicycle));
             let reward = envs[k].scalar_reward(&o);
             let next = if o.violation_end {
-                current[k].clone()
+                (current[k].0.clone(), None)
             } else {
-                Arc::new(encode_observation(&cfg.encoder, &envs[k].observation()))
+                observe(&envs[k], kmax)
             };
             per_episode[k].push(Transition {
-                state: current[k].clone(),
-                next: next.clone(),
+                state: current[k].0.clone(),
+                next: next.0.clone(),
                 action: a,
                 reward: reward as f32,
                 terminal: o.violation_end,
+                label: current[k].1,
             });
             let s = &mut stats[k];
             s.reward += reward;
             s.collided |= o.collided;
             s.offroad |= o.offroad;
             s.progress_m += o.progress_m;
+            s.log_divergence_m += (o.divergence_m - s.log_divergence_m) / (s.decisions + 1) as f64;
+            s.decisions += 1;
             current[k] = next;
         }
     }
     Ok((per_episode.into_iter().flatten().collect(), stats))
 }
 
-pub use crate::rl::env::evaluate;
+/// Held-out evaluation of the deterministic policy as the learning curve
+/// plots it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EvalStats {
+    pub collision: f64,
+    pub offroad: f64,
+    /// Mean progress ratio, capped at 2 (1 where there is none).
+    pub progress: f64,
+    /// Mean log ADE, m (the suite's table metric, which `rl::env::evaluate`
+    /// does not report).
+    pub log_ade: f64,
+}
+
+/// `rl::env::evaluate` plus the log ADE: chunks of 8 scenes on rayon, agent
+/// RNG streams as the suite runner derives them.
+pub fn evaluate(agent: &dyn Agent, scenes: &[Scene], sim: SimConfig, seed: u64) -> Result<EvalStats, LearnError> {
+    let per_chunk: Result<Vec<Vec<harness_core::EpisodeMetrics>>, LearnError> = scenes
+        .par_chunks(8)
+        .map(|chunk| {
+            let geos: Vec<SceneGeometry> = chunk.iter().map(SceneGeometry::new).collect();
+            let mut sims: Vec<Simulation> = chunk
+                .iter()
+                .zip(&geos)
+                .map(|(s, g)| Simulation::new(s, g, sim))
+                .collect();
+            let mut rngs: Vec<HarnessRng> = chunk.iter().map(|s| derive_rng(seed, &s.id, 0, "agent")).collect();
+            run_lockstep(agent, &mut sims, &mut rngs, |_, _| Ok(())).map_err(|e| LearnError::Config(e.to_string()))?;
+            Ok(sims.into_iter().map(|s| s.finish().0).collect())
+        })
+        .collect();
+    let all: Vec<harness_core::EpisodeMetrics> = per_chunk?.into_iter().flatten().collect();
+    let n = all.len().max(1) as f64;
+    let ade: Vec<f64> = all.iter().filter_map(|m| m.log_ade).collect();
+    Ok(EvalStats {
+        collision: all.iter().filter(|m| m.collision).count() as f64 / n,
+        offroad: all.iter().filter(|m| m.offroad).count() as f64 / n,
+        progress: all
+            .iter()
+            .map(|m| m.progress_ratio.unwrap_or(1.0).min(2.0))
+            .sum::<f64>()
+            / n,
+        log_ade: ade.iter().sum::<f64>() / ade.len().max(1) as f64,
+    })
+}
 
 /// Adam on one scalar (the log temperature); its state is small enough to
 /// live in the partial checkpoint.
@@ -201,7 +306,10 @@ pub struct Nets {
 #[derive(Clone, Copy, Debug, Default)]
 pub struct UpdateStats {
     pub critic: f64,
+    /// The SAC actor term (before its weight; NaN while delayed).
     pub actor: f64,
+    /// The behaviour-cloning term (before its weight).
+    pub bc: f64,
     /// `-mean log pi` of the batch's sampled actions.
     pub entropy: f64,
 }
@@ -242,12 +350,36 @@ pub const CURVE_COLUMNS: &[&str] = &[
     "train_progress_m",
     "loss_critic",
     "loss_actor",
+    "loss_bc",
     "alpha",
     "entropy",
     "eval_collision",
     "eval_offroad",
     "eval_progress",
+    "eval_log_ade",
 ];
+
+/// `(tanh(mean) - label)^2 / 2` averaged over the labelled rows (`[1]`),
+/// or None when no row has a label.
+fn bc_loss(mean: Tensor<2>, labels: &[Option<[f32; ACTION_DIM]>], device: &Device) -> Option<Tensor<1>> {
+    let b = labels.len();
+    let n = labels.iter().filter(|l| l.is_some()).count();
+    if n == 0 {
+        return None;
+    }
+    let target: Vec<f32> = labels.iter().flat_map(|l| l.unwrap_or([0.0; 2])).collect();
+    let mask: Vec<f32> = labels
+        .iter()
+        .flat_map(|l| [l.is_some() as u8 as f32; ACTION_DIM])
+        .collect();
+    let target = Tensor::<2>::from_data(TensorData::new(target, [b, ACTION_DIM]), device);
+    let mask = Tensor::<2>::from_data(TensorData::new(mask, [b, ACTION_DIM]), device);
+    Some(
+        ((mean.tanh() - target).square() * mask)
+            .sum()
+            .mul_scalar(0.5 / n as f64),
+    )
+}
 
 impl Trainer {
     pub fn new(cfg: SacConfig) -> (Self, Nets) {
@@ -288,14 +420,26 @@ impl Trainer {
             .collect()
     }
 
-    /// One collection phase: `episodes_per_iteration` episodes in chunks of
-    /// 8; the transitions go into the buffer, the stats are returned.
-    pub fn collect_iteration(&mut self, net: &SacNet) -> Result<Vec<EpisodeStats>, LearnError> {
+    fn push(&mut self, transitions: Vec<Transition>) {
+        self.env_steps += transitions.len() as u64;
+        for t in transitions {
+            if self.buffer.len() >= self.cfg.buffer_transitions {
+                self.buffer.pop_front();
+            }
+            self.buffer.push_back(t);
+        }
+    }
+
+    /// Episodes on `scenes` in chunks of 8 on rayon (noise stream per
+    /// scene and `salt`); the transitions go into the buffer in order.
+    fn collect_into_buffer(
+        &mut self,
+        net: &SacNet,
+        scenes: &[Scene],
+        salt: u64,
+        behaviour: Behaviour,
+    ) -> Result<(Vec<EpisodeStats>, usize), LearnError> {
         let started = Instant::now();
-        let it = self.iteration;
-        let scenes: Vec<Scene> = (0..self.cfg.episodes_per_iteration)
-            .map(|e| self.train_scene(it, e))
-            .collect();
         let policy = SacPolicy::new(net.valid(), self.cfg.clone());
         let (seed, sim) = (self.cfg.seed, self.sim());
         let chunks: Result<Vec<(Vec<Transition>, Vec<EpisodeStats>)>, LearnError> = scenes
@@ -303,24 +447,76 @@ impl Trainer {
             .map(|chunk| {
                 let mut rngs: Vec<HarnessRng> = chunk
                     .iter()
-                    .map(|s| derive_rng(seed, &s.id, it as u64, "sac-collect"))
+                    .map(|s| derive_rng(seed, &s.id, salt, "sac-collect"))
                     .collect();
-                collect(&policy, chunk, &mut rngs, sim)
+                collect(&policy, chunk, &mut rngs, sim, behaviour)
             })
             .collect();
         let mut stats = Vec::new();
+        let mut added = 0;
         for (transitions, s) in chunks? {
-            self.env_steps += transitions.len() as u64;
-            for t in transitions {
-                if self.buffer.len() >= self.cfg.buffer_transitions {
-                    self.buffer.pop_front();
-                }
-                self.buffer.push_back(t);
-            }
+            added += transitions.len();
+            self.push(transitions);
             stats.extend(s);
         }
         self.collect_secs += started.elapsed().as_secs_f64();
-        Ok(stats)
+        Ok((stats, added))
+    }
+
+    /// One collection phase: `episodes_per_iteration` episodes of the
+    /// stochastic policy; returns their stats and the transitions added.
+    pub fn collect_iteration(&mut self, net: &SacNet) -> Result<(Vec<EpisodeStats>, usize), LearnError> {
+        let it = self.iteration;
+        let scenes: Vec<Scene> = (0..self.cfg.episodes_per_iteration)
+            .map(|e| self.train_scene(it, e))
+            .collect();
+        self.collect_into_buffer(net, &scenes, it as u64, Behaviour::Policy)
+    }
+
+    /// The demonstrations: one expert episode per training scene.
+    pub fn collect_demonstrations(&mut self, net: &SacNet) -> Result<(Vec<EpisodeStats>, usize), LearnError> {
+        let scenes: Vec<Scene> = (0..self.cfg.scenes)
+            .map(|i| generate_scene(&self.cfg.procedural, self.cfg.scene_seed, i))
+            .collect();
+        self.collect_into_buffer(net, &scenes, u64::MAX, Behaviour::Expert)
+    }
+
+    /// Behaviour cloning of the actor's mean on the labelled buffer rows
+    /// (`pretrain_steps` Adam steps of `batch` rows); returns the last loss.
+    pub fn pretrain(
+        &mut self,
+        mut nets: Nets,
+        rng: &mut HarnessRng,
+        optim_actor: &mut ModuleOptimizer,
+    ) -> Result<(Nets, f64), LearnError> {
+        let labelled: Vec<usize> = (0..self.buffer.len())
+            .filter(|&i| self.buffer[i].label.is_some())
+            .collect();
+        let mut last = f64::NAN;
+        if labelled.is_empty() {
+            return Ok((nets, last));
+        }
+        let d = self.device.clone();
+        for step in 0..self.cfg.pretrain_steps {
+            let rows: Vec<&Transition> = (0..self.cfg.batch)
+                .map(|_| &self.buffer[labelled[(rng.next_u64() % labelled.len() as u64) as usize]])
+                .collect();
+            let refs: Vec<&[f32]> = rows.iter().map(|t| t.state.as_slice()).collect();
+            let labels: Vec<Option<[f32; 2]>> = rows.iter().map(|t| t.label).collect();
+            let pol = nets.net.actor.forward(feature_tensor(&refs, &d));
+            let Some(loss) = bc_loss(pol.mean, &labels, &d) else {
+                break;
+            };
+            last = scalar(loss.clone().detach())?;
+            if !last.is_finite() {
+                return Err(LearnError::NonFiniteLoss { step });
+            }
+            let grads = GradientsParams::from_grads(loss.backward(), &nets.net.actor);
+            let SacNet { critic, actor } = nets.net;
+            let actor = optim_actor.step(self.cfg.lr, actor, grads);
+            nets.net = SacNet { critic, actor };
+        }
+        Ok((nets, last))
     }
 
     /// One gradient update on the buffer rows `picks`; `rng` supplies the
@@ -344,13 +540,12 @@ impl Trainer {
         let inner = Device::flex();
 
         // Bootstrap targets, without gradients.
-        let next_refs: Vec<&Encoded> = rows.iter().map(|t| t.next.as_ref()).collect();
-        let next_in = BcInput::from_encoded(&cfg.encoder, &next_refs, &inner);
-        let online = nets.net.valid();
-        let pol_next = online.actor.forward(online.critic.encode(&next_in));
+        let next_refs: Vec<&[f32]> = rows.iter().map(|t| t.next.as_slice()).collect();
+        let next_x = feature_tensor(&next_refs, &inner);
+        let pol_next = nets.net.actor.valid().forward(next_x.clone());
         let eps_next = Tensor::<2>::from_data(TensorData::new(normals(rng, b * ACTION_DIM), [b, ACTION_DIM]), &inner);
         let (a_next, logp_next) = squash(&pol_next, eps_next);
-        let (t1, t2) = nets.target.q(nets.target.encode(&next_in), a_next);
+        let (t1, t2) = nets.target.q(next_x, a_next);
         let v_next = values(t1.min_pair(t2) - logp_next.mul_scalar(alpha))?;
         let y: Vec<f32> = rows
             .iter()
@@ -361,41 +556,66 @@ impl Trainer {
             })
             .collect();
 
-        // Critic loss through the encoder.
+        // Critic loss.
         let d = &self.device;
-        let state_refs: Vec<&Encoded> = rows.iter().map(|t| t.state.as_ref()).collect();
-        let state_in = BcInput::from_encoded(&cfg.encoder, &state_refs, d);
+        let state_refs: Vec<&[f32]> = rows.iter().map(|t| t.state.as_slice()).collect();
+        let x = feature_tensor(&state_refs, d);
         let actions: Vec<f32> = rows.iter().flat_map(|t| t.action).collect();
         let actions = Tensor::<2>::from_data(TensorData::new(actions, [b, ACTION_DIM]), d);
         let y = Tensor::<2>::from_data(TensorData::new(y, [b, 1]), d);
-        let emb = nets.net.critic.encode(&state_in);
-        let (q1, q2) = nets.net.critic.q(emb.clone(), actions);
+        let (q1, q2) = nets.net.critic.q(x.clone(), actions);
         let loss_critic = ((q1 - y.clone()).square().mean() + (q2 - y).square().mean()).mul_scalar(0.5);
 
-        // Actor loss on the detached embedding.
-        let emb = emb.detach();
-        let pol = nets.net.actor.forward(emb.clone());
+        // Actor loss: the BC term, plus SAC's once the delay is over.
+        let pol = nets.net.actor.forward(x.clone());
         let eps = Tensor::<2>::from_data(TensorData::new(normals(rng, b * ACTION_DIM), [b, ACTION_DIM]), d);
         let (a_pi, logp) = squash(&pol, eps);
-        let (p1, p2) = nets.net.critic.q(emb, a_pi);
-        let loss_actor = (logp.clone().mul_scalar(alpha) - p1.min_pair(p2)).mean();
+        let labels: Vec<Option<[f32; 2]>> = rows.iter().map(|t| t.label).collect();
+        let bc = if cfg.bc_weight > 0.0 {
+            bc_loss(pol.mean.clone(), &labels, d)
+        } else {
+            None
+        };
+        let lb = match &bc {
+            Some(t) => scalar(t.clone().detach())?,
+            None => f64::NAN,
+        };
+        let rl_on = cfg.rl_weight > 0.0 && self.updates >= cfg.actor_delay as u64;
+        let mut la = f64::NAN;
+        let rl = if rl_on {
+            let (p1, p2) = nets.net.critic.q(x, a_pi);
+            let min_q = p1.min_pair(p2);
+            let q_scale = scalar(min_q.clone().detach().abs().mean())?.max(0.1);
+            let term = (logp.clone().mul_scalar(alpha) - min_q).mean();
+            la = scalar(term.clone().detach())?;
+            Some(term.mul_scalar(cfg.rl_weight / q_scale))
+        } else {
+            None
+        };
+        let loss_actor = match (bc, rl) {
+            (Some(b), Some(r)) => Some(b.mul_scalar(cfg.bc_weight) + r),
+            (Some(b), None) => Some(b.mul_scalar(cfg.bc_weight)),
+            (None, r) => r,
+        };
 
         let lc = scalar(loss_critic.clone().detach())?;
-        let la = scalar(loss_actor.clone().detach())?;
         let mean_logp = scalar(logp.detach().mean())?;
-        if !(lc.is_finite() && la.is_finite() && mean_logp.is_finite()) {
+        if !(lc.is_finite() && mean_logp.is_finite() && (la.is_finite() || !rl_on) && (lb.is_finite() || lb.is_nan())) {
             return Err(LearnError::NonFiniteLoss {
                 step: self.updates as usize,
             });
         }
         // Two backward passes: each optimizer sees only its own loss (the
-        // critic heads' gradients from the actor loss are dropped); they
-        // share only parameter leaves, which burn allows.
+        // critics' gradients from the actor loss are dropped); they share
+        // no parameters.
         let g_critic = GradientsParams::from_grads(loss_critic.backward(), &nets.net.critic);
-        let g_actor = GradientsParams::from_grads(loss_actor.backward(), &nets.net.actor);
+        let g_actor = loss_actor.map(|l| GradientsParams::from_grads(l.backward(), &nets.net.actor));
         let SacNet { critic, actor } = nets.net;
         let critic = optim_critic.step(cfg.lr, critic, g_critic);
-        let actor = optim_actor.step(cfg.lr, actor, g_actor);
+        let actor = match g_actor {
+            Some(g) => optim_actor.step(cfg.lr, actor, g),
+            None => actor,
+        };
         let target = polyak(nets.target, &critic, cfg.tau);
 
         // dJ/dlog(alpha) = -(log pi + target entropy): too random -> cooler.
@@ -411,6 +631,7 @@ impl Trainer {
             UpdateStats {
                 critic: lc,
                 actor: la,
+                bc: lb,
                 entropy: -mean_logp,
             },
         ))
@@ -448,6 +669,11 @@ impl Trainer {
         self.updates = m.updates;
         Ok(Some(Nets { net, target }))
     }
+
+    fn evaluate_now(&self, nets: &Nets, scenes: &[Scene]) -> Result<EvalStats, LearnError> {
+        let agent = SacAgent::new("sac", SacPolicy::new(nets.net.valid(), self.cfg.clone()));
+        evaluate(&agent, scenes, self.sim(), self.cfg.seed)
+    }
 }
 
 /// What a finished training produced.
@@ -455,9 +681,25 @@ pub type Trained = crate::rl::nn::Trained<SacNet>;
 
 /// The SAC learning-curve picture.
 pub const CURVE_PLOT: crate::rl::nn::CurvePlot = crate::rl::nn::CurvePlot {
-    title: "SAC learning curve (rates per episode; eval on held-out scenes)",
-    columns: &["train_collision", "train_offroad", "eval_collision", "eval_offroad"],
+    title: "BC-SAC learning curve (rates per episode, log ADE in m; eval on held-out scenes; iteration 0 = after BC)",
+    columns: &[
+        "train_collision",
+        "train_offroad",
+        "eval_collision",
+        "eval_offroad",
+        "eval_log_ade",
+    ],
 };
+
+fn mean_stats(stats: &[EpisodeStats]) -> [f64; 4] {
+    let n = stats.len().max(1) as f64;
+    [
+        stats.iter().map(|s| s.reward).sum::<f64>() / n,
+        stats.iter().filter(|s| s.collided).count() as f64 / n,
+        stats.iter().filter(|s| s.offroad).count() as f64 / n,
+        stats.iter().map(|s| s.progress_m).sum::<f64>() / n,
+    ]
+}
 
 /// Trains SAC. With `checkpoint`, resumable partial checkpoints are
 /// written beside it (and picked up on restart); `stop_after` ends early
@@ -470,6 +712,7 @@ pub fn train(
     stop_after: Option<usize>,
 ) -> Result<Trained, LearnError> {
     cfg.validate().map_err(LearnError::Config)?;
+    let started = Instant::now();
     let (mut tr, mut nets) = Trainer::new(cfg.clone());
     let mut resumed_from = None;
     if let Some(p) = checkpoint
@@ -491,18 +734,72 @@ pub fn train(
     );
     bar.set_position(tr.iteration as u64);
     let eval_scenes = tr.eval_scenes();
+
+    // Demonstrations (again on resume: they are deterministic and cheap).
+    let env_steps_before = tr.env_steps;
+    let mut demo = [f64::NAN; 4];
+    if cfg.demonstrations {
+        bar.set_message("demonstrations");
+        let (stats, _) = tr.collect_demonstrations(&nets.net)?;
+        demo = mean_stats(&stats);
+        if resumed_from.is_some() {
+            tr.env_steps = env_steps_before;
+        }
+    }
+    let demo_transitions = tr.buffer.len();
+    let demo_secs = started.elapsed().as_secs_f64();
+    // Pre-training, then the curve's iteration-0 point (the BC policy).
+    let mut pretrain_secs = 0.0;
+    if resumed_from.is_none() {
+        bar.set_message("behaviour cloning");
+        let t = Instant::now();
+        let mut rng = rng_from_seed(mix(&[cfg.seed, 0xBC]));
+        let (n, loss_bc) = tr.pretrain(nets, &mut rng, &mut optim_actor)?;
+        nets = n;
+        pretrain_secs = t.elapsed().as_secs_f64();
+        let e = tr.evaluate_now(&nets, &eval_scenes)?;
+        tr.curve.push(vec![
+            0.0,
+            tr.env_steps as f64,
+            0.0,
+            demo[0],
+            demo[1],
+            demo[2],
+            demo[3],
+            f64::NAN,
+            f64::NAN,
+            loss_bc,
+            tr.log_alpha.exp(),
+            f64::NAN,
+            e.collision,
+            e.offroad,
+            e.progress,
+            e.log_ade,
+        ]);
+        bar.set_message(format!(
+            "BC: eval collision {:.1}% offroad {:.1}% log ADE {:.2} m",
+            100.0 * e.collision,
+            100.0 * e.offroad,
+            e.log_ade
+        ));
+    }
+    let sac_started = Instant::now();
+    let (collect0, update0) = (tr.collect_secs, tr.update_secs);
+    let updates0 = tr.updates;
     let mut rng = rng_from_seed(mix(&[cfg.seed, 0x5AC, tr.iteration as u64]));
     let mut ran = 0;
     while tr.iteration < cfg.iterations {
-        let stats = tr.collect_iteration(&nets.net)?;
-        let n = stats.len().max(1) as f64;
-        let train_reward = stats.iter().map(|s| s.reward).sum::<f64>() / n;
-        let train_collision = stats.iter().filter(|s| s.collided).count() as f64 / n;
-        let train_offroad = stats.iter().filter(|s| s.offroad).count() as f64 / n;
-        let train_progress = stats.iter().map(|s| s.progress_m).sum::<f64>() / n;
-        let mut last = UpdateStats::default();
-        if tr.iteration + 1 >= cfg.warmup_iterations && !tr.buffer.is_empty() {
-            for _ in 0..cfg.updates_per_iteration {
+        let (stats, added) = tr.collect_iteration(&nets.net)?;
+        let [train_reward, train_collision, train_offroad, train_progress] = mean_stats(&stats);
+        let mut last = UpdateStats {
+            critic: f64::NAN,
+            actor: f64::NAN,
+            bc: f64::NAN,
+            entropy: f64::NAN,
+        };
+        if tr.iteration + 1 > cfg.warmup_iterations && !tr.buffer.is_empty() {
+            let n_updates = (cfg.updates_per_decision * added as f64).round() as usize;
+            for _ in 0..n_updates {
                 let len = tr.buffer.len() as u64;
                 let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % len) as usize).collect();
                 let (n, s) = tr.update(nets, &picks, &mut rng, &mut optim_critic, &mut optim_actor)?;
@@ -511,11 +808,15 @@ pub fn train(
             }
         }
         tr.iteration += 1;
-        let (ec, eo, ep) = if tr.iteration % cfg.eval_every == 0 || tr.iteration == cfg.iterations {
-            let agent = SacAgent::new("sac", SacPolicy::new(nets.net.valid(), cfg.clone()));
-            evaluate(&agent, &eval_scenes, tr.sim(), cfg.seed)?
+        let e = if tr.iteration % cfg.eval_every == 0 || tr.iteration == cfg.iterations {
+            tr.evaluate_now(&nets, &eval_scenes)?
         } else {
-            (f64::NAN, f64::NAN, f64::NAN)
+            EvalStats {
+                collision: f64::NAN,
+                offroad: f64::NAN,
+                progress: f64::NAN,
+                log_ade: f64::NAN,
+            }
         };
         tr.curve.push(vec![
             tr.iteration as f64,
@@ -527,19 +828,26 @@ pub fn train(
             train_progress,
             last.critic,
             last.actor,
+            last.bc,
             tr.log_alpha.exp(),
             last.entropy,
-            ec,
-            eo,
-            ep,
+            e.collision,
+            e.offroad,
+            e.progress,
+            e.log_ade,
         ]);
         bar.set_position(tr.iteration as u64);
         bar.set_message(format!(
             "return {train_reward:.2} collision {:.0}% offroad {:.0}%{}",
             100.0 * train_collision,
             100.0 * train_offroad,
-            if ec.is_finite() {
-                format!(" | eval collision {:.1}% offroad {:.1}%", 100.0 * ec, 100.0 * eo)
+            if e.collision.is_finite() {
+                format!(
+                    " | eval collision {:.1}% offroad {:.1}% log ADE {:.2} m",
+                    100.0 * e.collision,
+                    100.0 * e.offroad,
+                    e.log_ade
+                )
             } else {
                 String::new()
             }
@@ -556,6 +864,17 @@ pub fn train(
         }
     }
     bar.finish_and_clear();
+    if progress {
+        let sac_updates = tr.updates - updates0;
+        eprintln!(
+            "sac: {demo_transitions} demonstration transitions in {demo_secs:.1} s, {} BC steps in {pretrain_secs:.1} s, \
+             SAC {sac_updates} updates ({:.0}/s) + collection {:.1} s in {:.1} s",
+            if resumed_from.is_none() { cfg.pretrain_steps } else { 0 },
+            sac_updates as f64 / (tr.update_secs - update0).max(1e-9),
+            tr.collect_secs - collect0,
+            sac_started.elapsed().as_secs_f64()
+        );
+    }
     if let Some(p) = checkpoint
         && tr.iteration >= cfg.iterations
     {
@@ -575,25 +894,20 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::encoding::EncoderConfig;
     use crate::rl::nn::module_bytes;
 
     fn tiny() -> SacConfig {
         SacConfig {
             scenes: 6,
             eval_scenes: 4,
-            encoder: EncoderConfig {
-                max_agents: 4,
-                max_polylines: 8,
-                ..EncoderConfig::default()
-            },
             hidden: 16,
             iterations: 3,
             episodes_per_iteration: 6,
-            updates_per_iteration: 3,
+            updates_per_decision: 0.1,
             batch: 32,
             buffer_transitions: 64,
-            warmup_iterations: 1,
+            pretrain_steps: 5,
+            actor_delay: 3,
             eval_every: 3,
             checkpoint_every: 100,
             ..SacConfig::default()
@@ -605,6 +919,10 @@ mod tests {
         Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect()
     }
 
+    fn col(name: &str) -> usize {
+        CURVE_COLUMNS.iter().position(|c| *c == name).unwrap()
+    }
+
     #[test]
     fn a_short_training_is_byte_identical_twice() {
         let cfg = tiny();
@@ -612,18 +930,26 @@ mod tests {
         let b = train(&cfg, None, false, None).unwrap();
         assert_eq!(digest(&a.net), digest(&b.net));
         assert_eq!(a.curve, b.curve);
-        assert_eq!(a.updates, 9, "3 updates per iteration from the end of the warm-up on");
         assert!(a.env_steps > 0);
-        // One row per iteration, an evaluation at the end only.
-        assert_eq!(a.curve.rows.len(), 3);
+        // The BC point, then one row per iteration; evaluations after BC
+        // and at the end only.
+        assert_eq!(a.curve.rows.len(), 4);
         assert_eq!(a.curve.columns.len(), CURVE_COLUMNS.len());
-        let col = |name: &str| CURVE_COLUMNS.iter().position(|c| *c == name).unwrap();
-        let last = &a.curve.rows[2];
-        assert!(a.curve.rows[1][col("eval_collision")].is_none());
+        let rows = &a.curve.rows;
+        assert!(rows[0][col("eval_log_ade")].is_some() && rows[0][col("loss_bc")].is_some());
+        assert!(rows[2][col("eval_collision")].is_none());
+        // About one update per 10 decisions (the tiny config), counted per
+        // iteration from the decisions it collected.
+        let steps: Vec<f64> = rows.iter().map(|r| r[col("env_steps")].unwrap()).collect();
+        let expected: u64 = (1..4).map(|i| ((steps[i] - steps[i - 1]) * 0.1).round() as u64).sum();
+        assert_eq!(a.updates, expected);
+        assert!(a.updates > 0);
+        let last = &rows[3];
         for c in ["eval_collision", "eval_offroad"] {
             let v = last[col(c)].unwrap();
             assert!((0.0..=1.0).contains(&v), "{c} {v}");
         }
+        assert!(last[col("eval_log_ade")].unwrap() >= 0.0);
         assert!(last[col("eval_progress")].is_some() && last[col("loss_critic")].is_some());
         assert!(last[col("alpha")].unwrap() > 0.0);
         // The network changed from its initialisation.
@@ -641,21 +967,37 @@ mod tests {
         let policy = SacPolicy::new(cfg.net().init(1, &Device::flex()), cfg.clone());
         let scenes: Vec<Scene> = (0..4).map(|i| generate_scene(&cfg.procedural, 3, i)).collect();
         let mut rngs: Vec<HarnessRng> = scenes.iter().map(|s| derive_rng(1, &s.id, 0, "t")).collect();
-        let (ts, stats) = collect(&policy, &scenes, &mut rngs, SimConfig::default()).unwrap();
+        let (ts, stats) = collect(&policy, &scenes, &mut rngs, SimConfig::default(), Behaviour::Policy).unwrap();
         assert_eq!(stats.len(), 4);
         assert!(!ts.is_empty() && ts.len() <= 4 * 16);
-        // Consecutive transitions of an episode share the encoding: only
+        // Consecutive transitions of an episode share the features: only
         // the 3 episode boundaries break the chain.
         let shared = ts.windows(2).filter(|w| Arc::ptr_eq(&w[0].next, &w[1].state)).count();
         assert_eq!(shared, ts.len() - 4);
         for t in &ts {
             assert!(t.action.iter().all(|v| v.abs() <= 1.0));
             assert!(t.reward.is_finite());
+            assert_eq!(t.state.len(), FEATURE_DIM);
+            let l = t.label.expect("the procedural log covers every decision");
+            assert!(l.iter().all(|v| v.abs() <= 1.0));
             if t.terminal {
                 // A violation: the penalty is in the reward.
                 assert!(t.reward <= -4.0);
             }
         }
+        // The expert (the labels) tracks the log far closer than the
+        // untrained policy drifts from it, and is mostly violation-free.
+        let mut rngs: Vec<HarnessRng> = scenes.iter().map(|s| derive_rng(1, &s.id, 0, "t")).collect();
+        let (demo, dstats) = collect(&policy, &scenes, &mut rngs, SimConfig::default(), Behaviour::Expert).unwrap();
+        assert_eq!(demo.len(), 4 * 16, "no violation ends an expert episode here");
+        for (d, p) in dstats.iter().zip(&stats) {
+            assert!(d.log_divergence_m < 0.3, "{d:?}");
+            assert!(
+                d.log_divergence_m < p.log_divergence_m || p.log_divergence_m < 0.3,
+                "{d:?} {p:?}"
+            );
+        }
+        assert!(demo.iter().all(|t| t.reward >= 0.0));
         let small = SacConfig {
             buffer_transitions: 20,
             batch: 8,
@@ -672,21 +1014,50 @@ mod tests {
     }
 
     #[test]
+    fn behaviour_cloning_fits_the_labels() {
+        let cfg = SacConfig {
+            pretrain_steps: 300,
+            hidden: 32,
+            batch: 64,
+            lr: 1e-3,
+            ..tiny()
+        };
+        let (mut tr, nets) = Trainer::new(cfg.clone());
+        tr.collect_demonstrations(&nets.net).unwrap();
+        assert_eq!(tr.buffer.len(), cfg.buffer_transitions.min(tr.env_steps as usize));
+        let mut rng = rng_from_seed(3);
+        let mut optim: ModuleOptimizer = AdamConfig::new().init();
+        let first = {
+            let rows: Vec<&Transition> = tr.buffer.iter().collect();
+            let refs: Vec<&[f32]> = rows.iter().map(|t| t.state.as_slice()).collect();
+            let labels: Vec<Option<[f32; 2]>> = rows.iter().map(|t| t.label).collect();
+            let pol = nets.net.actor.forward(feature_tensor(&refs, &tr.device));
+            scalar(bc_loss(pol.mean, &labels, &tr.device).unwrap()).unwrap()
+        };
+        let (_, last) = tr.pretrain(nets, &mut rng, &mut optim).unwrap();
+        assert!(last < 0.5 * first, "BC loss {first} -> {last}");
+    }
+
+    #[test]
     fn a_stopped_training_resumes_from_its_partial_checkpoint() {
         let dir = std::env::temp_dir().join(format!("harness-sac-resume-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("sac.bpk");
         let cfg = tiny();
         let first = train(&cfg, Some(&path), false, Some(2)).unwrap();
-        assert_eq!(first.curve.rows.len(), 2);
+        assert_eq!(first.curve.rows.len(), 3);
         assert!(dir.join("sac.partial.json").exists());
         let resumed = train(&cfg, Some(&path), false, None).unwrap();
         assert_eq!(resumed.resumed_from, Some(2));
-        assert_eq!(resumed.curve.rows.len(), 3);
+        assert_eq!(resumed.curve.rows.len(), 4);
         // (Compared as CSV: the JSON of the partial may round the last bit.)
-        let head = |c: &Curve| c.csv().lines().take(3).collect::<Vec<_>>().join("\n");
+        let head = |c: &Curve| c.csv().lines().take(4).collect::<Vec<_>>().join("\n");
         assert_eq!(head(&resumed.curve), head(&first.curve));
-        assert_eq!(resumed.updates, 9);
+        // The resumed run collects what the uninterrupted one does (same
+        // weights at the resume point), so it counts the same updates.
+        let whole = train(&cfg, None, false, None).unwrap();
+        assert_eq!(resumed.updates, whole.updates);
+        assert_eq!(resumed.env_steps, whole.env_steps);
         assert!(!dir.join("sac.partial.json").exists(), "partials removed when done");
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -294,7 +294,8 @@ mod tests {
         };
         let lead = SyntheticVehicle {
             lane: 0,
-            x: 50.0,
+            // 30 m ahead of the ego at the current step (1 s in).
+            x: 32.0,
             speed: 8.0,
             accel: 0.0,
         };

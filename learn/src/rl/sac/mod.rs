@@ -53,6 +53,21 @@ use harness_scenarios::ProceduralParams;
 use model::{ACTION_DIM, SacNet, SacNetConfig, to_bicycle};
 use serde::{Deserialize, Serialize};
 
+/// Labels of visited states in the BC term (DAgger with the log-tracking
+/// expert of `labels`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DaggerLabels {
+    /// Demonstrations only (BC-SAC): a separate batch of them per update.
+    Off,
+    /// The curvature label of visited states too (the route shows where
+    /// the log's path is, so steering back onto it is learnable).
+    Lateral,
+    /// Both labels of visited states (the acceleration label also chases
+    /// the log's position along the path, which the features do not show).
+    Full,
+}
+
 /// Everything that defines a SAC training run; part of the checkpoint key.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -107,6 +122,9 @@ pub struct SacConfig {
     /// (normalized by the batch's Q scale, as TD3+BC does, so `bc_weight`
     /// means the same whatever the reward scale).
     pub rl_weight: f64,
+    /// Which labels of the policy's own (visited) states the BC term uses
+    /// besides the demonstrations'.
+    pub dagger: DaggerLabels,
     /// Updates at the start of SAC during which the actor learns only the
     /// BC term, so the critics catch up with the pre-trained actor first.
     pub actor_delay: usize,
@@ -144,6 +162,7 @@ impl Default for SacConfig {
             bc_weight: 1.0,
             rl_weight: 0.5,
             actor_delay: 500,
+            dagger: DaggerLabels::Off,
             eval_every: 5,
             checkpoint_every: 5,
             reward: RewardConfig::default(),

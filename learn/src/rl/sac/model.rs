@@ -32,7 +32,7 @@ pub const ACTION_DIM: usize = 2;
 /// space), reached smoothly through a tanh rescaling so the gradient never
 /// dies at a clamp.
 pub const LOG_STD_MIN: f64 = -5.0;
-pub const LOG_STD_MAX: f64 = 2.0;
+pub const LOG_STD_MAX: f64 = -1.0;
 /// The untrained policy's log standard deviation: std 0.05 in the
 /// normalized box (0.3 m/s^2, 0.015 1/m). With the middle of the range
 /// (std 0.22) the untrained policy's curvature noise alone sends most

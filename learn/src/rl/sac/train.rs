@@ -49,7 +49,7 @@
 
 use super::labels::log_tracking_action;
 use super::model::{ACTION_DIM, Critic, SacNet, from_bicycle, squash, to_bicycle};
-use super::{SacAgent, SacConfig, SacPolicy};
+use super::{DaggerLabels, SacAgent, SacConfig, SacPolicy};
 use crate::LearnError;
 use crate::rl::env::Env;
 use crate::rl::nn::{Curve, PartialFiles, load_module, polyak, scalar, values};
@@ -109,6 +109,8 @@ pub struct Transition {
     /// The expert label at `state` in the normalized box (None where the
     /// log has ended).
     pub label: Option<[f32; ACTION_DIM]>,
+    /// Collected by the expert (a demonstration).
+    pub demo: bool,
 }
 
 /// What one collected episode did (for the curve).
@@ -214,6 +216,7 @@ pub fn collect(
                 reward: reward as f32,
                 terminal: o.violation_end,
                 label: current[k].1,
+                demo: behaviour == Behaviour::Expert,
             });
             let s = &mut stats[k];
             s.reward += reward;
@@ -322,6 +325,8 @@ pub struct Trainer {
     pub iteration: usize,
     pub curve: Curve,
     pub buffer: VecDeque<Transition>,
+    /// The demonstrations (also in `buffer`, but never dropped from here).
+    pub demos: Vec<Transition>,
     pub env_steps: u64,
     pub updates: u64,
     pub collect_secs: f64,
@@ -359,25 +364,32 @@ pub const CURVE_COLUMNS: &[&str] = &[
     "eval_log_ade",
 ];
 
-/// `(tanh(mean) - label)^2 / 2` averaged over the labelled rows (`[1]`),
-/// or None when no row has a label.
-fn bc_loss(mean: Tensor<2>, labels: &[Option<[f32; ACTION_DIM]>], device: &Device) -> Option<Tensor<1>> {
-    let b = labels.len();
-    let n = labels.iter().filter(|l| l.is_some()).count();
-    if n == 0 {
+/// `(tanh(mean) - label)^2 / 2` averaged over the label components the
+/// rows contribute under `dagger` (`[1]`), or None when there are none.
+fn bc_loss(mean: Tensor<2>, rows: &[&Transition], dagger: DaggerLabels, device: &Device) -> Option<Tensor<1>> {
+    let b = rows.len();
+    let mut target = Vec::with_capacity(b * ACTION_DIM);
+    let mut mask = Vec::with_capacity(b * ACTION_DIM);
+    for t in rows {
+        let label = t.label.unwrap_or([0.0; ACTION_DIM]);
+        let used = match (t.label.is_some(), t.demo, dagger) {
+            (false, _, _) | (true, false, DaggerLabels::Off) => [false, false],
+            (true, true, _) | (true, false, DaggerLabels::Full) => [true, true],
+            (true, false, DaggerLabels::Lateral) => [false, true],
+        };
+        target.extend_from_slice(&label);
+        mask.extend(used.map(|u| u as u8 as f32));
+    }
+    let n = mask.iter().sum::<f32>();
+    if n == 0.0 {
         return None;
     }
-    let target: Vec<f32> = labels.iter().flat_map(|l| l.unwrap_or([0.0; 2])).collect();
-    let mask: Vec<f32> = labels
-        .iter()
-        .flat_map(|l| [l.is_some() as u8 as f32; ACTION_DIM])
-        .collect();
     let target = Tensor::<2>::from_data(TensorData::new(target, [b, ACTION_DIM]), device);
     let mask = Tensor::<2>::from_data(TensorData::new(mask, [b, ACTION_DIM]), device);
     Some(
         ((mean.tanh() - target).square() * mask)
             .sum()
-            .mul_scalar(0.5 / n as f64),
+            .mul_scalar(1.0 / n as f64),
     )
 }
 
@@ -395,6 +407,7 @@ impl Trainer {
                 iteration: 0,
                 curve: Curve::new(CURVE_COLUMNS),
                 buffer: VecDeque::new(),
+                demos: Vec::new(),
                 env_steps: 0,
                 updates: 0,
                 collect_secs: 0.0,
@@ -456,6 +469,9 @@ impl Trainer {
         let mut added = 0;
         for (transitions, s) in chunks? {
             added += transitions.len();
+            if behaviour == Behaviour::Expert {
+                self.demos.extend(transitions.iter().cloned());
+            }
             self.push(transitions);
             stats.extend(s);
         }
@@ -481,7 +497,7 @@ impl Trainer {
         self.collect_into_buffer(net, &scenes, u64::MAX, Behaviour::Expert)
     }
 
-    /// Behaviour cloning of the actor's mean on the labelled buffer rows
+    /// Behaviour cloning of the actor's mean on the demonstrations
     /// (`pretrain_steps` Adam steps of `batch` rows); returns the last loss.
     pub fn pretrain(
         &mut self,
@@ -489,22 +505,16 @@ impl Trainer {
         rng: &mut HarnessRng,
         optim_actor: &mut ModuleOptimizer,
     ) -> Result<(Nets, f64), LearnError> {
-        let labelled: Vec<usize> = (0..self.buffer.len())
-            .filter(|&i| self.buffer[i].label.is_some())
-            .collect();
         let mut last = f64::NAN;
-        if labelled.is_empty() {
+        if self.demos.is_empty() {
             return Ok((nets, last));
         }
         let d = self.device.clone();
         for step in 0..self.cfg.pretrain_steps {
-            let rows: Vec<&Transition> = (0..self.cfg.batch)
-                .map(|_| &self.buffer[labelled[(rng.next_u64() % labelled.len() as u64) as usize]])
-                .collect();
+            let rows = self.demo_batch(rng);
             let refs: Vec<&[f32]> = rows.iter().map(|t| t.state.as_slice()).collect();
-            let labels: Vec<Option<[f32; 2]>> = rows.iter().map(|t| t.label).collect();
             let pol = nets.net.actor.forward(feature_tensor(&refs, &d));
-            let Some(loss) = bc_loss(pol.mean, &labels, &d) else {
+            let Some(loss) = bc_loss(pol.mean, &rows, DaggerLabels::Off, &d) else {
                 break;
             };
             last = scalar(loss.clone().detach())?;
@@ -517,6 +527,17 @@ impl Trainer {
             nets.net = SacNet { critic, actor };
         }
         Ok((nets, last))
+    }
+
+    /// `batch` demonstrations drawn uniformly.
+    fn demo_batch(&self, rng: &mut HarnessRng) -> Vec<&Transition> {
+        let n = self.demos.len() as u64;
+        if n == 0 {
+            return Vec::new();
+        }
+        (0..self.cfg.batch)
+            .map(|_| &self.demos[(rng.next_u64() % n) as usize])
+            .collect()
     }
 
     /// One gradient update on the buffer rows `picks`; `rng` supplies the
@@ -570,11 +591,17 @@ impl Trainer {
         let pol = nets.net.actor.forward(x.clone());
         let eps = Tensor::<2>::from_data(TensorData::new(normals(rng, b * ACTION_DIM), [b, ACTION_DIM]), d);
         let (a_pi, logp) = squash(&pol, eps);
-        let labels: Vec<Option<[f32; 2]>> = rows.iter().map(|t| t.label).collect();
-        let bc = if cfg.bc_weight > 0.0 {
-            bc_loss(pol.mean.clone(), &labels, d)
-        } else {
+        // The BC term: on a batch of demonstrations, or (DAgger) on the
+        // batch's own rows with the labels of the visited states.
+        let bc = if cfg.bc_weight <= 0.0 {
             None
+        } else if cfg.dagger == DaggerLabels::Off {
+            let demo_rows = self.demo_batch(rng);
+            let refs: Vec<&[f32]> = demo_rows.iter().map(|t| t.state.as_slice()).collect();
+            let mean = nets.net.actor.forward(feature_tensor(&refs, d)).mean;
+            bc_loss(mean, &demo_rows, DaggerLabels::Off, d)
+        } else {
+            bc_loss(pol.mean.clone(), &rows, cfg.dagger, d)
         };
         let lb = match &bc {
             Some(t) => scalar(t.clone().detach())?,
@@ -1030,9 +1057,8 @@ mod tests {
         let first = {
             let rows: Vec<&Transition> = tr.buffer.iter().collect();
             let refs: Vec<&[f32]> = rows.iter().map(|t| t.state.as_slice()).collect();
-            let labels: Vec<Option<[f32; 2]>> = rows.iter().map(|t| t.label).collect();
             let pol = nets.net.actor.forward(feature_tensor(&refs, &tr.device));
-            scalar(bc_loss(pol.mean, &labels, &tr.device).unwrap()).unwrap()
+            scalar(bc_loss(pol.mean, &rows, DaggerLabels::Off, &tr.device).unwrap()).unwrap()
         };
         let (_, last) = tr.pretrain(nets, &mut rng, &mut optim).unwrap();
         assert!(last < 0.5 * first, "BC loss {first} -> {last}");

@@ -1,44 +1,71 @@
-//! Continuous SAC (the paper's Waymax baseline row): a Gaussian tanh policy
-//! over the immediate bicycle action (acceleration, curvature), held for
-//! the decision (`Action::Bicycle` for `action_repeat` steps), twin Q
-//! critics with a Polyak target, and automatic entropy tuning toward
-//! `-|A| = -2`, trained inside harness on procedural scenes against
-//! log-playback traffic. This module owns the configuration
-//! (`SacConfig`, suite `params.train:` of kind `sac`), the batched policy
-//! (`SacPolicy`, used to collect and to act) and the suite agent
-//! (`SacAgent`, which acts with the mean action `tanh(mean)`); the
-//! networks are in `model`, training in `train`.
+//! Continuous SAC (the paper's Waymax baseline row), behaviour-regularised
+//! (BC-SAC, Lu et al. 2022): a Gaussian tanh policy over the immediate
+//! bicycle action (acceleration, curvature), held for the decision
+//! (`Action::Bicycle` for `action_repeat` steps), twin Q critics with a
+//! Polyak target and automatic entropy tuning, plus a behaviour-cloning
+//! term toward the expert's inverse-dynamics labels (`labels`), all small
+//! MLPs over the compact route-relative features of `rl::route_features`.
+//! Trained inside harness on procedural scenes against log-playback
+//! traffic. This module owns the configuration (`SacConfig`, suite
+//! `params.train:` of kind `sac`), the batched policy (`SacPolicy`, used to
+//! collect and to act) and the suite agent (`SacAgent`, which acts with the
+//! mean action `tanh(mean)`); the networks are in `model`, the labels in
+//! `labels`, training in `train`.
 //!
 //! # Reward (weights as in `rl::env`)
-//! `Env::scalar_reward = task - violation_penalty * C`: the task reward is
-//! the decision's route progress over `delta* = speed_limit (25 m/s) * 5
-//! steps * 0.1 s = 12.5 m`, minus `log_divergence_weight` (0.3) times the
-//! distance to the logged ego at the decision's end (also over delta*),
-//! clipped to [0, 1]; `C` is 1 on a decision with an overlap or an offroad
-//! step; `violation_penalty` is 5 (a violation costs five decisions of
-//! full-speed progress), and a violation ends the training episode (no
-//! bootstrap from it).
+//! `Env::scalar_reward = task - violation_penalty * C`: the log-anchored
+//! task reward (the decision's route progress capped by the log's, times
+//! `exp(-distance to the log / 4 m)`, over `delta* = 12.5 m`, in [0, 1]);
+//! `C` is 1 on a decision with an overlap or an offroad step;
+//! `violation_penalty` is 5, and a violation ends the training episode (no
+//! bootstrap from it). No SAC-specific reward change.
+//!
+//! # Why BC-SAC on compact features (measured on 96 held-out scenes of the
+//! training distribution; collision / offroad / log ADE)
+//! The PointNet-encoder SAC learned nothing in its budget (suite: 45% /
+//! 50% / 6.95 m, worse than constant velocity): its curvature noise at
+//! the target entropy turned the car ~9 degrees per decision and 2.5k
+//! updates could not shape a 64-wide set encoder. Here:
+//! - Demonstrations + BC pre-training alone (2000 Adam steps, 1-2 s):
+//!   3-5% / 0-4% / 2.1-3.1 m (actor 128 / 64 wide; the curve's iteration 0).
+//! - The SAC term then makes it 0% / 0% / 1.4-1.6 m by iteration 40-60;
+//!   without it (`rl_weight` 0) the DAgger BC drifts to 19% / 27% / 2.2 m.
+//! - `dagger: full` (the BC term also on the visited states' labels) ended
+//!   best in every pairing (1.5-1.65 m, 0% / 0%, three runs) against
+//!   `lateral` (2.2-2.5 m, 3-7% collision) and `off`, demonstrations only
+//!   (1.9-3.0 m, 3-5% collision): it holds the actor near the log where
+//!   the SAC term would follow the critics' extrapolation.
+//! - Every variant dips for ~20-30 iterations after the SAC term starts
+//!   (the critics have seen only near-expert actions; the std goes to its
+//!   cap, the mean follows the critics' extrapolation) and recovers once
+//!   the buffer holds those wider actions. Neither a later start (2000
+//!   updates), a linear ramp of the SAC term, noisy demonstrations (worse:
+//!   2.4-3.0 m), a lower log-std cap (-2: worse), nor a lower temperature
+//!   removed it; a longer label horizon (10-15 steps) softens it but ends
+//!   at 1.7-1.8 m. Hence 80 iterations and `select_best`: the trained
+//!   network is the best of the evaluations on those held-out scenes
+//!   (never the suite's scenes).
+//! - Curvature box: +-0.15 1/m (0.1: 1.6 m but 1% / 2% and the BC stage at
+//!   7% / 5%, right turns of radius < 10 m clip; 0.3: the dip goes to 50%
+//!   collisions, ends 3% / 3%).
 //!
 //! # Choices for our short budgets (documented departures from SAC's defaults)
 //! - `gamma` 0.9 instead of 0.99: episodes are 16 decisions (8 s), so a
-//!   horizon of ~10 decisions covers them; 0.99 would make the critics
-//!   regress values ~100 decisions long from a few thousand updates. The
-//!   time limit is not terminal (the last state is bootstrapped).
-//! - Polyak `tau` 0.01 instead of 0.005: a few thousand updates in all.
-//! - Batch 256 and lr 3e-4 (actor and critics) are SAC's; the temperature
-//!   uses Adam at 1e-3 from `alpha = 0.1`.
-//! - The untrained policy's std is 0.05 in the normalized box
-//!   (`model::INITIAL_LOG_STD`), and collection uses the policy from the
-//!   start (two warm-up iterations before updates) rather than uniform
-//!   random actions: uniform curvature in [-0.3, 0.3] 1/m leaves the road
-//!   within a decision or two, so a uniform warm-up fills the buffer with
-//!   crashes only.
-//! - Budget: the default (40 iterations x 16 episodes, 64 updates from the
-//!   end of the warm-up on: 2496 updates, ~5000 decisions) trains cold in
-//!   about 100 s on the 2-core machine alone (26 updates/s, ~1900
-//!   decisions/s collecting) and about 210 s while another training shares
-//!   it, inside the 3-4 minutes the waymax suite allows it. (Doubling the
-//!   updates did not help in one trial.)
+//!   horizon of ~10 decisions covers them. The time limit is not terminal
+//!   (the last state is bootstrapped).
+//! - Polyak `tau` 0.01 instead of 0.005; batch 256 and lr 3e-4 are SAC's.
+//! - Target entropy -4 (std ~0.03 of the box per dimension: ~1 degree of
+//!   heading per decision at 10 m/s) from `alpha = 0.01`, the log std
+//!   capped at -1 (`model::LOG_STD_MAX`); alpha is frozen during the
+//!   actor delay (nothing can change the entropy then).
+//! - The SAC actor term is divided by the batch's mean |min Q| (TD3+BC) so
+//!   `bc_weight` / `rl_weight` (1 / 0.5) hold whatever the Q scale.
+//! - Budget: 80 iterations x 16 episodes, one update per collected
+//!   decision (~18k updates, ~23k decisions with the 5.1k
+//!   demonstrations), critics 128 wide, actor 64: about 60-70 s cold on
+//!   the 2-core machine (~290 updates/s at batch 256 against 26 for the
+//!   PointNet version, ~20k decisions/s collecting), inside the ~3 minutes
+//!   the waymax suite gives it.
 
 pub mod labels;
 pub mod model;
@@ -50,7 +77,7 @@ use burn::prelude::*;
 use harness_core::dynamics::MAX_CURVATURE;
 use harness_core::{Action, Agent, AgentError, Decision};
 use harness_scenarios::ProceduralParams;
-use model::{ACTION_DIM, SacNet, SacNetConfig, to_bicycle};
+use model::{SacNet, SacNetConfig, to_bicycle};
 use serde::{Deserialize, Serialize};
 
 /// Labels of visited states in the BC term (DAgger with the log-tracking
@@ -81,8 +108,10 @@ pub struct SacConfig {
     /// Seed of the procedural scenes (away from the suites' seeds).
     pub scene_seed: u64,
     pub procedural: ProceduralParams,
-    /// Width of the actor's and the critics' hidden layers.
+    /// Width of the critics' hidden layers.
     pub hidden: usize,
+    /// Width of the actor's hidden layers.
+    pub actor_hidden: usize,
     /// Curvature at the edge of the normalized action box, 1/m (at most
     /// the dynamics' 0.3).
     pub max_curvature: f64,
@@ -112,6 +141,11 @@ pub struct SacConfig {
     /// labels (the log-tracking action of `labels`) goes into the replay
     /// buffer: demonstrations with rewards, for the critics and the BC term.
     pub demonstrations: bool,
+    /// Rounds of the expert with `demo_noise` over the training scenes
+    /// after the clean one (replay data for the critics, not BC targets).
+    pub noisy_demonstrations: usize,
+    /// Std of the noise on the noisy demonstrations' actions, normalized box.
+    pub demo_noise: f64,
     /// Adam steps of behaviour cloning (the actor's mean on the labels)
     /// on the demonstrations before SAC starts.
     pub pretrain_steps: usize,
@@ -128,8 +162,15 @@ pub struct SacConfig {
     /// Updates at the start of SAC during which the actor learns only the
     /// BC term, so the critics catch up with the pre-trained actor first.
     pub actor_delay: usize,
+    /// Steps of the log the expert label reaches for (`labels`): the
+    /// decision's 5 or more, for a calmer tracker.
+    pub label_horizon: usize,
     /// Iterations between held-out evaluations (learning-curve points).
     pub eval_every: usize,
+    /// The trained network is the evaluated one (after pre-training or at
+    /// an evaluation) with the best `train::validation_score` on the
+    /// held-out training-distribution scenes, not necessarily the last.
+    pub select_best: bool,
     /// Iterations between resumable checkpoints.
     pub checkpoint_every: usize,
     pub reward: RewardConfig,
@@ -140,12 +181,13 @@ impl Default for SacConfig {
         Self {
             seed: 13,
             scenes: 320,
-            eval_scenes: 48,
+            eval_scenes: 96,
             scene_seed: 9101,
             procedural: ProceduralParams::default(),
             hidden: 128,
+            actor_hidden: 64,
             max_curvature: 0.15,
-            iterations: 40,
+            iterations: 80,
             episodes_per_iteration: 16,
             updates_per_decision: 1.0,
             batch: 256,
@@ -154,16 +196,20 @@ impl Default for SacConfig {
             lr: 3e-4,
             gamma: 0.9,
             tau: 0.01,
-            initial_alpha: 0.1,
+            initial_alpha: 0.01,
             alpha_lr: 1e-3,
-            target_entropy: -(ACTION_DIM as f64),
+            target_entropy: -4.0,
             demonstrations: true,
+            noisy_demonstrations: 0,
+            demo_noise: 0.15,
             pretrain_steps: 2000,
             bc_weight: 1.0,
             rl_weight: 0.5,
             actor_delay: 500,
-            dagger: DaggerLabels::Off,
+            dagger: DaggerLabels::Full,
+            label_horizon: 5,
             eval_every: 5,
+            select_best: true,
             checkpoint_every: 5,
             reward: RewardConfig::default(),
         }
@@ -191,23 +237,29 @@ impl SacConfig {
             return Err(format!("max_curvature must be in (0, {MAX_CURVATURE}]"));
         }
         let weight = |v: f64| v.is_finite() && v >= 0.0;
-        if !(weight(self.bc_weight) && weight(self.rl_weight) && weight(self.updates_per_decision)) {
-            return Err("bc_weight, rl_weight and updates_per_decision must be finite and >= 0".into());
+        if !(weight(self.bc_weight)
+            && weight(self.rl_weight)
+            && weight(self.updates_per_decision)
+            && weight(self.demo_noise))
+        {
+            return Err("bc_weight, rl_weight, updates_per_decision and demo_noise must be finite and >= 0".into());
         }
-        if self.updates_per_decision > 64.0 {
-            return Err("updates_per_decision must be <= 64".into());
+        if self.updates_per_decision > 64.0 || self.noisy_demonstrations > 8 || !(1..=30).contains(&self.label_horizon)
+        {
+            return Err("updates_per_decision <= 64, noisy_demonstrations <= 8, label_horizon in 1..=30".into());
         }
         if self.scenes == 0
             || self.episodes_per_iteration == 0
             || self.batch == 0
             || self.buffer_transitions < self.batch
             || !(8..=512).contains(&self.hidden)
+            || !(8..=512).contains(&self.actor_hidden)
             || self.eval_every == 0
             || self.checkpoint_every == 0
         {
             return Err(
                 "scenes, episodes_per_iteration, batch, eval_every, checkpoint_every > 0; \
-                 buffer_transitions >= batch; hidden in 8..=512"
+                 buffer_transitions >= batch; hidden and actor_hidden in 8..=512"
                     .into(),
             );
         }
@@ -218,6 +270,7 @@ impl SacConfig {
         SacNetConfig {
             features: FEATURE_DIM,
             hidden: self.hidden,
+            actor_hidden: self.actor_hidden,
         }
     }
 }
@@ -318,6 +371,7 @@ mod tests {
     fn the_agent_passes_the_contract() {
         let cfg = SacConfig {
             hidden: 16,
+            actor_hidden: 16,
             ..SacConfig::default()
         };
         let net = cfg.net().init(3, &Device::flex());

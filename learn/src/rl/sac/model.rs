@@ -5,14 +5,19 @@
 //! It also owns the mapping from that box to the bicycle action
 //! (`to_bicycle`, `from_bicycle`): acceleration over the full +-6 m/s^2,
 //! curvature over +-`max_curvature` (0.15 1/m by default, not the
-//! dynamics' 0.3: the same normalized noise then turns the car a half as
+//! dynamics' 0.3: the same normalized noise then turns the car half as
 //! much, and the logged drivers' curvatures, up to ~0.12 1/m in the
 //! intersections' right turns, still fit).
 //!
 //! Why separate actor and critic trunks (the PointNet version shared the
 //! critic's encoder): with ~90 input features there is nothing expensive to
 //! share, and the actor's behaviour-cloning term then shapes no critic
-//! features.
+//! features. The critics are 128 wide, the actor 64 (as good in our runs,
+//! and the update's matrix products are most of its cost). Each Q
+//! network's first layer is split into state and action columns
+//! (`QNet`, the same function as one layer over the concatenation): an
+//! update computes the state part once for the buffer's actions and the
+//! actor's.
 //!
 //! # Shapes
 //! Features `[B, F]` (`F = route_features::FEATURE_DIM`); actions `[B, 2]`
@@ -72,7 +77,10 @@ pub fn from_bicycle(a: BicycleAction, max_curvature: f64) -> [f32; ACTION_DIM] {
 pub struct SacNetConfig {
     /// Input features per state.
     pub features: usize,
+    /// Hidden width of the critics.
     pub hidden: usize,
+    /// Hidden width of the actor.
+    pub actor_hidden: usize,
 }
 
 /// A two-hidden-layer MLP with a scalar or small output.
@@ -89,11 +97,55 @@ impl Mlp {
     }
 }
 
+/// One Q network: `Mlp` over (features, action) with the first layer
+/// split into its state and action columns, so an update computes the
+/// state part once for the buffer's actions and the actor's.
+#[derive(Module, Debug)]
+pub struct QNet {
+    state: Linear,
+    action: Linear,
+    l2: Linear,
+    out: Linear,
+}
+
+impl QNet {
+    /// From an `Mlp` over `[features, action]` (the same function).
+    fn split(mlp: Mlp, features: usize, i: &mut crate::bc::model::Init) -> Self {
+        let [d_in, h] = mlp.l1.weight.dims();
+        let w = mlp
+            .l1
+            .weight
+            .val()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap_or_else(|_| vec![0.0; d_in * h]);
+        let (ws, wa) = w.split_at(features * h);
+        Self {
+            state: Linear {
+                weight: i.param(TensorData::new(ws.to_vec(), [features, h])),
+                bias: mlp.l1.bias,
+            },
+            action: Linear {
+                weight: i.param(TensorData::new(wa.to_vec(), [d_in - features, h])),
+                bias: None,
+            },
+            l2: mlp.l2,
+            out: mlp.out,
+        }
+    }
+
+    fn finish(&self, state_part: Tensor<2>, action: Tensor<2>) -> Tensor<2> {
+        let h1 = relu(state_part + self.action.forward(action));
+        self.out.forward(relu(self.l2.forward(h1)))
+    }
+}
+
 /// The twin Q networks.
 #[derive(Module, Debug)]
 pub struct Critic {
-    q1: Mlp,
-    q2: Mlp,
+    q1: QNet,
+    q2: QNet,
 }
 
 /// The policy network over the state features.
@@ -122,7 +174,7 @@ impl SacNetConfig {
     pub fn init(&self, seed: u64, device: &Device) -> SacNet {
         let mut i = init(seed, device);
         let (h, f) = (self.hidden, self.features);
-        let mlp = |i: &mut crate::bc::model::Init, d_in: usize, d_out: usize, scale: f32| {
+        let mlp = |i: &mut crate::bc::model::Init, d_in: usize, h: usize, d_out: usize, scale: f32| {
             let l1 = i.linear(d_in, h);
             let l2 = i.linear(h, h);
             let out = i.linear(h, d_out);
@@ -145,9 +197,10 @@ impl SacNetConfig {
             };
             Mlp { l1, l2, out }
         };
-        let q1 = mlp(&mut i, f + ACTION_DIM, 1, 0.1);
-        let q2 = mlp(&mut i, f + ACTION_DIM, 1, 0.1);
-        let mut head = mlp(&mut i, f, 2 * ACTION_DIM, 0.01);
+        let q1 = mlp(&mut i, f + ACTION_DIM, h, 1, 0.1);
+        let q2 = mlp(&mut i, f + ACTION_DIM, h, 1, 0.1);
+        let (q1, q2) = (QNet::split(q1, f, &mut i), QNet::split(q2, f, &mut i));
+        let mut head = mlp(&mut i, f, self.actor_hidden, 2 * ACTION_DIM, 0.01);
         // The log-std outputs' bias inverts the tanh rescaling at
         // INITIAL_LOG_STD (host data, for the same reason as above).
         let half = 0.5 * (LOG_STD_MAX - LOG_STD_MIN);
@@ -163,11 +216,33 @@ impl SacNetConfig {
     }
 }
 
+/// The state columns' share of both Q networks' first layers (with the
+/// bias), `[B, H]` each.
+#[derive(Clone, Debug)]
+pub struct StatePart(pub Tensor<2>, pub Tensor<2>);
+
+impl StatePart {
+    pub fn detach(&self) -> Self {
+        Self(self.0.clone().detach(), self.1.clone().detach())
+    }
+}
+
 impl Critic {
+    pub fn state_part(&self, features: Tensor<2>) -> StatePart {
+        StatePart(self.q1.state.forward(features.clone()), self.q2.state.forward(features))
+    }
+
+    /// Both Q values `[B, 1]` of (the states of `part`, normalized action).
+    pub fn q_from(&self, part: &StatePart, action: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        (
+            self.q1.finish(part.0.clone(), action.clone()),
+            self.q2.finish(part.1.clone(), action),
+        )
+    }
+
     /// Both Q values `[B, 1]` of (features, normalized action).
     pub fn q(&self, features: Tensor<2>, action: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let x = Tensor::cat(vec![features, action], 1);
-        (self.q1.forward(x.clone()), self.q2.forward(x))
+        self.q_from(&self.state_part(features), action)
     }
 }
 
@@ -293,7 +368,11 @@ mod tests {
         // Extreme pre-activations squash into the open box with finite
         // log-probabilities, and the log std stays within its bounds.
         let d = Device::flex();
-        let cfg = SacNetConfig { features: 8, hidden: 8 };
+        let cfg = SacNetConfig {
+            features: 8,
+            hidden: 8,
+            actor_hidden: 8,
+        };
         let net = cfg.init(1, &d);
         let pol = net
             .actor

@@ -8,8 +8,9 @@
 //!    transition stored with the expert label at its state, then about one
 //!    gradient update per collected decision on uniformly drawn batches;
 //!    a held-out evaluation of the mean action every `eval_every`
-//!    iterations (and after pre-training) into the learning curve;
-//!    resumable checkpoints.
+//!    iterations (and after pre-training) into the learning curve (and,
+//!    with `select_best`, the choice of the network to keep); resumable
+//!    checkpoints.
 //!
 //! One update (Haarnoja et al. 2018 on the compact features of
 //! `rl::route_features`, plus the BC term):
@@ -27,6 +28,9 @@
 //! - temperature: `J = -log(alpha) (log pi + target_entropy)`, Adam on
 //!   `log(alpha)`;
 //! - `target <- (1 - tau) target + tau online`.
+//! - One backward pass for both losses: the actor term goes through a
+//!   `no_grad` copy of the critics and the detached state part of their
+//!   first layers, so it reaches the actions only.
 //!
 //! Memory: a transition holds its state and next state as shared
 //! `Arc<Vec<f32>>` features (consecutive transitions share one), under 1 KB
@@ -40,8 +44,8 @@
 //! thread counts.
 //!
 //! Resume: every `checkpoint_every` iterations the networks, the target,
-//! the temperature (with its Adam moments), the iteration and the curve
-//! are written atomically to `<key>.partial.*`; a restart with the same
+//! the best network so far, the temperature (with its Adam moments), the
+//! iteration and the curve are written atomically to `<key>.partial.*`; a restart with the same
 //! key collects the demonstrations again (deterministic), skips the
 //! pre-training and continues there. The rest of the replay buffer and the
 //! networks' Adam moments are not saved, so a resumed run is a valid
@@ -126,12 +130,13 @@ pub struct EpisodeStats {
 }
 
 /// Who acts during a collection.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Behaviour {
     /// The policy's tanh-Gaussian sample.
     Policy,
-    /// The expert label (demonstrations); constant velocity where there is none.
-    Expert,
+    /// The expert label plus Gaussian noise of this std in the normalized
+    /// box (demonstrations when 0); constant velocity where there is none.
+    Expert { noise: f64 },
 }
 
 /// A standard normal draw (Box-Muller on our own stream, so the values are
@@ -147,9 +152,9 @@ fn normals(rng: &mut HarnessRng, n: usize) -> Vec<f32> {
 }
 
 /// The features and the expert label of an environment's current state.
-fn observe(env: &Env<'_>, max_curvature: f64) -> (Features, Option<[f32; ACTION_DIM]>) {
+fn observe(env: &Env<'_>, max_curvature: f64, horizon: usize) -> (Features, Option<[f32; ACTION_DIM]>) {
     let obs = env.observation();
-    let label = log_tracking_action(obs.scene, &obs.ego(), obs.step, obs.action_repeat, max_curvature)
+    let label = log_tracking_action(obs.scene, &obs.ego(), obs.step, horizon, max_curvature)
         .map(|a| from_bicycle(a, max_curvature));
     (Arc::new(route_features(&obs)), label)
 }
@@ -164,14 +169,15 @@ pub fn collect(
     behaviour: Behaviour,
 ) -> Result<(Vec<Transition>, Vec<EpisodeStats>), LearnError> {
     let cfg = &policy.cfg;
-    let kmax = cfg.max_curvature;
+    let (kmax, horizon) = (cfg.max_curvature, cfg.label_horizon);
     let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
     let mut envs: Vec<Env> = scenes
         .iter()
         .zip(&geos)
         .map(|(s, g)| Env::new(s, g, sim, cfg.reward.clone()))
         .collect();
-    let mut current: Vec<(Features, Option<[f32; ACTION_DIM]>)> = envs.iter().map(|e| observe(e, kmax)).collect();
+    let mut current: Vec<(Features, Option<[f32; ACTION_DIM]>)> =
+        envs.iter().map(|e| observe(e, kmax, horizon)).collect();
     let mut per_episode: Vec<Vec<Transition>> = vec![Vec::new(); envs.len()];
     let mut stats = vec![EpisodeStats::default(); envs.len()];
     loop {
@@ -180,7 +186,18 @@ pub fn collect(
             break;
         }
         let actions: Vec<[f32; ACTION_DIM]> = match behaviour {
-            Behaviour::Expert => live.iter().map(|&k| current[k].1.unwrap_or([0.0; 2])).collect(),
+            Behaviour::Expert { noise } => live
+                .iter()
+                .map(|&k| {
+                    let mut a = current[k].1.unwrap_or([0.0; 2]);
+                    if noise > 0.0 {
+                        for v in &mut a {
+                            *v = (*v as f64 + noise * normal(&mut rngs[k])).clamp(-0.999, 0.999) as f32;
+                        }
+                    }
+                    a
+                })
+                .collect(),
             Behaviour::Policy => {
                 let refs: Vec<&[f32]> = live.iter().map(|&k| current[k].0.as_slice()).collect();
                 let gaussians = policy.gaussians(&refs)?;
@@ -199,7 +216,7 @@ pub fn collect(
         };
         for (&k, a) in live.iter().zip(actions) {
             let bicycle = match (behaviour, current[k].1) {
-                (Behaviour::Expert, None) => BicycleAction::default(),
+                (Behaviour::Expert { .. }, None) => BicycleAction::default(),
                 _ => to_bicycle(a, kmax),
             };
             let o = envs[k].step(&Action::Bicycle(bicycle));
@@ -207,7 +224,7 @@ pub fn collect(
             let next = if o.violation_end {
                 (current[k].0.clone(), None)
             } else {
-                observe(&envs[k], kmax)
+                observe(&envs[k], kmax, horizon)
             };
             per_episode[k].push(Transition {
                 state: current[k].0.clone(),
@@ -216,7 +233,7 @@ pub fn collect(
                 reward: reward as f32,
                 terminal: o.violation_end,
                 label: current[k].1,
-                demo: behaviour == Behaviour::Expert,
+                demo: behaviour == Behaviour::Expert { noise: 0.0 },
             });
             let s = &mut stats[k];
             s.reward += reward;
@@ -331,6 +348,8 @@ pub struct Trainer {
     pub updates: u64,
     pub collect_secs: f64,
     pub update_secs: f64,
+    /// The best evaluated network so far: (score, iteration, weights).
+    pub best: Option<(f64, usize, SacNet)>,
     device: Device,
 }
 
@@ -343,6 +362,16 @@ struct PartialMeta {
     curve: Curve,
     env_steps: u64,
     updates: u64,
+    /// Validation score and iteration of the best evaluated network (its
+    /// weights in `<stem>.partial.best.bpk`).
+    best: Option<(f64, usize)>,
+}
+
+/// The held-out score `select_best` minimises: collision rate + offroad
+/// rate + 0.05 per metre of log ADE (1 m of ADE weighs as 5 points of
+/// collision), the three numbers of the paper's Waymax table.
+pub fn validation_score(e: &EvalStats) -> f64 {
+    e.collision + e.offroad + 0.05 * e.log_ade
 }
 
 pub const CURVE_COLUMNS: &[&str] = &[
@@ -412,6 +441,7 @@ impl Trainer {
                 updates: 0,
                 collect_secs: 0.0,
                 update_secs: 0.0,
+                best: None,
                 device,
             },
             Nets { net, target },
@@ -469,7 +499,7 @@ impl Trainer {
         let mut added = 0;
         for (transitions, s) in chunks? {
             added += transitions.len();
-            if behaviour == Behaviour::Expert {
+            if behaviour == (Behaviour::Expert { noise: 0.0 }) {
                 self.demos.extend(transitions.iter().cloned());
             }
             self.push(transitions);
@@ -489,12 +519,24 @@ impl Trainer {
         self.collect_into_buffer(net, &scenes, it as u64, Behaviour::Policy)
     }
 
-    /// The demonstrations: one expert episode per training scene.
+    /// The demonstrations: one expert episode per training scene, then
+    /// `noisy_demonstrations` rounds of the expert with `demo_noise` (critic
+    /// data: actions around the expert's and what they cost). Returns the
+    /// clean round's stats and the transitions added.
     pub fn collect_demonstrations(&mut self, net: &SacNet) -> Result<(Vec<EpisodeStats>, usize), LearnError> {
         let scenes: Vec<Scene> = (0..self.cfg.scenes)
             .map(|i| generate_scene(&self.cfg.procedural, self.cfg.scene_seed, i))
             .collect();
-        self.collect_into_buffer(net, &scenes, u64::MAX, Behaviour::Expert)
+        let (stats, mut added) = self.collect_into_buffer(net, &scenes, u64::MAX, Behaviour::Expert { noise: 0.0 })?;
+        for r in 0..self.cfg.noisy_demonstrations {
+            let noise = Behaviour::Expert {
+                noise: self.cfg.demo_noise,
+            };
+            added += self
+                .collect_into_buffer(net, &scenes, u64::MAX - 1 - r as u64, noise)?
+                .1;
+        }
+        Ok((stats, added))
     }
 
     /// Behaviour cloning of the actor's mean on the demonstrations
@@ -584,7 +626,8 @@ impl Trainer {
         let actions: Vec<f32> = rows.iter().flat_map(|t| t.action).collect();
         let actions = Tensor::<2>::from_data(TensorData::new(actions, [b, ACTION_DIM]), d);
         let y = Tensor::<2>::from_data(TensorData::new(y, [b, 1]), d);
-        let (q1, q2) = nets.net.critic.q(x.clone(), actions);
+        let part = nets.net.critic.state_part(x.clone());
+        let (q1, q2) = nets.net.critic.q_from(&part, actions);
         let loss_critic = ((q1 - y.clone()).square().mean() + (q2 - y).square().mean()).mul_scalar(0.5);
 
         // Actor loss: the BC term, plus SAC's once the delay is over.
@@ -610,7 +653,11 @@ impl Trainer {
         let rl_on = cfg.rl_weight > 0.0 && self.updates >= cfg.actor_delay as u64;
         let mut la = f64::NAN;
         let rl = if rl_on {
-            let (p1, p2) = nets.net.critic.q(x, a_pi);
+            // Through a copy of the critics that tracks no weight
+            // gradients (and the detached state part): the actor term
+            // reaches the actions only, so one backward pass serves both
+            // losses and skips the critics' weight gradients of this path.
+            let (p1, p2) = nets.net.critic.clone().no_grad().q_from(&part.detach(), a_pi);
             let min_q = p1.min_pair(p2);
             let q_scale = scalar(min_q.clone().detach().abs().mean())?.max(0.1);
             let term = (logp.clone().mul_scalar(alpha) - min_q).mean();
@@ -632,11 +679,16 @@ impl Trainer {
                 step: self.updates as usize,
             });
         }
-        // Two backward passes: each optimizer sees only its own loss (the
-        // critics' gradients from the actor loss are dropped); they share
-        // no parameters.
-        let g_critic = GradientsParams::from_grads(loss_critic.backward(), &nets.net.critic);
-        let g_actor = loss_actor.map(|l| GradientsParams::from_grads(l.backward(), &nets.net.actor));
+        // One backward pass of the sum: the critics' gradients come from
+        // their loss only (see above), the actor's from its own.
+        let has_actor_loss = loss_actor.is_some();
+        let total = match loss_actor {
+            Some(l) => loss_critic + l,
+            None => loss_critic,
+        };
+        let mut grads = total.backward();
+        let g_critic = GradientsParams::from_module(&mut grads, &nets.net.critic);
+        let g_actor = has_actor_loss.then(|| GradientsParams::from_module(&mut grads, &nets.net.actor));
         let SacNet { critic, actor } = nets.net;
         let critic = optim_critic.step(cfg.lr, critic, g_critic);
         let actor = match g_actor {
@@ -646,8 +698,12 @@ impl Trainer {
         let target = polyak(nets.target, &critic, cfg.tau);
 
         // dJ/dlog(alpha) = -(log pi + target entropy): too random -> cooler.
-        let g = -(mean_logp + cfg.target_entropy);
-        self.log_alpha = self.alpha_adam.step(self.log_alpha, g, cfg.alpha_lr).clamp(-12.0, 2.0);
+        // Not while the actor ignores the entropy term (the delay): alpha
+        // would drift for an entropy nothing can change.
+        if rl_on {
+            let g = -(mean_logp + cfg.target_entropy);
+            self.log_alpha = self.alpha_adam.step(self.log_alpha, g, cfg.alpha_lr).clamp(-12.0, 2.0);
+        }
         self.updates += 1;
         self.update_secs += started.elapsed().as_secs_f64();
         Ok((
@@ -668,7 +724,17 @@ impl Trainer {
         PartialFiles::beside(final_path, "net")
     }
 
+    fn best_file(final_path: &Path) -> std::path::PathBuf {
+        let base = final_path.with_extension("").to_string_lossy().to_string();
+        format!("{base}.partial.best.bpk").into()
+    }
+
     fn save_partial(&self, nets: &Nets, final_path: &Path) -> Result<(), LearnError> {
+        // The best network first: the metadata that points at it is the
+        // last file written, so a crash in between leaves the older pair.
+        if let Some((_, _, net)) = &self.best {
+            crate::bc::train::write_atomic(&Self::best_file(final_path), &crate::rl::nn::module_bytes(net)?)?;
+        }
         let m = PartialMeta {
             iteration: self.iteration,
             log_alpha: self.log_alpha,
@@ -676,8 +742,17 @@ impl Trainer {
             curve: self.curve.clone(),
             env_steps: self.env_steps,
             updates: self.updates,
+            best: self.best.as_ref().map(|(s, i, _)| (*s, *i)),
         };
         Self::partial_files(final_path).save(&nets.net.valid(), &nets.target, &m)
+    }
+
+    /// Keeps `nets` as the best network when its evaluation scores lower.
+    fn consider_best(&mut self, nets: &Nets, e: &EvalStats) {
+        let score = validation_score(e);
+        if score.is_finite() && self.best.as_ref().is_none_or(|(b, _, _)| score < *b) {
+            self.best = Some((score, self.iteration, nets.net.valid()));
+        }
     }
 
     /// Continues from a partial checkpoint of the same key, if one exists.
@@ -694,6 +769,13 @@ impl Trainer {
         self.curve = m.curve;
         self.env_steps = m.env_steps;
         self.updates = m.updates;
+        if let Some((score, iteration)) = m.best {
+            let bytes = std::fs::read(Self::best_file(final_path)).map_err(|e| LearnError::Io {
+                path: Self::best_file(final_path),
+                source: e,
+            })?;
+            self.best = Some((score, iteration, load_module(cfg.init(0, &Device::flex()), bytes)?));
+        }
         Ok(Some(Nets { net, target }))
     }
 
@@ -785,6 +867,7 @@ pub fn train(
         nets = n;
         pretrain_secs = t.elapsed().as_secs_f64();
         let e = tr.evaluate_now(&nets, &eval_scenes)?;
+        tr.consider_best(&nets, &e);
         tr.curve.push(vec![
             0.0,
             tr.env_steps as f64,
@@ -836,7 +919,9 @@ pub fn train(
         }
         tr.iteration += 1;
         let e = if tr.iteration % cfg.eval_every == 0 || tr.iteration == cfg.iterations {
-            tr.evaluate_now(&nets, &eval_scenes)?
+            let e = tr.evaluate_now(&nets, &eval_scenes)?;
+            tr.consider_best(&nets, &e);
+            e
         } else {
             EvalStats {
                 collision: f64::NAN,
@@ -906,9 +991,19 @@ pub fn train(
         && tr.iteration >= cfg.iterations
     {
         Trainer::partial_files(p).remove();
+        let _ = std::fs::remove_file(Trainer::best_file(p));
     }
+    let net = match tr.best.take() {
+        Some((score, iteration, net)) if cfg.select_best => {
+            if progress {
+                eprintln!("sac: keeping the network of iteration {iteration} (validation score {score:.3})");
+            }
+            net
+        }
+        _ => nets.net.valid(),
+    };
     Ok(Trained {
-        net: nets.net.valid(),
+        net,
         curve: tr.curve,
         env_steps: tr.env_steps,
         updates: tr.updates,
@@ -928,6 +1023,7 @@ mod tests {
             scenes: 6,
             eval_scenes: 4,
             hidden: 16,
+            actor_hidden: 16,
             iterations: 3,
             episodes_per_iteration: 6,
             updates_per_decision: 0.1,
@@ -1015,7 +1111,14 @@ mod tests {
         // The expert (the labels) tracks the log far closer than the
         // untrained policy drifts from it, and is mostly violation-free.
         let mut rngs: Vec<HarnessRng> = scenes.iter().map(|s| derive_rng(1, &s.id, 0, "t")).collect();
-        let (demo, dstats) = collect(&policy, &scenes, &mut rngs, SimConfig::default(), Behaviour::Expert).unwrap();
+        let (demo, dstats) = collect(
+            &policy,
+            &scenes,
+            &mut rngs,
+            SimConfig::default(),
+            Behaviour::Expert { noise: 0.0 },
+        )
+        .unwrap();
         assert_eq!(demo.len(), 4 * 16, "no violation ends an expert episode here");
         for (d, p) in dstats.iter().zip(&stats) {
             assert!(d.log_divergence_m < 0.3, "{d:?}");
@@ -1045,6 +1148,7 @@ mod tests {
         let cfg = SacConfig {
             pretrain_steps: 300,
             hidden: 32,
+            actor_hidden: 32,
             batch: 64,
             lr: 1e-3,
             ..tiny()
@@ -1073,6 +1177,10 @@ mod tests {
         let first = train(&cfg, Some(&path), false, Some(2)).unwrap();
         assert_eq!(first.curve.rows.len(), 3);
         assert!(dir.join("sac.partial.json").exists());
+        assert!(
+            dir.join("sac.partial.best.bpk").exists(),
+            "the best evaluated network (after BC) is saved with the partial"
+        );
         let resumed = train(&cfg, Some(&path), false, None).unwrap();
         assert_eq!(resumed.resumed_from, Some(2));
         assert_eq!(resumed.curve.rows.len(), 4);
@@ -1085,6 +1193,7 @@ mod tests {
         assert_eq!(resumed.updates, whole.updates);
         assert_eq!(resumed.env_steps, whole.env_steps);
         assert!(!dir.join("sac.partial.json").exists(), "partials removed when done");
+        assert!(!dir.join("sac.partial.best.bpk").exists());
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -14,6 +14,7 @@ pub mod cimrl;
 pub mod env;
 pub mod episodes_io;
 pub mod nn;
+pub mod route_features;
 pub mod sac;
 pub mod scenes;
 pub mod targets;

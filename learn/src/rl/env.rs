@@ -224,7 +224,27 @@ impl<'a> Env<'a> {
 /// of 8 scenes on rayon, agent RNG streams as the suite runner derives
 /// them.
 pub fn evaluate(agent: &dyn Agent, scenes: &[Scene], sim: SimConfig, seed: u64) -> Result<(f64, f64, f64), LearnError> {
-    let per_chunk: Result<Vec<Vec<(bool, bool, f64)>>, LearnError> = scenes
+    let all = evaluate_episodes(agent, scenes, sim, seed)?;
+    let n = all.len().max(1) as f64;
+    Ok((
+        all.iter().filter(|m| m.collision).count() as f64 / n,
+        all.iter().filter(|m| m.offroad).count() as f64 / n,
+        all.iter()
+            .map(|m| m.progress_ratio.unwrap_or(1.0).min(2.0))
+            .sum::<f64>()
+            / n,
+    ))
+}
+
+/// The episode metrics of `agent` on `scenes` in scene order (what
+/// `evaluate` and SAC's evaluation summarise).
+pub fn evaluate_episodes(
+    agent: &dyn Agent,
+    scenes: &[Scene],
+    sim: SimConfig,
+    seed: u64,
+) -> Result<Vec<harness_core::EpisodeMetrics>, LearnError> {
+    let per_chunk: Result<Vec<Vec<harness_core::EpisodeMetrics>>, LearnError> = scenes
         .par_chunks(8)
         .map(|chunk| {
             let geos: Vec<SceneGeometry> = chunk.iter().map(SceneGeometry::new).collect();
@@ -235,22 +255,10 @@ pub fn evaluate(agent: &dyn Agent, scenes: &[Scene], sim: SimConfig, seed: u64) 
                 .collect();
             let mut rngs: Vec<HarnessRng> = chunk.iter().map(|s| derive_rng(seed, &s.id, 0, "agent")).collect();
             run_lockstep(agent, &mut sims, &mut rngs, |_, _| Ok(())).map_err(|e| LearnError::Config(e.to_string()))?;
-            Ok(sims
-                .into_iter()
-                .map(|s| {
-                    let (m, _) = s.finish();
-                    (m.collision, m.offroad, m.progress_ratio.unwrap_or(1.0).min(2.0))
-                })
-                .collect())
+            Ok(sims.into_iter().map(|s| s.finish().0).collect())
         })
         .collect();
-    let all: Vec<(bool, bool, f64)> = per_chunk?.into_iter().flatten().collect();
-    let n = all.len().max(1) as f64;
-    Ok((
-        all.iter().filter(|r| r.0).count() as f64 / n,
-        all.iter().filter(|r| r.1).count() as f64 / n,
-        all.iter().map(|r| r.2).sum::<f64>() / n,
-    ))
+    Ok(per_chunk?.into_iter().flatten().collect())
 }
 
 #[cfg(test)]

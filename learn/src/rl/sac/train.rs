@@ -61,8 +61,7 @@ use crate::rl::route_features::{FEATURE_DIM, route_features};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use harness_core::rng::{HarnessRng, derive_rng, mix, rng_from_seed};
-use harness_core::sim::run_lockstep;
-use harness_core::{Action, Agent, BicycleAction, Scene, SceneGeometry, SimConfig, Simulation};
+use harness_core::{Action, Agent, BicycleAction, Scene, SceneGeometry, SimConfig};
 use harness_scenarios::generate_scene;
 use rand::Rng;
 use rayon::prelude::*;
@@ -264,21 +263,7 @@ pub struct EvalStats {
 /// `rl::env::evaluate` plus the log ADE: chunks of 8 scenes on rayon, agent
 /// RNG streams as the suite runner derives them.
 pub fn evaluate(agent: &dyn Agent, scenes: &[Scene], sim: SimConfig, seed: u64) -> Result<EvalStats, LearnError> {
-    let per_chunk: Result<Vec<Vec<harness_core::EpisodeMetrics>>, LearnError> = scenes
-        .par_chunks(8)
-        .map(|chunk| {
-            let geos: Vec<SceneGeometry> = chunk.iter().map(SceneGeometry::new).collect();
-            let mut sims: Vec<Simulation> = chunk
-                .iter()
-                .zip(&geos)
-                .map(|(s, g)| Simulation::new(s, g, sim))
-                .collect();
-            let mut rngs: Vec<HarnessRng> = chunk.iter().map(|s| derive_rng(seed, &s.id, 0, "agent")).collect();
-            run_lockstep(agent, &mut sims, &mut rngs, |_, _| Ok(())).map_err(|e| LearnError::Config(e.to_string()))?;
-            Ok(sims.into_iter().map(|s| s.finish().0).collect())
-        })
-        .collect();
-    let all: Vec<harness_core::EpisodeMetrics> = per_chunk?.into_iter().flatten().collect();
+    let all = crate::rl::env::evaluate_episodes(agent, scenes, sim, seed)?;
     let n = all.len().max(1) as f64;
     let ade: Vec<f64> = all.iter().filter_map(|m| m.log_ade).collect();
     Ok(EvalStats {

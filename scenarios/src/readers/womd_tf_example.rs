@@ -52,7 +52,7 @@ use harness_core::{MapFeatureKind, MapPolyline, ObjectInfo, Scene, SignalState, 
 use prost::Message;
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufReader, BufWriter, Write};
+use std::io::{BufReader, Write};
 use std::path::Path;
 
 /// The tag every scene read from a tf.Example file carries.
@@ -681,43 +681,13 @@ pub fn write_scenes<'a, W: Write>(
     scenes: impl IntoIterator<Item = &'a Scene>,
     path: &str,
 ) -> Result<u64, WriteError> {
-    let mut written = 0;
-    for scene in scenes {
-        let data = scene_to_example(scene)?.encode_to_vec();
-        tfrecord::write_record(out, &data).map_err(|source| WriteError::Io {
-            path: path.to_string(),
-            source,
-        })?;
-        written += tfrecord::framed_len(data.len() as u64);
-    }
-    Ok(written)
+    super::womd_tfrecord::write_encoded(out, scenes, path, |s| Ok(scene_to_example(s)?.encode_to_vec()))
 }
 
 /// Writes scenes to a tf.Example TFRecord file, replacing it only once
-/// every scene is written (a temporary file beside it is renamed).
+/// every scene is written (harness-core's atomic file).
 pub fn write_file<'a>(path: &Path, scenes: impl IntoIterator<Item = &'a Scene>) -> Result<u64, WriteError> {
-    let name = path.display().to_string();
-    let io = |source| WriteError::Io {
-        path: name.clone(),
-        source,
-    };
-    let mut tmp_name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    tmp_name.push(".partial");
-    let tmp = path.with_file_name(tmp_name);
-    let result = (|| {
-        let mut out = BufWriter::new(File::create(&tmp).map_err(io)?);
-        let written = write_scenes(&mut out, scenes, &name)?;
-        out.into_inner()
-            .map_err(|e| io(e.into_error()))?
-            .sync_all()
-            .map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)?;
-        Ok(written)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    super::womd_tfrecord::write_encoded_file(path, scenes, |s| Ok(scene_to_example(s)?.encode_to_vec()))
 }
 
 fn f32_of(v: f64) -> f64 {

@@ -746,9 +746,20 @@ pub fn write_scenes<'a, W: Write>(
     scenes: impl IntoIterator<Item = &'a Scene>,
     path: &str,
 ) -> Result<u64, WriteError> {
+    write_encoded(out, scenes, path, |s| Ok(scene_to_scenario(s)?.encode_to_vec()))
+}
+
+/// Frames each scene's encoding (`encode`) as one TFRecord record; returns
+/// the bytes written. Shared by the Scenario and tf.Example writers.
+pub(crate) fn write_encoded<'a, W: Write>(
+    out: &mut W,
+    scenes: impl IntoIterator<Item = &'a Scene>,
+    path: &str,
+    encode: impl Fn(&Scene) -> Result<Vec<u8>, WriteError>,
+) -> Result<u64, WriteError> {
     let mut written = 0;
     for scene in scenes {
-        let data = scene_to_scenario(scene)?.encode_to_vec();
+        let data = encode(scene)?;
         tfrecord::write_record(out, &data).map_err(|source| WriteError::Io {
             path: path.to_string(),
             source,
@@ -761,6 +772,15 @@ pub fn write_scenes<'a, W: Write>(
 /// Writes scenes to a TFRecord file, replacing it only once every scene
 /// is written (a temporary file beside it is renamed); returns its size.
 pub fn write_file<'a>(path: &Path, scenes: impl IntoIterator<Item = &'a Scene>) -> Result<u64, WriteError> {
+    write_encoded_file(path, scenes, |s| Ok(scene_to_scenario(s)?.encode_to_vec()))
+}
+
+/// `write_encoded` into `path` through harness-core's atomic file.
+pub(crate) fn write_encoded_file<'a>(
+    path: &Path,
+    scenes: impl IntoIterator<Item = &'a Scene>,
+    encode: impl Fn(&Scene) -> Result<Vec<u8>, WriteError>,
+) -> Result<u64, WriteError> {
     let name = path.display().to_string();
     let io = |source| WriteError::Io {
         path: name.clone(),
@@ -768,7 +788,7 @@ pub fn write_file<'a>(path: &Path, scenes: impl IntoIterator<Item = &'a Scene>) 
     };
     // harness-core's atomic file: dropped on an error, it removes itself.
     let mut out = harness_core::fsio::AtomicFile::create(path).map_err(io)?;
-    let written = write_scenes(&mut out, scenes, &name)?;
+    let written = write_encoded(&mut out, scenes, &name, encode)?;
     out.commit().map_err(io)?;
     Ok(written)
 }

@@ -62,10 +62,11 @@
 //!   `bc_weight` / `rl_weight` (1 / 0.5) hold whatever the Q scale.
 //! - Budget: 80 iterations x 16 episodes, one update per collected
 //!   decision (~18k updates, ~23k decisions with the 5.1k
-//!   demonstrations), critics 128 wide, actor 64: about 60-70 s cold on
-//!   the 2-core machine (~290 updates/s at batch 256 against 26 for the
-//!   PointNet version, ~20k decisions/s collecting), inside the ~3 minutes
-//!   the waymax suite gives it.
+//!   demonstrations), critics 96 wide, actor 64 (128 / 128 learned no
+//!   better: 1.4-1.6 m, 0% / 0% either way): about 60-70 s cold on the
+//!   2-core machine (~280-300 updates/s at batch 256 against 25-28 for
+//!   the PointNet version measured beside it, ~12-20k decisions/s
+//!   collecting), inside the ~3 minutes the waymax suite gives it.
 
 pub mod labels;
 pub mod model;
@@ -184,7 +185,7 @@ impl Default for SacConfig {
             eval_scenes: 96,
             scene_seed: 9101,
             procedural: ProceduralParams::default(),
-            hidden: 128,
+            hidden: 96,
             actor_hidden: 64,
             max_curvature: 0.15,
             iterations: 80,

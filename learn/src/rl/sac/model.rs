@@ -12,8 +12,8 @@
 //! Why separate actor and critic trunks (the PointNet version shared the
 //! critic's encoder): with ~90 input features there is nothing expensive to
 //! share, and the actor's behaviour-cloning term then shapes no critic
-//! features. The critics are 128 wide, the actor 64 (as good in our runs,
-//! and the update's matrix products are most of its cost). Each Q
+//! features. The critics are 96 wide, the actor 64 (as good as 128 / 128
+//! in our runs, and the update's matrix products are most of its cost). Each Q
 //! network's first layer is split into state and action columns
 //! (`QNet`, the same function as one layer over the concatenation): an
 //! update computes the state part once for the buffer's actions and the

@@ -39,9 +39,10 @@
 //! Determinism: collection runs in fixed chunks of 8 episodes on rayon,
 //! each episode's exploration noise from `derive_rng(seed, scene id,
 //! iteration, "sac-collect")`; transitions are appended in chunk and
-//! episode order; batches and update noise come from seeded streams;
-//! updates run on one thread. So a run is byte-identical across runs and
-//! thread counts.
+//! episode order; batches and update noise come from seeded streams,
+//! drawn before an update's two independent halves (bootstrap values and
+//! online forward passes) run on `rayon::join`. So a run is
+//! byte-identical across runs and thread counts (checked at 1, 2 and 3).
 //!
 //! Resume: every `checkpoint_every` iterations the networks, the target,
 //! the best network so far, the temperature (with its Adam moments), the
@@ -602,69 +603,90 @@ impl Trainer {
         let alpha = self.log_alpha.exp();
         let inner = Device::flex();
 
-        // Bootstrap targets, without gradients.
-        let next_refs: Vec<&[f32]> = rows.iter().map(|t| t.next.as_slice()).collect();
-        let next_x = feature_tensor(&next_refs, &inner);
-        let pol_next = nets.net.actor.valid().forward(next_x.clone());
-        let eps_next = Tensor::<2>::from_data(TensorData::new(normals(rng, b * ACTION_DIM), [b, ACTION_DIM]), &inner);
-        let (a_next, logp_next) = squash(&pol_next, eps_next);
-        let (t1, t2) = nets.target.q(next_x, a_next);
-        let v_next = values(t1.min_pair(t2) - logp_next.mul_scalar(alpha))?;
-        let y: Vec<f32> = rows
-            .iter()
-            .zip(&v_next)
-            .map(|(t, v)| {
-                let boot = if t.terminal { 0.0 } else { cfg.gamma as f32 * v };
-                t.reward + boot
-            })
-            .collect();
-
-        // Critic loss.
-        let d = &self.device;
-        let state_refs: Vec<&[f32]> = rows.iter().map(|t| t.state.as_slice()).collect();
-        let x = feature_tensor(&state_refs, d);
-        let actions: Vec<f32> = rows.iter().flat_map(|t| t.action).collect();
-        let actions = Tensor::<2>::from_data(TensorData::new(actions, [b, ACTION_DIM]), d);
-        let y = Tensor::<2>::from_data(TensorData::new(y, [b, 1]), d);
-        let part = nets.net.critic.state_part(x.clone());
-        let (q1, q2) = nets.net.critic.q_from(&part, actions);
-        let loss_critic = ((q1 - y.clone()).square().mean() + (q2 - y).square().mean()).mul_scalar(0.5);
-
-        // Actor loss: the BC term, plus SAC's once the delay is over.
-        let pol = nets.net.actor.forward(x.clone());
-        let eps = Tensor::<2>::from_data(TensorData::new(normals(rng, b * ACTION_DIM), [b, ACTION_DIM]), d);
-        let (a_pi, logp) = squash(&pol, eps);
-        // The BC term: on a batch of demonstrations, or (DAgger) on the
-        // batch's own rows with the labels of the visited states.
-        let bc = if cfg.bc_weight <= 0.0 {
-            None
-        } else if cfg.dagger == DaggerLabels::Off {
-            let demo_rows = self.demo_batch(rng);
-            let refs: Vec<&[f32]> = demo_rows.iter().map(|t| t.state.as_slice()).collect();
-            let mean = nets.net.actor.forward(feature_tensor(&refs, d)).mean;
-            bc_loss(mean, &demo_rows, DaggerLabels::Off, d)
+        // The noise first, in a fixed order (then the two halves below can
+        // run at once without touching the stream).
+        let eps_next = normals(rng, b * ACTION_DIM);
+        let eps = normals(rng, b * ACTION_DIM);
+        let demo_rows = if cfg.bc_weight > 0.0 && cfg.dagger == DaggerLabels::Off {
+            self.demo_batch(rng)
         } else {
-            bc_loss(pol.mean.clone(), &rows, cfg.dagger, d)
+            Vec::new()
         };
+        let rl_on = cfg.rl_weight > 0.0 && self.updates >= cfg.actor_delay as u64;
+        let d = &self.device;
+        let (online, target) = (&nets.net, &nets.target);
+
+        // Two independent halves on two threads (the result does not
+        // depend on which runs first): the bootstrap values, without
+        // gradients, and the online forward passes that build the graph.
+        let bootstrap = || -> Result<Vec<f32>, LearnError> {
+            let next_refs: Vec<&[f32]> = rows.iter().map(|t| t.next.as_slice()).collect();
+            let next_x = feature_tensor(&next_refs, &inner);
+            let pol_next = online.actor.valid().forward(next_x.clone());
+            let eps_next = Tensor::<2>::from_data(TensorData::new(eps_next, [b, ACTION_DIM]), &inner);
+            let (a_next, logp_next) = squash(&pol_next, eps_next);
+            let (t1, t2) = target.q(next_x, a_next);
+            let v_next = values(t1.min_pair(t2) - logp_next.mul_scalar(alpha))?;
+            Ok(rows
+                .iter()
+                .zip(&v_next)
+                .map(|(t, v)| {
+                    let boot = if t.terminal { 0.0 } else { cfg.gamma as f32 * v };
+                    t.reward + boot
+                })
+                .collect())
+        };
+        let forward = || -> Result<_, LearnError> {
+            let state_refs: Vec<&[f32]> = rows.iter().map(|t| t.state.as_slice()).collect();
+            let x = feature_tensor(&state_refs, d);
+            let actions: Vec<f32> = rows.iter().flat_map(|t| t.action).collect();
+            let actions = Tensor::<2>::from_data(TensorData::new(actions, [b, ACTION_DIM]), d);
+            let part = online.critic.state_part(x.clone());
+            let (q1, q2) = online.critic.q_from(&part, actions);
+            let pol = online.actor.forward(x);
+            let eps = Tensor::<2>::from_data(TensorData::new(eps, [b, ACTION_DIM]), d);
+            let (a_pi, logp) = squash(&pol, eps);
+            // The BC term: on a batch of demonstrations, or (DAgger) on
+            // the batch's own rows with the labels of the visited states.
+            let bc = if cfg.bc_weight <= 0.0 {
+                None
+            } else if cfg.dagger == DaggerLabels::Off {
+                let refs: Vec<&[f32]> = demo_rows.iter().map(|t| t.state.as_slice()).collect();
+                let mean = online.actor.forward(feature_tensor(&refs, d)).mean;
+                bc_loss(mean, &demo_rows, DaggerLabels::Off, d)
+            } else {
+                bc_loss(pol.mean.clone(), &rows, cfg.dagger, d)
+            };
+            // The SAC term, once the delay is over, through a copy of the
+            // critics that tracks no weight gradients (and the detached
+            // state part): it reaches the actions only, so one backward
+            // pass serves both losses and skips the critics' weight
+            // gradients of this path.
+            let rl = if rl_on {
+                let (p1, p2) = online.critic.clone().no_grad().q_from(&part.detach(), a_pi);
+                let min_q = p1.min_pair(p2);
+                let q_scale = scalar(min_q.clone().detach().abs().mean())?.max(0.1);
+                Some(((logp.clone().mul_scalar(alpha) - min_q).mean(), q_scale))
+            } else {
+                None
+            };
+            Ok((q1, q2, logp, bc, rl))
+        };
+        let (y, fwd) = rayon::join(bootstrap, forward);
+        let (q1, q2, logp, bc, rl) = fwd?;
+        let y = Tensor::<2>::from_data(TensorData::new(y?, [b, 1]), d);
+        let loss_critic = ((q1 - y.clone()).square().mean() + (q2 - y).square().mean()).mul_scalar(0.5);
         let lb = match &bc {
             Some(t) => scalar(t.clone().detach())?,
             None => f64::NAN,
         };
-        let rl_on = cfg.rl_weight > 0.0 && self.updates >= cfg.actor_delay as u64;
         let mut la = f64::NAN;
-        let rl = if rl_on {
-            // Through a copy of the critics that tracks no weight
-            // gradients (and the detached state part): the actor term
-            // reaches the actions only, so one backward pass serves both
-            // losses and skips the critics' weight gradients of this path.
-            let (p1, p2) = nets.net.critic.clone().no_grad().q_from(&part.detach(), a_pi);
-            let min_q = p1.min_pair(p2);
-            let q_scale = scalar(min_q.clone().detach().abs().mean())?.max(0.1);
-            let term = (logp.clone().mul_scalar(alpha) - min_q).mean();
-            la = scalar(term.clone().detach())?;
-            Some(term.mul_scalar(cfg.rl_weight / q_scale))
-        } else {
-            None
+        let rl = match rl {
+            Some((term, q_scale)) => {
+                la = scalar(term.clone().detach())?;
+                Some(term.mul_scalar(cfg.rl_weight / q_scale))
+            }
+            None => None,
         };
         let loss_actor = match (bc, rl) {
             (Some(b), Some(r)) => Some(b.mul_scalar(cfg.bc_weight) + r),
@@ -790,7 +812,7 @@ pub type Trained = crate::rl::nn::Trained<SacNet>;
 
 /// The SAC learning-curve picture.
 pub const CURVE_PLOT: crate::rl::nn::CurvePlot = crate::rl::nn::CurvePlot {
-    title: "BC-SAC learning curve (rates per episode, log ADE in m; eval on held-out scenes; iteration 0 = after BC)",
+    title: "BC-SAC learning curve (held-out eval; log ADE in m; iteration 0 = BC)",
     columns: &[
         "train_collision",
         "train_offroad",

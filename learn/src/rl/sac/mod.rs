@@ -63,10 +63,12 @@
 //! - Budget: 80 iterations x 16 episodes, one update per collected
 //!   decision (~18k updates, ~23k decisions with the 5.1k
 //!   demonstrations), critics 96 wide, actor 64 (128 / 128 learned no
-//!   better: 1.4-1.6 m, 0% / 0% either way): about 60-70 s cold on the
-//!   2-core machine (~280-300 updates/s at batch 256 against 25-28 for
-//!   the PointNet version measured beside it, ~12-20k decisions/s
-//!   collecting), inside the ~3 minutes the waymax suite gives it.
+//!   better: 1.4-1.6 m, 0% / 0% either way): about 60 s cold on the
+//!   2-core machine (270-320 updates/s at batch 256 against 26-30 for the
+//!   PointNet version measured beside it, 9.5-12x; ~12-20k decisions/s
+//!   collecting), inside the ~3 minutes the waymax suite gives it. On
+//!   suites/waymax.yaml: 1.64 m [1.47, 1.82], collision 1.25% [0.5, 2.9],
+//!   offroad 0% (bc-highest 5.02 m, 30.0%, 5.25%).
 
 pub mod labels;
 pub mod model;

@@ -72,9 +72,23 @@ agents:
                     ngsim/USA_US101-6_*, ngsim/USA_US101-8_*, ngsim/USA_US101-9_*, ngsim/USA_Lanker-1_*,
                     ngsim/USA_Peach-1_*, ngsim/USA_Peach-2_*, ngsim/USA_Peach-3_*]
             min_length: 50
+  - name: sac
+    kind: sac
+    params:
+      train:
+        data:
+          kind: log_replay
+          params:
+            format: commonroad
+            data_root: ../../shared/data/commonroad
+            files: [ngsim/USA_US101-1*, ngsim/USA_US101-3_*, ngsim/USA_US101-4_*, ngsim/USA_US101-5_*,
+                    ngsim/USA_US101-6_*, ngsim/USA_US101-8_*, ngsim/USA_US101-9_*, ngsim/USA_Lanker-1_*,
+                    ngsim/USA_Peach-1_*, ngsim/USA_Peach-2_*, ngsim/USA_Peach-3_*]
+            min_length: 50
 tables:
   - name: Learned planners on held-out NGSIM
     kind: summary
     metrics: [log_ade, log_fde, collision, at_fault_collision, offroad, progress_ratio, stuck]
 gates:
   - { name: cimrl-collides-less-than-bc, agent: cimrl, metric: collision, below_agent: bc-highest }
+  - { name: sac-collides-less-than-bc, agent: sac, metric: collision, below_agent: bc-highest }

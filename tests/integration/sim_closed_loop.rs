@@ -202,3 +202,58 @@ fn offroad_when_steering_off_a_straight_road() {
     });
     assert!(m.offroad && m.max_offroad_distance > 0.0);
 }
+
+#[test]
+fn reactive_traffic_leaves_a_parked_car_parked() {
+    // A constant-velocity ego at 10 m/s and a stalled car 60 m ahead in
+    // its lane. Under reactive traffic the stalled car (whose log never
+    // moves) must stay put, so the ego hits it exactly as under log
+    // playback; a moving car keeps being driven by IDM.
+    let scene = straight_road_scene(
+        2,
+        300.0,
+        1.0,
+        &[
+            SyntheticVehicle {
+                lane: 0,
+                x: 0.0,
+                speed: 10.0,
+                accel: 0.0,
+            },
+            SyntheticVehicle {
+                lane: 0,
+                x: 60.0,
+                speed: 0.0,
+                accel: 0.0,
+            },
+            SyntheticVehicle {
+                lane: 1,
+                x: 20.0,
+                speed: 8.0,
+                accel: 0.0,
+            },
+        ],
+    );
+    let replay = run(&scene, SimConfig::default(), cv);
+    let cfg = SimConfig {
+        other_agents: OtherAgents::Idm(Default::default()),
+        ..SimConfig::default()
+    };
+    let reactive = run(&scene, cfg, cv);
+    assert!(replay.collision);
+    assert_eq!(reactive.collision, replay.collision);
+    assert_eq!(reactive.first_collision_step, replay.first_collision_step);
+
+    let geo = SceneGeometry::new(&scene);
+    let mut sim = Simulation::new(&scene, &geo, cfg);
+    while !sim.done() {
+        sim.apply(&cv(&sim));
+    }
+    let t = sim.step();
+    let parked = sim.observation().sim.state(1, t);
+    assert!((parked.x - 60.0).abs() < 1e-9 && parked.speed() < 1e-9, "{parked:?}");
+    let moving = sim.observation().sim.state(2, t);
+    let logged = scene.log.state(2, t);
+    assert!(moving.x > 20.0 + 1.0, "the moving car drives on under IDM: {moving:?}");
+    assert!((moving.x - logged.x).abs() > 1e-6, "IDM, not the log, moves it: {moving:?} vs {logged:?}");
+}

@@ -110,6 +110,11 @@ impl SceneGeometry {
     }
 }
 
+/// Logged travel (m, from the current step to the end) under which a
+/// non-ego object counts as parked and keeps its logged (still) states
+/// under reactive traffic.
+pub const PARKED_TRAVEL_M: f64 = 0.5;
+
 /// Reactive (IDM) state of the non-ego objects.
 struct Reactive {
     params: IdmParams,
@@ -214,6 +219,14 @@ impl<'a> Simulation<'a> {
                 .map(|t| [log.x[log.idx(i, t)], log.y[log.idx(i, t)]])
                 .collect();
             // Extend along the last heading so an object may drive past its log.
+            // A parked object (one whose log never moves) stays on log
+            // playback: it has no path to drive along, and IDM would
+            // otherwise take a stalled car away at its desired speed.
+            let travel = pts.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum::<f64>();
+            if travel < PARKED_TRAVEL_M {
+                paths.push(None);
+                continue;
+            }
             let last = log.state(i, (t0..log.num_steps).rev().find(|&t| log.is_valid(i, t)).unwrap_or(t0));
             let (sy, cy) = last.yaw.sin_cos();
             pts.push([last.x + 200.0 * cy, last.y + 200.0 * sy]);

@@ -111,6 +111,11 @@ pub struct SacConfig {
     /// Seed of the procedural scenes (away from the suites' seeds).
     pub scene_seed: u64,
     pub procedural: ProceduralParams,
+    /// Train on recorded logs instead of the procedural corpus (the same
+    /// selection as BC's `train.data`; `rl::scenes` has the split). Absent
+    /// by default, and then not serialized, so default keys stay.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub data: Option<crate::bc::train::TrainData>,
     /// Width of the critics' hidden layers.
     pub hidden: usize,
     /// Width of the actor's hidden layers.
@@ -187,6 +192,7 @@ impl Default for SacConfig {
             eval_scenes: 96,
             scene_seed: 9101,
             procedural: ProceduralParams::default(),
+            data: None,
             hidden: 96,
             actor_hidden: 64,
             max_curvature: 0.15,
@@ -220,6 +226,17 @@ impl Default for SacConfig {
 }
 
 impl SacConfig {
+    /// The training and held-out scenes (recorded ones are read here).
+    pub fn scene_set(&self) -> Result<crate::rl::scenes::SceneSet, crate::LearnError> {
+        crate::rl::scenes::SceneSet::new(
+            &self.procedural,
+            self.scene_seed,
+            self.scenes,
+            self.eval_scenes,
+            self.data.as_ref(),
+        )
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         self.reward.validate()?;
         self.procedural.validate().map_err(|e| format!("procedural: {e}"))?;

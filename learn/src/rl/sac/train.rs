@@ -58,11 +58,13 @@ use super::{DaggerLabels, SacAgent, SacConfig, SacPolicy};
 use crate::LearnError;
 use crate::rl::env::Env;
 use crate::rl::nn::{Curve, PartialFiles, load_module, polyak, scalar, values};
+use crate::rl::scenes::SceneSet;
 use crate::rl::route_features::{FEATURE_DIM, route_features};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use harness_core::rng::{HarnessRng, derive_rng, mix, rng_from_seed};
 use harness_core::{Action, Agent, BicycleAction, Scene, SceneGeometry, SimConfig};
+#[cfg(test)]
 use harness_scenarios::generate_scene;
 use rand::Rng;
 use rayon::prelude::*;
@@ -78,7 +80,19 @@ pub const CODE_VERSION: &str = "sac-3";
 
 /// The checkpoint key: SHA-256 of (config, code version).
 pub fn key(cfg: &SacConfig) -> String {
-    let json = serde_json::to_string(&(cfg, CODE_VERSION)).unwrap_or_default();
+    // Recorded training data enters by content (`rl::scenes::data_key`),
+    // not by where it lives.
+    let json = match crate::rl::scenes::data_key(&cfg.data) {
+        None => serde_json::to_string(&(cfg, CODE_VERSION)),
+        Some(data) => {
+            let bare = SacConfig {
+                data: None,
+                ..cfg.clone()
+            };
+            serde_json::to_string(&(bare, CODE_VERSION, data))
+        }
+    }
+    .unwrap_or_default();
     Sha256::digest(json.as_bytes())
         .iter()
         .map(|b| format!("{b:02x}"))
@@ -336,6 +350,8 @@ pub struct Trainer {
     pub update_secs: f64,
     /// The best evaluated network so far: (score, iteration, weights).
     pub best: Option<(f64, usize, SacNet)>,
+    /// The training and held-out scenes (procedural or recorded).
+    pub scenes: Arc<SceneSet>,
     device: Device,
 }
 
@@ -409,12 +425,13 @@ fn bc_loss(mean: Tensor<2>, rows: &[&Transition], dagger: DaggerLabels, device: 
 }
 
 impl Trainer {
-    pub fn new(cfg: SacConfig) -> (Self, Nets) {
+    pub fn new(cfg: SacConfig) -> Result<(Self, Nets), LearnError> {
+        let scenes = Arc::new(cfg.scene_set()?);
         let device = Device::flex().autodiff();
         let net = cfg.net().init(cfg.seed, &device);
         let target = cfg.net().init(cfg.seed, &Device::flex()).critic;
         let log_alpha = cfg.initial_alpha.ln();
-        (
+        Ok((
             Self {
                 cfg,
                 log_alpha,
@@ -428,10 +445,11 @@ impl Trainer {
                 collect_secs: 0.0,
                 update_secs: 0.0,
                 best: None,
+                scenes,
                 device,
             },
             Nets { net, target },
-        )
+        ))
     }
 
     fn sim(&self) -> SimConfig {
@@ -439,14 +457,12 @@ impl Trainer {
     }
 
     fn train_scene(&self, iteration: usize, e: usize) -> Scene {
-        let index = (iteration * self.cfg.episodes_per_iteration + e) as u64 % self.cfg.scenes;
-        generate_scene(&self.cfg.procedural, self.cfg.scene_seed, index)
+        self.scenes
+            .train_scene((iteration * self.cfg.episodes_per_iteration + e) as u64)
     }
 
     pub fn eval_scenes(&self) -> Vec<Scene> {
-        (0..self.cfg.eval_scenes)
-            .map(|i| generate_scene(&self.cfg.procedural, self.cfg.scene_seed, self.cfg.scenes + i))
-            .collect()
+        self.scenes.eval_scenes()
     }
 
     fn push(&mut self, transitions: Vec<Transition>) {
@@ -510,9 +526,7 @@ impl Trainer {
     /// data: actions around the expert's and what they cost). Returns the
     /// clean round's stats and the transitions added.
     pub fn collect_demonstrations(&mut self, net: &SacNet) -> Result<(Vec<EpisodeStats>, usize), LearnError> {
-        let scenes: Vec<Scene> = (0..self.cfg.scenes)
-            .map(|i| generate_scene(&self.cfg.procedural, self.cfg.scene_seed, i))
-            .collect();
+        let scenes: Vec<Scene> = (0..self.scenes.len()).map(|i| self.scenes.train_scene(i)).collect();
         let (stats, mut added) = self.collect_into_buffer(net, &scenes, u64::MAX, Behaviour::Expert { noise: 0.0 })?;
         for r in 0..self.cfg.noisy_demonstrations {
             let noise = Behaviour::Expert {
@@ -829,7 +843,7 @@ pub fn train(
 ) -> Result<Trained, LearnError> {
     cfg.validate().map_err(LearnError::Config)?;
     let started = Instant::now();
-    let (mut tr, mut nets) = Trainer::new(cfg.clone());
+    let (mut tr, mut nets) = Trainer::new(cfg.clone())?;
     let mut resumed_from = None;
     if let Some(p) = checkpoint
         && let Some(n) = tr.try_resume(p)?
@@ -1140,7 +1154,7 @@ mod tests {
             batch: 8,
             ..cfg.clone()
         };
-        let (mut tr, _) = Trainer::new(small.clone());
+        let (mut tr, _) = Trainer::new(small.clone()).unwrap();
         let net = small.net().init(1, &tr.device);
         for _ in 0..3 {
             tr.collect_iteration(&net).unwrap();
@@ -1160,7 +1174,7 @@ mod tests {
             lr: 1e-3,
             ..tiny()
         };
-        let (mut tr, nets) = Trainer::new(cfg.clone());
+        let (mut tr, nets) = Trainer::new(cfg.clone()).unwrap();
         tr.collect_demonstrations(&nets.net).unwrap();
         assert_eq!(tr.buffer.len(), cfg.buffer_transitions.min(tr.env_steps as usize));
         let mut rng = rng_from_seed(3);

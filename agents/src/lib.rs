@@ -1,7 +1,8 @@
 //! harness-agents: the non-learned driving policies and the registry that
 //! builds any agent from its suite name and parameters. Every agent here
 //! implements `harness_core::Agent` and passes `harness_core::contract`.
-//! Learned agents (BC, SAC, CIMRL) register here too as they arrive.
+//! The learned kinds (BC, CIMRL, SAC) live in harness-learn, whose
+//! `registry` serves these and them as one registry of every kind.
 
 pub mod constant_velocity;
 pub mod expert;

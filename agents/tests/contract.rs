@@ -1,8 +1,8 @@
-//! Every registered agent passes the agent contract, and the expert
-//! reproduces bicycle-consistent logs.
+//! The expert reproduces bicycle-consistent logs. (Every registered kind,
+//! these and the learned ones, passes the agent contract in
+//! harness-learn's tests/contract.rs, beside the one registry.)
 
-use harness_agents::{build_agent, registry};
-use harness_core::contract::check_agent;
+use harness_agents::build_agent;
 use harness_core::sim::run_episode;
 use harness_core::synthetic::{SyntheticVehicle, straight_road_scene};
 use harness_core::{SceneGeometry, SimConfig};
@@ -42,15 +42,6 @@ fn scenes() -> Vec<harness_core::Scene> {
         out.push(harness_scenarios::generate_scene(&Default::default(), 3, k));
     }
     out
-}
-
-#[test]
-fn every_registered_agent_passes_the_contract() {
-    let scenes = scenes();
-    for kind in registry() {
-        let agent = build_agent(kind.kind, kind.kind, &serde_json::Value::Null).unwrap();
-        check_agent(agent.as_ref(), &scenes).unwrap();
-    }
 }
 
 #[test]

@@ -8,6 +8,11 @@ use std::path::PathBuf;
 pub enum LearnError {
     #[error("bad learning config: {0}")]
     Config(String),
+    /// The agent's `params:` do not parse (unknown key, wrong type).
+    #[error("{0}")]
+    Params(String),
+    #[error("{} is not trained yet; run `harness train` on the suite first", path.display())]
+    NotTrained { path: PathBuf },
     #[error("no training example (no vehicle with a full valid future in the training scenes)")]
     NoExamples,
     #[error("training loss became non-finite at step {step}")]

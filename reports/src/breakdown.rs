@@ -152,7 +152,10 @@ mod tests {
             .find(|r| r.tag == "event:cut_in" && r.summary.agent == "constant_velocity")
             .unwrap();
         assert_eq!(
-            (row.summary.collision.numerator, row.summary.collision.denominator),
+            (
+                row.summary.rate(Metric::Collision).unwrap().numerator,
+                row.summary.rate(Metric::Collision).unwrap().denominator
+            ),
             (2, 2)
         );
         // Agent order inside a tag follows the suite.

@@ -15,6 +15,7 @@ use harness_core::EpisodeRecord;
 use polars::prelude::*;
 
 use crate::error::{ReportError, Result};
+use crate::metric::{METRICS, MetricDef, Reading};
 
 /// Column names of [`episodes_frame`], in order.
 pub const EPISODE_COLUMNS: &[&str] = &[
@@ -86,67 +87,73 @@ where
     Column::new(name.into(), values)
 }
 
-/// One row per episode, in the order given. Columns: [`EPISODE_COLUMNS`]
-/// (the key fields, tags joined by ",", every `EpisodeMetrics` field and the
-/// derived `flagged` = `replaced_actions > 0`).
-pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
-    let m = |f: &dyn Fn(&EpisodeRecord) -> Option<f64>| records.iter().map(f).collect::<Vec<_>>();
-    let b = |f: &dyn Fn(&EpisodeRecord) -> bool| records.iter().map(f).collect::<Vec<_>>();
+/// The column of metric `def` over `records`, typed by its reading: a
+/// boolean column for flags (with nulls where a flag is undefined), a
+/// float column for values (a non-finite value stored as null).
+fn metric_column(def: &MetricDef, records: &[EpisodeRecord]) -> Column {
+    match def.reading {
+        Reading::Flag(f) => column(def.name, records.iter().map(|r| f(&r.metrics)).collect::<Vec<bool>>()),
+        Reading::MaybeFlag(f) => column(
+            def.name,
+            records.iter().map(|r| f(&r.metrics)).collect::<Vec<Option<bool>>>(),
+        ),
+        Reading::Value(f) => column(
+            def.name,
+            records
+                .iter()
+                .map(|r| finite(f(&r.metrics)))
+                .collect::<Vec<Option<f64>>>(),
+        ),
+    }
+}
+
+/// The column `name` of [`EPISODE_COLUMNS`] that is not a reported metric:
+/// the record's keys and the metrics' raw parts.
+fn record_column(name: &str, records: &[EpisodeRecord]) -> Option<Column> {
     let u = |f: &dyn Fn(&EpisodeRecord) -> u32| records.iter().map(f).collect::<Vec<_>>();
     let x = |f: &dyn Fn(&EpisodeRecord) -> f64| records.iter().map(f).collect::<Vec<_>>();
     let s = |f: &dyn Fn(&EpisodeRecord) -> &str| records.iter().map(f).collect::<Vec<_>>();
-    let tags: Vec<String> = records.iter().map(|r| r.tags.join(",")).collect();
-    let tags: Vec<&str> = tags.iter().map(String::as_str).collect();
-    let columns = vec![
-        column("agent", s(&|r| r.agent.as_str())),
-        column("agent_index", u(&|r| r.agent_index)),
-        column("scenario_index", u(&|r| r.scenario_index)),
-        column("scenario_id", s(&|r| r.scenario_id.as_str())),
-        column("source", s(&|r| r.source.as_str())),
-        column("episode", u(&|r| r.episode)),
-        column("seed", records.iter().map(|r| r.seed).collect::<Vec<u64>>()),
-        column("tags", tags),
-        column("num_steps", u(&|r| r.metrics.num_steps)),
-        column("log_ade", m(&|r| finite(r.metrics.log_ade))),
-        column("log_fde", m(&|r| finite(r.metrics.log_fde))),
-        column("collision", b(&|r| r.metrics.collision)),
-        column("at_fault_collision", b(&|r| r.metrics.at_fault_collision)),
-        column(
-            "first_collision_step",
+    Some(match name {
+        "agent" => column(name, s(&|r| r.agent.as_str())),
+        "agent_index" => column(name, u(&|r| r.agent_index)),
+        "scenario_index" => column(name, u(&|r| r.scenario_index)),
+        "scenario_id" => column(name, s(&|r| r.scenario_id.as_str())),
+        "source" => column(name, s(&|r| r.source.as_str())),
+        "episode" => column(name, u(&|r| r.episode)),
+        "seed" => column(name, records.iter().map(|r| r.seed).collect::<Vec<u64>>()),
+        "tags" => {
+            let tags: Vec<String> = records.iter().map(|r| r.tags.join(",")).collect();
+            column(name, tags.iter().map(String::as_str).collect::<Vec<&str>>())
+        }
+        "num_steps" => column(name, u(&|r| r.metrics.num_steps)),
+        "first_collision_step" => column(
+            name,
             records
                 .iter()
                 .map(|r| r.metrics.first_collision_step)
                 .collect::<Vec<Option<u32>>>(),
         ),
-        column("offroad", b(&|r| r.metrics.offroad)),
-        column("max_offroad_distance", x(&|r| r.metrics.max_offroad_distance)),
-        column("kinematic_infeasible", b(&|r| r.metrics.kinematic_infeasible)),
-        column("progress", x(&|r| r.metrics.progress)),
-        column("log_progress", x(&|r| r.metrics.log_progress)),
-        column("progress_ratio", m(&|r| finite(r.metrics.progress_ratio))),
-        column(
-            "stuck",
-            records.iter().map(|r| r.metrics.stuck).collect::<Vec<Option<bool>>>(),
-        ),
-        column(
-            "sdc_wrongway",
-            records
-                .iter()
-                .map(|r| r.metrics.sdc_wrongway)
-                .collect::<Vec<Option<bool>>>(),
-        ),
-        column(
-            "sdc_off_route",
-            records
-                .iter()
-                .map(|r| r.metrics.sdc_off_route)
-                .collect::<Vec<Option<bool>>>(),
-        ),
-        column("sdc_progression", m(&|r| finite(r.metrics.sdc_progression))),
-        column("replaced_actions", u(&|r| r.metrics.replaced_actions)),
-        column("clipped_actions", u(&|r| r.metrics.clipped_actions)),
-        column("flagged", b(&|r| r.metrics.flagged())),
-    ];
+        "max_offroad_distance" => column(name, x(&|r| r.metrics.max_offroad_distance)),
+        "progress" => column(name, x(&|r| r.metrics.progress)),
+        "log_progress" => column(name, x(&|r| r.metrics.log_progress)),
+        "replaced_actions" => column(name, u(&|r| r.metrics.replaced_actions)),
+        "clipped_actions" => column(name, u(&|r| r.metrics.clipped_actions)),
+        _ => return None,
+    })
+}
+
+/// One row per episode, in the order given. Columns: [`EPISODE_COLUMNS`]
+/// (the key fields, tags joined by ",", every `EpisodeMetrics` field and
+/// every metric of [`METRICS`], read as its row says).
+pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
+    let columns = EPISODE_COLUMNS
+        .iter()
+        .map(|&name| match METRICS.iter().find(|d| d.name == name) {
+            Some(def) => Ok(metric_column(def, records)),
+            None => record_column(name, records)
+                .ok_or_else(|| ReportError::Records(format!("episodes column `{name}` has no reader"))),
+        })
+        .collect::<Result<Vec<_>>>()?;
     Ok(DataFrame::new(records.len(), columns)?)
 }
 

@@ -226,7 +226,7 @@ mod tests {
     use super::*;
     use crate::error::ReportError;
     use crate::fixtures::records;
-    use crate::render::summary_json;
+    use crate::render::{StatJson, summary_json};
 
     fn summary() -> SummaryTable {
         SummaryTable::from_records(&records()).unwrap()
@@ -244,7 +244,14 @@ mod tests {
     fn max_min_below_pass_and_fail() {
         let s = summary();
         // constant_velocity: 2 collisions of 4 episodes in the fixture.
-        assert_eq!(s.agent("constant_velocity").unwrap().collision.value, Some(0.5));
+        assert_eq!(
+            s.agent("constant_velocity")
+                .unwrap()
+                .rate(Metric::Collision)
+                .unwrap()
+                .value,
+            Some(0.5)
+        );
         let gates = vec![
             gate(r#"{"name":"cv-collision","agent":"constant_velocity","metric":"collision","max":0.25}"#),
             gate(r#"{"name":"cv-collision-loose","agent":"constant_velocity","metric":"collision","max":0.5}"#),
@@ -285,7 +292,14 @@ mod tests {
             r.metrics.stuck = None;
         }
         let s = SummaryTable::from_records(&recs).unwrap();
-        assert_eq!(s.agent("constant_velocity").unwrap().stuck.denominator, 0);
+        assert_eq!(
+            s.agent("constant_velocity")
+                .unwrap()
+                .rate(Metric::Stuck)
+                .unwrap()
+                .denominator,
+            0
+        );
         let r = evaluate_gates(
             &s,
             &[gate(r#"{"agent":"constant_velocity","metric":"stuck","max":1.0}"#)],
@@ -327,8 +341,12 @@ mod tests {
         // lower value fails; progress_ratio is "worse" when lower.
         let mut stored = SummaryJson::parse(&text, None).unwrap();
         let bc = stored.agents.iter_mut().find(|a| a.agent == "bc").unwrap();
-        bc.collision.value = Some(0.1);
-        bc.progress_ratio.mean = bc.progress_ratio.mean.map(|m| m + 0.5);
+        if let StatJson::Rate(r) = bc.stat_mut(Metric::Collision) {
+            r.value = Some(0.1);
+        }
+        if let StatJson::Mean(m) = bc.stat_mut(Metric::ProgressRatio) {
+            m.mean = m.mean.map(|v| v + 0.5);
+        }
         let load = |_: &str| Ok(stored.clone());
         let gates = vec![
             gate(r#"{"agent":"bc","metric":"collision","baseline_file":"b.json","max_increase":0.02}"#),

@@ -10,6 +10,7 @@ pub mod breakdown;
 mod error;
 pub mod frames;
 pub mod gates;
+pub mod metric;
 pub mod paper;
 pub mod readback;
 pub mod render;
@@ -23,13 +24,14 @@ pub use breakdown::{BreakdownRow, BreakdownTable, breakdown_by_source, breakdown
 pub use error::{ReportError, Result};
 pub use frames::{csv_bytes, episodes_frame, parquet_bytes, steps_frame, write_csv, write_parquet};
 pub use gates::{GateResult, all_passed, evaluate_gates, junit_xml};
+pub use metric::{METRICS, MetricDef, Reading};
 pub use paper::{PaperRow, PaperTable};
 pub use readback::records_from_parquet;
 pub use render::{
-    Format, SummaryJson, load_summary_json, markdown, render_table, render_tables, summary_json, terminal,
+    Format, StatJson, SummaryJson, load_summary_json, markdown, render_table, render_tables, summary_json, terminal,
 };
 pub use spec::{GateCheck, GateSpec, SpecError, TableKind, TableSpec, validate_gates};
 pub use summary::{
-    AgentSummary, Interval, MeanStat, Metric, MetricKind, RateStat, RelativeRow, RelativeTable, Stat, SummaryTable,
-    Z95, wilson_interval,
+    AgentSummary, Interval, MeanStat, Metric, MetricKind, MetricStat, RateStat, RelativeRow, RelativeTable, Stat,
+    SummaryTable, Z95, wilson_interval,
 };

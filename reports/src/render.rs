@@ -11,14 +11,16 @@
 //! The JSON is deterministic: keys in declaration order, rates as fractions
 //! and every float rounded to [`JSON_DECIMALS`] decimals.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ReportError, Result};
+use crate::metric::{METRICS, MetricKind};
 use crate::paper::PaperTable;
 use crate::spec::{TableKind, TableSpec};
-use crate::summary::{AgentSummary, Interval, MeanStat, Metric, RateStat, Stat, SummaryTable};
+use crate::summary::{AgentSummary, Interval, MeanStat, Metric, MetricStat, RateStat, Stat, SummaryTable};
 
 /// Decimals kept for every float in the summary JSON.
 pub const JSON_DECIMALS: i32 = 6;
@@ -432,48 +434,100 @@ impl From<&MeanStat> for MeanJson {
     }
 }
 
-/// One agent in the summary JSON.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// A metric's statistic in the summary JSON.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum StatJson {
+    Rate(RateJson),
+    Mean(MeanJson),
+}
+
+impl StatJson {
+    /// The stored point value (rate fraction or mean).
+    pub fn value(&self) -> Option<f64> {
+        match self {
+            StatJson::Rate(r) => r.value,
+            StatJson::Mean(m) => m.mean,
+        }
+    }
+}
+
+/// One agent in the summary JSON: `agent`, `agent_index`, `episodes`,
+/// then one field per row of [`METRICS`], named by it, in its order.
+#[derive(Clone, Debug, PartialEq)]
 pub struct AgentJson {
     pub agent: String,
     pub agent_index: u32,
     pub episodes: u64,
-    pub log_ade: MeanJson,
-    pub log_fde: MeanJson,
-    pub collision: RateJson,
-    pub at_fault_collision: RateJson,
-    pub offroad: RateJson,
-    pub kinematic_infeasible: RateJson,
-    pub progress_ratio: MeanJson,
-    pub stuck: RateJson,
-    /// Waymax's route metrics; absent in summaries written before them
-    /// (read as empty, so old baselines still load).
-    #[serde(default)]
-    pub sdc_wrongway: RateJson,
-    #[serde(default)]
-    pub sdc_off_route: RateJson,
-    #[serde(default)]
-    pub sdc_progression: MeanJson,
-    pub flagged: RateJson,
+    /// One per row of [`METRICS`], in its order.
+    pub stats: Vec<StatJson>,
 }
 
 impl AgentJson {
     /// The stored point value of `metric` (rate fraction or mean).
     pub fn value(&self, metric: Metric) -> Option<f64> {
-        match metric {
-            Metric::LogAde => self.log_ade.mean,
-            Metric::LogFde => self.log_fde.mean,
-            Metric::Collision => self.collision.value,
-            Metric::AtFaultCollision => self.at_fault_collision.value,
-            Metric::Offroad => self.offroad.value,
-            Metric::KinematicInfeasible => self.kinematic_infeasible.value,
-            Metric::ProgressRatio => self.progress_ratio.mean,
-            Metric::Stuck => self.stuck.value,
-            Metric::SdcWrongway => self.sdc_wrongway.value,
-            Metric::SdcOffRoute => self.sdc_off_route.value,
-            Metric::SdcProgression => self.sdc_progression.mean,
-            Metric::Flagged => self.flagged.value,
+        self.stats[metric.index()].value()
+    }
+
+    /// The stored statistic of `metric`, to change (what-if baselines).
+    pub fn stat_mut(&mut self, metric: Metric) -> &mut StatJson {
+        &mut self.stats[metric.index()]
+    }
+}
+
+impl Serialize for AgentJson {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(Some(3 + self.stats.len()))?;
+        map.serialize_entry("agent", &self.agent)?;
+        map.serialize_entry("agent_index", &self.agent_index)?;
+        map.serialize_entry("episodes", &self.episodes)?;
+        for (def, stat) in METRICS.iter().zip(&self.stats) {
+            map.serialize_entry(def.name, stat)?;
         }
+        map.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for AgentJson {
+    /// A metric missing from the file (a summary written before it was
+    /// added, e.g. the Waymax route metrics) reads as empty, so old
+    /// baselines still load.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        struct Fields {
+            agent: String,
+            agent_index: u32,
+            episodes: u64,
+            #[serde(flatten)]
+            metrics: BTreeMap<String, serde_json::Value>,
+        }
+        let mut f = Fields::deserialize(d)?;
+        let stats = METRICS
+            .iter()
+            .map(|def| {
+                let v = f.metrics.remove(def.name);
+                let stat = match (def.kind, v) {
+                    (MetricKind::Rate, None) => StatJson::Rate(RateJson::default()),
+                    (MetricKind::Mean, None) => StatJson::Mean(MeanJson::default()),
+                    (MetricKind::Rate, Some(v)) => StatJson::Rate(
+                        serde_json::from_value(v)
+                            .map_err(|e| serde::de::Error::custom(format!("{}: {e}", def.name)))?,
+                    ),
+                    (MetricKind::Mean, Some(v)) => StatJson::Mean(
+                        serde_json::from_value(v)
+                            .map_err(|e| serde::de::Error::custom(format!("{}: {e}", def.name)))?,
+                    ),
+                };
+                Ok(stat)
+            })
+            .collect::<std::result::Result<Vec<_>, D::Error>>()?;
+        Ok(AgentJson {
+            agent: f.agent,
+            agent_index: f.agent_index,
+            episodes: f.episodes,
+            stats,
+        })
     }
 }
 
@@ -483,18 +537,14 @@ impl From<&AgentSummary> for AgentJson {
             agent: a.agent.clone(),
             agent_index: a.agent_index,
             episodes: a.episodes,
-            log_ade: (&a.log_ade).into(),
-            log_fde: (&a.log_fde).into(),
-            collision: (&a.collision).into(),
-            at_fault_collision: (&a.at_fault_collision).into(),
-            offroad: (&a.offroad).into(),
-            kinematic_infeasible: (&a.kinematic_infeasible).into(),
-            progress_ratio: (&a.progress_ratio).into(),
-            stuck: (&a.stuck).into(),
-            sdc_wrongway: (&a.sdc_wrongway).into(),
-            sdc_off_route: (&a.sdc_off_route).into(),
-            sdc_progression: (&a.sdc_progression).into(),
-            flagged: (&a.flagged).into(),
+            stats: a
+                .stats
+                .iter()
+                .map(|s| match s {
+                    MetricStat::Rate(r) => StatJson::Rate(r.into()),
+                    MetricStat::Mean(m) => StatJson::Mean(m.into()),
+                })
+                .collect(),
         }
     }
 }

@@ -1,180 +1,24 @@
 //! The per-agent summary of a suite: for every agent (in the suite's order,
 //! via `agent_index`) the episode count, the rate metrics as fractions with a
 //! 95% Wilson interval and their numerator/denominator, and the mean metrics
-//! with a normal-approximation 95% interval. This module owns the metric
-//! vocabulary ([`Metric`], the names specs and gates use), the interval
-//! formulas, and the relative table (each agent's value / a baseline agent's
+//! with a normal-approximation 95% interval. This module owns the interval
+//! formulas, the aggregation of every metric of [`crate::metric::METRICS`]
+//! (declared there, once), and the relative table (each agent's value / a baseline agent's
 //! value x 100, the paper's in-house form). The aggregation runs as a polars
 //! lazy group_by over the episodes frame of [`crate::frames`].
 
-use std::fmt;
-use std::str::FromStr;
-
 use harness_core::EpisodeRecord;
 use polars::prelude::*;
-use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use serde::{Deserialize, Serialize};
 
 use crate::error::{ReportError, Result};
 use crate::frames::episodes_frame;
+pub use crate::metric::{METRICS, Metric, MetricKind};
 use crate::spec::SpecError;
 
 /// The two-sided 95% normal quantile, used for the Wilson interval and for
 /// the mean's normal-approximation interval (the "1.96").
 pub const Z95: f64 = 1.959964;
-
-/// A metric the reports know, by the name specs and gates use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum Metric {
-    LogAde,
-    LogFde,
-    Collision,
-    AtFaultCollision,
-    Offroad,
-    KinematicInfeasible,
-    ProgressRatio,
-    Stuck,
-    SdcWrongway,
-    SdcOffRoute,
-    SdcProgression,
-    Flagged,
-}
-
-/// Whether a metric is a rate (fraction of episodes) or a mean.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MetricKind {
-    Rate,
-    Mean,
-}
-
-impl Metric {
-    /// Every metric, in report column order.
-    pub const ALL: [Metric; 12] = [
-        Metric::LogAde,
-        Metric::LogFde,
-        Metric::Collision,
-        Metric::AtFaultCollision,
-        Metric::Offroad,
-        Metric::KinematicInfeasible,
-        Metric::ProgressRatio,
-        Metric::Stuck,
-        Metric::SdcWrongway,
-        Metric::SdcOffRoute,
-        Metric::SdcProgression,
-        Metric::Flagged,
-    ];
-
-    /// The rate metrics, in report column order.
-    pub const RATES: [Metric; 8] = [
-        Metric::Collision,
-        Metric::AtFaultCollision,
-        Metric::Offroad,
-        Metric::KinematicInfeasible,
-        Metric::Stuck,
-        Metric::SdcWrongway,
-        Metric::SdcOffRoute,
-        Metric::Flagged,
-    ];
-
-    /// The spec/gate name (`log_ade`, `collision`, ...).
-    pub fn name(self) -> &'static str {
-        match self {
-            Metric::LogAde => "log_ade",
-            Metric::LogFde => "log_fde",
-            Metric::Collision => "collision",
-            Metric::AtFaultCollision => "at_fault_collision",
-            Metric::Offroad => "offroad",
-            Metric::KinematicInfeasible => "kinematic_infeasible",
-            Metric::ProgressRatio => "progress_ratio",
-            Metric::Stuck => "stuck",
-            Metric::SdcWrongway => "sdc_wrongway",
-            Metric::SdcOffRoute => "sdc_off_route",
-            Metric::SdcProgression => "sdc_progression",
-            Metric::Flagged => "flagged",
-        }
-    }
-
-    /// A human column label without unit (`Log ADE`, `Collision`, ...).
-    pub fn label(self) -> &'static str {
-        match self {
-            Metric::LogAde => "Log ADE",
-            Metric::LogFde => "Log FDE",
-            Metric::Collision => "Collision",
-            Metric::AtFaultCollision => "At-fault collision",
-            Metric::Offroad => "Offroad",
-            Metric::KinematicInfeasible => "Kin. infeasible",
-            Metric::ProgressRatio => "Progress ratio",
-            Metric::Stuck => "Stuck",
-            Metric::SdcWrongway => "Wrong-way",
-            Metric::SdcOffRoute => "Off-route",
-            Metric::SdcProgression => "Progression",
-            Metric::Flagged => "Flagged",
-        }
-    }
-
-    /// The unit shown in absolute tables: `%` for rates, `m` for the log
-    /// distances, none for the progress ratio and Waymax's progression.
-    pub fn unit(self) -> Option<&'static str> {
-        match self {
-            Metric::LogAde | Metric::LogFde => Some("m"),
-            Metric::ProgressRatio | Metric::SdcProgression => None,
-            _ => Some("%"),
-        }
-    }
-
-    /// Rate or mean.
-    pub fn kind(self) -> MetricKind {
-        match self {
-            Metric::LogAde | Metric::LogFde | Metric::ProgressRatio | Metric::SdcProgression => MetricKind::Mean,
-            _ => MetricKind::Rate,
-        }
-    }
-
-    /// True for metrics where a larger value is better (`progress_ratio`,
-    /// `sdc_progression`); baseline gates use it to decide which direction
-    /// is "worse".
-    pub fn higher_is_better(self) -> bool {
-        matches!(self, Metric::ProgressRatio | Metric::SdcProgression)
-    }
-
-    /// The valid names, comma-separated (for error messages).
-    pub fn valid_names() -> String {
-        Metric::ALL.iter().map(|m| m.name()).collect::<Vec<_>>().join(", ")
-    }
-}
-
-impl fmt::Display for Metric {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Metric {
-    type Err = SpecError;
-
-    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        Metric::ALL
-            .iter()
-            .copied()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| SpecError::UnknownMetric {
-                name: s.to_string(),
-                valid: Metric::valid_names(),
-            })
-    }
-}
-
-impl Serialize for Metric {
-    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
-        s.serialize_str(self.name())
-    }
-}
-
-impl<'de> Deserialize<'de> for Metric {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        let s = String::deserialize(d)?;
-        s.parse().map_err(serde::de::Error::custom)
-    }
-}
 
 /// A closed interval `[lo, hi]` in the metric's own units (fractions for rates).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -295,6 +139,13 @@ impl Stat<'_> {
     }
 }
 
+/// A metric's statistic in a summary row.
+#[derive(Clone, Debug, PartialEq)]
+pub enum MetricStat {
+    Rate(RateStat),
+    Mean(MeanStat),
+}
+
 /// One agent's row of the summary.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AgentSummary {
@@ -302,41 +153,41 @@ pub struct AgentSummary {
     pub agent_index: u32,
     /// Episodes run.
     pub episodes: u64,
-    pub log_ade: MeanStat,
-    pub log_fde: MeanStat,
-    pub collision: RateStat,
-    pub at_fault_collision: RateStat,
-    pub offroad: RateStat,
-    pub kinematic_infeasible: RateStat,
-    pub progress_ratio: MeanStat,
-    /// Denominator: episodes where `stuck` is not null (the log moves >= 5 m).
-    pub stuck: RateStat,
-    /// Denominator: episodes whose scene has lane paths from the ego's start.
-    pub sdc_wrongway: RateStat,
-    /// Denominator: episodes whose scene has a route (on-route paths).
-    pub sdc_off_route: RateStat,
-    /// Mean of the last step's Waymax progression (scenes with a route).
-    pub sdc_progression: MeanStat,
-    /// Episodes with `replaced_actions > 0`.
-    pub flagged: RateStat,
+    /// One statistic per row of [`METRICS`], in its order. A rate's
+    /// denominator is the episodes where the metric is defined (`stuck`:
+    /// the log moves >= 5 m; `sdc_wrongway`: the scene has lane paths from
+    /// the ego's start; `sdc_off_route`: it has a route); a mean's `n` the
+    /// episodes with a finite value.
+    pub stats: Vec<MetricStat>,
 }
 
 impl AgentSummary {
     /// The statistic of `metric`.
     pub fn stat(&self, metric: Metric) -> Stat<'_> {
-        match metric {
-            Metric::LogAde => Stat::Mean(&self.log_ade),
-            Metric::LogFde => Stat::Mean(&self.log_fde),
-            Metric::Collision => Stat::Rate(&self.collision),
-            Metric::AtFaultCollision => Stat::Rate(&self.at_fault_collision),
-            Metric::Offroad => Stat::Rate(&self.offroad),
-            Metric::KinematicInfeasible => Stat::Rate(&self.kinematic_infeasible),
-            Metric::ProgressRatio => Stat::Mean(&self.progress_ratio),
-            Metric::Stuck => Stat::Rate(&self.stuck),
-            Metric::SdcWrongway => Stat::Rate(&self.sdc_wrongway),
-            Metric::SdcOffRoute => Stat::Rate(&self.sdc_off_route),
-            Metric::SdcProgression => Stat::Mean(&self.sdc_progression),
-            Metric::Flagged => Stat::Rate(&self.flagged),
+        match &self.stats[metric.index()] {
+            MetricStat::Rate(r) => Stat::Rate(r),
+            MetricStat::Mean(m) => Stat::Mean(m),
+        }
+    }
+
+    /// The statistic of `metric`, to change (tests, what-if baselines).
+    pub fn stat_mut(&mut self, metric: Metric) -> &mut MetricStat {
+        &mut self.stats[metric.index()]
+    }
+
+    /// The rate statistic of a rate metric (`None` for a mean).
+    pub fn rate(&self, metric: Metric) -> Option<&RateStat> {
+        match self.stat(metric) {
+            Stat::Rate(r) => Some(r),
+            Stat::Mean(_) => None,
+        }
+    }
+
+    /// The mean statistic of a mean metric (`None` for a rate).
+    pub fn mean(&self, metric: Metric) -> Option<&MeanStat> {
+        match self.stat(metric) {
+            Stat::Mean(m) => Some(m),
+            Stat::Rate(_) => None,
         }
     }
 
@@ -352,19 +203,13 @@ pub struct SummaryTable {
     pub agents: Vec<AgentSummary>,
 }
 
-/// Aggregate expressions shared by the summary and the tag breakdown.
+/// Aggregate expressions shared by the summary and the tag breakdown:
+/// per rate metric its numerator `__k` and denominator `__n`, then per mean
+/// metric `__mean`, `__sd` and `__n`, in [`METRICS`] order.
 pub(crate) fn summary_aggs() -> Vec<Expr> {
     let mut aggs = vec![len().cast(DataType::UInt64).alias("episodes")];
-    for name in [
-        "collision",
-        "at_fault_collision",
-        "offroad",
-        "kinematic_infeasible",
-        "stuck",
-        "sdc_wrongway",
-        "sdc_off_route",
-        "flagged",
-    ] {
+    for def in METRICS.iter().filter(|d| d.kind == MetricKind::Rate) {
+        let name = def.name;
         aggs.push(
             col(name)
                 .cast(DataType::UInt64)
@@ -374,7 +219,8 @@ pub(crate) fn summary_aggs() -> Vec<Expr> {
         );
         aggs.push(col(name).count().cast(DataType::UInt64).alias(format!("{name}__n")));
     }
-    for name in ["log_ade", "log_fde", "progress_ratio", "sdc_progression"] {
+    for def in METRICS.iter().filter(|d| d.kind == MetricKind::Mean) {
+        let name = def.name;
         aggs.push(col(name).mean().alias(format!("{name}__mean")));
         aggs.push(col(name).std(1).alias(format!("{name}__sd")));
         aggs.push(col(name).count().cast(DataType::UInt64).alias(format!("{name}__n")));
@@ -422,22 +268,18 @@ impl<'a> AggReader<'a> {
 
     pub(crate) fn row(&self, i: usize) -> Result<AgentSummary> {
         let agent_index = self.df.column("agent_index")?.u32()?.get(i).unwrap_or(0);
+        let stats = METRICS
+            .iter()
+            .map(|def| match def.kind {
+                MetricKind::Rate => self.rate(def.name, i).map(MetricStat::Rate),
+                MetricKind::Mean => self.mean(def.name, i).map(MetricStat::Mean),
+            })
+            .collect::<Result<Vec<_>>>()?;
         Ok(AgentSummary {
             agent: self.str_at("agent", i)?,
             agent_index,
             episodes: self.u64_at("episodes", i)?,
-            log_ade: self.mean("log_ade", i)?,
-            log_fde: self.mean("log_fde", i)?,
-            collision: self.rate("collision", i)?,
-            at_fault_collision: self.rate("at_fault_collision", i)?,
-            offroad: self.rate("offroad", i)?,
-            kinematic_infeasible: self.rate("kinematic_infeasible", i)?,
-            progress_ratio: self.mean("progress_ratio", i)?,
-            stuck: self.rate("stuck", i)?,
-            sdc_wrongway: self.rate("sdc_wrongway", i)?,
-            sdc_off_route: self.rate("sdc_off_route", i)?,
-            sdc_progression: self.mean("sdc_progression", i)?,
-            flagged: self.rate("flagged", i)?,
+            stats,
         })
     }
 }
@@ -601,28 +443,43 @@ mod tests {
             assert_eq!(a.episodes, mine.len() as u64);
             let coll = mine.iter().filter(|r| r.metrics.collision).count() as u64;
             assert_eq!(
-                (a.collision.numerator, a.collision.denominator),
+                (
+                    a.rate(Metric::Collision).unwrap().numerator,
+                    a.rate(Metric::Collision).unwrap().denominator
+                ),
                 (coll, mine.len() as u64)
             );
             let stuck_n = mine.iter().filter(|r| r.metrics.stuck.is_some()).count() as u64;
             let stuck_k = mine.iter().filter(|r| r.metrics.stuck == Some(true)).count() as u64;
-            assert_eq!((a.stuck.numerator, a.stuck.denominator), (stuck_k, stuck_n));
+            assert_eq!(
+                (
+                    a.rate(Metric::Stuck).unwrap().numerator,
+                    a.rate(Metric::Stuck).unwrap().denominator
+                ),
+                (stuck_k, stuck_n)
+            );
             let flagged = mine.iter().filter(|r| r.metrics.replaced_actions > 0).count() as u64;
-            assert_eq!(a.flagged.numerator, flagged);
+            assert_eq!(a.rate(Metric::Flagged).unwrap().numerator, flagged);
             // The Waymax route metrics: null scenes leave the denominator.
             let ww_n = mine.iter().filter(|r| r.metrics.sdc_wrongway.is_some()).count() as u64;
             let ww_k = mine.iter().filter(|r| r.metrics.sdc_wrongway == Some(true)).count() as u64;
-            assert_eq!((a.sdc_wrongway.numerator, a.sdc_wrongway.denominator), (ww_k, ww_n));
+            assert_eq!(
+                (
+                    a.rate(Metric::SdcWrongway).unwrap().numerator,
+                    a.rate(Metric::SdcWrongway).unwrap().denominator
+                ),
+                (ww_k, ww_n)
+            );
             assert_eq!((ww_k, ww_n), (1, 3), "{}", a.agent);
             let or_k = mine.iter().filter(|r| r.metrics.sdc_off_route == Some(true)).count() as u64;
-            assert_eq!(a.sdc_off_route.numerator, or_k);
-            assert_eq!(a.sdc_off_route.denominator, 3);
-            assert_eq!(a.sdc_progression.n, 3);
+            assert_eq!(a.rate(Metric::SdcOffRoute).unwrap().numerator, or_k);
+            assert_eq!(a.rate(Metric::SdcOffRoute).unwrap().denominator, 3);
+            assert_eq!(a.mean(Metric::SdcProgression).unwrap().n, 3);
             let ades: Vec<f64> = mine.iter().filter_map(|r| r.metrics.log_ade).collect();
-            assert_eq!(a.log_ade.n, ades.len() as u64);
+            assert_eq!(a.mean(Metric::LogAde).unwrap().n, ades.len() as u64);
             if !ades.is_empty() {
                 let mean = ades.iter().sum::<f64>() / ades.len() as f64;
-                assert!((a.log_ade.mean.unwrap() - mean).abs() < 1e-12);
+                assert!((a.mean(Metric::LogAde).unwrap().mean.unwrap() - mean).abs() < 1e-12);
             }
         }
     }
@@ -647,7 +504,7 @@ mod tests {
     fn relative_table_with_zero_baseline_is_na() {
         let s = SummaryTable::from_records(&records()).unwrap();
         // cimrl has no collisions in the fixture: relative to it is n/a.
-        assert_eq!(s.agent("cimrl").unwrap().collision.numerator, 0);
+        assert_eq!(s.agent("cimrl").unwrap().rate(Metric::Collision).unwrap().numerator, 0);
         let rel = s.relative("cimrl", &[Metric::Collision, Metric::Offroad]).unwrap();
         for row in &rel.rows {
             assert_eq!(row.values[0], None, "{row:?}");

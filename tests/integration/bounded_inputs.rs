@@ -13,7 +13,7 @@ const AGENTS: &str = "agents:\n  - kind: expert\n";
 
 fn check(text: &str) -> Result<harness::Suite, SuiteError> {
     let overrides = Overrides {
-        untrained: true,
+        mode: harness::BuildMode::Check,
         ..Default::default()
     };
     parse_suite(text, Path::new("limits.yaml"), &overrides)
@@ -87,7 +87,7 @@ fn an_include_chain_that_doubles_stops_at_the_limit() {
     let e = load_suite(
         &dir.join("top.yaml"),
         &Overrides {
-            untrained: true,
+            mode: harness::BuildMode::Check,
             ..Default::default()
         },
     )
@@ -109,7 +109,7 @@ fn endless_files_fail_fast_with_the_size_limit() {
     }
     let started = Instant::now();
     let overrides = Overrides {
-        untrained: true,
+        mode: harness::BuildMode::Check,
         ..Default::default()
     };
     let e = load_suite(zero, &overrides).err().expect("refused").to_string();

@@ -1,6 +1,9 @@
 //! One integration-test binary (ripgrep's habit), with one module per
-//! contract: thread-count determinism, the quick suite's report snapshot,
-//! suite errors, closed-loop behaviour on hand-built scenes, Waymax parity.
+//! contract: bounded inputs (oversized or endless files fail fast), suite
+//! composition (include, mix, mined, sweeps), thread-count determinism,
+//! the RL regression gate, the quick suite's report snapshot, real logs,
+//! sharded runs and their merge, closed-loop behaviour on hand-built
+//! scenes, suite errors, Waymax parity.
 
 mod bounded_inputs;
 mod composition;

@@ -54,7 +54,7 @@ fn every_repository_suite_resolves() {
             }
             // Check-only: learned agents without a checkpoint are not trained here.
             let check = harness::Overrides {
-                untrained: true,
+                mode: harness::BuildMode::Check,
                 ..harness::Overrides::default()
             };
             harness::load_suite(&path, &check).unwrap_or_else(|e| panic!("{e}"));

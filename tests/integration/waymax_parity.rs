@@ -162,7 +162,7 @@ fn waymax_womd_suite_resolves_on_a_womd_tree() {
     let path = harness_tests::repo_root().join("suites/waymax-womd.yaml");
     let overrides = Overrides {
         data_root: Some(uncompressed.clone()),
-        untrained: true,
+        mode: harness::BuildMode::Check,
         ..Overrides::default()
     };
     let suite = harness::load_suite(&path, &overrides).unwrap_or_else(|e| panic!("{e}"));
@@ -179,7 +179,7 @@ fn waymax_womd_suite_resolves_on_a_womd_tree() {
     let e = harness::load_suite(
         &path,
         &Overrides {
-            untrained: true,
+            mode: harness::BuildMode::Check,
             ..Overrides::default()
         },
     )

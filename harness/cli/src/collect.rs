@@ -16,12 +16,15 @@
 //! batches of a one-process run, the result is byte-identical to `harness
 //! train` on the same suite. This module owns the two loops and reading an
 //! agent's CIMRL params out of a suite without resolving it (resolving
-//! would train the agent).
+//! would train the agent). Both build in the suite's `BuildContext`, so a
+//! relative training-data path resolves against the suite file's folder,
+//! as in `harness run`.
 
 use crate::shard::Shard;
 use crate::suite::RawSuite;
 use anyhow::{Context, Result, anyhow, bail};
 use harness_learn::CimrlAgentParams;
+use harness_learn::registry::{self, BuildContext, BuildMode, Cimrl};
 use harness_learn::rl::cimrl::CimrlConfig;
 use harness_learn::rl::cimrl::train::{self, Learner, StoredEpisode, collect_chunks};
 use harness_learn::rl::episodes_io::{
@@ -29,6 +32,7 @@ use harness_learn::rl::episodes_io::{
     shard_file_name, write_shard_file,
 };
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Written by the learner when training is over: following actors exit.
@@ -47,9 +51,21 @@ fn parse_weights_name(name: &str) -> Option<usize> {
     name.strip_prefix("weights-it")?.strip_suffix(".bpk")?.parse().ok()
 }
 
+/// The context the distributed commands build in: the suite file's folder,
+/// the `--data-root` override, training what is missing (the BC prior).
+pub fn build_context(suite: &Path, data_root: Option<PathBuf>) -> BuildContext {
+    let suite_dir = suite.parent().map(Path::to_path_buf).unwrap_or_default();
+    BuildContext::new(
+        suite_dir,
+        data_root,
+        BuildMode::Train,
+        Arc::new(crate::progress::Stderr),
+    )
+}
+
 /// The CIMRL params of agent `agent` (its `name:`, or its kind when it has
-/// none) in the suite file, read from the YAML alone.
-pub fn cimrl_params(suite: &Path, agent: &str) -> Result<CimrlAgentParams> {
+/// none) in the suite file, read from the YAML alone, validated in `ctx`.
+pub fn cimrl_params(suite: &Path, agent: &str, ctx: &BuildContext) -> Result<CimrlAgentParams> {
     let text = harness_core::fsio::read_to_string_bounded(suite, harness_core::fsio::MAX_TEXT_FILE_BYTES)
         .with_context(|| format!("cannot read {}", suite.display()))?;
     let raw: RawSuite = serde_saphyr::from_str(&text).map_err(|e| anyhow!("{}: {e}", suite.display()))?;
@@ -79,9 +95,7 @@ pub fn cimrl_params(suite: &Path, agent: &str) -> Result<CimrlAgentParams> {
         Some(p) => serde_json::from_value(p.value.clone())
             .map_err(|e| anyhow!("{}: bad params for agent `{agent}`: {e}", suite.display()))?,
     };
-    params
-        .train
-        .validate()
+    ctx.scoped(|| params.train.validate())
         .map_err(|e| anyhow!("{}: agent `{agent}`: {e}", suite.display()))?;
     Ok(params)
 }
@@ -106,17 +120,19 @@ fn io_err(e: EpisodesIoError, path: &Path) -> anyhow::Error {
 /// `weights` and writes it into `out_dir`.
 pub fn collect_shard(
     cfg: &CimrlConfig,
+    ctx: &BuildContext,
     iteration: usize,
     weights: &Path,
     shard: Shard,
     out_dir: &Path,
 ) -> Result<Collected> {
     let bytes = std::fs::read(weights).with_context(|| format!("cannot read weights {}", weights.display()))?;
-    collect_with_bytes(cfg, iteration, bytes, shard, out_dir)
+    ctx.scoped(|| collect_with_bytes(cfg, ctx, iteration, bytes, shard, out_dir))
 }
 
 fn collect_with_bytes(
     cfg: &CimrlConfig,
+    ctx: &BuildContext,
     iteration: usize,
     bytes: Vec<u8>,
     shard: Shard,
@@ -147,7 +163,7 @@ fn collect_with_bytes(
             reused: true,
         });
     }
-    let priors = harness_learn::cimrl_priors(cfg)?;
+    let priors = registry::cimrl_priors(cfg, ctx)?;
     let policy = train::policy_from_weights(cfg, bytes, priors)
         .map_err(|e| anyhow!("weights of iteration {iteration} do not fit the config: {e}"))?;
     let chunks = shard_chunks(cfg, shard.index, shard.count);
@@ -189,6 +205,7 @@ fn current_weights(dir: &Path) -> Option<usize> {
 /// after `idle` without new weights.
 pub fn follow(
     cfg: &CimrlConfig,
+    ctx: &BuildContext,
     dir: &Path,
     shard: Shard,
     idle: Duration,
@@ -206,7 +223,7 @@ pub fn follow(
         {
             let digest = sha256(&bytes);
             if !done.contains(&(it, digest)) {
-                let c = collect_with_bytes(cfg, it, bytes, shard, dir)?;
+                let c = ctx.scoped(|| collect_with_bytes(cfg, ctx, it, bytes, shard, dir))?;
                 log(&c);
                 done.push((it, digest));
                 out.push(c);
@@ -302,6 +319,19 @@ fn gather(dir: &Path, expected: &[Expected], timeout: Duration) -> Result<(Vec<V
 /// 150 KB per episode at the default encoder).
 pub fn learn(
     params: &CimrlAgentParams,
+    ctx: &BuildContext,
+    dir: &Path,
+    shards: u32,
+    timeout: Duration,
+    keep_episodes: bool,
+    log: impl FnMut(&train::IterationReport, f64, u64),
+) -> Result<Learned> {
+    ctx.scoped(|| learn_in_context(params, ctx, dir, shards, timeout, keep_episodes, log))
+}
+
+fn learn_in_context(
+    params: &CimrlAgentParams,
+    ctx: &BuildContext,
     dir: &Path,
     shards: u32,
     timeout: Duration,
@@ -322,9 +352,9 @@ pub fn learn(
     }
     // The BC prior trains (or loads) before any weights appear, so actors
     // sharing the cache load it instead of training it again.
-    drop(harness_learn::cimrl_priors(cfg)?);
-    let priors_for = || harness_learn::cimrl_priors(cfg).expect("BC prior loaded above");
-    let checkpoint = harness_learn::cimrl_checkpoint_path(params);
+    drop(registry::cimrl_priors(cfg, ctx)?);
+    let priors_for = || registry::cimrl_priors(cfg, ctx).expect("BC prior loaded above");
+    let checkpoint = registry::checkpoint_path::<Cimrl>(params, ctx);
     let key = train::key(cfg);
     let mut learner = Learner::new(cfg, Some(&checkpoint))?;
     let (mut wait_secs, mut shard_bytes) = (0.0, 0u64);
@@ -363,7 +393,7 @@ pub fn learn(
         log(&r, waited, bytes);
     }
     let trained = learner.finish();
-    trained.write(&checkpoint, &harness_learn::rl::cimrl::train::CURVE_PLOT)?;
+    registry::write_rl_artifacts(&checkpoint, &trained, &train::CURVE_PLOT, cfg, &key)?;
     let last = cfg.iterations.saturating_sub(1);
     let _ = std::fs::remove_file(dir.join(weights_file_name(last)));
     harness_learn::bc::train::write_atomic(&dir.join(DONE_FILE), format!("{}\n", checkpoint.display()).as_bytes())?;

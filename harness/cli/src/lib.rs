@@ -7,12 +7,14 @@
 pub mod collect;
 pub mod outdir;
 pub mod output;
+pub mod progress;
 pub mod runner;
 pub mod shard;
 pub mod suite;
 pub mod sweep;
 pub mod trace;
 
+pub use harness_learn::BuildMode;
 pub use output::{RunOutputs, Visuals, write_outputs, write_run};
 pub use runner::{RunOptions, run_suite};
 pub use suite::{Overrides, Suite, SuiteError, load_suite, parse_suite};

@@ -7,7 +7,7 @@ use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
 use harness::output::{Visuals, write_run};
 use harness::shard::{Shard, check_merge_target, merge_shards, shard_from_env, wait_for_manifests, write_shard_with};
-use harness::{Overrides, RunOptions, RunOutputs, load_suite, run_suite, write_outputs};
+use harness::{BuildMode, Overrides, RunOptions, RunOutputs, load_suite, run_suite, write_outputs};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -185,6 +185,8 @@ enum Command {
         /// With --follow, give up after this many seconds without new weights.
         #[arg(long, default_value_t = 3600)]
         wait: u64,
+        #[command(flatten)]
+        data: DataRoot,
     },
     /// Learner of a distributed CIMRL training: publish weights, ingest the
     /// actors' episode shards, update; writes the agent's checkpoint.
@@ -205,9 +207,12 @@ enum Command {
         /// Keep the episode shard files (default: removed once ingested).
         #[arg(long)]
         keep_episodes: bool,
+        #[command(flatten)]
+        data: DataRoot,
     },
     /// Train (or load from the checkpoint cache) every learned agent of a
-    /// suite and print their validation metrics; `run` does the same first.
+    /// suite and print their validation metrics; `run` trains what is
+    /// missing the same way first.
     Train {
         suite: PathBuf,
         /// Train even when a cached checkpoint exists.
@@ -354,11 +359,8 @@ fn real_main() -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Agents => {
-            for k in harness_agents::registry() {
+            for k in harness_learn::registry::kinds() {
                 println!("{:<20} {}", k.kind, k.summary);
-            }
-            for (kind, summary) in harness_learn::KINDS {
-                println!("{kind:<20} {summary}");
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -371,8 +373,10 @@ fn real_main() -> Result<ExitCode> {
             shard,
             follow,
             wait,
+            data,
         } => {
-            let params = harness::collect::cimrl_params(&suite, &agent)?;
+            let ctx = harness::collect::build_context(&suite, data.data_root);
+            let params = harness::collect::cimrl_params(&suite, &agent, &ctx)?;
             let shard = match shard {
                 Some(sh) => sh,
                 None => shard_from_env(|k| std::env::var(k).ok())?.ok_or_else(|| {
@@ -394,8 +398,14 @@ fn real_main() -> Result<ExitCode> {
             };
             if follow {
                 let started = Instant::now();
-                let done =
-                    harness::collect::follow(&params.train, &out, shard, std::time::Duration::from_secs(wait), print)?;
+                let done = harness::collect::follow(
+                    &params.train,
+                    &ctx,
+                    &out,
+                    shard,
+                    std::time::Duration::from_secs(wait),
+                    print,
+                )?;
                 eprintln!(
                     "collect shard {}/{}: {} iteration(s) in {:.2} s; the learner is done",
                     shard.index,
@@ -406,7 +416,7 @@ fn real_main() -> Result<ExitCode> {
             } else {
                 let it = iteration.ok_or_else(|| anyhow::anyhow!("collect needs --iteration I or --follow"))?;
                 let w = weights.unwrap_or_else(|| out.join(harness::collect::weights_file_name(it)));
-                let c = harness::collect::collect_shard(&params.train, it, &w, shard, &out)?;
+                let c = harness::collect::collect_shard(&params.train, &ctx, it, &w, shard, &out)?;
                 print(&c);
             }
             Ok(ExitCode::SUCCESS)
@@ -418,12 +428,15 @@ fn real_main() -> Result<ExitCode> {
             shards,
             wait,
             keep_episodes,
+            data,
         } => {
-            let params = harness::collect::cimrl_params(&suite, &agent)?;
+            let ctx = harness::collect::build_context(&suite, data.data_root);
+            let params = harness::collect::cimrl_params(&suite, &agent, &ctx)?;
             let started = Instant::now();
             let total = params.train.iterations;
             let learned = harness::collect::learn(
                 &params,
+                &ctx,
                 &dir,
                 shards,
                 std::time::Duration::from_secs(wait),
@@ -452,13 +465,16 @@ fn real_main() -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Train { suite, retrain, data } => {
-            harness_learn::set_force_retrain(retrain);
             let started = Instant::now();
-            let s = load_suite(&suite, &data.overrides())?;
+            let overrides = Overrides {
+                mode: if retrain { BuildMode::Retrain } else { BuildMode::Train },
+                ..data.overrides()
+            };
+            let s = load_suite(&suite, &overrides)?;
             let learned = s
                 .agents
                 .iter()
-                .filter(|a| harness_learn::KINDS.iter().any(|(k, _)| *k == a.kind))
+                .filter(|a| harness_learn::registry::is_learned(&a.kind))
                 .count();
             println!(
                 "{}: {learned} learned agent(s) ready in {:.1} s",
@@ -469,7 +485,7 @@ fn real_main() -> Result<ExitCode> {
         }
         Command::Check { suite, data } => {
             let overrides = Overrides {
-                untrained: true,
+                mode: BuildMode::Check,
                 ..data.overrides()
             };
             let s = load_suite(&suite, &overrides)?;
@@ -591,7 +607,7 @@ fn real_main() -> Result<ExitCode> {
                 &Overrides {
                     seed,
                     data_root: data.data_root,
-                    untrained: false,
+                    mode: BuildMode::Train,
                 },
             )?;
             if steps {

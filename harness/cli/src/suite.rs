@@ -18,6 +18,7 @@ use harness_core::Scene;
 use harness_core::rng::derive_rng;
 use harness_core::sim::{MetricScope, OtherAgents, SimConfig};
 use harness_core::{Agent, DEFAULT_ACTION_REPEAT};
+use harness_learn::registry::{self, BuildContext, BuildError, BuildMode};
 use harness_reports::{GateSpec, TableSpec};
 use harness_scenarios::source::MAX_SOURCE_COUNT;
 use harness_scenarios::source::field_of;
@@ -28,6 +29,7 @@ use serde_json::Value;
 use serde_saphyr::Spanned;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// A position in a suite file.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -564,9 +566,11 @@ pub struct Overrides {
     pub seed: Option<u64>,
     /// Root folder for dataset sources (overrides their `data_root`).
     pub data_root: Option<PathBuf>,
-    /// Check only: learned agents without a checkpoint get untrained
-    /// weights instead of training (`harness check`, the suite tests).
-    pub untrained: bool,
+    /// What learned agents do about their checkpoints: `Train` (load, or
+    /// train what is missing: `harness run`, `harness train`), `Retrain`,
+    /// `Check` (untrained weights for what is missing: `harness check`,
+    /// the suite tests) or `Load` (a missing checkpoint is an error).
+    pub mode: BuildMode,
 }
 
 /// Reads, parses and resolves a suite file.
@@ -740,7 +744,12 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
     }
     // Learned agents' training data paths resolve like sources' paths:
     // against this suite's folder, or the --data-root override.
-    harness_learn::bc::train::set_data_context(file.dir.clone(), overrides.data_root.clone());
+    let build = BuildContext::new(
+        file.dir.clone(),
+        overrides.data_root.clone(),
+        overrides.mode,
+        Arc::new(crate::progress::Stderr),
+    );
     let mut agents = Vec::new();
     let mut agent_names = std::collections::BTreeSet::new();
     for a in &raw.agents.value {
@@ -759,35 +768,20 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                 format!("agent name `{name}` is used twice (set `name:`)"),
             ));
         }
-        // Learned kinds (harness-learn; may train or load a checkpoint) first,
-        // then the non-learned registry, whose error lists its kinds.
-        let learned =
-            harness_learn::build_agent_with(&a.kind.value, &name, &params_value(&a.params), !overrides.untrained)
-                .map_err(|message| {
-                    let e = format!("bad params for agent kind `{}`: {message}", a.kind.value);
-                    match &a.params {
-                        Some(ps) => at_key(&p, text, ps, e, field_of(&message).as_deref()),
-                        None => at(&p, text, &a.kind, e),
+        // One registry for every kind; learned kinds may train or load a
+        // checkpoint, as `overrides.mode` says.
+        let agent =
+            registry::build_agent(&a.kind.value, &name, &params_value(&a.params), &build).map_err(|e| {
+                match (&e, &a.params) {
+                    (BuildError::BadParams { message, .. }, Some(ps)) => {
+                        at_key(&p, text, ps, e.to_string(), param_field(message).as_deref())
                     }
-                })?;
-        let agent = match learned {
-            Some(agent) => agent,
-            None => {
-                harness_agents::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|e| {
-                    match (&e, &a.params) {
-                        (harness_agents::RegistryError::BadParams { message, .. }, Some(ps)) => {
-                            at_key(&p, text, ps, e.to_string(), param_field(message).as_deref())
-                        }
-                        // The registry lists its own kinds; add the learned ones.
-                        (harness_agents::RegistryError::UnknownKind { .. }, _) => {
-                            let learned: Vec<&str> = harness_learn::KINDS.iter().map(|(k, _)| *k).collect();
-                            at(&p, text, &a.kind, format!("{e}, {}", learned.join(", ")))
-                        }
-                        _ => at(&p, text, &a.kind, e.to_string()),
+                    (BuildError::Learn { source, .. }, Some(ps)) => {
+                        at_key(&p, text, ps, e.to_string(), field_of(&source.to_string()).as_deref())
                     }
-                })?
-            }
-        };
+                    _ => at(&p, text, &a.kind, e.to_string()),
+                }
+            })?;
         agents.push(SuiteAgent {
             name,
             kind: a.kind.value.clone(),

@@ -34,6 +34,8 @@
 //! per-mode ADE `[B, M]` picks the winner (one-hot `[B, M]`), the loss is
 //! a scalar.
 
+use crate::artifacts::{Artifacts, cached_checkpoint};
+pub use crate::artifacts::{cache_dir, partial_path, write_atomic};
 use crate::bc::model::{BcInput, BcModel, BcModelConfig};
 use crate::encoding::{EgoView, Encoded, encode, logged_route};
 use crate::error::LearnError;
@@ -112,11 +114,10 @@ pub struct TrainConfig {
 ///   examples: every_vehicle    # or source_egos
 /// ```
 ///
-/// Relative `data_root`s resolve against the folder set by
-/// `set_data_context` (the suite file's folder, once the suite resolver
-/// sets it), else the current directory; the override given there (the
-/// CLI's `--data-root`), else `HARNESS_DATA_ROOT` from the environment,
-/// replaces `data_root` as for sources.
+/// Relative `data_root`s resolve against the suite folder of the build's
+/// `DataContext` (see `with_data_context`), else the current directory;
+/// its override (the CLI's `--data-root`), else `HARNESS_DATA_ROOT` from
+/// the environment, replaces `data_root` as for sources.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainData {
@@ -451,21 +452,45 @@ fn source_ego_parts(cfg: &TrainConfig, data: &ResolvedData) -> Result<Vec<(u64, 
     Ok(parts)
 }
 
-/// Where relative `train.data` roots resolve and the `--data-root`
-/// override (see `set_data_context`).
-static DATA_CONTEXT: Mutex<Option<(PathBuf, Option<PathBuf>)>> = Mutex::new(None);
-
-/// Makes relative `train.data` roots resolve against `suite_dir` and
-/// `data_root` (when given) replace them, as for a suite's sources; for
-/// the suite resolver to call before it builds agents. Unset: the current
-/// directory, and `HARNESS_DATA_ROOT` from the environment.
-pub fn set_data_context(suite_dir: PathBuf, data_root: Option<PathBuf>) {
-    *DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()) = Some((suite_dir, data_root));
+/// Where relative `train.data` roots resolve, and the `--data-root`
+/// override: what a suite gives its sources, for training data.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct DataContext {
+    /// The suite file's folder (empty: the current directory).
+    pub suite_dir: PathBuf,
+    /// Replaces every `data_root` (the CLI's `--data-root`).
+    pub data_root: Option<PathBuf>,
 }
 
+/// The context `resolve_data` uses while a `with_data_context` call runs.
+/// It exists only for the RL trainers' checkpoint keys and scene sets,
+/// which call `resolve_data` without a context (their signatures belong
+/// to their modules); everything in `registry` passes its `BuildContext`
+/// and scopes this from it, so no caller sets it directly.
+static SCOPED_DATA_CONTEXT: Mutex<Option<DataContext>> = Mutex::new(None);
+
+/// Runs `f` with relative `train.data` roots resolving in `ctx`; the
+/// previous scope comes back afterwards (scopes nest).
+pub fn with_data_context<T>(ctx: &DataContext, f: impl FnOnce() -> T) -> T {
+    struct Restore(Option<DataContext>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            *SCOPED_DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()) = self.0.take();
+        }
+    }
+    let previous = SCOPED_DATA_CONTEXT
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .replace(ctx.clone());
+    let _restore = Restore(previous);
+    f()
+}
+
+/// The scoped context as a source context; the environment's
+/// `HARNESS_DATA_ROOT` stands in for a missing override (as for sources).
 fn data_context() -> SourceContext {
-    let set = DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()).clone();
-    let (suite_dir, data_root) = set.unwrap_or_default();
+    let scoped = SCOPED_DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let DataContext { suite_dir, data_root } = scoped.unwrap_or_default();
     let env_root = std::env::var_os("HARNESS_DATA_ROOT")
         .filter(|v| !v.is_empty())
         .map(PathBuf::from);
@@ -710,13 +735,6 @@ struct PartialHeader {
 
 const PARTIAL_MAGIC: &[u8; 8] = b"HBCPART1";
 
-/// The partial checkpoint beside `checkpoint`.
-pub fn partial_path(checkpoint: &Path) -> PathBuf {
-    let mut p = checkpoint.as_os_str().to_owned();
-    p.push(".partial");
-    PathBuf::from(p)
-}
-
 fn encode_partial(header: &PartialHeader, weights: &[u8], optim: &[u8]) -> Result<Vec<u8>, LearnError> {
     let json = serde_json::to_vec(header).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
     let mut out = Vec::with_capacity(8 + 24 + json.len() + weights.len() + optim.len());
@@ -923,30 +941,6 @@ pub fn load_checkpoint(cfg: &BcModelConfig, bytes: Vec<u8>, device: &Device) -> 
     Ok(model)
 }
 
-/// Writes `bytes` to `path` atomically (temporary file + rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
-    let io = |e: std::io::Error| LearnError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    };
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(io)?;
-    }
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".tmp{}", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
-}
-
-/// The cache directory: `$HARNESS_CACHE` or `target/harness-cache`.
-pub fn cache_dir() -> PathBuf {
-    std::env::var_os("HARNESS_CACHE")
-        .filter(|v| !v.is_empty())
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("target/harness-cache"))
-}
-
 /// What `train_or_load` returns.
 pub struct Loaded {
     pub model: BcModel,
@@ -1012,7 +1006,7 @@ pub fn train_or_load(
     let key = cfg.key();
     let path = checkpoint
         .map(Path::to_path_buf)
-        .unwrap_or_else(|| cache_dir().join(format!("bc-{}.bpk", &key[..16])));
+        .unwrap_or_else(|| cached_checkpoint(&cache_dir(), "bc", &key));
     let report_path = path.with_extension("json");
     let device = Device::flex();
     if !retrain && path.exists() {
@@ -1061,13 +1055,16 @@ pub fn train_or_load(
         code_version: CODE_VERSION.into(),
     };
     let json = serde_json::to_string_pretty(&report).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-    // Sidecars first, the checkpoint last: its presence marks a complete run.
-    write_atomic(&report_path, json.as_bytes())?;
-    write_atomic(&path.with_extension("curve.csv"), curve_csv(&trained.curve).as_bytes())?;
     curve_png(&path.with_extension("curve.png"), &trained.curve)?;
-    write_atomic(&path, &checkpoint_bytes(&trained.model)?)?;
-    // The run is complete: the partial state is no longer needed.
-    let _ = std::fs::remove_file(&partial);
+    Artifacts {
+        checkpoint: &path,
+        sidecars: vec![
+            (report_path, json.into_bytes()),
+            (path.with_extension("curve.csv"), curve_csv(&trained.curve).into_bytes()),
+        ],
+        checkpoint_bytes: checkpoint_bytes(&trained.model)?,
+    }
+    .write()?;
     Ok(Loaded {
         model: trained.model,
         path,

@@ -1,0 +1,608 @@
+//! One registry for every agent kind harness can build, learned or not,
+//! and the explicit context a build runs in. Suites, `harness train`,
+//! `harness check` and the distributed CIMRL commands all build through
+//! `build_agent(kind, name, params, &BuildContext)`; nothing here reads a
+//! process-wide switch. The non-learned kinds come from harness-agents'
+//! table; the learned kinds (BC, CIMRL, SAC) share one train-or-load
+//! (`trained_model` over the `Learned` trait) with the artifact convention
+//! of `crate::artifacts`, and report what they did through the context's
+//! `ProgressSink` instead of printing.
+
+use crate::artifacts::{Artifacts, cache_dir, cached_checkpoint};
+use crate::bc::train::{DataContext, train_or_load, with_data_context};
+use crate::bc::{BcAgent, BcGenerator, ModeChoice};
+use crate::error::LearnError;
+use crate::rl;
+use crate::{BcAgentParams, CimrlAgentParams, SacAgentParams};
+use burn::prelude::Device;
+use harness_core::Agent;
+use serde::de::DeserializeOwned;
+use std::any::Any;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// What a learned agent does about its checkpoint.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum BuildMode {
+    /// Load the checkpoint; a missing one is an error (`NotTrained`).
+    Load,
+    /// Load the checkpoint, training it first when it is missing
+    /// (`harness run`, `harness train`).
+    #[default]
+    Train,
+    /// Train even when the checkpoint exists (`harness train --retrain`).
+    Retrain,
+    /// Load the checkpoint when it exists, else untrained weights, never
+    /// written (`harness check`, the suite tests).
+    Check,
+}
+
+/// Where a library's progress lines go: the CLI renders them (on stderr),
+/// tests and tools may drop or collect them.
+pub trait ProgressSink: Send + Sync {
+    fn line(&self, line: &str);
+}
+
+/// Drops every line.
+pub struct Silent;
+
+impl ProgressSink for Silent {
+    fn line(&self, _: &str) {}
+}
+
+/// Everything an agent build may need from its caller.
+pub struct BuildContext {
+    /// Relative training-data paths resolve against this folder (the suite
+    /// file's), like the suite's sources.
+    pub suite_dir: PathBuf,
+    /// Replaces every training `data_root` (the CLI's `--data-root`).
+    pub data_root: Option<PathBuf>,
+    /// Where checkpoints without an explicit `checkpoint:` live.
+    pub cache: PathBuf,
+    pub mode: BuildMode,
+    pub progress: Arc<dyn ProgressSink>,
+    /// Models trained or loaded in this context, by checkpoint path: two
+    /// agents of one config (or CIMRL's BC prior and a BC agent) train or
+    /// load once, even with `Retrain`.
+    models: Mutex<BTreeMap<PathBuf, Arc<dyn Any + Send + Sync>>>,
+}
+
+impl BuildContext {
+    /// A context over `$HARNESS_CACHE` (see `artifacts::cache_dir`).
+    pub fn new(
+        suite_dir: PathBuf,
+        data_root: Option<PathBuf>,
+        mode: BuildMode,
+        progress: Arc<dyn ProgressSink>,
+    ) -> Self {
+        Self {
+            suite_dir,
+            data_root,
+            cache: cache_dir(),
+            mode,
+            progress,
+            models: Mutex::new(BTreeMap::new()),
+        }
+    }
+
+    /// Paths relative to the current directory, no override, silent.
+    pub fn standalone(mode: BuildMode) -> Self {
+        Self::new(PathBuf::new(), None, mode, Arc::new(Silent))
+    }
+
+    pub fn with_cache(mut self, cache: PathBuf) -> Self {
+        self.cache = cache;
+        self
+    }
+
+    pub fn data_context(&self) -> DataContext {
+        DataContext {
+            suite_dir: self.suite_dir.clone(),
+            data_root: self.data_root.clone(),
+        }
+    }
+
+    /// Runs `f` with training data resolving in this context.
+    pub fn scoped<T>(&self, f: impl FnOnce() -> T) -> T {
+        with_data_context(&self.data_context(), f)
+    }
+
+    fn remembered<M: Clone + 'static>(&self, path: &Path) -> Option<M> {
+        let models = self.models.lock().unwrap_or_else(|e| e.into_inner());
+        models.get(path).and_then(|m| m.downcast_ref::<M>()).cloned()
+    }
+
+    fn remember<M: Send + Sync + 'static>(&self, path: PathBuf, model: M) {
+        let mut models = self.models.lock().unwrap_or_else(|e| e.into_inner());
+        models.insert(path, Arc::new(model));
+    }
+}
+
+/// Why an agent could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error("unknown agent kind `{kind}`; known kinds: {known}")]
+    UnknownKind { kind: String, known: String },
+    #[error("bad params for agent kind `{kind}`: {message}")]
+    BadParams { kind: String, message: String },
+    #[error("bad params for agent kind `{kind}`: {source}")]
+    Learn {
+        kind: String,
+        #[source]
+        source: LearnError,
+    },
+}
+
+/// One registered agent kind.
+#[derive(Clone, Copy, Debug)]
+pub struct AgentKind {
+    pub kind: &'static str,
+    pub summary: &'static str,
+    /// Trains (or loads) a checkpoint when built.
+    pub learned: bool,
+}
+
+type LearnedBuild = fn(&str, &serde_json::Value, &BuildContext) -> Result<Box<dyn Agent>, LearnError>;
+
+/// The learned kinds: (kind, summary), in a fixed order.
+pub const LEARNED_KINDS: &[(&str, &str)] = &[
+    (
+        "bc_highest",
+        "learned multimodal BC trajectory generator (burn), executes the most probable of 6 modes",
+    ),
+    (
+        "bc_sample",
+        "learned multimodal BC trajectory generator (burn), samples a mode by probability (seeded)",
+    ),
+    (
+        "cimrl",
+        "CIMRL: recovery RL over BC (or BC + lane-lattice) candidate trajectories, trained in harness",
+    ),
+    (
+        "sac",
+        "continuous SAC: tanh-Gaussian policy over (acceleration, curvature), twin critics, trained in harness",
+    ),
+];
+
+/// The build of each of `LEARNED_KINDS`, in its order.
+const LEARNED_BUILDS: [LearnedBuild; 4] = [
+    |name, p, ctx| build_bc(name, p, ctx, ModeChoice::Highest),
+    |name, p, ctx| build_bc(name, p, ctx, ModeChoice::Sample),
+    build_cimrl,
+    build_sac,
+];
+
+fn learned_build(kind: &str) -> Option<LearnedBuild> {
+    let i = LEARNED_KINDS.iter().position(|(k, _)| *k == kind)?;
+    Some(LEARNED_BUILDS[i])
+}
+
+/// Every agent kind harness knows: the non-learned ones, then the learned.
+pub fn kinds() -> Vec<AgentKind> {
+    let plain = harness_agents::registry().iter().map(|k| AgentKind {
+        kind: k.kind,
+        summary: k.summary,
+        learned: false,
+    });
+    let learned = LEARNED_KINDS.iter().map(|(kind, summary)| AgentKind {
+        kind,
+        summary,
+        learned: true,
+    });
+    plain.chain(learned).collect()
+}
+
+/// True when `kind` is a learned kind.
+pub fn is_learned(kind: &str) -> bool {
+    learned_build(kind).is_some()
+}
+
+/// Builds the agent of `kind`, named `name` (its row in reports); learned
+/// kinds train or load their checkpoint as `ctx.mode` says.
+pub fn build_agent(
+    kind: &str,
+    name: &str,
+    params: &serde_json::Value,
+    ctx: &BuildContext,
+) -> Result<Box<dyn Agent>, BuildError> {
+    if let Some(build) = learned_build(kind) {
+        return ctx.scoped(|| build(name, params, ctx)).map_err(|e| match e {
+            LearnError::Params(message) => BuildError::BadParams {
+                kind: kind.to_string(),
+                message,
+            },
+            source => BuildError::Learn {
+                kind: kind.to_string(),
+                source,
+            },
+        });
+    }
+    harness_agents::build_agent(kind, name, params).map_err(|e| match e {
+        harness_agents::RegistryError::UnknownKind { kind, .. } => BuildError::UnknownKind {
+            kind,
+            known: kinds().iter().map(|k| k.kind).collect::<Vec<_>>().join(", "),
+        },
+        harness_agents::RegistryError::BadParams { kind, message } => BuildError::BadParams { kind, message },
+    })
+}
+
+/// A kind's suite `params:` (defaults when absent); unknown keys are errors.
+pub fn parse_params<T: DeserializeOwned + Default>(params: &serde_json::Value) -> Result<T, LearnError> {
+    if params.is_null() {
+        Ok(T::default())
+    } else {
+        serde_json::from_value(params.clone()).map_err(|e| LearnError::Params(e.to_string()))
+    }
+}
+
+fn build_bc(
+    name: &str,
+    params: &serde_json::Value,
+    ctx: &BuildContext,
+    choice: ModeChoice,
+) -> Result<Box<dyn Agent>, LearnError> {
+    let params: BcAgentParams = parse_params(params)?;
+    let model = trained_model::<Bc>(&params, ctx)?;
+    let generator = BcGenerator::new(name, model, params.train.model.clone());
+    Ok(Box::new(BcAgent::new(name, generator, choice)))
+}
+
+fn build_cimrl(name: &str, params: &serde_json::Value, ctx: &BuildContext) -> Result<Box<dyn Agent>, LearnError> {
+    let params: CimrlAgentParams = parse_params(params)?;
+    let net = trained_model::<Cimrl>(&params, ctx)?;
+    let priors = cimrl_priors(&params.train, ctx)?;
+    let policy = rl::cimrl::CimrlPolicy::new(net, params.train.clone(), priors);
+    Ok(Box::new(rl::cimrl::CimrlAgent::new(name, policy)))
+}
+
+fn build_sac(name: &str, params: &serde_json::Value, ctx: &BuildContext) -> Result<Box<dyn Agent>, LearnError> {
+    let params: SacAgentParams = parse_params(params)?;
+    let net = trained_model::<Sac>(&params, ctx)?;
+    let policy = rl::sac::SacPolicy::new(net, params.train.clone());
+    Ok(Box::new(rl::sac::SacAgent::new(name, policy)))
+}
+
+/// A learned kind, as the generic train-or-load sees it.
+pub trait Learned {
+    type Params;
+    type Model: Clone + Send + Sync + 'static;
+    /// The checkpoint file name's prefix (`bc`, `cimrl`, `sac`).
+    const PREFIX: &'static str;
+    fn validate(params: &Self::Params) -> Result<(), LearnError>;
+    /// The checkpoint key (SHA-256 hex of config, code version, data).
+    fn key(params: &Self::Params) -> String;
+    /// The agent's own `checkpoint:`, overriding the cache.
+    fn checkpoint(params: &Self::Params) -> Option<&Path>;
+    /// The agent's own `retrain:`.
+    fn retrain(params: &Self::Params) -> bool;
+    /// Weights of the config's shape, never trained (check builds).
+    fn untrained(params: &Self::Params) -> Self::Model;
+    /// Loads the checkpoint at `path`; returns the model and a report line.
+    fn load(params: &Self::Params, path: &Path) -> Result<(Self::Model, String), LearnError>;
+    /// Trains (resuming a partial of the same key unless `retrain`) and
+    /// writes the artifacts at `path`; returns the model and a report line.
+    fn train(
+        params: &Self::Params,
+        path: &Path,
+        retrain: bool,
+        ctx: &BuildContext,
+    ) -> Result<(Self::Model, String), LearnError>;
+}
+
+/// Where the checkpoint of `params` lives: its `checkpoint:`, or the cache
+/// file named by its key.
+pub fn checkpoint_path<L: Learned>(params: &L::Params, ctx: &BuildContext) -> PathBuf {
+    match L::checkpoint(params) {
+        Some(p) => p.to_path_buf(),
+        None => cached_checkpoint(&ctx.cache, L::PREFIX, &ctx.scoped(|| L::key(params))),
+    }
+}
+
+/// The one train-or-load of every learned kind: remembered in `ctx`, else
+/// loaded, trained or left untrained as `ctx.mode` (and the agent's own
+/// `retrain:`) says; one line on the progress sink says which.
+pub fn trained_model<L: Learned>(params: &L::Params, ctx: &BuildContext) -> Result<L::Model, LearnError> {
+    ctx.scoped(|| {
+        L::validate(params)?;
+        let path = checkpoint_path::<L>(params, ctx);
+        if let Some(model) = ctx.remembered::<L::Model>(&path) {
+            return Ok(model);
+        }
+        let exists = path.exists();
+        match ctx.mode {
+            BuildMode::Check if !exists => {
+                ctx.progress.line(&format!(
+                    "{}: {} is not trained yet; checking with untrained weights",
+                    L::PREFIX,
+                    path.display()
+                ));
+                return Ok(L::untrained(params));
+            }
+            BuildMode::Load if !exists => return Err(LearnError::NotTrained { path }),
+            _ => {}
+        }
+        let retrain = L::retrain(params) || ctx.mode == BuildMode::Retrain;
+        let (model, line) = if exists && !retrain {
+            L::load(params, &path)?
+        } else {
+            L::train(params, &path, retrain, ctx)?
+        };
+        ctx.progress.line(&line);
+        ctx.remember(path, model.clone());
+        Ok(model)
+    })
+}
+
+/// The behaviour-cloned motion generator (`bc_highest`, `bc_sample`, and
+/// CIMRL's prior).
+pub struct Bc;
+
+impl Learned for Bc {
+    type Params = BcAgentParams;
+    type Model = crate::bc::model::BcModel;
+    const PREFIX: &'static str = "bc";
+
+    fn validate(p: &BcAgentParams) -> Result<(), LearnError> {
+        p.train.validate().map_err(LearnError::Config)
+    }
+    fn key(p: &BcAgentParams) -> String {
+        p.train.key()
+    }
+    fn checkpoint(p: &BcAgentParams) -> Option<&Path> {
+        p.checkpoint.as_deref()
+    }
+    fn retrain(p: &BcAgentParams) -> bool {
+        p.retrain
+    }
+    fn untrained(p: &BcAgentParams) -> Self::Model {
+        p.train.model.init(p.train.seed, &Device::flex())
+    }
+    fn load(p: &BcAgentParams, path: &Path) -> Result<(Self::Model, String), LearnError> {
+        bc_train_or_load(p, path, false)
+    }
+    fn train(
+        p: &BcAgentParams,
+        path: &Path,
+        retrain: bool,
+        _: &BuildContext,
+    ) -> Result<(Self::Model, String), LearnError> {
+        bc_train_or_load(p, path, retrain)
+    }
+}
+
+/// BC's loading and training are one function (`bc::train::train_or_load`
+/// loads an existing checkpoint with its sidecar's validation metrics,
+/// which the report line shows).
+fn bc_train_or_load(
+    p: &BcAgentParams,
+    path: &Path,
+    retrain: bool,
+) -> Result<(crate::bc::model::BcModel, String), LearnError> {
+    let loaded = train_or_load(&p.train, Some(path), retrain, true)?;
+    let v = &loaded.report.validation;
+    let line = format!(
+        "bc: {} {} (validation: {} examples, minADE {:.2} m, minFDE {:.2} m, miss rate {:.1}%)",
+        if loaded.reused { "reused" } else { "trained" },
+        loaded.path.display(),
+        v.examples,
+        v.min_ade,
+        v.min_fde,
+        100.0 * v.miss_rate
+    );
+    Ok((loaded.model, line))
+}
+
+/// The CIMRL network (its BC prior is a `Bc` model of `train.bc`).
+pub struct Cimrl;
+
+impl Learned for Cimrl {
+    type Params = CimrlAgentParams;
+    type Model = rl::cimrl::model::CimrlNet;
+    const PREFIX: &'static str = "cimrl";
+
+    fn validate(p: &CimrlAgentParams) -> Result<(), LearnError> {
+        p.train.validate().map_err(LearnError::Config)
+    }
+    fn key(p: &CimrlAgentParams) -> String {
+        rl::cimrl::train::key(&p.train)
+    }
+    fn checkpoint(p: &CimrlAgentParams) -> Option<&Path> {
+        p.checkpoint.as_deref()
+    }
+    fn retrain(p: &CimrlAgentParams) -> bool {
+        p.retrain
+    }
+    fn untrained(p: &CimrlAgentParams) -> Self::Model {
+        p.train.net().init(p.train.seed, &Device::flex())
+    }
+    fn load(p: &CimrlAgentParams, path: &Path) -> Result<(Self::Model, String), LearnError> {
+        let bytes = read(path)?;
+        let net = rl::nn::load_module(p.train.net().init(0, &Device::flex()), bytes)?;
+        Ok((net, format!("cimrl: reused {}", path.display())))
+    }
+    fn train(
+        p: &CimrlAgentParams,
+        path: &Path,
+        _retrain: bool,
+        ctx: &BuildContext,
+    ) -> Result<(Self::Model, String), LearnError> {
+        let cfg = &p.train;
+        // The BC prior trains (or loads) first, outside the CIMRL timer;
+        // the trainer's later calls find it remembered in `ctx`.
+        drop(cimrl_priors(cfg, ctx)?);
+        let started = Instant::now();
+        let priors_for = || cimrl_priors(cfg, ctx).expect("BC prior loaded above");
+        let trained = rl::cimrl::train::train(cfg, &priors_for, Some(path), true, None)?;
+        let curve = write_rl_artifacts(path, &trained, &rl::cimrl::train::CURVE_PLOT, cfg, &Self::key(p))?;
+        let line = trained.summary("cimrl", path, started.elapsed().as_secs_f64(), &curve);
+        Ok((trained.net, line))
+    }
+}
+
+/// The continuous SAC policy.
+pub struct Sac;
+
+impl Learned for Sac {
+    type Params = SacAgentParams;
+    type Model = rl::sac::model::SacNet;
+    const PREFIX: &'static str = "sac";
+
+    fn validate(p: &SacAgentParams) -> Result<(), LearnError> {
+        p.train.validate().map_err(LearnError::Config)
+    }
+    fn key(p: &SacAgentParams) -> String {
+        rl::sac::train::key(&p.train)
+    }
+    fn checkpoint(p: &SacAgentParams) -> Option<&Path> {
+        p.checkpoint.as_deref()
+    }
+    fn retrain(p: &SacAgentParams) -> bool {
+        p.retrain
+    }
+    fn untrained(p: &SacAgentParams) -> Self::Model {
+        p.train.net().init(p.train.seed, &Device::flex())
+    }
+    fn load(p: &SacAgentParams, path: &Path) -> Result<(Self::Model, String), LearnError> {
+        let bytes = read(path)?;
+        let net = rl::nn::load_module(p.train.net().init(0, &Device::flex()), bytes)?;
+        Ok((net, format!("sac: reused {}", path.display())))
+    }
+    fn train(
+        p: &SacAgentParams,
+        path: &Path,
+        _retrain: bool,
+        _: &BuildContext,
+    ) -> Result<(Self::Model, String), LearnError> {
+        let started = Instant::now();
+        let trained = rl::sac::train::train(&p.train, Some(path), true, None)?;
+        let curve = write_rl_artifacts(path, &trained, &rl::sac::train::CURVE_PLOT, &p.train, &Self::key(p))?;
+        let line = trained.summary("sac", path, started.elapsed().as_secs_f64(), &curve);
+        Ok((trained.net, line))
+    }
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, LearnError> {
+    std::fs::read(path).map_err(|source| LearnError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// An RL training's artifacts: the config sidecar (config and key), the
+/// learning curve (CSV, PNG), then the checkpoint; returns the CSV path.
+pub fn write_rl_artifacts<N: burn::prelude::Module>(
+    path: &Path,
+    trained: &rl::nn::Trained<N>,
+    plot: &rl::nn::CurvePlot,
+    config: &impl serde::Serialize,
+    key: &str,
+) -> Result<PathBuf, LearnError> {
+    let csv = path.with_extension("curve.csv");
+    trained
+        .curve
+        .write_png(&path.with_extension("curve.png"), plot.title, plot.columns)?;
+    let json = serde_json::to_vec_pretty(&serde_json::json!({"key": key, "config": config}))
+        .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+    Artifacts {
+        checkpoint: path,
+        sidecars: vec![
+            (path.with_extension("json"), json),
+            (csv.clone(), trained.curve.csv().into_bytes()),
+        ],
+        checkpoint_bytes: rl::nn::module_bytes(&trained.net)?,
+    }
+    .write()?;
+    Ok(csv)
+}
+
+/// The BC model of `params`, trained or loaded in `ctx`.
+pub fn bc_model(params: &BcAgentParams, ctx: &BuildContext) -> Result<crate::bc::model::BcModel, LearnError> {
+    trained_model::<Bc>(params, ctx)
+}
+
+/// The CIMRL network of `params`, trained or loaded in `ctx`.
+pub fn cimrl_model(params: &CimrlAgentParams, ctx: &BuildContext) -> Result<rl::cimrl::model::CimrlNet, LearnError> {
+    trained_model::<Cimrl>(params, ctx)
+}
+
+/// The SAC network of `params`, trained or loaded in `ctx`.
+pub fn sac_model(params: &SacAgentParams, ctx: &BuildContext) -> Result<rl::sac::model::SacNet, LearnError> {
+    trained_model::<Sac>(params, ctx)
+}
+
+/// The priors of a CIMRL config (its BC generator trained or loaded in `ctx`).
+pub fn cimrl_priors(cfg: &rl::cimrl::CimrlConfig, ctx: &BuildContext) -> Result<rl::candidates::Priors, LearnError> {
+    let bc = bc_model(&cfg.bc, ctx)?;
+    Ok(rl::candidates::Priors::new(
+        cfg.priors,
+        BcGenerator::new("bc", bc, cfg.bc.train.model.clone()),
+        cfg.lattice.clone(),
+        cfg.max_candidates,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_registry_lists_every_kind_once_and_params_are_strict() {
+        let names: Vec<&str> = kinds().iter().map(|k| k.kind).collect();
+        assert_eq!(
+            names,
+            [
+                "expert",
+                "constant_velocity",
+                "idm",
+                "heuristic_best",
+                "bc_highest",
+                "bc_sample",
+                "cimrl",
+                "sac"
+            ]
+        );
+        let ctx = BuildContext::standalone(BuildMode::Check);
+        let err = build_agent("mtr", "x", &serde_json::Value::Null, &ctx)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("unknown agent kind `mtr`") && err.ends_with("bc_sample, cimrl, sac"),
+            "{err}"
+        );
+        for (kind, params) in [
+            ("bc_highest", serde_json::json!({"trian": {}})),
+            ("bc_sample", serde_json::json!({"train": {"stpes": 3}})),
+            ("cimrl", serde_json::json!({"train": {"iteratons": 3}})),
+            ("sac", serde_json::json!({"chekpoint": "x"})),
+            ("idm", serde_json::json!({"desired_sped": 3})),
+        ] {
+            let err = build_agent(kind, "x", &params, &ctx).err().unwrap();
+            assert!(matches!(err, BuildError::BadParams { .. }), "{kind}: {err}");
+        }
+    }
+
+    #[test]
+    fn load_mode_refuses_a_missing_checkpoint_and_check_mode_writes_nothing() {
+        let dir = std::env::temp_dir().join(format!("harness-registry-{}", std::process::id()));
+        let load = BuildContext::standalone(BuildMode::Load).with_cache(dir.clone());
+        let err = build_agent("sac", "sac", &serde_json::Value::Null, &load)
+            .err()
+            .unwrap();
+        assert!(
+            matches!(
+                &err,
+                BuildError::Learn {
+                    source: LearnError::NotTrained { .. },
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        let check = BuildContext::standalone(BuildMode::Check).with_cache(dir.clone());
+        build_agent("sac", "sac", &serde_json::Value::Null, &check).unwrap();
+        assert!(!dir.exists(), "a check build wrote into the cache");
+    }
+}

@@ -255,5 +255,8 @@ fn reactive_traffic_leaves_a_parked_car_parked() {
     let moving = sim.observation().sim.state(2, t);
     let logged = scene.log.state(2, t);
     assert!(moving.x > 20.0 + 1.0, "the moving car drives on under IDM: {moving:?}");
-    assert!((moving.x - logged.x).abs() > 1e-6, "IDM, not the log, moves it: {moving:?} vs {logged:?}");
+    assert!(
+        (moving.x - logged.x).abs() > 1e-6,
+        "IDM, not the log, moves it: {moving:?} vs {logged:?}"
+    );
 }

@@ -222,7 +222,10 @@ impl<'a> Simulation<'a> {
             // A parked object (one whose log never moves) stays on log
             // playback: it has no path to drive along, and IDM would
             // otherwise take a stalled car away at its desired speed.
-            let travel = pts.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum::<f64>();
+            let travel = pts
+                .windows(2)
+                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                .sum::<f64>();
             if travel < PARKED_TRAVEL_M {
                 paths.push(None);
                 continue;

@@ -22,6 +22,15 @@
 //!   (the paper's SAC log ADE of 0.58 m implies a log-anchored reward).
 //!   Where the log is invalid at the decision's end the cap and the decay
 //!   are dropped (plain progress).
+//! - `anchor: path` measures `d` differently: the ego's lateral offset
+//!   from the route (the logged path) plus how far it is ahead of the
+//!   logged ego along the route; lagging behind the log costs nothing
+//!   beyond the progress it forgoes. Why: with the pose anchor, an ego
+//!   that fell a few metres behind the log (a slow ego behind a stalled
+//!   car while the log pulls away through the next lane) is paid almost
+//!   nothing whatever it does, so passing and waiting look alike and a
+//!   learner never finds the pass; the path anchor keeps paying progress
+//!   along the logged path.
 //! - The earlier linear form (`log_anchored: false`): progress minus
 //!   `log_divergence_weight` times the divergence, both over delta*,
 //!   clipped to [0, 1] (kept for ablations).
@@ -61,6 +70,28 @@ pub struct RewardConfig {
     pub log_divergence_scale: f64,
     /// Progress beyond the log's that the anchored reward still pays, m.
     pub progress_slack: f64,
+    /// What the anchored reward's distance measures (module doc). Not
+    /// serialized at its default, so existing checkpoint keys stay.
+    #[serde(skip_serializing_if = "LogAnchor::is_pose")]
+    pub anchor: LogAnchor,
+}
+
+/// The distance the log-anchored task reward decays with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LogAnchor {
+    /// To the logged ego's pose at the same step.
+    #[default]
+    Pose,
+    /// Lateral offset from the logged path plus the lead over the logged
+    /// ego along it (lagging is free).
+    Path,
+}
+
+impl LogAnchor {
+    fn is_pose(&self) -> bool {
+        *self == LogAnchor::Pose
+    }
 }
 
 impl Default for RewardConfig {
@@ -73,6 +104,7 @@ impl Default for RewardConfig {
             log_anchored: true,
             log_divergence_scale: 2.5,
             progress_slack: 0.5,
+            anchor: LogAnchor::Pose,
         }
     }
 }
@@ -177,7 +209,11 @@ impl<'a> Env<'a> {
             match self.log_progress(start_step, self.sim.step()) {
                 Some(log_m) => {
                     let capped = progress_m.min(log_m.max(0.0) + self.reward.progress_slack);
-                    capped * (-divergence_m / self.reward.log_divergence_scale).exp()
+                    let d = match self.reward.anchor {
+                        LogAnchor::Pose => divergence_m,
+                        LogAnchor::Path => self.path_divergence().unwrap_or(divergence_m),
+                    };
+                    capped * (-d / self.reward.log_divergence_scale).exp()
                 }
                 None => progress_m,
             }
@@ -194,6 +230,23 @@ impl<'a> Env<'a> {
             done: self.done,
             violation_end,
         }
+    }
+
+    /// The path anchor's distance now: |lateral offset from the route| +
+    /// the ego's lead over the logged ego along it (None without a route
+    /// or a valid log).
+    fn path_divergence(&self) -> Option<f64> {
+        let obs = self.sim.observation();
+        let (scene, route, t) = (obs.scene, &obs.geometry.route, obs.step);
+        let log = &scene.log;
+        if !log.is_valid(scene.sdc, t) {
+            return None;
+        }
+        let ego = obs.sim.state(scene.sdc, t);
+        let on = route.project([ego.x, ego.y])?;
+        let i = log.idx(scene.sdc, t);
+        let logged = route.project([log.x[i], log.y[i]])?;
+        Some(on.lateral.abs() + (on.s - logged.s).max(0.0))
     }
 
     /// The logged ego's route progress from step `from` to step `to`
@@ -324,6 +377,34 @@ mod tests {
             assert!((o.progress - expected).abs() < 1e-6, "{o:?}");
             assert!(o.progress < last);
             last = o.progress;
+        }
+        // The path anchor: flat out on the logged path, the lead over the
+        // log is what decays the pay (no lateral offset here).
+        let path = RewardConfig {
+            anchor: LogAnchor::Path,
+            ..RewardConfig::default()
+        };
+        let mut env = Env::new(&scene, &geo, SimConfig::default(), path.clone());
+        let o = env.step(&fast);
+        let expected = (5.0 + path.progress_slack) * (-o.divergence_m / path.log_divergence_scale).exp() / 12.5;
+        assert!((o.progress - expected).abs() < 1e-6, "{o:?}");
+        // Lagging: a braking ego falls behind the log, which the pose
+        // anchor punishes and the path anchor does not.
+        let brake = Action::Bicycle(BicycleAction {
+            accel: -2.0,
+            curvature: 0.0,
+        });
+        let mut by_pose = Env::new(&scene, &geo, SimConfig::default(), reward.clone());
+        let mut by_path = Env::new(&scene, &geo, SimConfig::default(), path);
+        for _ in 0..3 {
+            let (p, q) = (by_pose.step(&brake), by_path.step(&brake));
+            assert_eq!(p.progress_m, q.progress_m);
+            assert!(q.divergence_m > 0.2, "{q:?}");
+            assert!(
+                (q.progress - q.progress_m / 12.5).abs() < 1e-6,
+                "lagging is free: {q:?}"
+            );
+            assert!(p.progress < q.progress, "{p:?} vs {q:?}");
         }
         // The linear form pays the extra progress minus 0.3 x divergence.
         let linear = RewardConfig {

@@ -27,7 +27,7 @@ pub fn temp_dir(tag: &str) -> PathBuf {
 /// SHA-256 of a file, hex.
 pub fn file_hash(path: &Path) -> String {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
-    Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect()
+    harness_core::fsio::hex(&Sha256::digest(&bytes))
 }
 
 /// Loads a suite of the repository by file name (e.g. "quick.yaml").

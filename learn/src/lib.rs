@@ -11,6 +11,7 @@ pub mod artifacts;
 pub mod bc;
 pub mod encoding;
 pub mod error;
+pub mod progress;
 pub mod registry;
 pub mod rl;
 
@@ -19,7 +20,8 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
 pub use error::LearnError;
-pub use registry::{BuildContext, BuildError, BuildMode, ProgressSink};
+pub use progress::ProgressSink;
+pub use registry::{BuildContext, BuildError, BuildMode};
 
 /// The learned agent kinds: (kind, summary), in a fixed order (the
 /// registry's `kinds()` lists them after the non-learned ones).
@@ -41,16 +43,24 @@ pub fn build_agent(
         .map_err(|e| e.to_string())
 }
 
-/// Suite `params:` of `bc_highest` / `bc_sample`.
+/// Suite `params:` of a learned kind: its training config (part of the
+/// checkpoint key), an explicit checkpoint, and whether to retrain.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct BcAgentParams {
-    pub train: TrainConfig,
+pub struct LearnedParams<C> {
+    pub train: C,
     /// Use (and write when missing) this checkpoint instead of the cache.
     pub checkpoint: Option<PathBuf>,
     /// Train even when the checkpoint exists.
     pub retrain: bool,
 }
+
+/// Suite `params:` of `bc_highest` / `bc_sample`.
+pub type BcAgentParams = LearnedParams<TrainConfig>;
+/// Suite `params:` of `cimrl`.
+pub type CimrlAgentParams = LearnedParams<rl::cimrl::CimrlConfig>;
+/// Suite `params:` of `sac`.
+pub type SacAgentParams = LearnedParams<rl::sac::SacConfig>;
 
 /// The context of callers that have none (examples, benches): paths
 /// relative to the current directory, training when missing, silent. One
@@ -70,26 +80,4 @@ pub fn bc_model(params: &BcAgentParams) -> Result<bc::model::BcModel, LearnError
 /// The CIMRL priors of `cfg` in the standalone context (see `bc_model`).
 pub fn cimrl_priors(cfg: &rl::cimrl::CimrlConfig) -> Result<rl::candidates::Priors, LearnError> {
     registry::cimrl_priors(cfg, standalone())
-}
-
-/// Suite `params:` of `cimrl`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CimrlAgentParams {
-    pub train: rl::cimrl::CimrlConfig,
-    /// Use (and write when missing) this checkpoint instead of the cache.
-    pub checkpoint: Option<PathBuf>,
-    /// Train even when the checkpoint exists.
-    pub retrain: bool,
-}
-
-/// Suite `params:` of `sac`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SacAgentParams {
-    pub train: rl::sac::SacConfig,
-    /// Use (and write when missing) this checkpoint instead of the cache.
-    pub checkpoint: Option<PathBuf>,
-    /// Train even when the checkpoint exists.
-    pub retrain: bool,
 }

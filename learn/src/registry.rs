@@ -9,11 +9,13 @@
 //! `ProgressSink` instead of printing.
 
 use crate::artifacts::{Artifacts, cache_dir, cached_checkpoint};
+use crate::bc::train::TrainConfig;
 use crate::bc::train::{DataContext, train_or_load, with_data_context};
 use crate::bc::{BcAgent, BcGenerator, ModeChoice};
 use crate::error::LearnError;
+pub use crate::progress::{ProgressSink, Silent};
 use crate::rl;
-use crate::{BcAgentParams, CimrlAgentParams, SacAgentParams};
+use crate::{BcAgentParams, CimrlAgentParams, LearnedParams, SacAgentParams};
 use burn::prelude::Device;
 use harness_core::Agent;
 use serde::de::DeserializeOwned;
@@ -37,19 +39,6 @@ pub enum BuildMode {
     /// Load the checkpoint when it exists, else untrained weights, never
     /// written (`harness check`, the suite tests).
     Check,
-}
-
-/// Where a library's progress lines go: the CLI renders them (on stderr),
-/// tests and tools may drop or collect them.
-pub trait ProgressSink: Send + Sync {
-    fn line(&self, line: &str);
-}
-
-/// Drops every line.
-pub struct Silent;
-
-impl ProgressSink for Silent {
-    fn line(&self, _: &str) {}
 }
 
 /// Everything an agent build may need from its caller.
@@ -264,27 +253,25 @@ fn build_sac(name: &str, params: &serde_json::Value, ctx: &BuildContext) -> Resu
     Ok(Box::new(rl::sac::SacAgent::new(name, policy)))
 }
 
-/// A learned kind, as the generic train-or-load sees it.
+/// A learned kind, as the generic train-or-load sees it. Its suite
+/// `params:` are a `LearnedParams` of its training config.
 pub trait Learned {
-    type Params;
+    /// The training config (`params.train:`), part of the checkpoint key.
+    type Config;
     type Model: Clone + Send + Sync + 'static;
     /// The checkpoint file name's prefix (`bc`, `cimrl`, `sac`).
     const PREFIX: &'static str;
-    fn validate(params: &Self::Params) -> Result<(), LearnError>;
+    fn validate(cfg: &Self::Config) -> Result<(), LearnError>;
     /// The checkpoint key (SHA-256 hex of config, code version, data).
-    fn key(params: &Self::Params) -> String;
-    /// The agent's own `checkpoint:`, overriding the cache.
-    fn checkpoint(params: &Self::Params) -> Option<&Path>;
-    /// The agent's own `retrain:`.
-    fn retrain(params: &Self::Params) -> bool;
+    fn key(cfg: &Self::Config) -> String;
     /// Weights of the config's shape, never trained (check builds).
-    fn untrained(params: &Self::Params) -> Self::Model;
+    fn untrained(cfg: &Self::Config) -> Self::Model;
     /// Loads the checkpoint at `path`; returns the model and a report line.
-    fn load(params: &Self::Params, path: &Path) -> Result<(Self::Model, String), LearnError>;
+    fn load(cfg: &Self::Config, path: &Path, ctx: &BuildContext) -> Result<(Self::Model, String), LearnError>;
     /// Trains (resuming a partial of the same key unless `retrain`) and
     /// writes the artifacts at `path`; returns the model and a report line.
     fn train(
-        params: &Self::Params,
+        cfg: &Self::Config,
         path: &Path,
         retrain: bool,
         ctx: &BuildContext,
@@ -293,19 +280,23 @@ pub trait Learned {
 
 /// Where the checkpoint of `params` lives: its `checkpoint:`, or the cache
 /// file named by its key.
-pub fn checkpoint_path<L: Learned>(params: &L::Params, ctx: &BuildContext) -> PathBuf {
-    match L::checkpoint(params) {
-        Some(p) => p.to_path_buf(),
-        None => cached_checkpoint(&ctx.cache, L::PREFIX, &ctx.scoped(|| L::key(params))),
+pub fn checkpoint_path<L: Learned>(params: &LearnedParams<L::Config>, ctx: &BuildContext) -> PathBuf {
+    match &params.checkpoint {
+        Some(p) => p.clone(),
+        None => cached_checkpoint(&ctx.cache, L::PREFIX, &ctx.scoped(|| L::key(&params.train))),
     }
 }
 
 /// The one train-or-load of every learned kind: remembered in `ctx`, else
 /// loaded, trained or left untrained as `ctx.mode` (and the agent's own
 /// `retrain:`) says; one line on the progress sink says which.
-pub fn trained_model<L: Learned>(params: &L::Params, ctx: &BuildContext) -> Result<L::Model, LearnError> {
+pub fn trained_model<L: Learned>(
+    params: &LearnedParams<L::Config>,
+    ctx: &BuildContext,
+) -> Result<L::Model, LearnError> {
     ctx.scoped(|| {
-        L::validate(params)?;
+        let cfg = &params.train;
+        L::validate(cfg)?;
         let path = checkpoint_path::<L>(params, ctx);
         if let Some(model) = ctx.remembered::<L::Model>(&path) {
             return Ok(model);
@@ -318,16 +309,16 @@ pub fn trained_model<L: Learned>(params: &L::Params, ctx: &BuildContext) -> Resu
                     L::PREFIX,
                     path.display()
                 ));
-                return Ok(L::untrained(params));
+                return Ok(L::untrained(cfg));
             }
             BuildMode::Load if !exists => return Err(LearnError::NotTrained { path }),
             _ => {}
         }
-        let retrain = L::retrain(params) || ctx.mode == BuildMode::Retrain;
+        let retrain = params.retrain || ctx.mode == BuildMode::Retrain;
         let (model, line) = if exists && !retrain {
-            L::load(params, &path)?
+            L::load(cfg, &path, ctx)?
         } else {
-            L::train(params, &path, retrain, ctx)?
+            L::train(cfg, &path, retrain, ctx)?
         };
         ctx.progress.line(&line);
         ctx.remember(path, model.clone());
@@ -340,35 +331,29 @@ pub fn trained_model<L: Learned>(params: &L::Params, ctx: &BuildContext) -> Resu
 pub struct Bc;
 
 impl Learned for Bc {
-    type Params = BcAgentParams;
+    type Config = TrainConfig;
     type Model = crate::bc::model::BcModel;
     const PREFIX: &'static str = "bc";
 
-    fn validate(p: &BcAgentParams) -> Result<(), LearnError> {
-        p.train.validate().map_err(LearnError::Config)
+    fn validate(cfg: &TrainConfig) -> Result<(), LearnError> {
+        cfg.validate().map_err(LearnError::Config)
     }
-    fn key(p: &BcAgentParams) -> String {
-        p.train.key()
+    fn key(cfg: &TrainConfig) -> String {
+        cfg.key()
     }
-    fn checkpoint(p: &BcAgentParams) -> Option<&Path> {
-        p.checkpoint.as_deref()
+    fn untrained(cfg: &TrainConfig) -> Self::Model {
+        cfg.model.init(cfg.seed, &Device::flex())
     }
-    fn retrain(p: &BcAgentParams) -> bool {
-        p.retrain
-    }
-    fn untrained(p: &BcAgentParams) -> Self::Model {
-        p.train.model.init(p.train.seed, &Device::flex())
-    }
-    fn load(p: &BcAgentParams, path: &Path) -> Result<(Self::Model, String), LearnError> {
-        bc_train_or_load(p, path, false)
+    fn load(cfg: &TrainConfig, path: &Path, ctx: &BuildContext) -> Result<(Self::Model, String), LearnError> {
+        bc_train_or_load(cfg, path, false, ctx)
     }
     fn train(
-        p: &BcAgentParams,
+        cfg: &TrainConfig,
         path: &Path,
         retrain: bool,
-        _: &BuildContext,
+        ctx: &BuildContext,
     ) -> Result<(Self::Model, String), LearnError> {
-        bc_train_or_load(p, path, retrain)
+        bc_train_or_load(cfg, path, retrain, ctx)
     }
 }
 
@@ -376,11 +361,12 @@ impl Learned for Bc {
 /// loads an existing checkpoint with its sidecar's validation metrics,
 /// which the report line shows).
 fn bc_train_or_load(
-    p: &BcAgentParams,
+    cfg: &TrainConfig,
     path: &Path,
     retrain: bool,
+    ctx: &BuildContext,
 ) -> Result<(crate::bc::model::BcModel, String), LearnError> {
-    let loaded = train_or_load(&p.train, Some(path), retrain, true)?;
+    let loaded = train_or_load(cfg, Some(path), retrain, Some(ctx.progress.as_ref()))?;
     let v = &loaded.report.validation;
     let line = format!(
         "bc: {} {} (validation: {} examples, minADE {:.2} m, minFDE {:.2} m, miss rate {:.1}%)",
@@ -398,45 +384,36 @@ fn bc_train_or_load(
 pub struct Cimrl;
 
 impl Learned for Cimrl {
-    type Params = CimrlAgentParams;
+    type Config = rl::cimrl::CimrlConfig;
     type Model = rl::cimrl::model::CimrlNet;
     const PREFIX: &'static str = "cimrl";
 
-    fn validate(p: &CimrlAgentParams) -> Result<(), LearnError> {
-        p.train.validate().map_err(LearnError::Config)
+    fn validate(cfg: &Self::Config) -> Result<(), LearnError> {
+        cfg.validate().map_err(LearnError::Config)
     }
-    fn key(p: &CimrlAgentParams) -> String {
-        rl::cimrl::train::key(&p.train)
+    fn key(cfg: &Self::Config) -> String {
+        rl::cimrl::train::key(cfg)
     }
-    fn checkpoint(p: &CimrlAgentParams) -> Option<&Path> {
-        p.checkpoint.as_deref()
+    fn untrained(cfg: &Self::Config) -> Self::Model {
+        cfg.net().init(cfg.seed, &Device::flex())
     }
-    fn retrain(p: &CimrlAgentParams) -> bool {
-        p.retrain
-    }
-    fn untrained(p: &CimrlAgentParams) -> Self::Model {
-        p.train.net().init(p.train.seed, &Device::flex())
-    }
-    fn load(p: &CimrlAgentParams, path: &Path) -> Result<(Self::Model, String), LearnError> {
-        let bytes = read(path)?;
-        let net = rl::nn::load_module(p.train.net().init(0, &Device::flex()), bytes)?;
-        Ok((net, format!("cimrl: reused {}", path.display())))
+    fn load(cfg: &Self::Config, path: &Path, _: &BuildContext) -> Result<(Self::Model, String), LearnError> {
+        load_rl(cfg.net().init(0, &Device::flex()), path, Self::PREFIX)
     }
     fn train(
-        p: &CimrlAgentParams,
+        cfg: &Self::Config,
         path: &Path,
         _retrain: bool,
         ctx: &BuildContext,
     ) -> Result<(Self::Model, String), LearnError> {
-        let cfg = &p.train;
         // The BC prior trains (or loads) first, outside the CIMRL timer;
         // the trainer's later calls find it remembered in `ctx`.
         drop(cimrl_priors(cfg, ctx)?);
         let started = Instant::now();
         let priors_for = || cimrl_priors(cfg, ctx).expect("BC prior loaded above");
         let trained = rl::cimrl::train::train(cfg, &priors_for, Some(path), true, None)?;
-        let curve = write_rl_artifacts(path, &trained, &rl::cimrl::train::CURVE_PLOT, cfg, &Self::key(p))?;
-        let line = trained.summary("cimrl", path, started.elapsed().as_secs_f64(), &curve);
+        let curve = write_rl_artifacts(path, &trained, &rl::cimrl::train::CURVE_PLOT, cfg, &Self::key(cfg))?;
+        let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))
     }
 }
@@ -445,49 +422,45 @@ impl Learned for Cimrl {
 pub struct Sac;
 
 impl Learned for Sac {
-    type Params = SacAgentParams;
+    type Config = rl::sac::SacConfig;
     type Model = rl::sac::model::SacNet;
     const PREFIX: &'static str = "sac";
 
-    fn validate(p: &SacAgentParams) -> Result<(), LearnError> {
-        p.train.validate().map_err(LearnError::Config)
+    fn validate(cfg: &Self::Config) -> Result<(), LearnError> {
+        cfg.validate().map_err(LearnError::Config)
     }
-    fn key(p: &SacAgentParams) -> String {
-        rl::sac::train::key(&p.train)
+    fn key(cfg: &Self::Config) -> String {
+        rl::sac::train::key(cfg)
     }
-    fn checkpoint(p: &SacAgentParams) -> Option<&Path> {
-        p.checkpoint.as_deref()
+    fn untrained(cfg: &Self::Config) -> Self::Model {
+        cfg.net().init(cfg.seed, &Device::flex())
     }
-    fn retrain(p: &SacAgentParams) -> bool {
-        p.retrain
-    }
-    fn untrained(p: &SacAgentParams) -> Self::Model {
-        p.train.net().init(p.train.seed, &Device::flex())
-    }
-    fn load(p: &SacAgentParams, path: &Path) -> Result<(Self::Model, String), LearnError> {
-        let bytes = read(path)?;
-        let net = rl::nn::load_module(p.train.net().init(0, &Device::flex()), bytes)?;
-        Ok((net, format!("sac: reused {}", path.display())))
+    fn load(cfg: &Self::Config, path: &Path, _: &BuildContext) -> Result<(Self::Model, String), LearnError> {
+        load_rl(cfg.net().init(0, &Device::flex()), path, Self::PREFIX)
     }
     fn train(
-        p: &SacAgentParams,
+        cfg: &Self::Config,
         path: &Path,
         _retrain: bool,
         _: &BuildContext,
     ) -> Result<(Self::Model, String), LearnError> {
         let started = Instant::now();
-        let trained = rl::sac::train::train(&p.train, Some(path), true, None)?;
-        let curve = write_rl_artifacts(path, &trained, &rl::sac::train::CURVE_PLOT, &p.train, &Self::key(p))?;
-        let line = trained.summary("sac", path, started.elapsed().as_secs_f64(), &curve);
+        let trained = rl::sac::train::train(cfg, Some(path), true, None)?;
+        let curve = write_rl_artifacts(path, &trained, &rl::sac::train::CURVE_PLOT, cfg, &Self::key(cfg))?;
+        let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))
     }
 }
 
-fn read(path: &Path) -> Result<Vec<u8>, LearnError> {
-    std::fs::read(path).map_err(|source| LearnError::Io {
+/// An RL network of `shape`'s shape with the checkpoint's weights, and its
+/// report line.
+fn load_rl<N: burn::prelude::Module>(shape: N, path: &Path, prefix: &str) -> Result<(N, String), LearnError> {
+    let bytes = std::fs::read(path).map_err(|source| LearnError::Io {
         path: path.to_path_buf(),
         source,
-    })
+    })?;
+    let net = rl::nn::load_module(shape, bytes)?;
+    Ok((net, format!("{prefix}: reused {}", path.display())))
 }
 
 /// An RL training's artifacts: the config sidecar (config and key), the

@@ -23,28 +23,22 @@
 //! logs `num_steps` steps at 10 Hz; the SDC is a moving logged vehicle that
 //! interacts with traffic (a close leader, an event, a turn or a merge).
 //!
-//! Module map: `params` (YAML keys, validation), `path` (sampled curves and
-//! lane projection), `road` (lane graph and map model), `freeway` and
-//! `intersection` (road geometry per family), `spawn` (vehicles, drivers,
-//! initial placement), `traffic` (IDM, MOBIL, steering, bicycle steps),
-//! `events` (hard events), `assemble` (scene assembly, SDC, route, tags).
+//!
+//! The generator lives in `procedural`; the other sources (real-log
+//! readers, families, mining, MCAP corpora) sit beside it and share
+//! `source`'s registry.
 
-pub mod assemble;
-pub mod draw;
-pub mod events;
+pub mod compose;
 pub mod families;
-pub mod freeway;
-pub mod intersection;
 pub mod mcap_corpus;
 pub mod mcap_read;
 pub mod mining;
-pub mod params;
-pub mod path;
+pub mod procedural;
 pub mod readers;
-pub mod road;
 pub mod source;
-pub mod spawn;
-pub mod traffic;
+
+// The generator's modules at their old paths (`harness_scenarios::road`, ...).
+pub use procedural::{assemble, draw, events, freeway, intersection, params, path, road, spawn, traffic};
 
 pub use assemble::generate_scene;
 pub use params::{EventProbabilities, FamilyWeights, ParamError, ProceduralParams, Range};

@@ -60,7 +60,7 @@ pub struct FileDigest {
 
 /// SHA-256 of bytes, lowercase hex.
 pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+    harness_core::fsio::hex(&Sha256::digest(bytes))
 }
 
 /// The digest of the file at `dir/rel`.

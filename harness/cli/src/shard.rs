@@ -157,7 +157,7 @@ pub fn suite_hash(suite: &Suite) -> String {
         )
         .as_bytes(),
     );
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    harness_core::fsio::hex(&h.finalize())
 }
 
 /// Total (scene, agent, episode) units of a suite.

@@ -14,7 +14,6 @@
 //! `harness mine` writes and rebuilds exactly those scenes from the
 //! recorded source.
 
-use harness_core::Scene;
 use harness_core::rng::derive_rng;
 use harness_core::sim::{MetricScope, OtherAgents, SimConfig};
 use harness_core::{Agent, DEFAULT_ACTION_REPEAT};
@@ -379,7 +378,7 @@ fn draw_point(params: &BTreeMap<String, Dist>, rng: &mut harness_core::rng::Harn
                 }
                 _ => {
                     let (a, b) = (lo.as_f64().unwrap_or(0.0), hi.as_f64().unwrap_or(0.0));
-                    let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+                    let u = harness_core::rng::unit_f64(rng);
                     let x = ((a + u * (b - a)) * 1000.0).round() / 1000.0;
                     serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number)
                 }
@@ -390,86 +389,8 @@ fn draw_point(params: &BTreeMap<String, Dist>, rng: &mut harness_core::rng::Harn
     point
 }
 
-/// Hamilton's largest-remainder allocation of `total` by `weights`: each
-/// gets the floor of its quota, the rest go one each to the largest
-/// fractional parts (ties to the earlier component). Deterministic, sums
-/// to `total`.
-pub fn largest_remainder(total: u64, weights: &[f64]) -> Vec<u64> {
-    let sum: f64 = weights.iter().sum();
-    if weights.is_empty() || sum.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-        return vec![0; weights.len()];
-    }
-    let quotas: Vec<f64> = weights.iter().map(|w| total as f64 * w / sum).collect();
-    let mut alloc: Vec<u64> = quotas.iter().map(|q| q.floor() as u64).collect();
-    let given: u64 = alloc.iter().sum();
-    let mut order: Vec<usize> = (0..weights.len()).collect();
-    order.sort_by(|&a, &b| {
-        let (fa, fb) = (quotas[a] - quotas[a].floor(), quotas[b] - quotas[b].floor());
-        fb.total_cmp(&fa).then(a.cmp(&b))
-    });
-    for &i in order.iter().cycle().take(total.saturating_sub(given) as usize) {
-        alloc[i] += 1;
-    }
-    alloc
-}
-
-/// `kind: mix`: its components' scenes one after the other, each tagged
-/// `mix:<component>`.
-struct MixSource {
-    parts: Vec<(String, Box<dyn ScenarioSource>)>,
-}
-
-impl ScenarioSource for MixSource {
-    fn len(&self) -> u64 {
-        self.parts.iter().map(|p| p.1.len()).sum()
-    }
-
-    fn scene(&self, index: u64) -> Result<Scene, SourceError> {
-        let mut i = index;
-        for (name, part) in &self.parts {
-            if i < part.len() {
-                let mut scene = part.scene(i)?;
-                harness_scenarios::families::push_tags(&mut scene, [format!("mix:{name}")]);
-                return Ok(scene);
-            }
-            i -= part.len();
-        }
-        Err(SourceError::BadParams {
-            field: None,
-            message: format!("scene {index} beyond the {} scenes of the mix", self.len()),
-        })
-    }
-}
-
-/// `kind: mined`: the scenes a `harness mine` index selected, rebuilt from
-/// the source it recorded, tagged with their score bucket.
-struct MinedSource {
-    base: Box<dyn ScenarioSource>,
-    /// (base index, score).
-    selected: Vec<(u64, Option<f64>)>,
-}
-
-impl ScenarioSource for MinedSource {
-    fn len(&self) -> u64 {
-        self.selected.len() as u64
-    }
-
-    fn scene(&self, index: u64) -> Result<Scene, SourceError> {
-        let (i, score) = self
-            .selected
-            .get(index as usize)
-            .ok_or_else(|| SourceError::BadParams {
-                field: None,
-                message: format!("scene {index} beyond the {} mined scenes", self.selected.len()),
-            })?;
-        let mut scene = self.base.scene(*i)?;
-        if let Some(sc) = score {
-            let b = harness_scenarios::families::bucket(*sc, &[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]);
-            harness_scenarios::families::push_tags(&mut scene, [format!("mined:score={b}")]);
-        }
-        Ok(scene)
-    }
-}
+pub use harness_scenarios::compose::largest_remainder;
+use harness_scenarios::compose::{MinedSource, MixSource};
 
 /// One agent as written.
 #[derive(Debug, Deserialize)]
@@ -1119,7 +1040,7 @@ impl Resolver<'_> {
         Ok(Source {
             name: name.clone(),
             kind: "mix".into(),
-            scenes: Box::new(MixSource { parts }),
+            scenes: Box::new(MixSource::new(parts)),
             entry: name,
             sweep: None,
             spec: Value::Null,
@@ -1217,7 +1138,7 @@ impl Resolver<'_> {
                 }
             }
         }
-        Ok(Box::new(MinedSource { base, selected: picks }))
+        Ok(Box::new(MinedSource::new(base, picks)))
     }
 
     /// `include:` another suite file's sources (optionally only `sources:`).

@@ -9,7 +9,7 @@ use crate::dynamics::{BicycleAction, ObjectState};
 use crate::geometry::OrientedBox;
 use crate::rng::HarnessRng;
 use crate::scene::{Scene, Trajectories};
-use crate::sim::SceneGeometry;
+use crate::scene_geometry::SceneGeometry;
 use std::any::Any;
 
 /// What an agent asks the ego to do until its next decision.

@@ -170,6 +170,15 @@ impl Drop for AtomicFile {
     }
 }
 
+/// Lower-case hex of `bytes` (digests in keys, manifests and file names).
+pub fn hex(bytes: &[u8]) -> String {
+    use std::fmt::Write as _;
+    bytes.iter().fold(String::with_capacity(bytes.len() * 2), |mut s, b| {
+        let _ = write!(s, "{b:02x}");
+        s
+    })
+}
+
 /// Writes `bytes` to `path` atomically: a reader (or a later run) sees the
 /// old file or the whole new one, never a part.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {

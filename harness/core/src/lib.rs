@@ -16,8 +16,10 @@ pub mod idm;
 pub mod metrics;
 pub mod rng;
 pub mod roadgraph;
+pub mod rollout;
 pub mod route_paths;
 pub mod scene;
+pub mod scene_geometry;
 pub mod sim;
 pub mod synthetic;
 

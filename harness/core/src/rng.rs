@@ -72,3 +72,12 @@ mod tests {
         assert_eq!(stable_hash("a"), 0xaf63_dc4c_8601_ec8c);
     }
 }
+
+/// Uniform in [0, 1) from the top 53 bits of one draw: the one formula
+/// every seeded uniform in harness uses (a distribution crate's algorithm
+/// could change between versions and with it every result).
+#[inline]
+pub fn unit_f64(rng: &mut HarnessRng) -> f64 {
+    use rand::Rng as _;
+    (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+}

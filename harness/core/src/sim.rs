@@ -6,7 +6,7 @@
 //! fails: non-finite actions are replaced by constant velocity and
 //! out-of-range ones clipped, and the episode counts both.
 
-use crate::agent::{Action, Agent, AgentError, AgentMemory, Decision, Observation};
+use crate::agent::{Action, Observation};
 use crate::dynamics::{BicycleAction, ObjectState, bicycle_step, is_kinematically_infeasible, track_waypoint};
 use crate::episode::{EpisodeMetrics, StepRecord};
 use crate::geometry::OrientedBox;
@@ -14,12 +14,15 @@ use crate::idm::{IdmParams, Leader, idm_accel};
 use crate::metrics::{
     AllObjectScratch, ObjectStepCounts, all_object_step, ego_at_fault, first_overlap, max_corner_edge_distance,
 };
-use crate::rng::HarnessRng;
-use crate::roadgraph::{ArcPolyline, RoadEdgeIndex};
-use crate::route_paths::SdcPaths;
+use crate::roadgraph::ArcPolyline;
 use crate::scene::{Scene, Trajectories};
 use crate::{DEFAULT_ACTION_REPEAT, DT};
 use serde::{Deserialize, Serialize};
+
+// The old paths of what moved out: the per-scene precomputation and the
+// rollout loop.
+pub use crate::rollout::{run_episode, run_lockstep};
+pub use crate::scene_geometry::SceneGeometry;
 
 /// How the non-ego objects move.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -61,51 +64,6 @@ impl Default for SimConfig {
             other_agents: OtherAgents::LogPlayback,
             metric_scope: MetricScope::Ego,
             record_steps: false,
-        }
-    }
-}
-
-/// Per-scene precomputation shared by every episode of the scene.
-pub struct SceneGeometry {
-    pub edges: RoadEdgeIndex,
-    pub route: ArcPolyline,
-    /// The SDC's lane-graph paths, for Waymax's route metrics.
-    pub paths: SdcPaths,
-    /// Route arc length of the logged ego at the current index.
-    log_start_s: f64,
-    /// Route progress of the logged ego at its last valid step, m.
-    pub log_progress: f64,
-    /// Path length the logged ego drives over the episode, m.
-    pub log_path_length: f64,
-}
-
-impl SceneGeometry {
-    pub fn new(scene: &Scene) -> Self {
-        let edges = RoadEdgeIndex::new(&scene.map);
-        let route = ArcPolyline::new(&scene.route);
-        let ego = scene.sdc;
-        let log = &scene.log;
-        let xy = |t: usize| [log.x[log.idx(ego, t)], log.y[log.idx(ego, t)]];
-        let s_of = |p: [f64; 2]| route.project(p).map_or(0.0, |pr| pr.s);
-        let t0 = scene.current_index;
-        let log_start_s = s_of(xy(t0));
-        let mut last = t0;
-        let mut path = 0.0;
-        for t in t0 + 1..log.num_steps {
-            if log.is_valid(ego, t) {
-                let (a, b) = (xy(last), xy(t));
-                path += (b[0] - a[0]).hypot(b[1] - a[1]);
-                last = t;
-            }
-        }
-        let log_progress = s_of(xy(last)) - log_start_s;
-        Self {
-            edges,
-            route,
-            paths: SdcPaths::new(scene),
-            log_start_s,
-            log_progress,
-            log_path_length: path,
         }
     }
 }
@@ -508,64 +466,4 @@ impl<'a> Simulation<'a> {
         };
         (metrics, self.records)
     }
-}
-
-/// Runs episodes to their end in lock-step: each round collects the
-/// decisions of every live episode, asks `agent` for all of them in one
-/// batched `act`, hands each action to `on_action(episode, action)` and
-/// applies it. `rngs[k]` is episode k's agent stream.
-pub fn run_lockstep(
-    agent: &dyn Agent,
-    sims: &mut [Simulation<'_>],
-    rngs: &mut [HarnessRng],
-    mut on_action: impl FnMut(usize, &Action) -> Result<(), AgentError>,
-) -> Result<(), AgentError> {
-    let mut memories: Vec<AgentMemory> = sims.iter().map(|s| agent.begin_episode(&s.observation())).collect();
-    loop {
-        let live: Vec<usize> = (0..sims.len()).filter(|&k| !sims[k].done()).collect();
-        if live.is_empty() {
-            return Ok(());
-        }
-        let actions = {
-            let mut decisions: Vec<Decision> = sims
-                .iter()
-                .zip(rngs.iter_mut())
-                .zip(memories.iter_mut())
-                .filter(|((s, _), _)| !s.done())
-                .map(|((s, rng), memory)| Decision {
-                    obs: s.observation(),
-                    rng,
-                    memory,
-                })
-                .collect();
-            agent.act(&mut decisions)?
-        };
-        if actions.len() != live.len() {
-            return Err(AgentError::WrongCount {
-                agent: agent.name().to_string(),
-                expected: live.len(),
-                got: actions.len(),
-            });
-        }
-        for (a, &k) in actions.iter().zip(&live) {
-            on_action(k, a)?;
-            sims[k].apply(a);
-        }
-    }
-}
-
-/// Runs one episode of `agent` on `scene` to its end and returns its
-/// metrics and step records (`rng` is the episode's agent stream).
-pub fn run_episode(
-    agent: &dyn Agent,
-    scene: &Scene,
-    geo: &SceneGeometry,
-    cfg: SimConfig,
-    rng: HarnessRng,
-) -> Result<(EpisodeMetrics, Vec<StepRecord>), AgentError> {
-    let mut sims = [Simulation::new(scene, geo, cfg)];
-    let mut rngs = [rng];
-    run_lockstep(agent, &mut sims, &mut rngs, |_, _| Ok(()))?;
-    let [sim] = sims;
-    Ok(sim.finish())
 }

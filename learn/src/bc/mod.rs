@@ -9,7 +9,12 @@
 //! probability from the decision's own RNG; both replan every decision.
 //! Inference runs on the Flex CPU backend without autodiff.
 
+pub mod checkpoint;
+pub mod config;
+pub mod data;
+pub mod eval;
 pub mod model;
+pub mod partial;
 pub mod train;
 
 use crate::encoding::{Encoded, encode_observation};
@@ -18,7 +23,6 @@ use harness_agents::motion::to_ego_waypoints;
 use harness_agents::{Candidate, MotionGenerator};
 use harness_core::{Action, Agent, AgentError, DT, Decision, ObjectState, Observation};
 use model::{BcInput, BcModel, BcModelConfig};
-use rand::Rng;
 
 /// The BC network as a motion generator.
 pub struct BcGenerator {
@@ -239,7 +243,7 @@ impl Agent for BcAgent {
                         .enumerate()
                         .fold(0, |best, (i, p)| if *p > probs[best] { i } else { best }),
                     ModeChoice::Sample => {
-                        let u = (d.rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+                        let u = harness_core::rng::unit_f64(d.rng);
                         pick_by_probability(&probs, u)
                     }
                 };

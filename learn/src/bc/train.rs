@@ -34,607 +34,28 @@
 //! per-mode ADE `[B, M]` picks the winner (one-hot `[B, M]`), the loss is
 //! a scalar.
 
-use crate::artifacts::{Artifacts, cached_checkpoint};
+use super::{eval::*, partial::*};
 pub use crate::artifacts::{cache_dir, partial_path, write_atomic};
 use crate::bc::model::{BcInput, BcModel, BcModelConfig};
-use crate::encoding::{EgoView, Encoded, encode, logged_route};
+use crate::encoding::Encoded;
 use crate::error::LearnError;
+use crate::progress::ProgressSink;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
-use burn::store::{BurnpackStore, ModuleSnapshot};
 use burn::tensor::activation::log_softmax;
 use harness_core::rng::{HarnessRng, rng_from_seed};
-use harness_core::roadgraph::ArcPolyline;
-use harness_core::{ObjectType, Scene};
-use harness_scenarios::readers::log_replay::{self, LogFormat, LogReplayParams, LogReplaySource};
-use harness_scenarios::readers::route::{ROUTE_EXTENSION_M, ego_route};
-use harness_scenarios::readers::{Recording, commonroad, womd_json, womd_tf_example, womd_tfrecord};
-use harness_scenarios::{ProceduralParams, ScenarioSource, SourceContext, generate_scene};
 use rand::Rng;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::path::Path;
 use std::time::Instant;
 
-/// Bump when a change to the encoding, model or training changes what a
-/// config produces: it is part of every checkpoint key.
-pub const CODE_VERSION: &str = "bc-1";
-
-/// A miss: the best mode's final error above this, m.
-pub const MISS_THRESHOLD: f64 = 2.0;
-
-/// How to train (suite `params.train:` of the BC agents).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainConfig {
-    /// Procedural scenes generated for training and validation.
-    pub scenes: u64,
-    /// Seed of the training scenes, the weights and the batch order. Keep
-    /// it different from the evaluation suite's seed.
-    pub seed: u64,
-    /// Optimiser steps.
-    pub steps: usize,
-    /// Examples per step.
-    pub batch: usize,
-    /// Adam learning rate.
-    pub lr: f64,
-    /// Decision steps of the examples: every `step_stride` steps from the
-    /// scene's current index.
-    pub step_stride: usize,
-    /// Scene `i` is validation iff `i % validation_every == validation_every - 1`.
-    pub validation_every: u64,
-    /// Steps between validation points of the learning curve.
-    pub eval_every: usize,
-    /// The generator's parameters for the training scenes.
-    pub procedural: ProceduralParams,
-    pub model: BcModelConfig,
-    /// Train on recorded logs instead of the procedural corpus (`scenes`
-    /// and `procedural` are then unused). Absent by default, and then not
-    /// serialized, so the default config keeps its checkpoint key.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub data: Option<TrainData>,
-}
-
-/// Recorded training data (`train.data:`): the recordings a scenario
-/// source of real logs selects.
-///
-/// ```yaml
-/// data:
-///   kind: log_replay           # the only kind so far
-///   params:                    # a log_replay source's params, every filter
-///     format: commonroad
-///     data_root: ../shared/data/commonroad
-///     files: [ngsim/USA_US101-1*]
-///     ego: every_vehicle
-///     min_length: 40
-///     limit: 500
-///   examples: every_vehicle    # or source_egos
-/// ```
-///
-/// Relative `data_root`s resolve against the suite folder of the build's
-/// `DataContext` (see `with_data_context`), else the current directory;
-/// its override (the CLI's `--data-root`), else `HARNESS_DATA_ROOT` from
-/// the environment, replaces `data_root` as for sources.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TrainData {
-    pub kind: String,
-    pub params: serde_json::Value,
-    #[serde(default)]
-    pub examples: ExampleVehicles,
-}
-
-/// Which vehicles of the selected recordings become training examples.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ExampleVehicles {
-    /// Every recorded vehicle of every recording that has a source scene
-    /// (as for procedural scenes), each with the route the log_replay
-    /// reader would give it as the ego, over the whole recording.
-    #[default]
-    EveryVehicle,
-    /// Only the source's egos (its `ego`, `object_types` and `min_length`
-    /// filters pick them), each in its own scene.
-    SourceEgos,
-}
-
-impl Default for TrainConfig {
-    fn default() -> Self {
-        Self {
-            scenes: 200,
-            seed: 7,
-            steps: 1500,
-            batch: 64,
-            lr: 1e-3,
-            step_stride: 10,
-            validation_every: 10,
-            eval_every: 250,
-            procedural: ProceduralParams::default(),
-            model: BcModelConfig::default(),
-            data: None,
-        }
-    }
-}
-
-impl TrainConfig {
-    pub fn validate(&self) -> Result<(), String> {
-        self.model.validate()?;
-        self.procedural
-            .validate()
-            .map_err(|e| format!("train.procedural: {e}"))?;
-        if self.scenes < 2 || self.scenes > 100_000 {
-            return Err("train.scenes must be in 2..=100000".into());
-        }
-        if self.batch == 0 || self.batch > 4096 || self.step_stride == 0 || self.eval_every == 0 {
-            return Err("train.batch in 1..=4096, train.step_stride and train.eval_every > 0".into());
-        }
-        if self.validation_every < 2 {
-            return Err("train.validation_every must be >= 2".into());
-        }
-        if !(self.lr.is_finite() && self.lr > 0.0 && self.lr < 1.0) {
-            return Err("train.lr must be in (0, 1)".into());
-        }
-        if let Some(data) = &self.data {
-            resolve_data(data).map_err(|e| format!("train.data: {e}"))?;
-        }
-        Ok(())
-    }
-
-    /// The checkpoint key: SHA-256 of (this config, the code version, the
-    /// burn version), hex; with recorded `data`, also of the data's content
-    /// (every selected file's relative path, size and bytes), so changed
-    /// data retrains, while `data_root` itself is left out (the same files
-    /// elsewhere, or through `--data-root`, share the checkpoint).
-    pub fn key(&self) -> String {
-        let json = match &self.data {
-            None => serde_json::to_string(&(self, CODE_VERSION, "burn-0.22.1")),
-            Some(data) => {
-                let mut cfg = self.clone();
-                if let Some(TrainData {
-                    params: serde_json::Value::Object(m),
-                    ..
-                }) = &mut cfg.data
-                {
-                    m.remove("data_root");
-                }
-                let content = resolve_data(data).map_or_else(|e| format!("unresolved: {e}"), |r| r.fingerprint.clone());
-                serde_json::to_string(&(cfg, CODE_VERSION, "burn-0.22.1", content))
-            }
-        }
-        .unwrap_or_default();
-        let digest = Sha256::digest(json.as_bytes());
-        digest.iter().map(|b| format!("{b:02x}")).collect()
-    }
-
-    fn is_validation(&self, index: u64) -> bool {
-        index % self.validation_every == self.validation_every - 1
-    }
-}
-
-/// Encoded examples with their targets.
-#[derive(Default)]
-pub struct Dataset {
-    pub examples: Vec<Encoded>,
-    /// `T * 2` floats per example (x, y per future step, ego frame, m).
-    pub targets: Vec<Vec<f32>>,
-}
-
-impl Dataset {
-    pub fn len(&self) -> usize {
-        self.examples.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.examples.is_empty()
-    }
-}
-
-/// Every (vehicle, decision step) of `scene` with a full valid future.
-pub fn scene_examples(cfg: &BcModelConfig, scene: &Scene, step_stride: usize) -> Dataset {
-    let sdc_route = ArcPolyline::new(&scene.route);
-    let mut out = Dataset::default();
-    for j in 0..scene.num_objects() {
-        if scene.objects[j].kind != ObjectType::Vehicle {
-            continue;
-        }
-        let own_route;
-        let route = if j == scene.sdc {
-            &sdc_route
-        } else {
-            own_route = logged_route(scene, j);
-            &own_route
-        };
-        push_examples(cfg, scene, step_stride, j, route, &mut out);
-    }
-    out
-}
-
-/// The examples of object `j` of `scene` seen as the ego with `route`:
-/// every `step_stride`-th step from the current index with a full valid
-/// future.
-fn push_examples(
-    cfg: &BcModelConfig,
-    scene: &Scene,
-    step_stride: usize,
-    j: usize,
-    route: &ArcPolyline,
-    out: &mut Dataset,
-) {
-    let horizon = cfg.horizon;
-    let log = &scene.log;
-    let mut t = scene.current_index;
-    while t + horizon < log.num_steps {
-        if (t..=t + horizon).all(|k| log.is_valid(j, k)) {
-            let view = EgoView {
-                scene,
-                traj: log,
-                step: t,
-                ego: j,
-                route,
-            };
-            let me = log.state(j, t);
-            let (s, c) = me.yaw.sin_cos();
-            let mut target = Vec::with_capacity(horizon * 2);
-            for k in t + 1..=t + horizon {
-                let st = log.state(j, k);
-                let (dx, dy) = (st.x - me.x, st.y - me.y);
-                target.push((c * dx + s * dy) as f32);
-                target.push((-s * dx + c * dy) as f32);
-            }
-            if target.iter().all(|v| v.is_finite()) {
-                out.examples.push(encode(&cfg.encoder, &view));
-                out.targets.push(target);
-            }
-        }
-        t += step_stride;
-    }
-}
-
-impl Dataset {
-    fn extend(&mut self, other: Dataset) {
-        self.examples.extend(other.examples);
-        self.targets.extend(other.targets);
-    }
-}
-
-/// Splits `(group, examples)` parts into training and validation by group
-/// (a procedural scene or a recording): group `g` is validation iff
-/// `cfg.is_validation(g)`.
-fn split(cfg: &TrainConfig, parts: Vec<(u64, Dataset)>) -> (Dataset, Dataset) {
-    let (mut train, mut val) = (Dataset::default(), Dataset::default());
-    for (group, d) in parts {
-        if cfg.is_validation(group) {
-            val.extend(d);
-        } else {
-            train.extend(d);
-        }
-    }
-    (train, val)
-}
-
-/// The training and validation sets of a procedural config (scenes in
-/// parallel, collected in scene order, so the sets do not depend on thread
-/// count). A config with `data` reads its recordings instead (see
-/// `datasets`); here it gets the procedural corpus.
-pub fn build_datasets(cfg: &TrainConfig) -> (Dataset, Dataset) {
-    let parts: Vec<(u64, Dataset)> = (0..cfg.scenes)
-        .into_par_iter()
-        .map(|i| {
-            let scene = generate_scene(&cfg.procedural, cfg.seed, i);
-            (i, scene_examples(&cfg.model, &scene, cfg.step_stride))
-        })
-        .collect();
-    split(cfg, parts)
-}
-
-/// The training and validation sets of `cfg`: the procedural corpus, or
-/// with `data` the selected recordings, split by recording (the n-th
-/// recording in file order is validation iff `n % validation_every ==
-/// validation_every - 1`), so no recording feeds both sets.
-pub fn datasets(cfg: &TrainConfig) -> Result<(Dataset, Dataset), LearnError> {
-    let Some(data) = &cfg.data else {
-        return Ok(build_datasets(cfg));
-    };
-    let resolved = resolve_data(data).map_err(|e| LearnError::Config(format!("train.data: {e}")))?;
-    let parts = match data.examples {
-        ExampleVehicles::EveryVehicle => every_vehicle_parts(cfg, &resolved)?,
-        ExampleVehicles::SourceEgos => source_ego_parts(cfg, &resolved)?,
-    };
-    Ok(split(cfg, parts))
-}
-
-fn data_error(e: impl std::fmt::Display) -> LearnError {
-    LearnError::Config(format!("train.data: {e}"))
-}
-
-/// The recordings of one file (several for TFRecord), with their map.
-fn read_recordings(format: LogFormat, path: &Path) -> Result<Vec<Recording>, LearnError> {
-    match format {
-        LogFormat::Commonroad => commonroad::read_file(path, true).map(|r| vec![r]),
-        LogFormat::WomdJson => womd_json::read_file(path).map(|r| vec![r]),
-        LogFormat::WomdTfrecord => womd_tfrecord::read_file(path),
-        LogFormat::WomdTfExample => womd_tf_example::read_file(path),
-    }
-    .map_err(data_error)
-}
-
-/// `ExampleVehicles::EveryVehicle`: each selected file read once (files
-/// in parallel, collected in file order), every vehicle of each recording
-/// over its whole log, routed as the reader would route it as the ego.
-fn every_vehicle_parts(cfg: &TrainConfig, data: &ResolvedData) -> Result<Vec<(u64, Dataset)>, LearnError> {
-    let root = data.source.root();
-    let per_file: Vec<Result<Vec<Dataset>, LearnError>> = data
-        .source
-        .files()
-        .par_iter()
-        .map(|path| {
-            let rel = path.strip_prefix(root).unwrap_or(path).display().to_string();
-            let recordings = read_recordings(data.format, path)?;
-            Ok(recordings
-                .into_iter()
-                .enumerate()
-                .map(|(r, rec)| recording_examples(cfg, rec, format!("{rel}#{r}")))
-                .collect())
-        })
-        .collect();
-    let mut parts = Vec::new();
-    for file in per_file {
-        for d in file? {
-            parts.push((parts.len() as u64, d));
-        }
-    }
-    Ok(parts)
-}
-
-fn recording_examples(cfg: &TrainConfig, rec: Recording, source: String) -> Dataset {
-    let routes: Vec<ArcPolyline> = (0..rec.objects.len())
-        .map(|j| ArcPolyline::new(&ego_route(&rec.log, j, rec.current_index, &rec.map, ROUTE_EXTENSION_M)))
-        .collect();
-    let scene = Scene {
-        id: format!("{source}/{}", rec.name),
-        source,
-        objects: rec.objects,
-        log: rec.log,
-        // Unused: every vehicle is an ego with its own route.
-        sdc: 0,
-        current_index: rec.current_index,
-        map: rec.map,
-        traffic_lights: rec.traffic_lights,
-        route: Vec::new(),
-        tags: rec.tags,
-    };
-    let mut out = Dataset::default();
-    for (j, route) in routes.iter().enumerate() {
-        if scene.objects[j].kind == ObjectType::Vehicle {
-            push_examples(&cfg.model, &scene, cfg.step_stride, j, route, &mut out);
-        }
-    }
-    out
-}
-
-/// Source scenes per parallel task: fixed, so the work split (and the
-/// result) does not depend on the thread count.
-const SCENES_PER_TASK: u64 = 16;
-
-/// `ExampleVehicles::SourceEgos`: each source scene's ego in its own scene
-/// (the source's route and log), grouped by recording for the split.
-fn source_ego_parts(cfg: &TrainConfig, data: &ResolvedData) -> Result<Vec<(u64, Dataset)>, LearnError> {
-    let n = data.source.len();
-    let tasks: Vec<u64> = (0..n.div_ceil(SCENES_PER_TASK)).collect();
-    let per_task: Vec<Result<Vec<(String, Dataset)>, LearnError>> = tasks
-        .par_iter()
-        .map(|&k| {
-            (k * SCENES_PER_TASK..((k + 1) * SCENES_PER_TASK).min(n))
-                .map(|i| {
-                    let scene = data.source.scene(i).map_err(data_error)?;
-                    let route = ArcPolyline::new(&scene.route);
-                    let mut d = Dataset::default();
-                    push_examples(&cfg.model, &scene, cfg.step_stride, scene.sdc, &route, &mut d);
-                    Ok((scene.source.clone(), d))
-                })
-                .collect()
-        })
-        .collect();
-    let mut groups: Vec<String> = Vec::new();
-    let mut parts = Vec::new();
-    for task in per_task {
-        for (source, d) in task? {
-            // Scenes of one recording are consecutive in a source.
-            if groups.last() != Some(&source) {
-                groups.push(source);
-            }
-            parts.push((groups.len() as u64 - 1, d));
-        }
-    }
-    Ok(parts)
-}
-
-/// Where relative `train.data` roots resolve, and the `--data-root`
-/// override: what a suite gives its sources, for training data.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct DataContext {
-    /// The suite file's folder (empty: the current directory).
-    pub suite_dir: PathBuf,
-    /// Replaces every `data_root` (the CLI's `--data-root`).
-    pub data_root: Option<PathBuf>,
-}
-
-/// The context `resolve_data` uses while a `with_data_context` call runs.
-/// It exists only for the RL trainers' checkpoint keys and scene sets,
-/// which call `resolve_data` without a context (their signatures belong
-/// to their modules); everything in `registry` passes its `BuildContext`
-/// and scopes this from it, so no caller sets it directly.
-static SCOPED_DATA_CONTEXT: Mutex<Option<DataContext>> = Mutex::new(None);
-
-/// Runs `f` with relative `train.data` roots resolving in `ctx`; the
-/// previous scope comes back afterwards (scopes nest).
-pub fn with_data_context<T>(ctx: &DataContext, f: impl FnOnce() -> T) -> T {
-    struct Restore(Option<DataContext>);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            *SCOPED_DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()) = self.0.take();
-        }
-    }
-    let previous = SCOPED_DATA_CONTEXT
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .replace(ctx.clone());
-    let _restore = Restore(previous);
-    f()
-}
-
-/// The scoped context as a source context; the environment's
-/// `HARNESS_DATA_ROOT` stands in for a missing override (as for sources).
-fn data_context() -> SourceContext {
-    let scoped = SCOPED_DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()).clone();
-    let DataContext { suite_dir, data_root } = scoped.unwrap_or_default();
-    let env_root = std::env::var_os("HARNESS_DATA_ROOT")
-        .filter(|v| !v.is_empty())
-        .map(PathBuf::from);
-    SourceContext {
-        seed: 0,
-        suite_dir,
-        data_root: data_root.or(env_root),
-    }
-}
-
-/// A `TrainData` resolved: its source (selection and egos) and the
-/// fingerprint of its files' content.
-pub struct ResolvedData {
-    pub source: LogReplaySource,
-    pub format: LogFormat,
-    /// SHA-256 (hex) over every selected file's relative path, size and bytes.
-    pub fingerprint: String,
-}
-
-/// Resolutions of this process by (data, context): the source indexes and
-/// hashes its files once however often the key is asked for.
-static RESOLVED: Mutex<BTreeMap<String, Arc<ResolvedData>>> = Mutex::new(BTreeMap::new());
-
-/// Resolves `data` (errors are messages: bad params, missing data).
-pub fn resolve_data(data: &TrainData) -> Result<Arc<ResolvedData>, String> {
-    if data.kind != "log_replay" {
-        return Err(format!("unknown data kind `{}`; known kinds: log_replay", data.kind));
-    }
-    let ctx = data_context();
-    let memo_key = serde_json::to_string(&(data, &ctx.suite_dir, &ctx.data_root)).unwrap_or_default();
-    let mut memo = RESOLVED.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(r) = memo.get(&memo_key) {
-        return Ok(r.clone());
-    }
-    let params: LogReplayParams = serde_json::from_value(data.params.clone()).map_err(|e| format!("params: {e}"))?;
-    let source = log_replay::build(None, &data.params, &ctx).map_err(|e| e.to_string())?;
-    let mut hasher = Sha256::new();
-    for path in source.files() {
-        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let rel = path.strip_prefix(source.root()).unwrap_or(path);
-        hasher.update(rel.to_string_lossy().replace('\\', "/").as_bytes());
-        hasher.update([0u8]);
-        hasher.update((bytes.len() as u64).to_le_bytes());
-        hasher.update(&bytes);
-    }
-    let fingerprint = hasher.finalize().iter().map(|b| format!("{b:02x}")).collect();
-    let resolved = Arc::new(ResolvedData {
-        source,
-        format: params.format,
-        fingerprint,
-    });
-    memo.insert(memo_key, resolved.clone());
-    Ok(resolved)
-}
-
-/// Open-loop quality on a dataset.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct OpenLoopMetrics {
-    pub examples: usize,
-    /// Mean over examples of the best mode's ADE, m.
-    pub min_ade: f64,
-    /// Mean over examples of the best mode's FDE, m.
-    pub min_fde: f64,
-    /// Fraction of examples whose best FDE exceeds `MISS_THRESHOLD`.
-    pub miss_rate: f64,
-    /// Mean ADE of the most probable mode, m.
-    pub top1_ade: f64,
-}
-
-/// Per-mode ADE and FDE of one example (`traj`: `M * T * 2`, `target`: `T * 2`).
-fn mode_errors(traj: &[f32], target: &[f32], modes: usize, horizon: usize) -> Vec<(f64, f64)> {
-    (0..modes)
-        .map(|m| {
-            let mut ade = 0.0;
-            let mut fde = 0.0;
-            for k in 0..horizon {
-                let p = &traj[(m * horizon + k) * 2..(m * horizon + k) * 2 + 2];
-                let q = &target[k * 2..k * 2 + 2];
-                let d = ((p[0] - q[0]) as f64).hypot((p[1] - q[1]) as f64);
-                ade += d;
-                fde = d;
-            }
-            (ade / horizon as f64, fde)
-        })
-        .collect()
-}
-
-fn tensor_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, LearnError> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .map_err(|e| LearnError::Tensor(format!("{e:?}")))
-}
-
-/// Open-loop metrics of `model` (on its own device) over `data`.
-pub fn evaluate(
-    model: &BcModel,
-    cfg: &BcModelConfig,
-    data: &Dataset,
-    device: &Device,
-) -> Result<OpenLoopMetrics, LearnError> {
-    let (m, t) = (cfg.modes, cfg.horizon);
-    let mut sum = OpenLoopMetrics::default();
-    for chunk in (0..data.len()).collect::<Vec<_>>().chunks(256) {
-        let refs: Vec<&Encoded> = chunk.iter().map(|&i| &data.examples[i]).collect();
-        let out = model.forward(BcInput::from_encoded(&cfg.encoder, &refs, device));
-        let traj = tensor_vec(out.traj)?;
-        let logits = tensor_vec(out.logits)?;
-        for (r, &i) in chunk.iter().enumerate() {
-            let errs = mode_errors(&traj[r * m * t * 2..(r + 1) * m * t * 2], &data.targets[i], m, t);
-            let best = errs
-                .iter()
-                .copied()
-                .min_by(|a, b| a.0.total_cmp(&b.0))
-                .unwrap_or((f64::NAN, f64::NAN));
-            let min_fde = errs.iter().map(|e| e.1).fold(f64::INFINITY, f64::min);
-            let top = argmax(&logits[r * m..(r + 1) * m]);
-            sum.examples += 1;
-            sum.min_ade += best.0;
-            sum.min_fde += min_fde;
-            sum.miss_rate += f64::from(u8::from(min_fde > MISS_THRESHOLD));
-            sum.top1_ade += errs[top].0;
-        }
-    }
-    let n = sum.examples.max(1) as f64;
-    Ok(OpenLoopMetrics {
-        examples: sum.examples,
-        min_ade: sum.min_ade / n,
-        min_fde: sum.min_fde / n,
-        miss_rate: sum.miss_rate / n,
-        top1_ade: sum.top1_ade / n,
-    })
-}
-
-/// Index of the largest finite value (the first on ties; 0 when none).
-pub fn argmax(v: &[f32]) -> usize {
-    let mut best = 0;
-    for (i, x) in v.iter().enumerate() {
-        if x.is_finite() && (!v[best].is_finite() || *x > v[best]) {
-            best = i;
-        }
-    }
-    best
-}
+// The old paths of everything that moved out of this file.
+pub use super::checkpoint::{Loaded, TrainReport, checkpoint_bytes, curve_png, load_checkpoint, train_or_load};
+pub use super::config::{CODE_VERSION, ExampleVehicles, MISS_THRESHOLD, TrainConfig, TrainData};
+pub use super::data::{
+    DataContext, Dataset, ResolvedData, build_datasets, datasets, resolve_data, scene_examples, with_data_context,
+};
+pub use super::eval::{OpenLoopMetrics, argmax, evaluate};
 
 /// One row of the learning curve.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -705,7 +126,7 @@ fn shuffle(order: &mut [usize], rng: &mut HarnessRng) {
 }
 
 /// Trains from scratch (no cache, no partial checkpoint).
-pub fn train(cfg: &TrainConfig, progress: bool) -> Result<Trained, LearnError> {
+pub fn train(cfg: &TrainConfig, progress: Option<&dyn ProgressSink>) -> Result<Trained, LearnError> {
     match train_resumable(cfg, progress, None, None)? {
         TrainOutcome::Done(t) => Ok(*t),
         TrainOutcome::Stopped { step } => Err(LearnError::Checkpoint(format!("training stopped at step {step}"))),
@@ -721,67 +142,13 @@ pub enum TrainOutcome {
     },
 }
 
-/// The resumable state at a curve point (`<checkpoint>.partial`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct PartialHeader {
-    key: String,
-    code_version: String,
-    /// Optimiser steps done.
-    step: usize,
-    curve: Vec<CurvePoint>,
-    /// Seconds spent in optimiser steps so far (for the throughput figure).
-    train_secs: f64,
-}
-
-const PARTIAL_MAGIC: &[u8; 8] = b"HBCPART1";
-
-fn encode_partial(header: &PartialHeader, weights: &[u8], optim: &[u8]) -> Result<Vec<u8>, LearnError> {
-    let json = serde_json::to_vec(header).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-    let mut out = Vec::with_capacity(8 + 24 + json.len() + weights.len() + optim.len());
-    out.extend_from_slice(PARTIAL_MAGIC);
-    for part in [json.as_slice(), weights, optim] {
-        out.extend_from_slice(&(part.len() as u64).to_le_bytes());
-        out.extend_from_slice(part);
-    }
-    Ok(out)
-}
-
-/// (header, weights, optimiser state) of a partial checkpoint's bytes.
-fn decode_partial(bytes: &[u8]) -> Result<(PartialHeader, Vec<u8>, Vec<u8>), String> {
-    let rest = bytes
-        .strip_prefix(PARTIAL_MAGIC.as_slice())
-        .ok_or("not a partial checkpoint (bad magic)")?;
-    let mut parts = Vec::with_capacity(3);
-    let mut at = 0usize;
-    for _ in 0..3 {
-        let len_bytes: [u8; 8] = rest
-            .get(at..at + 8)
-            .and_then(|b| b.try_into().ok())
-            .ok_or("truncated partial checkpoint")?;
-        let len = u64::from_le_bytes(len_bytes) as usize;
-        at += 8;
-        let part = rest
-            .get(at..at.saturating_add(len))
-            .ok_or("truncated partial checkpoint")?;
-        parts.push(part.to_vec());
-        at += len;
-    }
-    if at != rest.len() {
-        return Err("trailing bytes after the partial checkpoint".into());
-    }
-    let optim = parts.pop().unwrap_or_default();
-    let weights = parts.pop().unwrap_or_default();
-    let header: PartialHeader = serde_json::from_slice(&parts[0]).map_err(|e| e.to_string())?;
-    Ok((header, weights, optim))
-}
-
 /// Trains `cfg`; with `partial`, writes the resumable state there at every
 /// curve point and first continues from it when it holds this config's
 /// key. `stop_after` stops (as a kill would, but on a checkpoint) after
 /// the first curve point at or beyond that step: for tests and tools.
 pub fn train_resumable(
     cfg: &TrainConfig,
-    progress: bool,
+    progress: Option<&dyn ProgressSink>,
     partial: Option<&Path>,
     stop_after: Option<usize>,
 ) -> Result<TrainOutcome, LearnError> {
@@ -804,7 +171,7 @@ pub fn train_resumable(
     let mut train_secs = 0.0;
     let mut done = 0usize;
     let mut resumed_from = None;
-    if let Some(resumed) = partial.and_then(|p| read_partial(p, &key, cfg.steps)) {
+    if let Some(resumed) = partial.and_then(|p| read_partial(p, &key, cfg.steps, progress)) {
         let (header, weights, optim_bytes) = resumed;
         model = load_checkpoint(&cfg.model, weights, &device)?;
         optim = optim
@@ -822,11 +189,11 @@ pub fn train_resumable(
         resumed_from = Some(done);
         curve = header.curve;
         train_secs = header.train_secs;
-        if progress {
-            eprintln!("resuming bc training at step {done}/{}", cfg.steps);
+        if let Some(sink) = progress {
+            sink.line(&format!("resuming bc training at step {done}/{}", cfg.steps));
         }
     }
-    let bar = if progress {
+    let bar = if progress.is_some() {
         indicatif::ProgressBar::new(cfg.steps as u64)
     } else {
         indicatif::ProgressBar::hidden()
@@ -901,181 +268,13 @@ pub fn train_resumable(
     })))
 }
 
-/// The partial checkpoint at `path` when it is readable and of `key`
-/// (else a notice on stderr, and `None`: training starts over).
-fn read_partial(path: &Path, key: &str, steps: usize) -> Option<(PartialHeader, Vec<u8>, Vec<u8>)> {
-    let bytes = std::fs::read(path).ok()?;
-    match decode_partial(&bytes) {
-        Ok((h, w, o)) if h.key == key && h.code_version == CODE_VERSION && h.step < steps => Some((h, w, o)),
-        Ok(_) => {
-            eprintln!(
-                "notice: {} belongs to another training config: ignored, training from scratch",
-                path.display()
-            );
-            None
-        }
-        Err(e) => {
-            eprintln!("notice: {}: {e}: ignored, training from scratch", path.display());
-            None
-        }
-    }
-}
-
-/// The checkpoint as bytes (burnpack).
-pub fn checkpoint_bytes(model: &BcModel) -> Result<Vec<u8>, LearnError> {
-    let mut store = BurnpackStore::from_bytes(None);
-    model
-        .save_into(&mut store)
-        .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-    let bytes = store.get_bytes().map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-    Ok(bytes.to_vec())
-}
-
-/// A model of `cfg`'s shape with the weights of a checkpoint.
-pub fn load_checkpoint(cfg: &BcModelConfig, bytes: Vec<u8>, device: &Device) -> Result<BcModel, LearnError> {
-    let mut model = cfg.init(0, device);
-    let mut store = BurnpackStore::from_bytes(Some(burn::tensor::Bytes::from_bytes_vec(bytes)));
-    model
-        .load_from(&mut store)
-        .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-    Ok(model)
-}
-
-/// What `train_or_load` returns.
-pub struct Loaded {
-    pub model: BcModel,
-    pub path: PathBuf,
-    /// The validation metrics recorded when it was trained.
-    pub report: TrainReport,
-    /// True when the checkpoint came from the cache.
-    pub reused: bool,
-}
-
-/// The sidecar JSON beside a checkpoint.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TrainReport {
-    pub key: String,
-    pub config: TrainConfig,
-    pub validation: OpenLoopMetrics,
-    pub train_examples: usize,
-    pub samples_per_second: f64,
-    pub code_version: String,
-}
-
-fn curve_csv(curve: &[CurvePoint]) -> String {
-    let mut s = String::from("step,train_loss,val_min_ade\n");
-    for p in curve {
-        let v = p.val_min_ade.map_or(String::new(), |v| format!("{v:.6}"));
-        s.push_str(&format!("{},{:.6},{}\n", p.step, p.train_loss, v));
-    }
-    s
-}
-
-/// The learning curve as PNG (training loss and validation minADE against
-/// the step), beside the CSV.
-pub fn curve_png(path: &Path, curve: &[CurvePoint]) -> Result<(), LearnError> {
-    let loss = harness_plots::Series::new(
-        "train loss (WTA smooth L1 + CE)",
-        curve.iter().map(|p| (p.step as f64, p.train_loss)).collect(),
-    );
-    let ade = harness_plots::Series::new(
-        "validation minADE (m)",
-        curve
-            .iter()
-            .filter_map(|p| p.val_min_ade.map(|v| (p.step as f64, v)))
-            .collect(),
-    );
-    harness_plots::learning_curve_png(path, "BC learning curve", &[loss, ade]).map_err(|e| match e {
-        harness_plots::PlotError::Io { path, source } => LearnError::Io { path, source },
-        other => LearnError::Checkpoint(format!("learning curve plot: {other}")),
-    })
-}
-
-/// Loads the cached checkpoint of `cfg` (at `checkpoint` or under the
-/// cache dir by key) or trains and writes it (checkpoint, `.json` report,
-/// `.curve.csv`, `.curve.png`), resuming from `<checkpoint>.partial` when
-/// an interrupted run of the same key left one. `retrain` forces training
-/// from scratch.
-pub fn train_or_load(
-    cfg: &TrainConfig,
-    checkpoint: Option<&Path>,
-    retrain: bool,
-    progress: bool,
-) -> Result<Loaded, LearnError> {
-    cfg.validate().map_err(LearnError::Config)?;
-    let key = cfg.key();
-    let path = checkpoint
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| cached_checkpoint(&cache_dir(), "bc", &key));
-    let report_path = path.with_extension("json");
-    let device = Device::flex();
-    if !retrain && path.exists() {
-        let bytes = std::fs::read(&path).map_err(|e| LearnError::Io {
-            path: path.clone(),
-            source: e,
-        })?;
-        let model = load_checkpoint(&cfg.model, bytes, &device)?;
-        let report = std::fs::read_to_string(&report_path)
-            .ok()
-            .and_then(|s| serde_json::from_str::<TrainReport>(&s).ok())
-            .filter(|r| r.key == key || checkpoint.is_some())
-            .unwrap_or(TrainReport {
-                key: key.clone(),
-                config: cfg.clone(),
-                validation: OpenLoopMetrics::default(),
-                train_examples: 0,
-                samples_per_second: 0.0,
-                code_version: CODE_VERSION.into(),
-            });
-        return Ok(Loaded {
-            model,
-            path,
-            report,
-            reused: true,
-        });
-    }
-    let partial = partial_path(&path);
-    if retrain {
-        // `retrain` is the escape hatch for a cache that should not be
-        // trusted, so it does not trust an interrupted run either.
-        let _ = std::fs::remove_file(&partial);
-    }
-    let trained = match train_resumable(cfg, progress, Some(&partial), None)? {
-        TrainOutcome::Done(t) => t,
-        TrainOutcome::Stopped { step } => {
-            return Err(LearnError::Checkpoint(format!("training stopped at step {step}")));
-        }
-    };
-    let report = TrainReport {
-        key,
-        config: cfg.clone(),
-        validation: trained.validation.clone(),
-        train_examples: trained.train_examples,
-        samples_per_second: trained.samples_per_second,
-        code_version: CODE_VERSION.into(),
-    };
-    let json = serde_json::to_string_pretty(&report).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-    curve_png(&path.with_extension("curve.png"), &trained.curve)?;
-    Artifacts {
-        checkpoint: &path,
-        sidecars: vec![
-            (report_path, json.into_bytes()),
-            (path.with_extension("curve.csv"), curve_csv(&trained.curve).into_bytes()),
-        ],
-        checkpoint_bytes: checkpoint_bytes(&trained.model)?,
-    }
-    .write()?;
-    Ok(Loaded {
-        model: trained.model,
-        path,
-        report,
-        reused: false,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bc::checkpoint::curve_csv;
+    use harness_scenarios::generate_scene;
+    use sha2::{Digest, Sha256};
+    use std::path::PathBuf;
 
     fn tiny() -> TrainConfig {
         TrainConfig {
@@ -1094,7 +293,7 @@ mod tests {
     }
 
     fn hash(bytes: &[u8]) -> String {
-        Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+        harness_core::fsio::hex(&Sha256::digest(bytes))
     }
 
     #[test]
@@ -1111,17 +310,17 @@ mod tests {
     #[test]
     fn loss_goes_down_and_training_is_bit_reproducible() {
         let cfg = tiny();
-        let a = train(&cfg, false).unwrap();
+        let a = train(&cfg, None).unwrap();
         let first = a.curve.first().unwrap().train_loss;
         let last = a.curve.last().unwrap().train_loss;
         assert!(last < first, "loss {first} -> {last}");
-        let b = train(&cfg, false).unwrap();
+        let b = train(&cfg, None).unwrap();
         let (ha, hb) = (
             hash(&checkpoint_bytes(&a.model).unwrap()),
             hash(&checkpoint_bytes(&b.model).unwrap()),
         );
         assert_eq!(ha, hb, "same config, different weights");
-        let other = train(&TrainConfig { seed: 8, ..cfg }, false).unwrap();
+        let other = train(&TrainConfig { seed: 8, ..cfg }, None).unwrap();
         assert_ne!(ha, hash(&checkpoint_bytes(&other.model).unwrap()));
     }
 
@@ -1130,10 +329,10 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("harness-learn-test-{}", std::process::id()));
         let path = dir.join("bc.bpk");
         let cfg = TrainConfig { steps: 5, ..tiny() };
-        let first = train_or_load(&cfg, Some(&path), false, false).unwrap();
+        let first = train_or_load(&cfg, Some(&path), false, None).unwrap();
         assert!(!first.reused && path.exists() && path.with_extension("curve.csv").exists());
         assert!(path.with_extension("curve.png").exists() && !partial_path(&path).exists());
-        let second = train_or_load(&cfg, Some(&path), false, false).unwrap();
+        let second = train_or_load(&cfg, Some(&path), false, None).unwrap();
         assert!(second.reused);
         assert_eq!(second.report.validation, first.report.validation);
         let (b1, b2) = (
@@ -1141,7 +340,7 @@ mod tests {
             checkpoint_bytes(&second.model).unwrap(),
         );
         assert_eq!(hash(&b1), hash(&b2), "loaded weights differ");
-        let third = train_or_load(&cfg, Some(&path), true, false).unwrap();
+        let third = train_or_load(&cfg, Some(&path), true, None).unwrap();
         assert!(!third.reused);
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -1153,11 +352,11 @@ mod tests {
         let partial = partial_path(&path);
         // 4 curve points (the resumption unit) of 10 steps; stop after 2.
         let cfg = TrainConfig { steps: 40, ..tiny() };
-        let straight = train(&cfg, false).unwrap();
-        let stopped = train_resumable(&cfg, false, Some(&partial), Some(20)).unwrap();
+        let straight = train(&cfg, None).unwrap();
+        let stopped = train_resumable(&cfg, None, Some(&partial), Some(20)).unwrap();
         assert!(matches!(stopped, TrainOutcome::Stopped { step: 20 }));
         assert!(partial.exists() && !path.exists());
-        let TrainOutcome::Done(direct) = train_resumable(&cfg, false, Some(&partial), None).unwrap() else {
+        let TrainOutcome::Done(direct) = train_resumable(&cfg, None, Some(&partial), None).unwrap() else {
             panic!("not finished");
         };
         assert_eq!(direct.resumed_from, 20, "did not resume from the partial");
@@ -1168,8 +367,8 @@ mod tests {
         assert_eq!(direct.curve, straight.curve);
         // Through the cache: stop again, then `train_or_load` finishes it.
         std::fs::remove_file(&partial).unwrap();
-        train_resumable(&cfg, false, Some(&partial), Some(30)).unwrap();
-        let resumed = train_or_load(&cfg, Some(&path), false, false).unwrap();
+        train_resumable(&cfg, None, Some(&partial), Some(30)).unwrap();
+        let resumed = train_or_load(&cfg, Some(&path), false, None).unwrap();
         assert!(!resumed.reused && !partial.exists());
         assert_eq!(
             hash(&checkpoint_bytes(&straight.model).unwrap()),
@@ -1182,9 +381,9 @@ mod tests {
 
         // A partial of another config is ignored (training starts over).
         let other = TrainConfig { seed: 9, ..cfg.clone() };
-        train_resumable(&other, false, Some(&partial), Some(10)).unwrap();
+        train_resumable(&other, None, Some(&partial), Some(10)).unwrap();
         let _ = std::fs::remove_file(&path);
-        train_or_load(&cfg, Some(&path), false, false).unwrap();
+        train_or_load(&cfg, Some(&path), false, None).unwrap();
         assert_eq!(
             hash(&checkpoint_bytes(&straight.model).unwrap()),
             hash(&std::fs::read(&path).unwrap())
@@ -1192,7 +391,7 @@ mod tests {
         // A corrupt partial too.
         std::fs::write(&partial, b"HBCPART1garbage").unwrap();
         let _ = std::fs::remove_file(&path);
-        train_or_load(&cfg, Some(&path), false, false).unwrap();
+        train_or_load(&cfg, Some(&path), false, None).unwrap();
         assert!(!partial.exists());
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -1323,7 +522,7 @@ mod tests {
             train_set.len(),
             val_set.len()
         );
-        let t = train(&cfg, false).unwrap();
+        let t = train(&cfg, None).unwrap();
         let (first, last) = (t.curve.first().unwrap().train_loss, t.curve.last().unwrap().train_loss);
         assert!(last < first, "loss {first} -> {last}");
         assert!(t.validation.examples == val_set.len() && t.validation.min_ade.is_finite());

@@ -14,6 +14,7 @@
 
 pub mod commonroad;
 pub mod log_replay;
+pub mod road_raster;
 pub mod route;
 pub mod tfrecord;
 pub mod womd_json;

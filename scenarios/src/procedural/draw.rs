@@ -9,7 +9,7 @@ use rand::Rng;
 /// Uniform in [0, 1) with 53 random bits.
 #[inline]
 pub fn unit(rng: &mut HarnessRng) -> f64 {
-    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    harness_core::rng::unit_f64(rng)
 }
 
 /// Uniform in [lo, hi) (lo when the interval is empty).

@@ -1,0 +1,165 @@
+//! How BC trains: `TrainConfig` (suite `params.train:` of the BC agents),
+//! the recorded-data selection `TrainData`, and the checkpoint key, which
+//! hashes the config with the code version, the burn version and (for
+//! recorded data) the selected files' content.
+
+use super::data::*;
+use crate::bc::model::BcModelConfig;
+use harness_scenarios::ProceduralParams;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+/// Bump when a change to the encoding, model or training changes what a
+/// config produces: it is part of every checkpoint key.
+pub const CODE_VERSION: &str = "bc-1";
+
+/// A miss: the best mode's final error above this, m.
+pub const MISS_THRESHOLD: f64 = 2.0;
+
+/// How to train (suite `params.train:` of the BC agents).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Procedural scenes generated for training and validation.
+    pub scenes: u64,
+    /// Seed of the training scenes, the weights and the batch order. Keep
+    /// it different from the evaluation suite's seed.
+    pub seed: u64,
+    /// Optimiser steps.
+    pub steps: usize,
+    /// Examples per step.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Decision steps of the examples: every `step_stride` steps from the
+    /// scene's current index.
+    pub step_stride: usize,
+    /// Scene `i` is validation iff `i % validation_every == validation_every - 1`.
+    pub validation_every: u64,
+    /// Steps between validation points of the learning curve.
+    pub eval_every: usize,
+    /// The generator's parameters for the training scenes.
+    pub procedural: ProceduralParams,
+    pub model: BcModelConfig,
+    /// Train on recorded logs instead of the procedural corpus (`scenes`
+    /// and `procedural` are then unused). Absent by default, and then not
+    /// serialized, so the default config keeps its checkpoint key.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub data: Option<TrainData>,
+}
+
+/// Recorded training data (`train.data:`): the recordings a scenario
+/// source of real logs selects.
+///
+/// ```yaml
+/// data:
+///   kind: log_replay           # the only kind so far
+///   params:                    # a log_replay source's params, every filter
+///     format: commonroad
+///     data_root: ../shared/data/commonroad
+///     files: [ngsim/USA_US101-1*]
+///     ego: every_vehicle
+///     min_length: 40
+///     limit: 500
+///   examples: every_vehicle    # or source_egos
+/// ```
+///
+/// Relative `data_root`s resolve against the suite folder of the build's
+/// `DataContext` (see `with_data_context`), else the current directory;
+/// its override (the CLI's `--data-root`), else `HARNESS_DATA_ROOT` from
+/// the environment, replaces `data_root` as for sources.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainData {
+    pub kind: String,
+    pub params: serde_json::Value,
+    #[serde(default)]
+    pub examples: ExampleVehicles,
+}
+
+/// Which vehicles of the selected recordings become training examples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExampleVehicles {
+    /// Every recorded vehicle of every recording that has a source scene
+    /// (as for procedural scenes), each with the route the log_replay
+    /// reader would give it as the ego, over the whole recording.
+    #[default]
+    EveryVehicle,
+    /// Only the source's egos (its `ego`, `object_types` and `min_length`
+    /// filters pick them), each in its own scene.
+    SourceEgos,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            scenes: 200,
+            seed: 7,
+            steps: 1500,
+            batch: 64,
+            lr: 1e-3,
+            step_stride: 10,
+            validation_every: 10,
+            eval_every: 250,
+            procedural: ProceduralParams::default(),
+            model: BcModelConfig::default(),
+            data: None,
+        }
+    }
+}
+
+impl TrainConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        self.model.validate()?;
+        self.procedural
+            .validate()
+            .map_err(|e| format!("train.procedural: {e}"))?;
+        if self.scenes < 2 || self.scenes > 100_000 {
+            return Err("train.scenes must be in 2..=100000".into());
+        }
+        if self.batch == 0 || self.batch > 4096 || self.step_stride == 0 || self.eval_every == 0 {
+            return Err("train.batch in 1..=4096, train.step_stride and train.eval_every > 0".into());
+        }
+        if self.validation_every < 2 {
+            return Err("train.validation_every must be >= 2".into());
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0 && self.lr < 1.0) {
+            return Err("train.lr must be in (0, 1)".into());
+        }
+        if let Some(data) = &self.data {
+            resolve_data(data).map_err(|e| format!("train.data: {e}"))?;
+        }
+        Ok(())
+    }
+
+    /// The checkpoint key: SHA-256 of (this config, the code version, the
+    /// burn version), hex; with recorded `data`, also of the data's content
+    /// (every selected file's relative path, size and bytes), so changed
+    /// data retrains, while `data_root` itself is left out (the same files
+    /// elsewhere, or through `--data-root`, share the checkpoint).
+    pub fn key(&self) -> String {
+        let json = match &self.data {
+            None => serde_json::to_string(&(self, CODE_VERSION, "burn-0.22.1")),
+            Some(data) => {
+                let mut cfg = self.clone();
+                if let Some(TrainData {
+                    params: serde_json::Value::Object(m),
+                    ..
+                }) = &mut cfg.data
+                {
+                    m.remove("data_root");
+                }
+                let content = resolve_data(data).map_or_else(|e| format!("unresolved: {e}"), |r| r.fingerprint.clone());
+                serde_json::to_string(&(cfg, CODE_VERSION, "burn-0.22.1", content))
+            }
+        }
+        .unwrap_or_default();
+        let digest = Sha256::digest(json.as_bytes());
+        harness_core::fsio::hex(&digest)
+    }
+
+    pub(crate) fn is_validation(&self, index: u64) -> bool {
+        index % self.validation_every == self.validation_every - 1
+    }
+}

@@ -50,7 +50,7 @@ impl Default for IdmAgentParams {
 impl IdmAgentParams {
     /// Checks every parameter's physical meaning (harness-core's IDM bounds,
     /// and a corridor margin of at least 0).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), harness_core::idm::IdmParamError> {
         use harness_core::idm::{Bound, check_idm_value};
         if let Some(v0) = self.desired_speed {
             check_idm_value("desired_speed", v0, Bound::Positive)?;

@@ -77,7 +77,7 @@ pub fn registry() -> &'static [AgentKind] {
             summary: "follows the route with pure pursuit, IDM speed behind the leader and red lights",
             build: |name, p| {
                 let params = params::<IdmAgentParams>(p)?;
-                params.validate()?;
+                params.validate().map_err(|e| e.to_string())?;
                 Ok(Box::new(IdmAgent::new(name, params)))
             },
         },

@@ -404,3 +404,42 @@ fn learn_in_context(
         shard_bytes,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A relative `train.data` root resolves against the suite file's
+    /// folder in the distributed commands too, not against the working
+    /// directory (the suite here sits in a temporary folder whose `logs`
+    /// links to the shared NGSIM data).
+    #[test]
+    fn relative_training_data_resolves_against_the_suite_folder() {
+        let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/commonroad");
+        if !data.join("ngsim").is_dir() {
+            eprintln!("notice: {} is absent: collect data-path test skipped", data.display());
+            return;
+        }
+        let dir = std::env::temp_dir().join(format!("harness-collect-ctx-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::os::unix::fs::symlink(std::fs::canonicalize(&data).unwrap(), dir.join("logs")).unwrap();
+        let suite = dir.join("suite.yaml");
+        std::fs::write(
+            &suite,
+            "name: t\nscenarios: [{kind: procedural, count: 1}]\nagents:\n  - kind: cimrl\n    params:\n      train:\n        \
+             scenes: 4\n        eval_scenes: 2\n        data:\n          kind: log_replay\n          params: {format: commonroad, \
+             data_root: logs, files: [ngsim/USA_US101-1_1_T-1.xml], ego: every_vehicle, min_length: 50, limit: 8}\n",
+        )
+        .unwrap();
+        let ctx = build_context(&suite, None);
+        let params = cimrl_params(&suite, "cimrl", &ctx).unwrap();
+        let scenes = ctx.scoped(|| params.train.scene_set()).unwrap();
+        assert!(!scenes.is_empty());
+        // Outside the suite's context the same config looks for ./logs.
+        if std::env::var_os("HARNESS_DATA_ROOT").is_none() {
+            assert!(params.train.scene_set().is_err());
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

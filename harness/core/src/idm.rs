@@ -39,7 +39,7 @@ impl IdmParams {
     /// Checks the physical meaning of every parameter (all finite; v0, a_max,
     /// b and delta positive; s0 and T not negative): a negative headway
     /// would otherwise run, shrinking every desired gap, and change results.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), IdmParamError> {
         check_idm_value("desired_speed", self.desired_speed, Bound::Positive)?;
         check_idm_value("min_gap", self.min_gap, Bound::NonNegative)?;
         check_idm_value("headway", self.headway, Bound::NonNegative)?;
@@ -56,24 +56,36 @@ pub enum Bound {
     NonNegative,
 }
 
-/// One IDM parameter against its bound; the message starts with the
+impl std::fmt::Display for Bound {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Bound::Positive => "a positive number",
+            Bound::NonNegative => "a number at least 0",
+        })
+    }
+}
+
+/// An IDM parameter outside its bound. The message starts with the
 /// parameter's name in backticks (so suites can point at its key).
-pub fn check_idm_value(name: &str, v: f64, bound: Bound) -> Result<(), String> {
-    let ok = v.is_finite()
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("`{name}` must be {bound}, got {value}")]
+pub struct IdmParamError {
+    pub name: &'static str,
+    pub value: f64,
+    pub bound: Bound,
+}
+
+/// One IDM parameter against its bound.
+pub fn check_idm_value(name: &'static str, value: f64, bound: Bound) -> Result<(), IdmParamError> {
+    let ok = value.is_finite()
         && match bound {
-            Bound::Positive => v > 0.0,
-            Bound::NonNegative => v >= 0.0,
+            Bound::Positive => value > 0.0,
+            Bound::NonNegative => value >= 0.0,
         };
     if ok {
         Ok(())
     } else {
-        Err(format!(
-            "`{name}` must be {}, got {v}",
-            match bound {
-                Bound::Positive => "a positive number",
-                Bound::NonNegative => "a number at least 0",
-            }
-        ))
+        Err(IdmParamError { name, value, bound })
     }
 }
 

@@ -17,7 +17,7 @@ pub mod trace;
 
 pub use record::{Recording, RecordingStats, read_recording, write_recording};
 pub use render::{RenderOptions, render_png};
-pub use trace::{DecisionTrace, EpisodeMeta, EpisodeTrace, RecordedAction, replay};
+pub use trace::{DecisionTrace, EpisodeMeta, EpisodeTrace, RecordedAction, ReplayError, replay};
 
 /// Errors of harness-viz; all name the file.
 #[derive(Debug, thiserror::Error)]

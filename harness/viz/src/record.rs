@@ -461,9 +461,9 @@ pub fn read_recording(path: &Path) -> Result<Recording, VizError> {
 impl Recording {
     /// Re-runs the episode from the recording alone.
     pub fn replay(&self, path: &Path) -> Result<EpisodeTrace, VizError> {
-        crate::trace::replay(&self.meta, &self.scene, &self.decisions).map_err(|message| VizError::Replay {
+        crate::trace::replay(&self.meta, &self.scene, &self.decisions).map_err(|e| VizError::Replay {
             path: path.display().to_string(),
-            message,
+            message: e.to_string(),
         })
     }
 }

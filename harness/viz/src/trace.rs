@@ -122,32 +122,52 @@ pub fn failed(m: &EpisodeMetrics) -> bool {
     m.collision || m.offroad || m.stuck == Some(true)
 }
 
+/// Why a recording does not replay: its scene is invalid, or its
+/// decisions do not line up with the simulated steps.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReplayError {
+    #[error("scene {id}: {message}")]
+    InvalidScene { id: String, message: String },
+    #[error("decision {decision} comes after the end of the episode")]
+    AfterTheEnd { decision: usize },
+    #[error("decision {decision} is for step {step}, the sim is at step {sim_step}")]
+    WrongStep {
+        decision: usize,
+        step: u32,
+        sim_step: usize,
+    },
+    #[error("{decisions} decisions end at step {sim_step}, before the end of the episode")]
+    EndsEarly { decisions: usize, sim_step: usize },
+}
+
 /// Re-runs an episode from its scene and executed actions alone and returns
 /// the trace (the candidate sets are not re-made: they are copied from
 /// `decisions`). Errors when the actions do not fit the episode.
-pub fn replay(meta: &EpisodeMeta, scene: &Scene, decisions: &[DecisionTrace]) -> Result<EpisodeTrace, String> {
-    scene.validate().map_err(|m| format!("scene {}: {m}", scene.id))?;
+pub fn replay(meta: &EpisodeMeta, scene: &Scene, decisions: &[DecisionTrace]) -> Result<EpisodeTrace, ReplayError> {
+    scene.validate().map_err(|message| ReplayError::InvalidScene {
+        id: scene.id.clone(),
+        message,
+    })?;
     let geo = SceneGeometry::new(scene);
     let mut sim = Simulation::new(scene, &geo, meta.sim_config());
     for (k, d) in decisions.iter().enumerate() {
         if sim.done() {
-            return Err(format!("decision {k} comes after the end of the episode"));
+            return Err(ReplayError::AfterTheEnd { decision: k });
         }
         if sim.step() != d.step as usize {
-            return Err(format!(
-                "decision {k} is for step {}, the sim is at step {}",
-                d.step,
-                sim.step()
-            ));
+            return Err(ReplayError::WrongStep {
+                decision: k,
+                step: d.step,
+                sim_step: sim.step(),
+            });
         }
         sim.apply(&d.action.to_action());
     }
     if !sim.done() {
-        return Err(format!(
-            "{} decisions end at step {}, before the end of the episode",
-            decisions.len(),
-            sim.step()
-        ));
+        return Err(ReplayError::EndsEarly {
+            decisions: decisions.len(),
+            sim_step: sim.step(),
+        });
     }
     let states = sim.trajectories().clone();
     let (metrics, steps) = sim.finish();

@@ -460,8 +460,30 @@ pub fn check_shard(h: &ShardHeader, episodes: &[StoredEpisode], x: &Expected) ->
     Ok(())
 }
 
+/// Why a stored episode does not fit the config's encoder or candidates.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EpisodeShapeError {
+    #[error("step {step}: {what} has {got} values, the encoder makes {want}")]
+    StateSize {
+        step: usize,
+        what: &'static str,
+        got: usize,
+        want: usize,
+    },
+    #[error(
+        "step {step}: {features} feature values / action {action} do not fit 1..={max_candidates} candidates of {cand_dim}",
+        cand_dim = CAND_DIM
+    )]
+    Candidates {
+        step: usize,
+        features: usize,
+        action: usize,
+        max_candidates: usize,
+    },
+}
+
 /// The array sizes and action ranges the update relies on.
-pub fn check_episode(e: &StoredEpisode, cfg: &CimrlConfig) -> Result<(), String> {
+pub fn check_episode(e: &StoredEpisode, cfg: &CimrlConfig) -> Result<(), EpisodeShapeError> {
     let enc = &cfg.encoder;
     let (k, l) = (enc.max_agents, enc.max_polylines);
     for (t, s) in e.steps.iter().enumerate() {
@@ -474,17 +496,22 @@ pub fn check_episode(e: &StoredEpisode, cfg: &CimrlConfig) -> Result<(), String>
             ("map_mask", st.map_mask.len(), l),
         ] {
             if got != want {
-                return Err(format!("step {t}: {what} has {got} values, the encoder makes {want}"));
+                return Err(EpisodeShapeError::StateSize {
+                    step: t,
+                    what,
+                    got,
+                    want,
+                });
             }
         }
         let n = s.features.len() / CAND_DIM;
         if s.features.len() % CAND_DIM != 0 || n == 0 || n > cfg.max_candidates || s.action >= n {
-            return Err(format!(
-                "step {t}: {} feature values / action {} do not fit 1..={} candidates of {CAND_DIM}",
-                s.features.len(),
-                s.action,
-                cfg.max_candidates
-            ));
+            return Err(EpisodeShapeError::Candidates {
+                step: t,
+                features: s.features.len(),
+                action: s.action,
+                max_candidates: cfg.max_candidates,
+            });
         }
     }
     Ok(())

@@ -143,11 +143,11 @@ pub fn read_corpus(path: &Path) -> Result<Vec<Scene>, CorpusError> {
             topic: topic.clone(),
             message,
         })?;
-        scene.validate().map_err(|message| CorpusError::Message {
+        scene.validate().map_err(|e| CorpusError::Message {
             path: p.clone(),
             index,
             topic: topic.clone(),
-            message: format!("scene {} is malformed: {message}", scene.id),
+            message: format!("scene {} is malformed: {e}", scene.id),
         })?;
         scenes.push(scene);
     }

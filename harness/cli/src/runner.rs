@@ -123,9 +123,9 @@ fn run_chunk(
             id: format!("{}[{i}]", src.name),
             message: e.to_string(),
         })?;
-        s.validate().map_err(|message| RunError::Scene {
+        s.validate().map_err(|e| RunError::Scene {
             id: s.id.clone(),
-            message,
+            message: e.to_string(),
         })?;
         scenes.push(s);
     }

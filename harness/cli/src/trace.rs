@@ -63,9 +63,9 @@ pub fn suite_scene(suite: &Suite, scenario_index: u32) -> Result<Scene, TraceErr
         id: format!("{}[{i}]", src.name),
         message: e.to_string(),
     })?;
-    scene.validate().map_err(|message| TraceError::Scene {
+    scene.validate().map_err(|e| TraceError::Scene {
         id: scene.id.clone(),
-        message,
+        message: e.to_string(),
     })?;
     Ok(scene)
 }

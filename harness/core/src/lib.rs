@@ -25,7 +25,9 @@ pub mod synthetic;
 
 pub use dynamics::{BicycleAction, ObjectState};
 pub use episode::{EpisodeMetrics, EpisodeRecord, StepRecord};
-pub use scene::{MapFeatureKind, MapPolyline, ObjectInfo, ObjectType, Scene, SignalState, TrafficLight, Trajectories};
+pub use scene::{
+    MapFeatureKind, MapPolyline, ObjectInfo, ObjectType, Scene, SceneError, SignalState, TrafficLight, Trajectories,
+};
 
 /// Simulation step length in seconds (10 Hz, WOMD).
 pub const DT: f64 = 0.1;

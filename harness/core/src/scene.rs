@@ -343,28 +343,37 @@ impl Scene {
     }
 
     /// Checks the structural invariants a source must guarantee.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SceneError> {
         let n = self.objects.len();
         let t = self.log.num_steps;
         if self.log.num_objects != n {
-            return Err(format!("log has {} objects, scene lists {}", self.log.num_objects, n));
+            return Err(SceneError::ObjectCount {
+                log: self.log.num_objects,
+                scene: n,
+            });
         }
         for v in [&self.log.x, &self.log.y, &self.log.yaw, &self.log.vx, &self.log.vy] {
             if v.len() != n * t {
-                return Err("log arrays do not match (num_objects, num_steps)".into());
+                return Err(SceneError::LogShape);
             }
         }
         if self.log.valid.len() != n * t {
-            return Err("valid mask does not match (num_objects, num_steps)".into());
+            return Err(SceneError::MaskShape);
         }
         if self.sdc >= n {
-            return Err(format!("sdc index {} out of range ({} objects)", self.sdc, n));
+            return Err(SceneError::SdcOutOfRange {
+                sdc: self.sdc,
+                objects: n,
+            });
         }
         if self.current_index >= t {
-            return Err(format!("current index {} beyond {} steps", self.current_index, t));
+            return Err(SceneError::CurrentIndexOutOfRange {
+                current_index: self.current_index,
+                steps: t,
+            });
         }
         if !self.log.is_valid(self.sdc, self.current_index) {
-            return Err("the sdc is not valid at the current index".into());
+            return Err(SceneError::SdcInvalidAtCurrentIndex);
         }
         for i in 0..n * t {
             if self.log.valid[i] {
@@ -374,10 +383,32 @@ impl Scene {
                     && self.log.vx[i].is_finite()
                     && self.log.vy[i].is_finite();
                 if !finite {
-                    return Err(format!("non-finite valid state at object {}, step {}", i / t, i % t));
+                    return Err(SceneError::NonFiniteState {
+                        object: i / t,
+                        step: i % t,
+                    });
                 }
             }
         }
         Ok(())
     }
+}
+
+/// A structural invariant a scene breaks (see `Scene::validate`).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SceneError {
+    #[error("log has {log} objects, scene lists {scene}")]
+    ObjectCount { log: usize, scene: usize },
+    #[error("log arrays do not match (num_objects, num_steps)")]
+    LogShape,
+    #[error("valid mask does not match (num_objects, num_steps)")]
+    MaskShape,
+    #[error("sdc index {sdc} out of range ({objects} objects)")]
+    SdcOutOfRange { sdc: usize, objects: usize },
+    #[error("current index {current_index} beyond {steps} steps")]
+    CurrentIndexOutOfRange { current_index: usize, steps: usize },
+    #[error("the sdc is not valid at the current index")]
+    SdcInvalidAtCurrentIndex,
+    #[error("non-finite valid state at object {object}, step {step}")]
+    NonFiniteState { object: usize, step: usize },
 }

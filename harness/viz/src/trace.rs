@@ -144,9 +144,9 @@ pub enum ReplayError {
 /// the trace (the candidate sets are not re-made: they are copied from
 /// `decisions`). Errors when the actions do not fit the episode.
 pub fn replay(meta: &EpisodeMeta, scene: &Scene, decisions: &[DecisionTrace]) -> Result<EpisodeTrace, ReplayError> {
-    scene.validate().map_err(|message| ReplayError::InvalidScene {
+    scene.validate().map_err(|e| ReplayError::InvalidScene {
         id: scene.id.clone(),
-        message,
+        message: e.to_string(),
     })?;
     let geo = SceneGeometry::new(scene);
     let mut sim = Simulation::new(scene, &geo, meta.sim_config());

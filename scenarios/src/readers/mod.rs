@@ -174,7 +174,7 @@ impl Recording {
             route,
             tags: self.tags.clone(),
         };
-        scene.validate()?;
+        scene.validate().map_err(|e| e.to_string())?;
         Ok(scene)
     }
 }

@@ -506,7 +506,7 @@ pub fn scene_to_example(scene: &Scene) -> Result<Example, WriteError> {
         scene: scene.id.clone(),
         message,
     };
-    scene.validate().map_err(unrepresentable)?;
+    scene.validate().map_err(|e| unrepresentable(e.to_string()))?;
     let n = scene.num_objects();
     if n > OBJECT_SLOTS {
         return Err(unrepresentable(format!(

@@ -588,7 +588,7 @@ pub fn scene_to_scenario(scene: &Scene) -> Result<Scenario, WriteError> {
         scene: scene.id.clone(),
         message,
     };
-    scene.validate().map_err(unrepresentable)?;
+    scene.validate().map_err(|e| unrepresentable(e.to_string()))?;
     let num_steps = scene.num_steps();
     let log = &scene.log;
     let mut tracks = Vec::with_capacity(scene.objects.len());

@@ -14,7 +14,6 @@
 //! `harness mine` writes and rebuilds exactly those scenes from the
 //! recorded source.
 
-use harness_core::Scene;
 use harness_core::rng::derive_rng;
 use harness_core::sim::{MetricScope, OtherAgents, SimConfig};
 use harness_core::{Agent, DEFAULT_ACTION_REPEAT};
@@ -98,392 +97,17 @@ pub fn check_segment(name: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// The suite as written.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RawSuite {
-    /// Suite name (output folder, report titles): one safe file name.
-    pub name: Spanned<String>,
-    #[serde(default)]
-    pub description: Option<String>,
-    /// Root seed every RNG stream of the run derives from.
-    #[serde(default)]
-    pub seed: u64,
-    /// Episodes per (scene, agent); more than 1 only matters for stochastic agents.
-    #[serde(default)]
-    pub episodes: Option<Spanned<u32>>,
-    #[serde(default)]
-    pub sim: RawSim,
-    pub scenarios: Spanned<Vec<Spanned<RawSource>>>,
-    pub agents: Spanned<Vec<RawAgent>>,
-    #[serde(default)]
-    pub tables: Vec<Spanned<TableSpec>>,
-    #[serde(default)]
-    pub gates: Vec<Spanned<GateSpec>>,
-    #[serde(default)]
-    pub output: RawOutput,
-}
+mod positions;
+mod raw;
+mod sweeps;
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RawSim {
-    /// Steps between decisions (5 = 2 Hz decisions; default).
-    pub action_repeat: Option<Spanned<usize>>,
-    /// `log_playback` (default) or `{idm: {...}}` for reactive objects.
-    pub other_agents: OtherAgents,
-}
+use positions::*;
+pub use raw::*;
+pub use sweeps::MAX_SWEEP_POINTS;
+use sweeps::*;
 
-impl Default for RawSim {
-    fn default() -> Self {
-        Self {
-            action_repeat: None,
-            other_agents: OtherAgents::LogPlayback,
-        }
-    }
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RawOutput {
-    /// Also write steps.parquet with the ego state of every simulated step.
-    pub steps: bool,
-}
-
-/// One scenario source as written: a source (`kind:`), a mix of sources
-/// (`kind: mix` with `mix:`) or an include (`include:` instead of `kind:`).
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RawSource {
-    /// Source name (reports break results down by it); defaults to the kind.
-    #[serde(default)]
-    pub name: Option<Spanned<String>>,
-    /// Source kind (`procedural`; see `harness_scenarios::source::SOURCE_KINDS`,
-    /// plus `mix` and `mined`, resolved here).
-    #[serde(default)]
-    pub kind: Option<Spanned<String>>,
-    /// Number of scenes (for dataset kinds: at most this many).
-    #[serde(default)]
-    pub count: Option<Spanned<u64>>,
-    /// Seed of the source; defaults to the seed of the file declaring it.
-    #[serde(default)]
-    pub seed: Option<u64>,
-    /// Kind-specific parameters.
-    #[serde(default)]
-    pub params: Option<Spanned<Value>>,
-    /// A sweep. Grid: parameter path (dots into `params`, e.g.
-    /// `initial_gap` or `base.params.lanes`) -> values; every combination
-    /// becomes a source named `name[path=value,...]`. Random: `{random: N,
-    /// params: {path: {min, max} | [values]}}`, N points drawn from the
-    /// source seed, named the same way.
-    #[serde(default)]
-    pub sweep: Option<Spanned<Value>>,
-    /// Another suite file (relative to this one) whose sources to include.
-    #[serde(default)]
-    pub include: Option<Spanned<String>>,
-    /// With `include:`, only the sources of these entry names.
-    #[serde(default)]
-    pub sources: Option<Spanned<Vec<String>>>,
-    /// The components of a `kind: mix`.
-    #[serde(default)]
-    pub mix: Option<Spanned<Vec<Spanned<RawSource>>>>,
-    /// A component's share of its mix's `count`.
-    #[serde(default)]
-    pub weight: Option<Spanned<f64>>,
-}
-
-/// A suite file read for its sources only (`include:`): the other keys are
-/// not this suite's business (they are checked when that suite runs).
-#[derive(Debug, Deserialize)]
-struct RawSourceFile {
-    #[serde(default)]
-    seed: u64,
-    scenarios: Vec<Spanned<RawSource>>,
-}
-
-/// The most points a sweep may expand into.
-pub const MAX_SWEEP_POINTS: usize = 10_000;
-
-/// A parsed `sweep:`.
-#[derive(Debug)]
-enum SweepSpec {
-    Grid(BTreeMap<String, Vec<Value>>),
-    Random { n: usize, params: BTreeMap<String, Dist> },
-}
-
-/// What a random sweep draws one parameter from.
-#[derive(Debug)]
-enum Dist {
-    /// Uniform over [min, max]: integers when both bounds are integers,
-    /// else reals rounded to 3 decimals (readable source names).
-    Range(Value, Value),
-    /// Uniform over a list of values.
-    Choice(Vec<Value>),
-}
-
-fn parse_sweep(v: &Value) -> Result<SweepSpec, String> {
-    let map = v.as_object().ok_or("`sweep` must be a mapping")?;
-    if !map.contains_key("random") {
-        let mut grid = BTreeMap::new();
-        for (path, values) in map {
-            let values = values
-                .as_array()
-                .ok_or_else(|| format!("sweep `{path}` must list values (or use `random:`)"))?;
-            if values.is_empty() {
-                return Err(format!("sweep `{path}` lists no value"));
-            }
-            grid.insert(path.clone(), values.clone());
-        }
-        return Ok(SweepSpec::Grid(grid));
-    }
-    if let Some(k) = map.keys().find(|k| *k != "random" && *k != "params") {
-        return Err(format!(
-            "unknown key `{k}` in a random sweep (expected `random` and `params`)"
-        ));
-    }
-    let n = map["random"]
-        .as_u64()
-        .filter(|n| (1..=MAX_SWEEP_POINTS as u64).contains(n))
-        .ok_or_else(|| format!("sweep `random` must be a number of points in 1..={MAX_SWEEP_POINTS}"))?
-        as usize;
-    let ps = map
-        .get("params")
-        .and_then(Value::as_object)
-        .filter(|m| !m.is_empty())
-        .ok_or("a random sweep needs `params: {path: {min, max} | [values]}`")?;
-    let mut params = BTreeMap::new();
-    for (path, d) in ps {
-        let dist = match d {
-            Value::Array(vs) if !vs.is_empty() => Dist::Choice(vs.clone()),
-            Value::Object(m) => {
-                if let Some(k) = m.keys().find(|k| *k != "min" && *k != "max") {
-                    return Err(format!("sweep `{path}`: unknown key `{k}` (expected `min` and `max`)"));
-                }
-                let (lo, hi) = match (m.get("min"), m.get("max")) {
-                    (Some(a), Some(b)) if a.is_number() && b.is_number() => (a.clone(), b.clone()),
-                    _ => return Err(format!("sweep `{path}` needs numeric `min` and `max`")),
-                };
-                let (a, b) = (lo.as_f64().unwrap_or(f64::NAN), hi.as_f64().unwrap_or(f64::NAN));
-                if !(a.is_finite() && b.is_finite() && a <= b) {
-                    return Err(format!("sweep `{path}`: `min` must not exceed `max`"));
-                }
-                Dist::Range(lo, hi)
-            }
-            _ => return Err(format!("sweep `{path}` must be `{{min, max}}` or a non-empty list")),
-        };
-        params.insert(path.clone(), dist);
-    }
-    Ok(SweepSpec::Random { n, params })
-}
-
-/// `params` with `point`'s values set at their dotted paths.
-fn apply_point(params: &Value, point: &BTreeMap<String, Value>) -> Result<Value, String> {
-    let mut p = if params.is_null() {
-        serde_json::json!({})
-    } else {
-        params.clone()
-    };
-    for (path, v) in point {
-        let mut node = &mut p;
-        let keys: Vec<&str> = path.split('.').collect();
-        for (i, key) in keys.iter().enumerate() {
-            let map = node
-                .as_object_mut()
-                .ok_or_else(|| format!("sweep `{path}`: `{key}` is not inside a mapping"))?;
-            if i + 1 == keys.len() {
-                map.insert(key.to_string(), v.clone());
-                break;
-            }
-            node = map.entry(key.to_string()).or_insert_with(|| serde_json::json!({}));
-        }
-    }
-    Ok(p)
-}
-
-fn point_label(point: &BTreeMap<String, Value>) -> String {
-    point
-        .iter()
-        .map(|(path, v)| {
-            let shown = match v {
-                Value::String(s) => s.clone(),
-                other => other.to_string(),
-            };
-            format!("{path}={shown}")
-        })
-        .collect::<Vec<_>>()
-        .join(",")
-}
-
-/// The points of a sweep, in order: grid combinations with the first path
-/// (sorted) varying slowest; random draws in draw order.
-fn sweep_points(spec: &SweepSpec, seed: u64, entry: &str) -> Result<Vec<BTreeMap<String, Value>>, String> {
-    match spec {
-        SweepSpec::Grid(grid) => {
-            let total = grid.values().try_fold(1usize, |acc, v| acc.checked_mul(v.len()));
-            if total.is_none_or(|t| t > MAX_SWEEP_POINTS) {
-                return Err(format!("the sweep expands into more than {MAX_SWEEP_POINTS} sources"));
-            }
-            let mut out = vec![BTreeMap::new()];
-            for (path, values) in grid {
-                out = out
-                    .iter()
-                    .flat_map(|p| {
-                        values.iter().map(move |v| {
-                            let mut p = p.clone();
-                            p.insert(path.clone(), v.clone());
-                            p
-                        })
-                    })
-                    .collect();
-            }
-            Ok(out)
-        }
-        SweepSpec::Random { n, params } => {
-            let mut out = Vec::with_capacity(*n);
-            let mut seen = BTreeSet::new();
-            for k in 0..*n {
-                // One stream per point: adding points never changes earlier ones.
-                let mut rng = derive_rng(seed, &format!("sweep:{entry}"), k as u64, "random_sweep");
-                // A repeat of an earlier point is redrawn from the same
-                // stream (small integer ranges repeat often), a few times.
-                let mut tries = 0;
-                let point = loop {
-                    let point = draw_point(params, &mut rng);
-                    if seen.insert(point_label(&point)) {
-                        break point;
-                    }
-                    tries += 1;
-                    if tries == 64 {
-                        return Err(format!(
-                            "random sweep point {k} keeps repeating earlier ones ({}); widen the ranges or draw fewer points",
-                            point_label(&point)
-                        ));
-                    }
-                };
-                out.push(point);
-            }
-            Ok(out)
-        }
-    }
-}
-
-/// One random sweep point (parameters in sorted path order).
-fn draw_point(params: &BTreeMap<String, Dist>, rng: &mut harness_core::rng::HarnessRng) -> BTreeMap<String, Value> {
-    let mut point = BTreeMap::new();
-    for (path, dist) in params {
-        let v = match dist {
-            Dist::Choice(vs) => vs[(rng.next_u64() % vs.len() as u64) as usize].clone(),
-            Dist::Range(lo, hi) => match (lo.as_i64(), hi.as_i64()) {
-                (Some(a), Some(b)) => {
-                    let span = (b - a) as u64 + 1;
-                    Value::from(a + (rng.next_u64() % span) as i64)
-                }
-                _ => {
-                    let (a, b) = (lo.as_f64().unwrap_or(0.0), hi.as_f64().unwrap_or(0.0));
-                    let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-                    let x = ((a + u * (b - a)) * 1000.0).round() / 1000.0;
-                    serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number)
-                }
-            },
-        };
-        point.insert(path.clone(), v);
-    }
-    point
-}
-
-/// Hamilton's largest-remainder allocation of `total` by `weights`: each
-/// gets the floor of its quota, the rest go one each to the largest
-/// fractional parts (ties to the earlier component). Deterministic, sums
-/// to `total`.
-pub fn largest_remainder(total: u64, weights: &[f64]) -> Vec<u64> {
-    let sum: f64 = weights.iter().sum();
-    if weights.is_empty() || sum.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-        return vec![0; weights.len()];
-    }
-    let quotas: Vec<f64> = weights.iter().map(|w| total as f64 * w / sum).collect();
-    let mut alloc: Vec<u64> = quotas.iter().map(|q| q.floor() as u64).collect();
-    let given: u64 = alloc.iter().sum();
-    let mut order: Vec<usize> = (0..weights.len()).collect();
-    order.sort_by(|&a, &b| {
-        let (fa, fb) = (quotas[a] - quotas[a].floor(), quotas[b] - quotas[b].floor());
-        fb.total_cmp(&fa).then(a.cmp(&b))
-    });
-    for &i in order.iter().cycle().take(total.saturating_sub(given) as usize) {
-        alloc[i] += 1;
-    }
-    alloc
-}
-
-/// `kind: mix`: its components' scenes one after the other, each tagged
-/// `mix:<component>`.
-struct MixSource {
-    parts: Vec<(String, Box<dyn ScenarioSource>)>,
-}
-
-impl ScenarioSource for MixSource {
-    fn len(&self) -> u64 {
-        self.parts.iter().map(|p| p.1.len()).sum()
-    }
-
-    fn scene(&self, index: u64) -> Result<Scene, SourceError> {
-        let mut i = index;
-        for (name, part) in &self.parts {
-            if i < part.len() {
-                let mut scene = part.scene(i)?;
-                harness_scenarios::families::push_tags(&mut scene, [format!("mix:{name}")]);
-                return Ok(scene);
-            }
-            i -= part.len();
-        }
-        Err(SourceError::BadParams {
-            field: None,
-            message: format!("scene {index} beyond the {} scenes of the mix", self.len()),
-        })
-    }
-}
-
-/// `kind: mined`: the scenes a `harness mine` index selected, rebuilt from
-/// the source it recorded, tagged with their score bucket.
-struct MinedSource {
-    base: Box<dyn ScenarioSource>,
-    /// (base index, score).
-    selected: Vec<(u64, Option<f64>)>,
-}
-
-impl ScenarioSource for MinedSource {
-    fn len(&self) -> u64 {
-        self.selected.len() as u64
-    }
-
-    fn scene(&self, index: u64) -> Result<Scene, SourceError> {
-        let (i, score) = self
-            .selected
-            .get(index as usize)
-            .ok_or_else(|| SourceError::BadParams {
-                field: None,
-                message: format!("scene {index} beyond the {} mined scenes", self.selected.len()),
-            })?;
-        let mut scene = self.base.scene(*i)?;
-        if let Some(sc) = score {
-            let b = harness_scenarios::families::bucket(*sc, &[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]);
-            harness_scenarios::families::push_tags(&mut scene, [format!("mined:score={b}")]);
-        }
-        Ok(scene)
-    }
-}
-
-/// One agent as written.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RawAgent {
-    /// Row name in reports; defaults to the kind. Unique within the suite,
-    /// one safe file name (recordings/<agent>/).
-    #[serde(default)]
-    pub name: Option<Spanned<String>>,
-    /// Registry kind (`harness agents` lists them).
-    pub kind: Spanned<String>,
-    #[serde(default)]
-    pub params: Option<Spanned<serde_json::Value>>,
-}
+pub use harness_scenarios::compose::largest_remainder;
+use harness_scenarios::compose::{MinedSource, MixSource};
 
 /// A resolved scenario source.
 pub struct Source {
@@ -590,62 +214,6 @@ pub fn parse_suite(text: &str, path: &Path, overrides: &Overrides) -> Result<Sui
     let p = path.display().to_string();
     let raw: RawSuite = serde_saphyr::from_str(text).map_err(|e| yaml_error(&p, &e))?;
     resolve(raw, text, path, overrides)
-}
-
-fn yaml_error(path: &str, e: &serde_saphyr::Error) -> SuiteError {
-    let message = e.without_snippet().to_string();
-    // The message may already carry "line N column M"; keep it whole.
-    match e.location() {
-        Some(loc) => SuiteError::At {
-            path: path.to_string(),
-            line: loc.line(),
-            column: loc.column(),
-            message,
-        },
-        None => SuiteError::Invalid {
-            path: path.to_string(),
-            message,
-        },
-    }
-}
-
-/// Error at a spanned value; for serde "unknown field `x`" messages inside a
-/// params mapping, point at the key itself when it can be found.
-fn at<T>(path: &str, text: &str, span: &Spanned<T>, message: String) -> SuiteError {
-    let field = field_of(&message);
-    at_key(path, text, span, message, field.as_deref())
-}
-
-/// Error at a spanned value, moved onto the key `field` when it can be
-/// found at or after the value's line.
-fn at_key<T>(path: &str, text: &str, span: &Spanned<T>, message: String, field: Option<&str>) -> SuiteError {
-    let (line, column) = field
-        .and_then(|f| find_key_after(text, f, span.referenced.line()))
-        .unwrap_or((span.referenced.line(), span.referenced.column()));
-    SuiteError::At {
-        path: path.to_string(),
-        line,
-        column,
-        message,
-    }
-}
-
-fn find_key_after(text: &str, key: &str, from_line: u64) -> Option<(u64, u64)> {
-    for (i, l) in text.lines().enumerate().skip(from_line.saturating_sub(1) as usize) {
-        for pat in [format!("{key}:"), format!("\"{key}\":")] {
-            if let Some(c) = l.find(&pat) {
-                let before = &l[..c];
-                if before
-                    .chars()
-                    .last()
-                    .is_none_or(|ch| !ch.is_alphanumeric() && ch != '_')
-                {
-                    return Some((i as u64 + 1, c as u64 + 1));
-                }
-            }
-        }
-    }
-    None
 }
 
 fn params_value(p: &Option<Spanned<serde_json::Value>>) -> serde_json::Value {
@@ -824,27 +392,6 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         export_steps: raw.output.steps,
         included_texts: resolver.included,
         text: text.to_string(),
-    })
-}
-
-/// The key of a table or gate an error is about, from its message:
-/// `baseline`, `below_agent`, `paper_rows` when it names one, else `fallback`.
-fn spec_field(message: &str, fallback: &'static str) -> Option<&'static str> {
-    ["below_agent", "baseline", "paper_rows"]
-        .into_iter()
-        .find(|k| message.contains(k))
-        .or(Some(fallback))
-}
-
-/// The parameter an agent's params error is about: serde's unknown field,
-/// or a validation message that starts with "`key` ...".
-fn param_field(message: &str) -> Option<String> {
-    field_of(message).or_else(|| {
-        message
-            .strip_prefix('`')
-            .and_then(|r| r.split('`').next())
-            .filter(|k| !k.is_empty() && k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
-            .map(str::to_string)
     })
 }
 
@@ -1119,7 +666,7 @@ impl Resolver<'_> {
         Ok(Source {
             name: name.clone(),
             kind: "mix".into(),
-            scenes: Box::new(MixSource { parts }),
+            scenes: Box::new(MixSource::new(parts)),
             entry: name,
             sweep: None,
             spec: Value::Null,
@@ -1217,7 +764,7 @@ impl Resolver<'_> {
                 }
             }
         }
-        Ok(Box::new(MinedSource { base, selected: picks }))
+        Ok(Box::new(MinedSource::new(base, picks)))
     }
 
     /// `include:` another suite file's sources (optionally only `sources:`).

@@ -16,14 +16,18 @@ pub mod idm;
 pub mod metrics;
 pub mod rng;
 pub mod roadgraph;
+pub mod rollout;
 pub mod route_paths;
 pub mod scene;
+pub mod scene_geometry;
 pub mod sim;
 pub mod synthetic;
 
 pub use dynamics::{BicycleAction, ObjectState};
 pub use episode::{EpisodeMetrics, EpisodeRecord, StepRecord};
-pub use scene::{MapFeatureKind, MapPolyline, ObjectInfo, ObjectType, Scene, SignalState, TrafficLight, Trajectories};
+pub use scene::{
+    MapFeatureKind, MapPolyline, ObjectInfo, ObjectType, Scene, SceneError, SignalState, TrafficLight, Trajectories,
+};
 
 /// Simulation step length in seconds (10 Hz, WOMD).
 pub const DT: f64 = 0.1;

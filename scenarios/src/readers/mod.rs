@@ -14,6 +14,7 @@
 
 pub mod commonroad;
 pub mod log_replay;
+pub mod road_raster;
 pub mod route;
 pub mod tfrecord;
 pub mod womd_json;
@@ -173,7 +174,7 @@ impl Recording {
             route,
             tags: self.tags.clone(),
         };
-        scene.validate()?;
+        scene.validate().map_err(|e| e.to_string())?;
         Ok(scene)
     }
 }

@@ -73,28 +73,46 @@ pub const MAX_SOURCES: usize = 10_000;
 /// empty, not `.` or `..`, no `/`, backslash or `:` (a drive on Windows)
 /// and no control character. Suite names become `out/<name>`, source names
 /// `mine`'s `<name>.json`; this keeps both inside their folder.
-pub fn check_segment(name: &str) -> Result<(), String> {
+pub fn check_segment(name: &str) -> Result<(), SegmentError> {
     if name.trim().is_empty() {
-        return Err("must not be empty".into());
+        return Err(SegmentError::Empty);
     }
     if name == "." || name == ".." {
-        return Err(format!("`{name}` is not a file name"));
+        return Err(SegmentError::Dots(name.to_string()));
     }
     if let Some(c) = name.chars().find(|c| matches!(c, '/' | '\\' | ':') || c.is_control()) {
-        return Err(format!(
-            "must be a single file name, without {} (it names a folder or file of the outputs)",
-            match c {
-                '/' => "`/`".to_string(),
-                '\\' => "a backslash".to_string(),
-                ':' => "`:`".to_string(),
-                other => format!("the control character {:?}", other),
-            }
-        ));
+        return Err(SegmentError::Separator(c));
     }
     if name.trim() != name {
-        return Err("must not start or end with white space".into());
+        return Err(SegmentError::Whitespace);
     }
     Ok(())
+}
+
+/// Why a name cannot be one path segment (see `check_segment`); the
+/// messages follow the key they are about ("`name` must not be empty").
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SegmentError {
+    #[error("must not be empty")]
+    Empty,
+    #[error("`{0}` is not a file name")]
+    Dots(String),
+    #[error(
+        "must be a single file name, without {} (it names a folder or file of the outputs)",
+        separator_name(*.0)
+    )]
+    Separator(char),
+    #[error("must not start or end with white space")]
+    Whitespace,
+}
+
+fn separator_name(c: char) -> String {
+    match c {
+        '/' => "`/`".to_string(),
+        '\\' => "a backslash".to_string(),
+        ':' => "`:`".to_string(),
+        other => format!("the control character {other:?}"),
+    }
 }
 
 mod positions;

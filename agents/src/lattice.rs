@@ -147,9 +147,18 @@ fn ego_lane<'m>(lanes: &BTreeMap<i64, &'m MapPolyline>, x: f64, y: f64, yaw: f64
                 continue;
             }
             let t = (((x - w[0][0]) * d[0] + (y - w[0][1]) * d[1]) / len2).clamp(0.0, 1.0);
-            let dist = (x - w[0][0] - t * d[0]).hypot(y - w[0][1] - t * d[1]);
-            let heading_gap = wrap_angle(d[1].atan2(d[0]) - yaw).abs();
-            if dist < 3.0 && heading_gap < std::f64::consts::FRAC_PI_3 && best.is_none_or(|(bd, _)| dist < bd) {
+            let (ex, ey) = (x - w[0][0] - t * d[0], y - w[0][1] - t * d[1]);
+            // Most segments of the map are far away: a squared-distance
+            // test (with a margin for hypot's rounding) skips their hypot
+            // and atan2 without changing which lane wins.
+            if ex * ex + ey * ey > 9.0 * (1.0 + 1e-9) {
+                continue;
+            }
+            let dist = ex.hypot(ey);
+            if dist < 3.0
+                && best.is_none_or(|(bd, _)| dist < bd)
+                && wrap_angle(d[1].atan2(d[0]) - yaw).abs() < std::f64::consts::FRAC_PI_3
+            {
                 best = Some((dist, lane));
             }
         }

@@ -111,6 +111,17 @@ pub fn candidate_features(obs: &Observation<'_>, cand: &Candidate) -> [f32; CAND
     let mut min_gap_t = 0.0;
     let mut first_hit: Option<f64> = None;
     let mut worst_edge = f64::NEG_INFINITY;
+    let my_half_diag = 0.5 * me.length.hypot(me.width);
+    // The other objects at the decision (their half-diagonals computed
+    // once, not once per sample time).
+    let others: Vec<(harness_core::ObjectState, f64, f64, f64)> = (0..obs.scene.num_objects())
+        .filter(|&j| j != obs.scene.sdc)
+        .filter_map(|j| {
+            let o = obs.object(j)?;
+            let info = &obs.scene.objects[j];
+            Some((o, info.length, info.width, 0.5 * info.length.hypot(info.width)))
+        })
+        .collect();
     for &k in &SAMPLES {
         if k >= w.len() {
             break;
@@ -121,23 +132,26 @@ pub fn candidate_features(obs: &Observation<'_>, cand: &Candidate) -> [f32; CAND
         if let Some(d) = max_corner_edge_distance(&obs.geometry.edges, &mine) {
             worst_edge = worst_edge.max(d);
         }
-        for j in 0..obs.scene.num_objects() {
-            if j == obs.scene.sdc {
+        for &(o, length, width, half_diag) in &others {
+            let (ox, oy) = (o.x + o.vx * t, o.y + o.vy * t);
+            let reach = my_half_diag + half_diag;
+            let (dx, dy) = (ox - x, oy - y);
+            // Skips the hypot when the squared distance (with a margin for
+            // rounding) shows the gap can neither be a new minimum nor
+            // negative: the result is the same, bit for bit.
+            let floor = if first_hit.is_some() { min_gap } else { min_gap.max(0.0) };
+            let bound = floor + reach;
+            if bound.is_finite() && bound > 0.0 && dx * dx + dy * dy > bound * bound * (1.0 + 1e-9) {
                 continue;
             }
-            let Some(o) = obs.object(j) else { continue };
-            let info = &obs.scene.objects[j];
-            let (ox, oy) = (o.x + o.vx * t, o.y + o.vy * t);
             // Centre distance minus both half-diagonals: a cheap lower
             // bound of the box gap (negative when they may touch).
-            let gap = (ox - x).hypot(oy - y) - 0.5 * me.length.hypot(me.width) - 0.5 * info.length.hypot(info.width);
+            let gap = dx.hypot(dy) - my_half_diag - half_diag;
             if gap < min_gap {
                 min_gap = gap;
                 min_gap_t = t;
             }
-            if first_hit.is_none()
-                && gap < 0.0
-                && boxes_overlap(&mine, &OrientedBox::new(ox, oy, info.length, info.width, o.yaw))
+            if first_hit.is_none() && gap < 0.0 && boxes_overlap(&mine, &OrientedBox::new(ox, oy, length, width, o.yaw))
             {
                 first_hit = Some(t);
             }

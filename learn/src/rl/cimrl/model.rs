@@ -118,8 +118,7 @@ impl CimrlNet {
         let prior = self.prior_logits(&cands);
         let h = s.dims()[1];
         let a = relu(self.action2.forward(relu(self.action1.forward(cands))));
-        let s = s.reshape([b, 1, h]).expand([b, n, h]);
-        let x = relu(self.joint1.forward(Tensor::cat(vec![s, a], 2)));
+        let x = relu(self.joint_first(s, a, b, h));
         let x = relu(self.joint2.forward(x));
         let q = self.head.forward(x.clone());
         let pi = self.policy_head.forward(x.detach());
@@ -133,6 +132,23 @@ impl CimrlNet {
             },
             recov_logits: part(&pi, 1),
         }
+    }
+
+    /// `joint1(cat(s, a))` without building the `[B, N, 2H]` concatenation:
+    /// the state half of the weight multiplies the `B` state rows once and
+    /// is broadcast over the `N` candidates, the candidate half multiplies
+    /// the `B * N` rows. The same function and the same parameter (so the
+    /// same checkpoints), a third fewer multiply-adds in the joint layer's
+    /// forward and backward; only the float summation order differs.
+    fn joint_first(&self, s: Tensor<2>, a: Tensor<3>, b: usize, h: usize) -> Tensor<3> {
+        let w = self.joint1.weight.val();
+        let w_state = w.clone().slice([0..h, 0..h]);
+        let w_cand = w.slice([h..2 * h, 0..h]);
+        let mut s = s.matmul(w_state);
+        if let Some(bias) = &self.joint1.bias {
+            s = s + bias.val().unsqueeze::<2>();
+        }
+        a.matmul(w_cand.unsqueeze::<3>()) + s.reshape([b, 1, h])
     }
 
     /// `prior_weight * ln p` per candidate, `p` the prior's probability

@@ -58,7 +58,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Bumped when training semantics change (part of the key).
-pub const CODE_VERSION: &str = "cimrl-3";
+pub const CODE_VERSION: &str = "cimrl-4";
 
 /// One stored decision.
 #[derive(Clone, Debug)]
@@ -402,16 +402,31 @@ impl Trainer {
         let cfg = self.cfg.clone();
         let rows: Vec<&StoredStep> = episodes.iter().flat_map(|e| e.steps.iter()).collect();
         let inner = Device::flex();
-        // Targets from the target network.
-        let tb = batch_tensors(&rows, &cfg, &inner);
-        let t_out = self.target.forward(&tb.state, tb.cands.clone());
-        let (qt, qr, lt, lr) = (
-            values(t_out.q_task)?,
-            values(t_out.q_risk)?,
-            values(t_out.task_logits)?,
-            values(t_out.recov_logits)?,
+        // The target network's pass (for the targets) and the online
+        // forward with gradients are independent: on two cores they run
+        // side by side. Each is the same computation on its own thread as
+        // it would be alone, so the bytes do not depend on the pool size.
+        let d = &self.device;
+        let (target_side, ob) = rayon::join(
+            || -> Result<_, LearnError> {
+                let tb = batch_tensors(&rows, &cfg, &inner);
+                let t_out = self.target.forward(&tb.state, tb.cands);
+                Ok((
+                    values(t_out.q_task)?,
+                    values(t_out.q_risk)?,
+                    values(t_out.task_logits)?,
+                    values(t_out.recov_logits)?,
+                ))
+            },
+            || {
+                let ob = batch_tensors(&rows, &cfg, d);
+                let out = self.online.forward(&ob.state, ob.cands.clone());
+                (ob, out)
+            },
         );
-        let n_max = tb.n_max;
+        let (qt, qr, lt, lr) = target_side?;
+        let (ob, out) = ob;
+        let n_max = ob.n_max;
         let mut g_task = vec![0f32; rows.len()];
         let mut g_risk = vec![0f32; rows.len()];
         let mut w_task = vec![0f32; rows.len()];
@@ -462,10 +477,6 @@ impl Trainer {
             r0 += e.steps.len();
         }
 
-        // Online forward with gradients.
-        let d = &self.device;
-        let ob = batch_tensors(&rows, &cfg, d);
-        let out = self.online.forward(&ob.state, ob.cands);
         let b = rows.len();
         let mut onehot = vec![0f32; b * n_max];
         for (r, s) in rows.iter().enumerate() {

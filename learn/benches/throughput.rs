@@ -1,0 +1,141 @@
+//! Training throughput of the learners (issue 15): CIMRL updates per
+//! second at the default batch (12 whole episodes), CIMRL env decisions
+//! per second while collecting, BC samples per second. Each is measured on
+//! one core (a one-thread rayon pool) and on every core of the machine.
+
+use burn::optim::AdamConfig;
+use burn::prelude::*;
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use harness_core::rng::{mix, rng_from_seed};
+use harness_learn::bc::BcGenerator;
+use harness_learn::rl::candidates::{PriorKind, Priors};
+use harness_learn::rl::cimrl::CimrlConfig;
+use harness_learn::rl::cimrl::train::{StoredEpisode, Trainer};
+use rand::Rng;
+use std::time::Duration;
+
+fn cimrl_cfg() -> CimrlConfig {
+    CimrlConfig {
+        priors: PriorKind::BcHeuristic,
+        ..CimrlConfig::default()
+    }
+}
+
+fn priors(cfg: &CimrlConfig) -> Priors {
+    let bc = cfg.bc.train.model.clone();
+    Priors::new(
+        cfg.priors,
+        BcGenerator::new("bc", bc.init(5, &Device::flex()), bc),
+        cfg.lattice.clone(),
+        cfg.max_candidates,
+    )
+}
+
+/// SHA-256 of every collected value (states, features, actions, rewards):
+/// equal digests mean a collection change kept the same bytes.
+fn episodes_digest(eps: &[StoredEpisode]) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    for e in eps {
+        h.update([e.end as u8, e.collided as u8, e.offroad as u8]);
+        h.update(e.progress_m.to_le_bytes());
+        for s in &e.steps {
+            for x in s.state.flat().iter().chain(&s.features) {
+                h.update(x.to_le_bytes());
+            }
+            h.update((s.action as u64).to_le_bytes());
+            h.update(s.reward.to_le_bytes());
+            h.update(s.cost.to_le_bytes());
+        }
+    }
+    h.finalize().iter().take(8).map(|b| format!("{b:02x}")).collect()
+}
+
+fn pools() -> Vec<(String, rayon::ThreadPool)> {
+    let all = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut v = vec![1];
+    if all > 1 {
+        v.push(all);
+    }
+    v.into_iter()
+        .map(|n| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .expect("thread pool");
+            (format!("{n}core"), pool)
+        })
+        .collect()
+}
+
+fn cimrl(c: &mut Criterion) {
+    let cfg = cimrl_cfg();
+    let mut tr = Trainer::new(cfg.clone()).expect("trainer");
+    // A buffer of two collected iterations (64 episodes) of the untrained
+    // policy over the BC + lattice priors (the waymax row's candidates).
+    let mut buffer: Vec<StoredEpisode> = Vec::new();
+    for it in 0..2 {
+        tr.iteration = it;
+        buffer.extend(tr.collect_iteration(&|| priors(&cfg)).expect("collect"));
+    }
+    let decisions: u64 = buffer.iter().map(|e| e.steps.len() as u64).sum();
+    let rows_per_batch = decisions as f64 / buffer.len() as f64 * cfg.batch_episodes as f64;
+    eprintln!(
+        "cimrl: {} episodes, {decisions} stored decisions, ~{rows_per_batch:.0} rows per batch, episodes sha256 {}",
+        buffer.len(),
+        episodes_digest(&buffer)
+    );
+    // A fixed number of updates outside criterion, for instruction
+    // counts under callgrind (repeatable on a loaded machine).
+    if let Some(n) = std::env::var("THROUGHPUT_FIXED_UPDATES")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        let mut optim = AdamConfig::new().init();
+        let mut rng = rng_from_seed(mix(&[7, 15]));
+        let started = std::time::Instant::now();
+        for _ in 0..n {
+            let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
+                .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
+                .collect();
+            tr.update(&picks, &mut optim).expect("update");
+        }
+        eprintln!("{n} updates in {:.3} s", started.elapsed().as_secs_f64());
+        return;
+    }
+    let mut g = c.benchmark_group("cimrl");
+    g.sample_size(10)
+        .measurement_time(Duration::from_secs(8))
+        .warm_up_time(Duration::from_secs(2));
+    for (name, pool) in pools() {
+        g.throughput(Throughput::Elements(1));
+        g.bench_function(format!("update/{name}"), |b| {
+            let mut optim = AdamConfig::new().init();
+            let mut rng = rng_from_seed(mix(&[7, 15]));
+            b.iter(|| {
+                let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
+                    .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
+                    .collect();
+                pool.install(|| tr.update(&picks, &mut optim).expect("update"))
+            })
+        });
+        // One collection chunk of 8 episodes per iteration of the bench.
+        let per_chunk = decisions as f64 / buffer.len() as f64 * 8.0;
+        g.throughput(Throughput::Elements(
+            (per_chunk * pool.current_num_threads() as f64) as u64,
+        ));
+        g.bench_function(format!("collect_chunk/{name}"), |b| {
+            let policy = harness_learn::rl::cimrl::CimrlPolicy::new(tr.online.valid(), cfg.clone(), priors(&cfg));
+            let scenes = cfg.scene_set().expect("scenes");
+            b.iter(|| {
+                let chunks: Vec<usize> = (0..pool.current_num_threads()).collect();
+                pool.install(|| harness_learn::rl::cimrl::train::collect_chunks(&policy, &scenes, 3, &chunks))
+                    .expect("collect")
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, cimrl);
+criterion_main!(benches);

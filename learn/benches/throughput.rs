@@ -137,5 +137,27 @@ fn cimrl(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, cimrl);
+/// BC Adam steps at the suites' batch (64) over the default model, as
+/// `bc::train::train` reports them (optimiser steps only, dataset building
+/// excluded): one short training per pool size.
+fn bc(c: &mut Criterion) {
+    let _ = c;
+    for (name, pool) in pools() {
+        let cfg = harness_learn::bc::train::TrainConfig {
+            scenes: 12,
+            steps: 40,
+            batch: 64,
+            eval_every: 40,
+            ..Default::default()
+        };
+        let t = pool.install(|| harness_learn::bc::train::train(&cfg, false)).expect("bc training");
+        eprintln!(
+            "bc/{name}: {:.0} samples/s ({:.1} Adam steps/s at batch 64)",
+            t.samples_per_second,
+            t.samples_per_second / 64.0
+        );
+    }
+}
+
+criterion_group!(benches, cimrl, bc);
 criterion_main!(benches);

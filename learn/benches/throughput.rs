@@ -150,7 +150,9 @@ fn bc(c: &mut Criterion) {
             eval_every: 40,
             ..Default::default()
         };
-        let t = pool.install(|| harness_learn::bc::train::train(&cfg, false)).expect("bc training");
+        let t = pool
+            .install(|| harness_learn::bc::train::train(&cfg, false))
+            .expect("bc training");
         eprintln!(
             "bc/{name}: {:.0} samples/s ({:.1} Adam steps/s at batch 64)",
             t.samples_per_second,

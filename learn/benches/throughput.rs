@@ -1,6 +1,7 @@
 //! Training throughput of the learners (issue 15): CIMRL updates per
 //! second at the default batch (12 whole episodes), CIMRL env decisions
-//! per second while collecting, BC samples per second. Each is measured on
+//! per second while collecting, SAC updates per second at batch 256, BC
+//! samples per second. Each is measured on
 //! one core (a one-thread rayon pool) and on every core of the machine.
 
 use burn::optim::AdamConfig;
@@ -151,7 +152,7 @@ fn bc(c: &mut Criterion) {
             ..Default::default()
         };
         let t = pool
-            .install(|| harness_learn::bc::train::train(&cfg, false))
+            .install(|| harness_learn::bc::train::train(&cfg, None))
             .expect("bc training");
         eprintln!(
             "bc/{name}: {:.0} samples/s ({:.1} Adam steps/s at batch 64)",
@@ -161,5 +162,39 @@ fn bc(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, cimrl, bc);
+/// SAC gradient updates at the default batch (256 transitions) over a
+/// replay buffer of the demonstrations (one expert episode per training
+/// scene), as the trainer runs them after collection.
+fn sac(c: &mut Criterion) {
+    use harness_learn::rl::sac::SacConfig;
+    use harness_learn::rl::sac::train::Trainer as SacTrainer;
+    let cfg = SacConfig::default();
+    let mut g = c.benchmark_group("sac");
+    g.sample_size(10)
+        .measurement_time(Duration::from_secs(8))
+        .warm_up_time(Duration::from_secs(2));
+    g.throughput(Throughput::Elements(1));
+    for (name, pool) in pools() {
+        let (mut tr, nets) = SacTrainer::new(cfg.clone()).expect("sac trainer");
+        tr.collect_demonstrations(&nets.net).expect("demonstrations");
+        let rows = tr.buffer.len() as u64;
+        let mut nets = Some(nets);
+        let mut optim_critic = AdamConfig::new().init();
+        let mut optim_actor = AdamConfig::new().init();
+        let mut rng = rng_from_seed(mix(&[13, 256]));
+        g.bench_function(format!("update/{name}"), |b| {
+            b.iter(|| {
+                let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % rows) as usize).collect();
+                let current = nets.take().expect("networks");
+                let (next, _) = pool
+                    .install(|| tr.update(current, &picks, &mut rng, &mut optim_critic, &mut optim_actor))
+                    .expect("update");
+                nets = Some(next);
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, cimrl, sac, bc);
 criterion_main!(benches);

@@ -53,11 +53,11 @@ agents:
         iterations: 30
         # Risk threshold 0.3 (default 0.1; with violation_weight 10 the
         # critic reads ~10x the true risk, so 0.1 admits ~1%): measured
-        # stuck 16.00% at seed 11 (BC 16.00%), 15.75% at seed 12, 15.50%
-        # with eps_risk 0.4; with prior_weight 0 / 0.5 (eps 0.2) 23.50% /
-        # 17.25%. CIMRL (BC) sits at BC's stuck rate within noise.
+        # stuck 16.00% at the default seed (BC 16.00%), 15.75% at seed 12,
+        # 15.50% with eps_risk 0.4; with prior_weight 0 / 0.5 (eps 0.2)
+        # 23.50% / 17.25%. CIMRL (BC) sits at BC's stuck rate within
+        # noise; the seed stays the default (no seed picked for a result).
         eps_risk: 0.3
-        seed: 12
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-heuristics
     kind: cimrl

@@ -1,0 +1,125 @@
+"""harness.VecEnv: Gymnasium vector-env conventions, learn's encoding
+shapes, the RL env's reward and cost, auto-reset, input errors, and the
+same bytes at any thread count."""
+
+import numpy as np
+import pytest
+
+import harness
+
+N = 12
+
+
+def random_actions(rng, n):
+    # Accelerations in [-4, 3] m/s^2, curvatures in [-0.05, 0.05] 1/m.
+    return np.stack([rng.uniform(-4.0, 3.0, n), rng.uniform(-0.05, 0.05, n)], axis=1)
+
+
+def rollout(suite, threads, seed=7, steps=40):
+    env = harness.VecEnv(suite, N, seed=seed, threads=threads)
+    obs, info = env.reset()
+    rng = np.random.default_rng(0)
+    trace = [obs, info["scene_index"]]
+    for _ in range(steps):
+        obs, reward, term, trunc, info = env.step(random_actions(rng, N))
+        trace += [obs, reward, term, trunc, info["cost"], info["final_obs"], info["scene_index"]]
+    return trace
+
+
+def as_bytes(trace):
+    out = []
+    for t in trace:
+        if isinstance(t, dict):
+            out += [t[k].tobytes() for k in harness.OBS_KEYS]
+        else:
+            out.append(np.asarray(t).tobytes())
+    return out
+
+
+def test_shapes_masks_and_reward_ranges(quick_suite):
+    env = harness.VecEnv(quick_suite, N, seed=1)
+    assert env.num_envs == N and env.action_repeat == 5 and env.num_scenes == 48
+    obs, info = env.reset()
+    assert set(obs) == set(harness.OBS_KEYS)
+    for k in harness.OBS_KEYS:
+        assert obs[k].dtype == np.float32
+        assert obs[k].shape == (N, *env.single_observation_shapes[k]), k
+    assert env.single_observation_shapes["ego"] == (129,)
+    assert env.single_observation_shapes["agents"] == (16, 83)
+    assert env.single_observation_shapes["map"] == (64, 42)
+    for m in ("agent_mask", "map_mask"):
+        assert set(np.unique(obs[m])) <= {0.0, 1.0}
+    # Every procedural scene has a road: some map chunk is real.
+    assert (obs["map_mask"].sum(axis=1) > 0).all()
+    # Padding rows are zero.
+    pad = obs["agent_mask"] == 0
+    assert np.all(obs["agents"][pad] == 0)
+    assert len(info["scene_id"]) == N
+    obs, reward, term, trunc, info = env.step(np.zeros((N, 2)))
+    assert reward.shape == (N,) and reward.dtype == np.float64
+    assert np.all((reward >= 0) & (reward <= 1))
+    assert term.dtype == np.bool_ and trunc.dtype == np.bool_
+    assert set(np.unique(info["cost"])) <= {0.0, 1.0}
+    # SAC's scalar reward is progress - 5 x cost.
+    np.testing.assert_allclose(info["sac_reward"], reward - 5.0 * info["cost"])
+
+
+def test_same_bytes_at_any_thread_count(quick_suite):
+    one = as_bytes(rollout(quick_suite, threads=1))
+    two = as_bytes(rollout(quick_suite, threads=2))
+    four = as_bytes(rollout(quick_suite, threads=4))
+    assert one == two == four
+    # The seed matters: another seed plays other scenes first.
+    other = rollout(quick_suite, threads=2, seed=8)
+    assert not np.array_equal(other[1], rollout(quick_suite, threads=1)[1])
+
+
+def test_auto_reset_and_episode_info(quick_suite):
+    env = harness.VecEnv(quick_suite, 4, seed=3, threads=2)
+    obs, info = env.reset()
+    first_scenes = info["scene_index"].copy()
+    lengths = []
+    for _ in range(40):
+        obs, reward, term, trunc, info = env.step(np.zeros((4, 2)))
+        done = term | trunc
+        np.testing.assert_array_equal(info["_final_obs"], done)
+        for i in np.flatnonzero(done):
+            lengths.append(int(info["episode_length"][i]))
+            # The finished episode's last observation, not the new first one.
+            assert info["final_obs"]["ego"][i].any()
+        assert np.all(info["episode_length"][~done] == 0)
+    # Procedural scenes: 80 simulated steps after the current one = 16
+    # decisions unless a violation ended the episode earlier.
+    assert lengths and max(lengths) == 16 and min(lengths) >= 1
+    obs, info = env.reset()
+    np.testing.assert_array_equal(info["scene_index"], first_scenes)
+
+
+def test_trajectory_actions(quick_suite):
+    env = harness.VecEnv(quick_suite, 3, seed=0, threads=1)
+    obs, _ = env.reset()
+    # Waypoints at the current speed straight ahead, 10 Hz for 2 s.
+    vx = obs["cv"][:, 0].astype(np.float64)
+    t = 0.1 * np.arange(1, 21)
+    traj = np.zeros((3, 20, 3))
+    traj[:, :, 0] = vx[:, None] * t[None, :]
+    _, reward, _, _, info = env.step(traj)
+    assert np.all(info["progress_m"] > 0) or np.all(vx == 0)
+    assert np.all((reward >= 0) & (reward <= 1))
+
+
+def test_bad_actions_raise_value_errors(quick_suite):
+    env = harness.VecEnv(quick_suite, 2, seed=0, threads=1)
+    env.reset()
+    bad = np.zeros((2, 2))
+    bad[1, 0] = np.nan
+    with pytest.raises(ValueError, match=r"actions\[1, 0\] is NaN"):
+        env.step(bad)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((2, 4)))
+    with pytest.raises(ValueError):
+        harness.VecEnv(quick_suite, 0)
+    with pytest.raises(ValueError, match="no-such"):
+        harness.VecEnv("no-such.yaml", 2)

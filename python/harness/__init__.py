@@ -38,9 +38,9 @@ from typing import Any, Callable, Mapping, Optional
 import numpy as np
 
 from . import _harness
-from ._harness import OBS_KEYS
+from ._harness import OBS_KEYS, Scene, load
 
-__all__ = ["VecEnv", "evaluate", "OBS_KEYS"]
+__all__ = ["VecEnv", "evaluate", "load", "Scene", "OBS_KEYS"]
 
 
 class VecEnv:

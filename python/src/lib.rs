@@ -11,6 +11,7 @@
 
 pub mod convert;
 pub mod evaluate;
+pub mod scene;
 pub mod vecenv;
 
 use pyo3::prelude::*;
@@ -19,6 +20,8 @@ use pyo3::prelude::*;
 fn _harness(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<vecenv::VecEnv>()?;
     m.add_function(wrap_pyfunction!(evaluate::evaluate_into, m)?)?;
+    m.add_class::<scene::PyScene>()?;
+    m.add_function(wrap_pyfunction!(scene::load, m)?)?;
     m.add("OBS_KEYS", convert::OBS_KEYS.to_vec())?;
     Ok(())
 }

@@ -17,7 +17,7 @@
 use crate::convert::{self, ActionError};
 use harness::suite::Suite;
 use harness_core::rng::splitmix64;
-use harness_core::{Scene, SceneGeometry, SimConfig, Simulation};
+use harness_core::{Action, Scene, SceneGeometry, SimConfig, Simulation};
 use harness_learn::encoding::{Encoded, EncoderConfig, encode_observation};
 use harness_learn::rl::env::{Env, Outcome, RewardConfig};
 use numpy::PyReadonlyArrayDyn;
@@ -188,6 +188,60 @@ impl VecEnv {
         })
     }
 
+    /// Executes one decision in every env (auto-resetting finished ones)
+    /// and encodes the next observations, in parallel, in env order.
+    fn advance(&mut self, actions: &[Action]) -> Vec<StepOut> {
+        let n = self.slots.len();
+        let Self {
+            slots,
+            store,
+            order,
+            sim,
+            reward,
+            enc,
+            pool,
+            ..
+        } = self;
+        let sh = Shared {
+            store,
+            order,
+            sim: *sim,
+            reward,
+            num_envs: n,
+        };
+        pool.install(|| {
+            slots
+                .par_iter_mut()
+                .zip(actions.par_iter())
+                .enumerate()
+                .map(|(i, (slot, action))| {
+                    let scene = slot.scene;
+                    let outcome = slot.env.step(action);
+                    let sac_reward = slot.env.scalar_reward(&outcome);
+                    slot.ret += outcome.progress;
+                    slot.cost += outcome.cost;
+                    slot.steps += 1;
+                    let last = if outcome.done || slot.env.done() {
+                        let fin = encode_observation(enc, &slot.env.observation());
+                        let done = (fin, slot.ret, slot.cost, slot.steps);
+                        *slot = sh.slot(i, slot.episode + 1);
+                        Some(done)
+                    } else {
+                        None
+                    };
+                    let obs = encode_observation(enc, &slot.env.observation());
+                    StepOut {
+                        outcome,
+                        sac_reward,
+                        scene,
+                        last,
+                        obs,
+                    }
+                })
+                .collect()
+        })
+    }
+
     fn info_scenes<'py>(&self, py: Python<'py>, scenes: &[usize]) -> PyResult<Bound<'py, PyDict>> {
         let info = PyDict::new(py);
         let ids: Vec<&str> = scenes.iter().map(|&k| self.store.scenes[k].id.as_str()).collect();
@@ -319,56 +373,7 @@ impl VecEnv {
         let n = self.slots.len();
         let actions = convert::parse_actions(actions.as_array(), n)
             .map_err(|e: ActionError| PyValueError::new_err(e.to_string()))?;
-        let outs: Vec<StepOut> = py.detach(|| {
-            let Self {
-                slots,
-                store,
-                order,
-                sim,
-                reward,
-                enc,
-                pool,
-                ..
-            } = self;
-            let sh = Shared {
-                store,
-                order,
-                sim: *sim,
-                reward,
-                num_envs: n,
-            };
-            pool.install(|| {
-                slots
-                    .par_iter_mut()
-                    .zip(actions.par_iter())
-                    .enumerate()
-                    .map(|(i, (slot, action))| {
-                        let scene = slot.scene;
-                        let outcome = slot.env.step(action);
-                        let sac_reward = slot.env.scalar_reward(&outcome);
-                        slot.ret += outcome.progress;
-                        slot.cost += outcome.cost;
-                        slot.steps += 1;
-                        let last = if outcome.done || slot.env.done() {
-                            let fin = encode_observation(enc, &slot.env.observation());
-                            let done = (fin, slot.ret, slot.cost, slot.steps);
-                            *slot = sh.slot(i, slot.episode + 1);
-                            Some(done)
-                        } else {
-                            None
-                        };
-                        let obs = encode_observation(enc, &slot.env.observation());
-                        StepOut {
-                            outcome,
-                            sac_reward,
-                            scene,
-                            last,
-                            obs,
-                        }
-                    })
-                    .collect()
-            })
-        });
+        let outs: Vec<StepOut> = py.detach(|| self.advance(&actions));
         let enc = &self.enc;
         let col = |f: &dyn Fn(&StepOut) -> f64| outs.iter().map(f).collect::<Vec<f64>>();
         let flag = |f: &dyn Fn(&StepOut) -> bool| outs.iter().map(f).collect::<Vec<bool>>();
@@ -425,5 +430,36 @@ impl VecEnv {
             )?,
         )?;
         Ok((obs, reward, terminated, truncated, info))
+    }
+
+    /// The benchmark's Rust loop: `steps` batched steps with uniform random
+    /// actions (accel in [-4, 3] m/s^2, curvature in [-0.05, 0.05] 1/m,
+    /// drawn in Rust from `seed`), the observations stacked into the
+    /// buffers `step` hands numpy, all without the GIL. Returns seconds.
+    #[pyo3(signature = (steps, seed = 0))]
+    fn _rust_loop(&mut self, py: Python<'_>, steps: usize, seed: u64) -> f64 {
+        py.detach(|| {
+            let n = self.slots.len();
+            let mut state = splitmix64(seed);
+            let mut uniform = |lo: f64, hi: f64| {
+                state = splitmix64(state);
+                lo + (hi - lo) * ((state >> 11) as f64 / (1u64 << 53) as f64)
+            };
+            let started = std::time::Instant::now();
+            for _ in 0..steps {
+                let actions: Vec<Action> = (0..n)
+                    .map(|_| {
+                        Action::Bicycle(harness_core::BicycleAction {
+                            accel: uniform(-4.0, 3.0),
+                            curvature: uniform(-0.05, 0.05),
+                        })
+                    })
+                    .collect();
+                let outs = self.advance(&actions);
+                let obs: Vec<Encoded> = outs.into_iter().map(|o| o.obs).collect();
+                std::hint::black_box(convert::stack(&self.enc, &obs));
+            }
+            started.elapsed().as_secs_f64()
+        })
     }
 }

@@ -123,3 +123,13 @@ def test_bad_actions_raise_value_errors(quick_suite):
         harness.VecEnv(quick_suite, 0)
     with pytest.raises(ValueError, match="no-such"):
         harness.VecEnv("no-such.yaml", 2)
+
+
+def test_the_benchmark_runs(quick_suite):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("steps", quick_suite.parents[1] / "python" / "bench" / "steps.py")
+    steps = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(steps)
+    py, rust = steps.measure(quick_suite, 4, 3, 1)
+    assert py > 0 and rust > 0

@@ -772,6 +772,12 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                 })?;
         let agent = match learned {
             Some(agent) => agent,
+            // `kind: onnx` (harness-onnx, issue 16): a plain builder kept
+            // apart from both registries so it moves with them.
+            None if a.kind.value == harness_onnx::KIND => {
+                harness_onnx::build_onnx_agent(&name, &params_value(&a.params), &file.dir)
+                    .map_err(|e| at(&p, text, &a.kind, e.to_string()))?
+            }
             None => {
                 harness_agents::build_agent(&a.kind.value, &name, &params_value(&a.params)).map_err(|e| {
                     match (&e, &a.params) {
@@ -781,7 +787,12 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                         // The registry lists its own kinds; add the learned ones.
                         (harness_agents::RegistryError::UnknownKind { .. }, _) => {
                             let learned: Vec<&str> = harness_learn::KINDS.iter().map(|(k, _)| *k).collect();
-                            at(&p, text, &a.kind, format!("{e}, {}", learned.join(", ")))
+                            at(
+                                &p,
+                                text,
+                                &a.kind,
+                                format!("{e}, {}, {}", learned.join(", "), harness_onnx::KIND),
+                            )
                         }
                         _ => at(&p, text, &a.kind, e.to_string()),
                     }

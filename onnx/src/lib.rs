@@ -1,0 +1,281 @@
+//! harness-onnx: `kind: onnx` agents, so a policy trained in PyTorch or JAX
+//! runs in a suite as it is, exported to ONNX, with no Python in the loop.
+//! The model sees exactly what `harness.VecEnv` and `harness.evaluate`
+//! give Python policies: learn's encoding (`harness_learn::encoding`) of
+//! one decision, batch size 1, float32 inputs named by the observation keys
+//! it wants (`ego (1, 129)`, `agents (1, 16, 83)`, `agent_mask (1, 16)`,
+//! `map (1, 64, 42)`, `map_mask (1, 64)`, `cv (1, 2)` with the default
+//! encoder; any subset), and its first output is either `(1, 2)`
+//! [acceleration m/s^2, curvature 1/m] or `(1, K, 3)` ego-frame waypoints
+//! [x, y, yaw] at 0.1 s spacing. Layout mismatches are found when the
+//! suite loads, not mid-run.
+//!
+//! The runtime is tract (pure Rust: nothing to download or link, builds
+//! with the workspace; `docs/dependencies.md` has the choice and its
+//! cost). The model is optimised once for batch 1 and run once per
+//! decision, so an action never depends on the other decisions of a batch
+//! (the agent contract) and the results are the same at any thread count.
+//! tract is kept out of harness-core and harness-agents: only the suite
+//! resolver (harness) reaches this crate, through `build_onnx_agent`.
+
+use harness_core::{Action, Agent, AgentError, BicycleAction, Decision};
+use harness_learn::encoding::{Encoded, EncoderConfig, encode_observation};
+use serde::Deserialize;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+use tract_onnx::prelude::*;
+
+/// The agent kind this crate provides.
+pub const KIND: &str = "onnx";
+
+/// The observation keys a model input may be named by.
+pub const OBS_KEYS: [&str; 6] = ["ego", "agents", "agent_mask", "map", "map_mask", "cv"];
+
+/// Why a `kind: onnx` agent cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum OnnxError {
+    #[error("{0}")]
+    Params(String),
+    #[error("cannot read ONNX model {path}: {message}")]
+    Load { path: String, message: String },
+    #[error("ONNX model {path}: input `{input}` is not an observation key (expected one of {keys})", keys = OBS_KEYS.join(", "))]
+    UnknownInput { path: String, input: String },
+    #[error("ONNX model {path}: {message}")]
+    Layout { path: String, message: String },
+}
+
+/// Suite `params:` of `kind: onnx`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OnnxParams {
+    /// The .onnx file, relative to the suite file's folder.
+    pub model: PathBuf,
+}
+
+/// What the model's first output is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputKind {
+    /// (1, 2) [acceleration, curvature].
+    Bicycle,
+    /// (1, K, 3) waypoints.
+    Trajectory(usize),
+}
+
+type Plan = TypedRunnableModel<TypedModel>;
+
+/// An ONNX policy.
+pub struct OnnxAgent {
+    name: String,
+    path: String,
+    plan: Plan,
+    /// Index into `OBS_KEYS` of each model input, in input order.
+    inputs: Vec<usize>,
+    output: OutputKind,
+    enc: EncoderConfig,
+}
+
+/// The shape (batch 1) of observation key `k`.
+fn key_shape(cfg: &EncoderConfig, k: usize) -> Vec<usize> {
+    match k {
+        0 => vec![1, cfg.ego_dim()],
+        1 => vec![1, cfg.max_agents, cfg.agent_dim()],
+        2 => vec![1, cfg.max_agents],
+        3 => vec![1, cfg.max_polylines, cfg.map_dim()],
+        4 => vec![1, cfg.max_polylines],
+        _ => vec![1, 2],
+    }
+}
+
+fn key_data(e: &Encoded, k: usize) -> &[f32] {
+    match k {
+        0 => &e.ego,
+        1 => &e.agents,
+        2 => &e.agent_mask,
+        3 => &e.map,
+        4 => &e.map_mask,
+        _ => &e.cv,
+    }
+}
+
+/// tract reports errors as values, but a malformed file should never take
+/// the process down even where a parser asserts: panics become errors too.
+fn guarded<T>(f: impl FnOnce() -> TractResult<T>) -> Result<T, String> {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(e)) => Err(format!("{e:#}")),
+        Err(p) => Err(format!(
+            "the ONNX runtime failed: {}",
+            p.downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| p.downcast_ref::<&str>().copied())
+                .unwrap_or("panic")
+        )),
+    }
+}
+
+impl OnnxAgent {
+    /// Loads, checks and optimises the model at `path`.
+    pub fn load(name: &str, path: &Path) -> Result<Self, OnnxError> {
+        let shown = path.display().to_string();
+        let enc = EncoderConfig::default();
+        let bytes = std::fs::read(path).map_err(|e| OnnxError::Load {
+            path: shown.clone(),
+            message: e.to_string(),
+        })?;
+        let load_err = |message: String| OnnxError::Load {
+            path: shown.clone(),
+            message,
+        };
+        let model = guarded(|| tract_onnx::onnx().model_for_read(&mut bytes.as_slice())).map_err(load_err)?;
+        let names: Vec<String> = guarded(|| {
+            Ok(model
+                .input_outlets()?
+                .iter()
+                .map(|o| model.node(o.node).name.clone())
+                .collect())
+        })
+        .map_err(load_err)?;
+        if names.is_empty() {
+            return Err(OnnxError::Layout {
+                path: shown,
+                message: "the model has no inputs".into(),
+            });
+        }
+        let mut inputs = Vec::with_capacity(names.len());
+        for n in &names {
+            let k = OBS_KEYS
+                .iter()
+                .position(|k| k == n)
+                .ok_or_else(|| OnnxError::UnknownInput {
+                    path: shown.clone(),
+                    input: n.clone(),
+                })?;
+            if inputs.contains(&k) {
+                return Err(OnnxError::Layout {
+                    path: shown,
+                    message: format!("input `{n}` appears twice"),
+                });
+            }
+            inputs.push(k);
+        }
+        let layout_err = |message: String| OnnxError::Layout {
+            path: shown.clone(),
+            message,
+        };
+        let typed = guarded(|| {
+            let mut m = model;
+            for (i, &k) in inputs.iter().enumerate() {
+                m = m.with_input_fact(i, f32::fact(key_shape(&enc, k)).into())?;
+            }
+            m.into_optimized()
+        })
+        .map_err(|m| {
+            layout_err(format!(
+                "does not accept the observation layout (input shapes {}): {m}",
+                {
+                    inputs
+                        .iter()
+                        .map(|&k| format!("{} {:?}", OBS_KEYS[k], key_shape(&enc, k)))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                }
+            ))
+        })?;
+        let (dt, shape) = guarded(|| {
+            let f = typed.output_fact(0)?;
+            Ok((f.datum_type, f.shape.as_concrete().map(|s| s.to_vec())))
+        })
+        .map_err(layout_err)?;
+        if dt != f32::datum_type() {
+            return Err(layout_err(format!("output 0 is {dt:?}, expected float32")));
+        }
+        let output = match shape.as_deref() {
+            Some([1, 2]) => OutputKind::Bicycle,
+            Some([1, k, 3]) if *k >= 1 => OutputKind::Trajectory(*k),
+            other => {
+                return Err(layout_err(format!(
+                    "output 0 has shape {other:?}; expected (1, 2) [accel, curvature] or (1, K, 3) waypoints"
+                )));
+            }
+        };
+        let plan = guarded(|| typed.into_runnable()).map_err(layout_err)?;
+        Ok(Self {
+            name: name.to_string(),
+            path: shown,
+            plan,
+            inputs,
+            output,
+            enc,
+        })
+    }
+
+    pub fn output(&self) -> OutputKind {
+        self.output
+    }
+
+    /// The model's action for one encoded decision.
+    pub fn run_encoded(&self, e: &Encoded) -> Result<Action, String> {
+        let out = guarded(|| {
+            let mut tv: TVec<TValue> = tvec![];
+            for &k in &self.inputs {
+                tv.push(Tensor::from_shape(&key_shape(&self.enc, k), key_data(e, k))?.into());
+            }
+            let out = self.plan.run(tv)?;
+            Ok(out[0].as_slice::<f32>()?.to_vec())
+        })
+        .map_err(|m| format!("{}: {m}", self.path))?;
+        if let Some(i) = out.iter().position(|v| !v.is_finite()) {
+            return Err(format!(
+                "{}: output value {i} is {} (actions must be finite)",
+                self.path, out[i]
+            ));
+        }
+        Ok(match self.output {
+            OutputKind::Bicycle => Action::Bicycle(BicycleAction {
+                accel: out[0] as f64,
+                curvature: out[1] as f64,
+            }),
+            OutputKind::Trajectory(_) => Action::Trajectory(
+                out.chunks_exact(3)
+                    .map(|w| [w[0] as f64, w[1] as f64, w[2] as f64])
+                    .collect(),
+            ),
+        })
+    }
+}
+
+impl Agent for OnnxAgent {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn act(&self, batch: &mut [Decision<'_>]) -> Result<Vec<Action>, AgentError> {
+        batch
+            .iter()
+            .map(|d| {
+                self.run_encoded(&encode_observation(&self.enc, &d.obs))
+                    .map_err(|message| AgentError::Failed {
+                        agent: self.name.clone(),
+                        message,
+                    })
+            })
+            .collect()
+    }
+}
+
+/// The suite resolver's hook: a `kind: onnx` agent from its `params`
+/// (`{model: PATH}`, PATH relative to `suite_dir`).
+pub fn build_onnx_agent(name: &str, params: &serde_json::Value, suite_dir: &Path) -> Result<Box<dyn Agent>, OnnxError> {
+    let p: OnnxParams = serde_json::from_value(if params.is_null() {
+        serde_json::json!({})
+    } else {
+        params.clone()
+    })
+    .map_err(|e| OnnxError::Params(format!("kind `onnx` needs params {{model: PATH}}: {e}")))?;
+    let path = if p.model.is_absolute() {
+        p.model
+    } else {
+        suite_dir.join(p.model)
+    };
+    Ok(Box::new(OnnxAgent::load(name, &path)?))
+}

@@ -46,7 +46,7 @@ pub fn obs_shapes(cfg: &EncoderConfig, n: usize) -> [Vec<usize>; 6] {
 }
 
 /// The batch as six contiguous row-major buffers (key order).
-pub fn stack(cfg: &EncoderConfig, encoded: &[Encoded]) -> [Vec<f32>; 6] {
+pub fn stack<'e>(cfg: &EncoderConfig, encoded: impl ExactSizeIterator<Item = &'e Encoded>) -> [Vec<f32>; 6] {
     let n = encoded.len();
     let mut out: [Vec<f32>; 6] = [
         Vec::with_capacity(n * cfg.ego_dim()),
@@ -63,6 +63,24 @@ pub fn stack(cfg: &EncoderConfig, encoded: &[Encoded]) -> [Vec<f32>; 6] {
         out[3].extend_from_slice(&e.map);
         out[4].extend_from_slice(&e.map_mask);
         out[5].extend_from_slice(&e.cv);
+    }
+    out
+}
+
+/// Six zeroed buffers for `n` rows with the given rows filled in (the
+/// final observations of the envs that finished a step).
+pub fn stack_sparse<'e>(
+    cfg: &EncoderConfig,
+    n: usize,
+    rows: impl Iterator<Item = (usize, &'e Encoded)>,
+) -> [Vec<f32>; 6] {
+    let shapes = obs_shapes(cfg, n);
+    let mut out: [Vec<f32>; 6] = std::array::from_fn(|k| vec![0.0; shapes[k].iter().product()]);
+    for (i, e) in rows {
+        let parts: [&[f32]; 6] = [&e.ego, &e.agents, &e.agent_mask, &e.map, &e.map_mask, &e.cv];
+        for (buf, part) in out.iter_mut().zip(parts) {
+            buf[i * part.len()..(i + 1) * part.len()].copy_from_slice(part);
+        }
     }
     out
 }

@@ -37,7 +37,7 @@ impl PyPolicy {
         let n = encoded.len();
         Python::attach(|py| {
             let run = || -> PyResult<Result<Vec<Action>, String>> {
-                let obs = convert::obs_dict(py, &self.enc, n, convert::stack(&self.enc, encoded))?;
+                let obs = convert::obs_dict(py, &self.enc, n, convert::stack(&self.enc, encoded.iter()))?;
                 let out = self.policy.bind(py).call1((obs,))?;
                 let kwargs = PyDict::new(py);
                 kwargs.set_item("dtype", "float64")?;

@@ -351,7 +351,7 @@ impl VecEnv {
             self.observations()
         });
         let n = self.slots.len();
-        let obs = convert::obs_dict(py, &self.enc, n, convert::stack(&self.enc, &encoded))?;
+        let obs = convert::obs_dict(py, &self.enc, n, convert::stack(&self.enc, encoded.iter()))?;
         let scenes: Vec<usize> = self.slots.iter().map(|s| s.scene).collect();
         Ok((obs, self.info_scenes(py, &scenes)?))
     }
@@ -377,8 +377,7 @@ impl VecEnv {
         let enc = &self.enc;
         let col = |f: &dyn Fn(&StepOut) -> f64| outs.iter().map(f).collect::<Vec<f64>>();
         let flag = |f: &dyn Fn(&StepOut) -> bool| outs.iter().map(f).collect::<Vec<bool>>();
-        let obs: Vec<Encoded> = outs.iter().map(|o| o.obs.clone()).collect();
-        let obs = convert::obs_dict(py, enc, n, convert::stack(enc, &obs))?;
+        let obs = convert::obs_dict(py, enc, n, convert::stack(enc, outs.iter().map(|o| &o.obs)))?;
         let reward = convert::array(py, &[n], col(&|o| o.outcome.progress))?;
         let terminated = convert::array(py, &[n], flag(&|o| o.outcome.violation_end))?;
         let truncated = convert::array(py, &[n], flag(&|o| o.last.is_some() && !o.outcome.violation_end))?;
@@ -395,22 +394,14 @@ impl VecEnv {
         info.set_item("offroad", convert::array(py, &[n], flag(&|o| o.outcome.offroad))?)?;
         info.set_item("_final_obs", convert::array(py, &[n], flag(&|o| o.last.is_some()))?)?;
         // Rows of envs that did not finish are zeros.
-        let zero = Encoded {
-            ego: vec![0.0; enc.ego_dim()],
-            agents: vec![0.0; enc.max_agents * enc.agent_dim()],
-            agent_mask: vec![0.0; enc.max_agents],
-            map: vec![0.0; enc.max_polylines * enc.map_dim()],
-            map_mask: vec![0.0; enc.max_polylines],
-            cv: [0.0; 2],
-        };
-        let finals: Vec<Encoded> = outs
-            .iter()
-            .map(|o| o.last.as_ref().map_or_else(|| zero.clone(), |l| l.0.clone()))
-            .collect();
-        info.set_item(
-            "final_obs",
-            convert::obs_dict(py, enc, n, convert::stack(enc, &finals))?,
-        )?;
+        let finals = convert::stack_sparse(
+            enc,
+            n,
+            outs.iter()
+                .enumerate()
+                .filter_map(|(i, o)| o.last.as_ref().map(|l| (i, &l.0))),
+        );
+        info.set_item("final_obs", convert::obs_dict(py, enc, n, finals)?)?;
         info.set_item(
             "episode_return",
             convert::array(py, &[n], col(&|o| o.last.as_ref().map_or(0.0, |l| l.1)))?,
@@ -456,8 +447,7 @@ impl VecEnv {
                     })
                     .collect();
                 let outs = self.advance(&actions);
-                let obs: Vec<Encoded> = outs.into_iter().map(|o| o.obs).collect();
-                std::hint::black_box(convert::stack(&self.enc, &obs));
+                std::hint::black_box(convert::stack(&self.enc, outs.iter().map(|o| &o.obs)));
             }
             started.elapsed().as_secs_f64()
         })

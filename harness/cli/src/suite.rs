@@ -355,8 +355,13 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
             ));
         }
         // One registry for every kind; learned kinds may train or load a
-        // checkpoint, as `overrides.mode` says.
-        let agent =
+        // checkpoint, as `overrides.mode` says. `kind: onnx` (harness-onnx)
+        // sits above learn (it reuses learn's encoding), so it is built here
+        // beside the registry rather than inside it.
+        let agent = if a.kind.value == harness_onnx::KIND {
+            harness_onnx::build_onnx_agent(&name, &params_value(&a.params), &file.dir)
+                .map_err(|e| at(&p, text, &a.kind, e.to_string()))?
+        } else {
             registry::build_agent(&a.kind.value, &name, &params_value(&a.params), &build).map_err(|e| {
                 match (&e, &a.params) {
                     (BuildError::BadParams { message, .. }, Some(ps)) => {
@@ -365,9 +370,13 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                     (BuildError::Learn { source, .. }, Some(ps)) => {
                         at_key(&p, text, ps, e.to_string(), field_of(&source.to_string()).as_deref())
                     }
+                    (BuildError::UnknownKind { .. }, _) => {
+                        at(&p, text, &a.kind, format!("{e}, {}", harness_onnx::KIND))
+                    }
                     _ => at(&p, text, &a.kind, e.to_string()),
                 }
-            })?;
+            })?
+        };
         agents.push(SuiteAgent {
             name,
             kind: a.kind.value.clone(),

@@ -55,6 +55,7 @@ agents:
       train:
         priors: bc
         iterations: 30
+        eps_risk: 0.3   # as suites/inhouse.yaml (same checkpoint)
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-heuristics
     kind: cimrl
@@ -67,6 +68,7 @@ agents:
         # lane changes in blocked lanes and stops as BC does (stuck 15.75%
         # with prior_weight 0.5, 10.50% with 0, BC 16.00%).
         prior_weight: 0
+        eps_risk: 0.2   # as suites/inhouse.yaml (same checkpoint)
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
   - name: heuristic-best

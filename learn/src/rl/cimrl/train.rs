@@ -102,15 +102,11 @@ pub fn key(cfg: &CimrlConfig) -> String {
         }
     }
     .unwrap_or_default();
-    Sha256::digest(json.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    harness_core::fsio::hex(&Sha256::digest(json.as_bytes()))
 }
 
 fn sample(p: &[f64], rng: &mut HarnessRng) -> usize {
-    let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-    crate::bc::pick_by_probability(p, u)
+    crate::bc::pick_by_probability(p, harness_core::rng::unit_f64(rng))
 }
 
 /// Episodes of the combined policy (sampling) on `scenes`, one per scene,
@@ -967,7 +963,7 @@ mod tests {
 
     fn digest(net: &CimrlNet) -> String {
         let bytes = module_bytes(net).unwrap();
-        Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect()
+        harness_core::fsio::hex(&Sha256::digest(&bytes))
     }
 
     #[test]

@@ -93,10 +93,7 @@ pub fn key(cfg: &SacConfig) -> String {
         }
     }
     .unwrap_or_default();
-    Sha256::digest(json.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    harness_core::fsio::hex(&Sha256::digest(json.as_bytes()))
 }
 
 /// One state's features, shared between the transitions that hold it.
@@ -157,7 +154,7 @@ pub enum Behaviour {
 /// fixed by the seed alone).
 pub fn normal(rng: &mut HarnessRng) -> f64 {
     let u1 = ((rng.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
-    let u2 = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let u2 = harness_core::rng::unit_f64(rng);
     (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
@@ -1060,7 +1057,7 @@ mod tests {
 
     fn digest(net: &SacNet) -> String {
         let bytes = module_bytes(net).unwrap();
-        Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect()
+        harness_core::fsio::hex(&Sha256::digest(&bytes))
     }
 
     fn col(name: &str) -> usize {

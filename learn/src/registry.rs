@@ -442,10 +442,10 @@ impl Learned for Sac {
         cfg: &Self::Config,
         path: &Path,
         _retrain: bool,
-        _: &BuildContext,
+        ctx: &BuildContext,
     ) -> Result<(Self::Model, String), LearnError> {
         let started = Instant::now();
-        let trained = rl::sac::train::train(cfg, Some(path), true, None)?;
+        let trained = rl::sac::train::train(cfg, Some(path), Some(ctx.progress.as_ref()), None)?;
         let curve = write_rl_artifacts(path, &trained, &rl::sac::train::CURVE_PLOT, cfg, &Self::key(cfg))?;
         let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))

@@ -835,7 +835,7 @@ fn mean_stats(stats: &[EpisodeStats]) -> [f64; 4] {
 pub fn train(
     cfg: &SacConfig,
     checkpoint: Option<&Path>,
-    progress: bool,
+    progress: Option<&dyn crate::progress::ProgressSink>,
     stop_after: Option<usize>,
 ) -> Result<Trained, LearnError> {
     cfg.validate().map_err(LearnError::Config)?;
@@ -850,7 +850,7 @@ pub fn train(
     }
     let mut optim_critic: ModuleOptimizer = AdamConfig::new().init();
     let mut optim_actor: ModuleOptimizer = AdamConfig::new().init();
-    let bar = if progress {
+    let bar = if progress.is_some() {
         indicatif::ProgressBar::new(cfg.iterations as u64)
     } else {
         indicatif::ProgressBar::hidden()
@@ -994,16 +994,16 @@ pub fn train(
         }
     }
     bar.finish_and_clear();
-    if progress {
+    if let Some(sink) = progress {
         let sac_updates = tr.updates - updates0;
-        eprintln!(
+        sink.line(&format!(
             "sac: {demo_transitions} demonstration transitions in {demo_secs:.1} s, {} BC steps in {pretrain_secs:.1} s, \
              SAC {sac_updates} updates ({:.0}/s) + collection {:.1} s in {:.1} s",
             if resumed_from.is_none() { cfg.pretrain_steps } else { 0 },
             sac_updates as f64 / (tr.update_secs - update0).max(1e-9),
             tr.collect_secs - collect0,
             sac_started.elapsed().as_secs_f64()
-        );
+        ));
     }
     if let Some(p) = checkpoint
         && tr.iteration >= cfg.iterations
@@ -1013,8 +1013,10 @@ pub fn train(
     }
     let net = match tr.best.take() {
         Some((score, iteration, net)) if cfg.select_best => {
-            if progress {
-                eprintln!("sac: keeping the network of iteration {iteration} (validation score {score:.3})");
+            if let Some(sink) = progress {
+                sink.line(&format!(
+                    "sac: keeping the network of iteration {iteration} (validation score {score:.3})"
+                ));
             }
             net
         }
@@ -1067,8 +1069,8 @@ mod tests {
     #[test]
     fn a_short_training_is_byte_identical_twice() {
         let cfg = tiny();
-        let a = train(&cfg, None, false, None).unwrap();
-        let b = train(&cfg, None, false, None).unwrap();
+        let a = train(&cfg, None, None, None).unwrap();
+        let b = train(&cfg, None, None, None).unwrap();
         assert_eq!(digest(&a.net), digest(&b.net));
         assert_eq!(a.curve, b.curve);
         assert!(a.env_steps > 0);
@@ -1098,7 +1100,7 @@ mod tests {
         assert_ne!(digest(&init), digest(&a.net));
         // Different seed, different weights.
         let other = SacConfig { seed: 14, ..cfg };
-        let c = train(&other, None, false, None).unwrap();
+        let c = train(&other, None, None, None).unwrap();
         assert_ne!(digest(&a.net), digest(&c.net));
     }
 
@@ -1192,14 +1194,14 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("sac.bpk");
         let cfg = tiny();
-        let first = train(&cfg, Some(&path), false, Some(2)).unwrap();
+        let first = train(&cfg, Some(&path), None, Some(2)).unwrap();
         assert_eq!(first.curve.rows.len(), 3);
         assert!(dir.join("sac.partial.json").exists());
         assert!(
             dir.join("sac.partial.best.bpk").exists(),
             "the best evaluated network (after BC) is saved with the partial"
         );
-        let resumed = train(&cfg, Some(&path), false, None).unwrap();
+        let resumed = train(&cfg, Some(&path), None, None).unwrap();
         assert_eq!(resumed.resumed_from, Some(2));
         assert_eq!(resumed.curve.rows.len(), 4);
         // (Compared as CSV: the JSON of the partial may round the last bit.)
@@ -1207,7 +1209,7 @@ mod tests {
         assert_eq!(head(&resumed.curve), head(&first.curve));
         // The resumed run collects what the uninterrupted one does (same
         // weights at the resume point), so it counts the same updates.
-        let whole = train(&cfg, None, false, None).unwrap();
+        let whole = train(&cfg, None, None, None).unwrap();
         assert_eq!(resumed.updates, whole.updates);
         assert_eq!(resumed.env_steps, whole.env_steps);
         assert!(!dir.join("sac.partial.json").exists(), "partials removed when done");

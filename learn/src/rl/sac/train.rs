@@ -64,8 +64,6 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use harness_core::rng::{HarnessRng, derive_rng, mix, rng_from_seed};
 use harness_core::{Action, Agent, BicycleAction, Scene, SceneGeometry, SimConfig};
-#[cfg(test)]
-use harness_scenarios::generate_scene;
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -1037,6 +1035,7 @@ pub fn train(
 mod tests {
     use super::*;
     use crate::rl::nn::module_bytes;
+    use harness_scenarios::generate_scene;
 
     fn tiny() -> SacConfig {
         SacConfig {

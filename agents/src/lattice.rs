@@ -36,7 +36,7 @@ pub struct LatticeParams {
     /// Shortest distance over which a lane change moves across, m: the
     /// blend runs over max(speed x `lane_change_time`, this). The default
     /// (15 m) keeps the outputs of existing suites; a slow ego passing a
-    /// blocker 10-20 m ahead needs less (suites/inhouse.yaml uses 6 m).
+    /// blocker 10-20 m ahead needs less (suites/inhouse.yaml uses 8 m).
     /// Left out of the serialised form while default, so the checkpoint
     /// keys of configs that embed these parameters stay as they were.
     #[serde(skip_serializing_if = "is_default_min_distance")]

@@ -70,7 +70,7 @@ agents:
       train:
         priors: bc_heuristic
         bc: *bc
-        prior_weight: 0.5
+        prior_weight: 0
         iterations: 30
         seed: 11
         eps_risk: 0.2
@@ -82,7 +82,7 @@ agents:
       train:
         priors: bc_heuristic
         bc: *bc
-        prior_weight: 0.5
+        prior_weight: 0
         iterations: 30
         seed: 13
         eps_risk: 0.2
@@ -94,7 +94,7 @@ agents:
       train:
         priors: bc_heuristic
         bc: *bc
-        prior_weight: 0.5
+        prior_weight: 0
         iterations: 30
         seed: 17
         eps_risk: 0.2

@@ -60,7 +60,7 @@ agents:
       train:
         priors: bc_heuristic
         bc: *bc
-        prior_weight: 0.5
+        prior_weight: 0
         iterations: 30
         eps_risk: 0.2
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }

@@ -66,10 +66,16 @@ agents:
   # Both CIMRL rows choose among the candidates of that BC (`bc: *bc`).
   # CIMRL (BC) starts from BC's choice at half weight (prior_weight 0.5:
   # its task logits begin at 0.5 ln p_BC; the default 2.0 keeps it on BC's
-  # most probable mode, stuck as BC). Stuck % at training seeds 11
-  # (default) / 13 / 17, BC 15.25: CIMRL (BC) 8.50 / 7.75 / 13.50; CIMRL
-  # (BC+H) 2.50 / 16.25 / 20.00 (and 7.75 / 13.25 / 15.25 with prior_weight
-  # 0.5). suites/inhouse-seeds.yaml runs the seeds side by side.
+  # most probable mode, stuck as BC). The risk threshold eps_risk 2.0
+  # (default 0.1; the critic is trained with violation_weight 10, so it
+  # reads ~10x the true risk) was chosen on validation scenes (this suite
+  # at `--seed 78`, BC stuck 14.50%) over 0.2-5.0 by the mean stuck rate of
+  # three training seeds, collisions not worse: CIMRL (BC) 3.50 / 4.00 /
+  # 10.25% at 2.0 (8.75 / 7.00 / 13.50 at 0.3), CIMRL (BC+H) 8.00 / 8.75 /
+  # 0.25% (2.25 / 16.50 / 17.75 at 0.2); 3.0 and up admit every candidate.
+  # On these scenes (seed 77, BC 15.25%) with seeds 11 (default) / 13 / 17:
+  # CIMRL (BC) 4.75 / 4.75 / 11.25%, CIMRL (BC+H) 7.75 / 8.75 / 0.25%;
+  # suites/inhouse-seeds.yaml runs the seeds side by side.
   - name: cimrl-bc
     kind: cimrl
     params:
@@ -78,9 +84,8 @@ agents:
         bc: *bc
         prior_weight: 0.5
         iterations: 30
-        # Risk threshold 0.3 (default 0.1): with violation_weight 10 the
-        # critic reads ~10x the true risk, so 0.1 admits ~1%.
-        eps_risk: 0.3
+        # Risk threshold (see the note above the rows).
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-heuristics
     kind: cimrl
@@ -91,9 +96,8 @@ agents:
         prior_weight: 0
         iterations: 30
         # A uniform start over the candidates (no BC prior in the task
-        # logits), as before BC saw blocked lanes. Risk threshold 0.2
-        # (default 0.1), chosen on this suite in an earlier round.
-        eps_risk: 0.2
+        # logits), as before BC saw blocked lanes.
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
   - name: heuristic-best

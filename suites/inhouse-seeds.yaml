@@ -3,7 +3,9 @@
 # three seeds (11 is the default that suites/inhouse.yaml uses) and BC at
 # two. A single training run's stuck rate moves by several points with
 # the seed, so a claim about stuck needs this table, not one row. The
-# seed-11 rows and `bc` share suites/inhouse.yaml's checkpoints.
+# seed-11 rows and `bc` share suites/inhouse.yaml's checkpoints. With
+# `--seed 78` (other scenes of the same families) it is the validation run
+# the in-house eps_risk was chosen on.
 name: inhouse-seeds
 description: >
   suites/inhouse.yaml's scenes and learned rows at several training seeds.
@@ -40,7 +42,7 @@ agents:
         prior_weight: 0.5
         iterations: 30
         seed: 11
-        eps_risk: 0.3
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-seed13
     kind: cimrl
@@ -51,7 +53,7 @@ agents:
         prior_weight: 0.5
         iterations: 30
         seed: 13
-        eps_risk: 0.3
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-seed17
     kind: cimrl
@@ -62,7 +64,7 @@ agents:
         prior_weight: 0.5
         iterations: 30
         seed: 17
-        eps_risk: 0.3
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-heuristics-seed11
     kind: cimrl
@@ -73,7 +75,7 @@ agents:
         prior_weight: 0
         iterations: 30
         seed: 11
-        eps_risk: 0.2
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
   - name: cimrl-bc-heuristics-seed13
@@ -85,7 +87,7 @@ agents:
         prior_weight: 0
         iterations: 30
         seed: 13
-        eps_risk: 0.2
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
   - name: cimrl-bc-heuristics-seed17
@@ -97,7 +99,7 @@ agents:
         prior_weight: 0
         iterations: 30
         seed: 17
-        eps_risk: 0.2
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
 tables:

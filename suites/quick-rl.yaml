@@ -52,7 +52,7 @@ agents:
         bc: *bc
         prior_weight: 0.5
         iterations: 30
-        eps_risk: 0.3
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-heuristics
     kind: cimrl
@@ -62,7 +62,7 @@ agents:
         bc: *bc
         prior_weight: 0
         iterations: 30
-        eps_risk: 0.2
+        eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
 tables:

@@ -63,7 +63,7 @@ pub struct HeuristicBestAgent {
 }
 
 impl HeuristicBestAgent {
-    pub fn new(name: &str, params: HeuristicBestParams) -> Result<Self, String> {
+    pub fn new(name: &str, params: HeuristicBestParams) -> Result<Self, crate::lattice::LatticeParamError> {
         params.lattice.validate()?;
         Ok(Self {
             name: name.to_string(),

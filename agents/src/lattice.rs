@@ -65,22 +65,32 @@ impl Default for LatticeParams {
     }
 }
 
+/// Why lattice parameters were rejected; every message names the keys.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum LatticeParamError {
+    #[error("horizon must be in [0.5, 10] s, got {0}")]
+    Horizon(f64),
+    #[error("max_branches must be in 1..=8")]
+    MaxBranches(usize),
+    #[error("slow_factor in [0, 1], stop_decel > 0 and lane_change_time > 0")]
+    Profiles,
+    #[error("min_lane_change_distance must be in [1, 100] m, got {0}")]
+    MinLaneChangeDistance(f64),
+}
+
 impl LatticeParams {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), LatticeParamError> {
         if !(0.5..=10.0).contains(&self.horizon) {
-            return Err(format!("horizon must be in [0.5, 10] s, got {}", self.horizon));
+            return Err(LatticeParamError::Horizon(self.horizon));
         }
         if self.max_branches == 0 || self.max_branches > 8 {
-            return Err("max_branches must be in 1..=8".into());
+            return Err(LatticeParamError::MaxBranches(self.max_branches));
         }
         if !(0.0..=1.0).contains(&self.slow_factor) || self.stop_decel <= 0.0 || self.lane_change_time <= 0.0 {
-            return Err("slow_factor in [0, 1], stop_decel > 0 and lane_change_time > 0".into());
+            return Err(LatticeParamError::Profiles);
         }
         if !(1.0..=100.0).contains(&self.min_lane_change_distance) {
-            return Err(format!(
-                "min_lane_change_distance must be in [1, 100] m, got {}",
-                self.min_lane_change_distance
-            ));
+            return Err(LatticeParamError::MinLaneChangeDistance(self.min_lane_change_distance));
         }
         Ok(())
     }

@@ -18,7 +18,7 @@ pub use constant_velocity::ConstantVelocityAgent;
 pub use expert::ExpertAgent;
 pub use heuristic_best::{HeuristicBestAgent, HeuristicBestParams};
 pub use idm::{IdmAgent, IdmAgentParams};
-pub use lattice::{LaneLattice, LatticeParams};
+pub use lattice::{LaneLattice, LatticeParamError, LatticeParams};
 pub use motion::{Candidate, MotionGenerator, UnionGenerator};
 
 /// Why an agent could not be built.
@@ -26,30 +26,48 @@ pub use motion::{Candidate, MotionGenerator, UnionGenerator};
 pub enum RegistryError {
     #[error("unknown agent kind `{kind}`; known kinds: {known}")]
     UnknownKind { kind: String, known: String },
-    #[error("bad params for agent kind `{kind}`: {message}")]
-    BadParams { kind: String, message: String },
+    #[error("bad params for agent kind `{kind}`: {source}")]
+    BadParams {
+        kind: String,
+        #[source]
+        source: ParamsError,
+    },
+}
+
+/// Why an agent's `params:` were rejected.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsError {
+    /// They do not parse (unknown key, wrong type).
+    #[error("{0}")]
+    Parse(#[from] serde_json::Error),
+    #[error("this agent takes no params")]
+    NoParams,
+    #[error(transparent)]
+    Idm(#[from] harness_core::idm::IdmParamError),
+    #[error(transparent)]
+    Lattice(#[from] lattice::LatticeParamError),
 }
 
 /// One registered agent kind.
 pub struct AgentKind {
     pub kind: &'static str,
     pub summary: &'static str,
-    build: fn(name: &str, params: &serde_json::Value) -> Result<Box<dyn Agent>, String>,
+    build: fn(name: &str, params: &serde_json::Value) -> Result<Box<dyn Agent>, ParamsError>,
 }
 
-fn params<T: DeserializeOwned + Default>(v: &serde_json::Value) -> Result<T, String> {
+fn params<T: DeserializeOwned + Default>(v: &serde_json::Value) -> Result<T, ParamsError> {
     if v.is_null() {
         Ok(T::default())
     } else {
-        serde_json::from_value(v.clone()).map_err(|e| e.to_string())
+        Ok(serde_json::from_value(v.clone())?)
     }
 }
 
-fn no_params(v: &serde_json::Value) -> Result<(), String> {
+fn no_params(v: &serde_json::Value) -> Result<(), ParamsError> {
     match v {
         serde_json::Value::Null => Ok(()),
         serde_json::Value::Object(m) if m.is_empty() => Ok(()),
-        _ => Err("this agent takes no params".into()),
+        _ => Err(ParamsError::NoParams),
     }
 }
 
@@ -77,7 +95,7 @@ pub fn registry() -> &'static [AgentKind] {
             summary: "follows the route with pure pursuit, IDM speed behind the leader and red lights",
             build: |name, p| {
                 let params = params::<IdmAgentParams>(p)?;
-                params.validate().map_err(|e| e.to_string())?;
+                params.validate()?;
                 Ok(Box::new(IdmAgent::new(name, params)))
             },
         },
@@ -104,9 +122,9 @@ pub fn build_agent(kind: &str, name: &str, params: &serde_json::Value) -> Result
             kind: kind.to_string(),
             known: registry().iter().map(|k| k.kind).collect::<Vec<_>>().join(", "),
         })?;
-    (entry.build)(name, params).map_err(|message| RegistryError::BadParams {
+    (entry.build)(name, params).map_err(|source| RegistryError::BadParams {
         kind: kind.to_string(),
-        message,
+        source,
     })
 }
 

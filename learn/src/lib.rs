@@ -34,13 +34,11 @@ pub fn build_agent(
     kind: &str,
     name: &str,
     params: &serde_json::Value,
-) -> Result<Option<Box<dyn harness_core::Agent>>, String> {
+) -> Result<Option<Box<dyn harness_core::Agent>>, registry::BuildError> {
     if !registry::is_learned(kind) {
         return Ok(None);
     }
-    registry::build_agent(kind, name, params, standalone())
-        .map(Some)
-        .map_err(|e| e.to_string())
+    registry::build_agent(kind, name, params, standalone()).map(Some)
 }
 
 /// Suite `params:` of a learned kind: its training config (part of the

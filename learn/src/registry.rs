@@ -10,7 +10,7 @@
 
 use crate::artifacts::{Artifacts, cache_dir, cached_checkpoint};
 use crate::bc::train::TrainConfig;
-use crate::bc::train::{DataContext, train_or_load, with_data_context};
+use crate::bc::train::{DataContext, TrainData, resolve_data, train_or_load};
 use crate::bc::{BcAgent, BcGenerator, ModeChoice};
 use crate::error::LearnError;
 pub use crate::progress::{ProgressSink, Silent};
@@ -18,6 +18,7 @@ use crate::rl;
 use crate::{BcAgentParams, CimrlAgentParams, LearnedParams, SacAgentParams};
 use burn::prelude::Device;
 use harness_core::Agent;
+use harness_scenarios::ScenarioSource;
 use serde::de::DeserializeOwned;
 use std::any::Any;
 use std::collections::BTreeMap;
@@ -93,9 +94,16 @@ impl BuildContext {
         }
     }
 
-    /// Runs `f` with training data resolving in this context.
-    pub fn scoped<T>(&self, f: impl FnOnce() -> T) -> T {
-        with_data_context(&self.data_context(), f)
+    /// `params` with their training data (`train.data`, a CIMRL prior's
+    /// too) resolving in this context; every build and key goes through
+    /// this, so relative data paths never depend on the working directory.
+    pub fn bind<L: Learned>(&self, params: &LearnedParams<L::Config>) -> LearnedParams<L::Config>
+    where
+        L::Config: Clone,
+    {
+        let mut bound = params.clone();
+        L::set_data_context(&mut bound.train, &self.data_context());
+        bound
     }
 
     fn remembered<M: Clone + 'static>(&self, path: &Path) -> Option<M> {
@@ -197,7 +205,7 @@ pub fn build_agent(
     ctx: &BuildContext,
 ) -> Result<Box<dyn Agent>, BuildError> {
     if let Some(build) = learned_build(kind) {
-        return ctx.scoped(|| build(name, params, ctx)).map_err(|e| match e {
+        return build(name, params, ctx).map_err(|e| match e {
             LearnError::Params(message) => BuildError::BadParams {
                 kind: kind.to_string(),
                 message,
@@ -213,7 +221,12 @@ pub fn build_agent(
             kind,
             known: kinds().iter().map(|k| k.kind).collect::<Vec<_>>().join(", "),
         },
-        harness_agents::RegistryError::BadParams { kind, message } => BuildError::BadParams { kind, message },
+        // The message stays a string here: the suite resolver finds the
+        // offending key's position in it.
+        harness_agents::RegistryError::BadParams { kind, source } => BuildError::BadParams {
+            kind,
+            message: source.to_string(),
+        },
     })
 }
 
@@ -232,14 +245,14 @@ fn build_bc(
     ctx: &BuildContext,
     choice: ModeChoice,
 ) -> Result<Box<dyn Agent>, LearnError> {
-    let params: BcAgentParams = parse_params(params)?;
+    let params = ctx.bind::<Bc>(&parse_params(params)?);
     let model = trained_model::<Bc>(&params, ctx)?;
     let generator = BcGenerator::new(name, model, params.train.model.clone());
     Ok(Box::new(BcAgent::new(name, generator, choice)))
 }
 
 fn build_cimrl(name: &str, params: &serde_json::Value, ctx: &BuildContext) -> Result<Box<dyn Agent>, LearnError> {
-    let params: CimrlAgentParams = parse_params(params)?;
+    let params = ctx.bind::<Cimrl>(&parse_params(params)?);
     let net = trained_model::<Cimrl>(&params, ctx)?;
     let priors = cimrl_priors(&params.train, ctx)?;
     let policy = rl::cimrl::CimrlPolicy::new(net, params.train.clone(), priors);
@@ -247,7 +260,7 @@ fn build_cimrl(name: &str, params: &serde_json::Value, ctx: &BuildContext) -> Re
 }
 
 fn build_sac(name: &str, params: &serde_json::Value, ctx: &BuildContext) -> Result<Box<dyn Agent>, LearnError> {
-    let params: SacAgentParams = parse_params(params)?;
+    let params = ctx.bind::<Sac>(&parse_params(params)?);
     let net = trained_model::<Sac>(&params, ctx)?;
     let policy = rl::sac::SacPolicy::new(net, params.train.clone());
     Ok(Box::new(rl::sac::SacAgent::new(name, policy)))
@@ -261,6 +274,10 @@ pub trait Learned {
     type Model: Clone + Send + Sync + 'static;
     /// The checkpoint file name's prefix (`bc`, `cimrl`, `sac`).
     const PREFIX: &'static str;
+    /// Makes the config's relative training-data paths resolve in `ctx`.
+    fn set_data_context(cfg: &mut Self::Config, ctx: &DataContext);
+    /// The config's own recorded training data, if any.
+    fn data(cfg: &Self::Config) -> Option<&TrainData>;
     fn validate(cfg: &Self::Config) -> Result<(), LearnError>;
     /// The checkpoint key (SHA-256 hex of config, code version, data).
     fn key(cfg: &Self::Config) -> String;
@@ -280,26 +297,36 @@ pub trait Learned {
 
 /// Where the checkpoint of `params` lives: its `checkpoint:`, or the cache
 /// file named by its key.
-pub fn checkpoint_path<L: Learned>(params: &LearnedParams<L::Config>, ctx: &BuildContext) -> PathBuf {
+pub fn checkpoint_path<L: Learned>(params: &LearnedParams<L::Config>, ctx: &BuildContext) -> PathBuf
+where
+    L::Config: Clone,
+{
     match &params.checkpoint {
         Some(p) => p.clone(),
-        None => cached_checkpoint(&ctx.cache, L::PREFIX, &ctx.scoped(|| L::key(&params.train))),
+        None => cached_checkpoint(&ctx.cache, L::PREFIX, &L::key(&ctx.bind::<L>(params).train)),
     }
 }
 
 /// The one train-or-load of every learned kind: remembered in `ctx`, else
 /// loaded, trained or left untrained as `ctx.mode` (and the agent's own
 /// `retrain:`) says; one line on the progress sink says which.
-pub fn trained_model<L: Learned>(
-    params: &LearnedParams<L::Config>,
-    ctx: &BuildContext,
-) -> Result<L::Model, LearnError> {
-    ctx.scoped(|| {
+pub fn trained_model<L: Learned>(params: &LearnedParams<L::Config>, ctx: &BuildContext) -> Result<L::Model, LearnError>
+where
+    L::Config: Clone,
+{
+    let params = &ctx.bind::<L>(params);
+    {
         let cfg = &params.train;
         L::validate(cfg)?;
         let path = checkpoint_path::<L>(params, ctx);
         if let Some(model) = ctx.remembered::<L::Model>(&path) {
             return Ok(model);
+        }
+        // The data source's notices (files skipped as unsupported).
+        if let Some(Ok(resolved)) = L::data(cfg).map(resolve_data) {
+            for w in resolved.source.warnings() {
+                ctx.progress.line(&w);
+            }
         }
         let exists = path.exists();
         match ctx.mode {
@@ -323,7 +350,7 @@ pub fn trained_model<L: Learned>(
         ctx.progress.line(&line);
         ctx.remember(path, model.clone());
         Ok(model)
-    })
+    }
 }
 
 /// The behaviour-cloned motion generator (`bc_highest`, `bc_sample`, and
@@ -335,8 +362,14 @@ impl Learned for Bc {
     type Model = crate::bc::model::BcModel;
     const PREFIX: &'static str = "bc";
 
+    fn data(cfg: &Self::Config) -> Option<&TrainData> {
+        cfg.data.as_ref()
+    }
+    fn set_data_context(cfg: &mut TrainConfig, ctx: &DataContext) {
+        cfg.set_data_context(ctx);
+    }
     fn validate(cfg: &TrainConfig) -> Result<(), LearnError> {
-        cfg.validate().map_err(LearnError::Config)
+        Ok(cfg.validate()?)
     }
     fn key(cfg: &TrainConfig) -> String {
         cfg.key()
@@ -388,8 +421,14 @@ impl Learned for Cimrl {
     type Model = rl::cimrl::model::CimrlNet;
     const PREFIX: &'static str = "cimrl";
 
+    fn data(cfg: &Self::Config) -> Option<&TrainData> {
+        cfg.data.as_ref()
+    }
+    fn set_data_context(cfg: &mut Self::Config, ctx: &DataContext) {
+        cfg.set_data_context(ctx);
+    }
     fn validate(cfg: &Self::Config) -> Result<(), LearnError> {
-        cfg.validate().map_err(LearnError::Config)
+        Ok(cfg.check()?)
     }
     fn key(cfg: &Self::Config) -> String {
         rl::cimrl::train::key(cfg)
@@ -426,8 +465,14 @@ impl Learned for Sac {
     type Model = rl::sac::model::SacNet;
     const PREFIX: &'static str = "sac";
 
+    fn data(cfg: &Self::Config) -> Option<&TrainData> {
+        cfg.data.as_ref()
+    }
+    fn set_data_context(cfg: &mut Self::Config, ctx: &DataContext) {
+        cfg.set_data_context(ctx);
+    }
     fn validate(cfg: &Self::Config) -> Result<(), LearnError> {
-        cfg.validate().map_err(LearnError::Config)
+        Ok(cfg.validate()?)
     }
     fn key(cfg: &Self::Config) -> String {
         rl::sac::train::key(cfg)

@@ -15,38 +15,137 @@ use harness_core::EpisodeRecord;
 use polars::prelude::*;
 
 use crate::error::{ReportError, Result};
-use crate::metric::{METRICS, MetricDef, Reading};
+use crate::metric::{METRICS, Metric, MetricDef, Reading};
 
-/// Column names of [`episodes_frame`], in order.
-pub const EPISODE_COLUMNS: &[&str] = &[
-    "agent",
-    "agent_index",
-    "scenario_index",
-    "scenario_id",
-    "source",
-    "episode",
-    "seed",
-    "tags",
-    "num_steps",
-    "log_ade",
-    "log_fde",
-    "collision",
-    "at_fault_collision",
-    "first_collision_step",
-    "offroad",
-    "max_offroad_distance",
-    "kinematic_infeasible",
-    "progress",
-    "log_progress",
-    "progress_ratio",
-    "stuck",
-    "sdc_wrongway",
-    "sdc_off_route",
-    "sdc_progression",
-    "replaced_actions",
-    "clipped_actions",
-    "flagged",
-];
+/// How a column of the episodes frame that is not a reported metric is
+/// written from a record and read back into one (`readback`): one getter
+/// and one setter per column, so the two directions cannot drift apart.
+#[derive(Clone, Copy)]
+pub enum Field {
+    Str(fn(&EpisodeRecord) -> String, fn(&mut EpisodeRecord, String)),
+    U32(fn(&EpisodeRecord) -> u32, fn(&mut EpisodeRecord, u32)),
+    OptU32(fn(&EpisodeRecord) -> Option<u32>, fn(&mut EpisodeRecord, Option<u32>)),
+    U64(fn(&EpisodeRecord) -> u64, fn(&mut EpisodeRecord, u64)),
+    F64(fn(&EpisodeRecord) -> f64, fn(&mut EpisodeRecord, f64)),
+}
+
+/// One column of the episodes frame: a record field, or a reported metric
+/// (its row of [`METRICS`] says how it is read and stored back).
+#[derive(Clone, Copy)]
+pub enum EpisodeColumn {
+    Field(&'static str, Field),
+    Metric(Metric),
+}
+
+impl EpisodeColumn {
+    pub fn name(&self) -> &'static str {
+        match self {
+            EpisodeColumn::Field(name, _) => name,
+            EpisodeColumn::Metric(m) => m.name(),
+        }
+    }
+}
+
+/// The record's keys, tags and the `EpisodeMetrics` fields in field order,
+/// each metric where its field is; a metric of [`METRICS`] not placed here
+/// comes after these (see [`episode_columns`]).
+const EPISODE_LAYOUT: &[EpisodeColumn] = {
+    use EpisodeColumn::{Field as C, Metric as M};
+    &[
+        C("agent", Field::Str(|r| r.agent.clone(), |r, v| r.agent = v)),
+        C("agent_index", Field::U32(|r| r.agent_index, |r, v| r.agent_index = v)),
+        C(
+            "scenario_index",
+            Field::U32(|r| r.scenario_index, |r, v| r.scenario_index = v),
+        ),
+        C(
+            "scenario_id",
+            Field::Str(|r| r.scenario_id.clone(), |r, v| r.scenario_id = v),
+        ),
+        C("source", Field::Str(|r| r.source.clone(), |r, v| r.source = v)),
+        C("episode", Field::U32(|r| r.episode, |r, v| r.episode = v)),
+        C("seed", Field::U64(|r| r.seed, |r, v| r.seed = v)),
+        C(
+            "tags",
+            Field::Str(
+                |r| r.tags.join(","),
+                |r, v| {
+                    r.tags = if v.is_empty() {
+                        Vec::new()
+                    } else {
+                        v.split(',').map(str::to_string).collect()
+                    }
+                },
+            ),
+        ),
+        C(
+            "num_steps",
+            Field::U32(|r| r.metrics.num_steps, |r, v| r.metrics.num_steps = v),
+        ),
+        M(Metric::LogAde),
+        M(Metric::LogFde),
+        M(Metric::Collision),
+        M(Metric::AtFaultCollision),
+        C(
+            "first_collision_step",
+            Field::OptU32(
+                |r| r.metrics.first_collision_step,
+                |r, v| r.metrics.first_collision_step = v,
+            ),
+        ),
+        M(Metric::Offroad),
+        C(
+            "max_offroad_distance",
+            Field::F64(
+                |r| r.metrics.max_offroad_distance,
+                |r, v| r.metrics.max_offroad_distance = v,
+            ),
+        ),
+        M(Metric::KinematicInfeasible),
+        C(
+            "progress",
+            Field::F64(|r| r.metrics.progress, |r, v| r.metrics.progress = v),
+        ),
+        C(
+            "log_progress",
+            Field::F64(|r| r.metrics.log_progress, |r, v| r.metrics.log_progress = v),
+        ),
+        M(Metric::ProgressRatio),
+        M(Metric::Stuck),
+        M(Metric::SdcWrongway),
+        M(Metric::SdcOffRoute),
+        M(Metric::SdcProgression),
+        C(
+            "replaced_actions",
+            Field::U32(|r| r.metrics.replaced_actions, |r, v| r.metrics.replaced_actions = v),
+        ),
+        C(
+            "clipped_actions",
+            Field::U32(|r| r.metrics.clipped_actions, |r, v| r.metrics.clipped_actions = v),
+        ),
+        M(Metric::Flagged),
+    ]
+};
+
+/// The columns of [`episodes_frame`], in order: [`EPISODE_LAYOUT`], then
+/// every metric it does not place, in [`METRICS`] order.
+pub fn episode_columns() -> Vec<EpisodeColumn> {
+    let mut cols = EPISODE_LAYOUT.to_vec();
+    for def in &METRICS {
+        if !EPISODE_LAYOUT
+            .iter()
+            .any(|c| matches!(c, EpisodeColumn::Metric(m) if *m == def.metric))
+        {
+            cols.push(EpisodeColumn::Metric(def.metric));
+        }
+    }
+    cols
+}
+
+/// The names of [`episode_columns`], in order.
+pub fn episode_column_names() -> Vec<&'static str> {
+    episode_columns().iter().map(EpisodeColumn::name).collect()
+}
 
 /// Column names of [`steps_frame`], in order.
 pub const STEP_COLUMNS: &[&str] = &[
@@ -92,12 +191,12 @@ where
 /// float column for values (a non-finite value stored as null).
 fn metric_column(def: &MetricDef, records: &[EpisodeRecord]) -> Column {
     match def.reading {
-        Reading::Flag(f) => column(def.name, records.iter().map(|r| f(&r.metrics)).collect::<Vec<bool>>()),
-        Reading::MaybeFlag(f) => column(
+        Reading::Flag(f, _) => column(def.name, records.iter().map(|r| f(&r.metrics)).collect::<Vec<bool>>()),
+        Reading::MaybeFlag(f, _) => column(
             def.name,
             records.iter().map(|r| f(&r.metrics)).collect::<Vec<Option<bool>>>(),
         ),
-        Reading::Value(f) => column(
+        Reading::Value(f, _) => column(
             def.name,
             records
                 .iter()
@@ -107,53 +206,31 @@ fn metric_column(def: &MetricDef, records: &[EpisodeRecord]) -> Column {
     }
 }
 
-/// The column `name` of [`EPISODE_COLUMNS`] that is not a reported metric:
-/// the record's keys and the metrics' raw parts.
-fn record_column(name: &str, records: &[EpisodeRecord]) -> Option<Column> {
-    let u = |f: &dyn Fn(&EpisodeRecord) -> u32| records.iter().map(f).collect::<Vec<_>>();
-    let x = |f: &dyn Fn(&EpisodeRecord) -> f64| records.iter().map(f).collect::<Vec<_>>();
-    let s = |f: &dyn Fn(&EpisodeRecord) -> &str| records.iter().map(f).collect::<Vec<_>>();
-    Some(match name {
-        "agent" => column(name, s(&|r| r.agent.as_str())),
-        "agent_index" => column(name, u(&|r| r.agent_index)),
-        "scenario_index" => column(name, u(&|r| r.scenario_index)),
-        "scenario_id" => column(name, s(&|r| r.scenario_id.as_str())),
-        "source" => column(name, s(&|r| r.source.as_str())),
-        "episode" => column(name, u(&|r| r.episode)),
-        "seed" => column(name, records.iter().map(|r| r.seed).collect::<Vec<u64>>()),
-        "tags" => {
-            let tags: Vec<String> = records.iter().map(|r| r.tags.join(",")).collect();
-            column(name, tags.iter().map(String::as_str).collect::<Vec<&str>>())
+/// The column `name` of a record field over `records`.
+fn field_column(name: &str, field: Field, records: &[EpisodeRecord]) -> Column {
+    match field {
+        Field::Str(get, _) => {
+            let values: Vec<String> = records.iter().map(get).collect();
+            column(name, values.iter().map(String::as_str).collect::<Vec<&str>>())
         }
-        "num_steps" => column(name, u(&|r| r.metrics.num_steps)),
-        "first_collision_step" => column(
-            name,
-            records
-                .iter()
-                .map(|r| r.metrics.first_collision_step)
-                .collect::<Vec<Option<u32>>>(),
-        ),
-        "max_offroad_distance" => column(name, x(&|r| r.metrics.max_offroad_distance)),
-        "progress" => column(name, x(&|r| r.metrics.progress)),
-        "log_progress" => column(name, x(&|r| r.metrics.log_progress)),
-        "replaced_actions" => column(name, u(&|r| r.metrics.replaced_actions)),
-        "clipped_actions" => column(name, u(&|r| r.metrics.clipped_actions)),
-        _ => return None,
-    })
+        Field::U32(get, _) => column(name, records.iter().map(get).collect::<Vec<u32>>()),
+        Field::OptU32(get, _) => column(name, records.iter().map(get).collect::<Vec<Option<u32>>>()),
+        Field::U64(get, _) => column(name, records.iter().map(get).collect::<Vec<u64>>()),
+        Field::F64(get, _) => column(name, records.iter().map(get).collect::<Vec<f64>>()),
+    }
 }
 
-/// One row per episode, in the order given. Columns: [`EPISODE_COLUMNS`]
+/// One row per episode, in the order given. Columns: [`episode_columns`]
 /// (the key fields, tags joined by ",", every `EpisodeMetrics` field and
 /// every metric of [`METRICS`], read as its row says).
 pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
-    let columns = EPISODE_COLUMNS
+    let columns = episode_columns()
         .iter()
-        .map(|&name| match METRICS.iter().find(|d| d.name == name) {
-            Some(def) => Ok(metric_column(def, records)),
-            None => record_column(name, records)
-                .ok_or_else(|| ReportError::Records(format!("episodes column `{name}` has no reader"))),
+        .map(|c| match *c {
+            EpisodeColumn::Field(name, field) => field_column(name, field, records),
+            EpisodeColumn::Metric(m) => metric_column(m.def(), records),
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<Vec<_>>();
     Ok(DataFrame::new(records.len(), columns)?)
 }
 
@@ -273,7 +350,7 @@ mod tests {
         let df = episodes_frame(&recs).unwrap();
         assert_eq!(df.height(), recs.len());
         let names: Vec<String> = df.get_column_names().iter().map(|s| s.to_string()).collect();
-        assert_eq!(names, EPISODE_COLUMNS);
+        assert_eq!(names, episode_column_names());
         let agents = df.column("agent").unwrap().str().unwrap();
         for (i, r) in recs.iter().enumerate() {
             assert_eq!(agents.get(i), Some(r.agent.as_str()));
@@ -288,6 +365,45 @@ mod tests {
     }
 
     #[test]
+    fn episode_columns_keep_their_published_order() {
+        // Outside tools read these by name; the order is part of the file.
+        let published = [
+            "agent",
+            "agent_index",
+            "scenario_index",
+            "scenario_id",
+            "source",
+            "episode",
+            "seed",
+            "tags",
+            "num_steps",
+            "log_ade",
+            "log_fde",
+            "collision",
+            "at_fault_collision",
+            "first_collision_step",
+            "offroad",
+            "max_offroad_distance",
+            "kinematic_infeasible",
+            "progress",
+            "log_progress",
+            "progress_ratio",
+            "stuck",
+            "sdc_wrongway",
+            "sdc_off_route",
+            "sdc_progression",
+            "replaced_actions",
+            "clipped_actions",
+            "flagged",
+        ];
+        assert_eq!(episode_column_names(), published);
+        // Every metric has its column, once.
+        for def in &METRICS {
+            assert_eq!(published.iter().filter(|n| **n == def.name).count(), 1, "{}", def.name);
+        }
+    }
+
+    #[test]
     fn non_finite_optional_metrics_become_null() {
         let mut recs = records();
         recs[0].metrics.log_ade = Some(f64::NAN);
@@ -299,7 +415,7 @@ mod tests {
     fn empty_records_give_empty_frames() {
         let df = episodes_frame(&[]).unwrap();
         assert_eq!(df.height(), 0);
-        assert_eq!(df.width(), EPISODE_COLUMNS.len());
+        assert_eq!(df.width(), episode_columns().len());
         let st = steps_frame(&[]).unwrap();
         assert_eq!(st.height(), 0);
         assert_eq!(st.width(), STEP_COLUMNS.len());

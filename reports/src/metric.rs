@@ -4,9 +4,11 @@
 //! direction that is better, how it is read from an episode record, and
 //! the Waymax metric it reproduces where it has one. The episodes frame's
 //! metric columns, the summary's aggregations and rows, the summary JSON
-//! and the `All metrics` table all iterate this table, so adding a metric
-//! touches the sim's accumulator (`harness_core::EpisodeMetrics`) and one
-//! row here.
+//! and the `All metrics` table all iterate this table, and so does
+//! `readback` (each row's `Reading` also stores the column back into the
+//! record), so adding a metric touches the sim's accumulator
+//! (`harness_core::EpisodeMetrics`) and one row here (with its `Metric`
+//! variant).
 
 use std::fmt;
 use std::str::FromStr;
@@ -40,16 +42,24 @@ pub enum MetricKind {
     Mean,
 }
 
-/// How a metric's per-episode value is read from the record; the variant
-/// also fixes its column type in the episodes frame.
+/// How a metric's per-episode value is read from the record, and how
+/// `readback` stores its episodes column back into the record (`None` for
+/// a metric derived from other fields, like `flagged`); the variant also
+/// fixes its column type in the episodes frame.
 #[derive(Clone, Copy)]
 pub enum Reading {
     /// A rate defined for every episode (boolean column, no nulls).
-    Flag(fn(&EpisodeMetrics) -> bool),
+    Flag(fn(&EpisodeMetrics) -> bool, Option<fn(&mut EpisodeMetrics, bool)>),
     /// A rate whose denominator leaves out the episodes where it is `None`.
-    MaybeFlag(fn(&EpisodeMetrics) -> Option<bool>),
+    MaybeFlag(
+        fn(&EpisodeMetrics) -> Option<bool>,
+        Option<fn(&mut EpisodeMetrics, Option<bool>)>,
+    ),
     /// A mean over the episodes where it is a finite value.
-    Value(fn(&EpisodeMetrics) -> Option<f64>),
+    Value(
+        fn(&EpisodeMetrics) -> Option<f64>,
+        Option<fn(&mut EpisodeMetrics, Option<f64>)>,
+    ),
 }
 
 /// One row of [`METRICS`].
@@ -79,7 +89,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("m"),
         kind: MetricKind::Mean,
         higher_is_better: false,
-        reading: Reading::Value(|m| m.log_ade),
+        reading: Reading::Value(|m| m.log_ade, Some(|m, v| m.log_ade = v)),
         waymax: Some("log_divergence (mean over steps)"),
     },
     MetricDef {
@@ -89,7 +99,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("m"),
         kind: MetricKind::Mean,
         higher_is_better: false,
-        reading: Reading::Value(|m| m.log_fde),
+        reading: Reading::Value(|m| m.log_fde, Some(|m, v| m.log_fde = v)),
         waymax: Some("log_divergence (last valid step)"),
     },
     MetricDef {
@@ -99,7 +109,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("%"),
         kind: MetricKind::Rate,
         higher_is_better: false,
-        reading: Reading::Flag(|m| m.collision),
+        reading: Reading::Flag(|m| m.collision, Some(|m, v| m.collision = v)),
         waymax: Some("overlap"),
     },
     MetricDef {
@@ -109,7 +119,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("%"),
         kind: MetricKind::Rate,
         higher_is_better: false,
-        reading: Reading::Flag(|m| m.at_fault_collision),
+        reading: Reading::Flag(|m| m.at_fault_collision, Some(|m, v| m.at_fault_collision = v)),
         waymax: None,
     },
     MetricDef {
@@ -119,7 +129,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("%"),
         kind: MetricKind::Rate,
         higher_is_better: false,
-        reading: Reading::Flag(|m| m.offroad),
+        reading: Reading::Flag(|m| m.offroad, Some(|m, v| m.offroad = v)),
         waymax: Some("offroad"),
     },
     MetricDef {
@@ -129,7 +139,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("%"),
         kind: MetricKind::Rate,
         higher_is_better: false,
-        reading: Reading::Flag(|m| m.kinematic_infeasible),
+        reading: Reading::Flag(|m| m.kinematic_infeasible, Some(|m, v| m.kinematic_infeasible = v)),
         waymax: Some("kinematic_infeasibility"),
     },
     MetricDef {
@@ -139,7 +149,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: None,
         kind: MetricKind::Mean,
         higher_is_better: true,
-        reading: Reading::Value(|m| m.progress_ratio),
+        reading: Reading::Value(|m| m.progress_ratio, Some(|m, v| m.progress_ratio = v)),
         waymax: None,
     },
     MetricDef {
@@ -149,7 +159,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("%"),
         kind: MetricKind::Rate,
         higher_is_better: false,
-        reading: Reading::MaybeFlag(|m| m.stuck),
+        reading: Reading::MaybeFlag(|m| m.stuck, Some(|m, v| m.stuck = v)),
         waymax: None,
     },
     MetricDef {
@@ -159,7 +169,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("%"),
         kind: MetricKind::Rate,
         higher_is_better: false,
-        reading: Reading::MaybeFlag(|m| m.sdc_wrongway),
+        reading: Reading::MaybeFlag(|m| m.sdc_wrongway, Some(|m, v| m.sdc_wrongway = v)),
         waymax: Some("sdc_wrongway"),
     },
     MetricDef {
@@ -169,7 +179,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("%"),
         kind: MetricKind::Rate,
         higher_is_better: false,
-        reading: Reading::MaybeFlag(|m| m.sdc_off_route),
+        reading: Reading::MaybeFlag(|m| m.sdc_off_route, Some(|m, v| m.sdc_off_route = v)),
         waymax: Some("sdc_off_route"),
     },
     MetricDef {
@@ -179,7 +189,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: None,
         kind: MetricKind::Mean,
         higher_is_better: true,
-        reading: Reading::Value(|m| m.sdc_progression),
+        reading: Reading::Value(|m| m.sdc_progression, Some(|m, v| m.sdc_progression = v)),
         waymax: Some("sdc_progression (last step)"),
     },
     MetricDef {
@@ -189,7 +199,7 @@ pub const METRICS: [MetricDef; 12] = [
         unit: Some("%"),
         kind: MetricKind::Rate,
         higher_is_better: false,
-        reading: Reading::Flag(EpisodeMetrics::flagged),
+        reading: Reading::Flag(EpisodeMetrics::flagged, None),
         waymax: None,
     },
 ];

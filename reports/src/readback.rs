@@ -3,8 +3,12 @@
 //! `frames::steps_frame`. `harness merge` rebuilds the records of every
 //! shard with it, so a merged report is computed from exactly the values
 //! an unsharded run holds in memory (Parquet stores f64 bit for bit).
+//! The episode columns come from `frames::episode_columns` (each with the
+//! setter beside its getter), so no column name is spelled here.
 
 use crate::error::{ReportError, Result};
+use crate::frames::{EpisodeColumn, Field, episode_columns};
+use crate::metric::Reading;
 use harness_core::{EpisodeMetrics, EpisodeRecord, StepRecord};
 use polars::prelude::*;
 use std::collections::BTreeMap;
@@ -80,6 +84,18 @@ impl<'a> Cols<'a> {
     }
 }
 
+fn store<T>(records: &mut [EpisodeRecord], values: Vec<T>, set: fn(&mut EpisodeRecord, T)) {
+    for (r, v) in records.iter_mut().zip(values) {
+        set(r, v);
+    }
+}
+
+fn store_metric<T>(records: &mut [EpisodeRecord], values: Vec<T>, set: fn(&mut EpisodeMetrics, T)) {
+    for (r, v) in records.iter_mut().zip(values) {
+        set(&mut r.metrics, v);
+    }
+}
+
 /// Records from an episodes Parquet file and, when given, the steps file of
 /// the same run. Row order is kept.
 pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec<EpisodeRecord>> {
@@ -88,33 +104,28 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
         df: &df,
         path: episodes,
     };
-    let (agent, agent_index, scenario_index) =
-        (c.str("agent")?, c.u32_req("agent_index")?, c.u32_req("scenario_index")?);
-    let (scenario_id, source, episode, seed) = (
-        c.str("scenario_id")?,
-        c.str("source")?,
-        c.u32_req("episode")?,
-        c.u64_req("seed")?,
-    );
-    let tags = c.str("tags")?;
-    let num_steps = c.u32_req("num_steps")?;
-    let (log_ade, log_fde) = (c.f64("log_ade")?, c.f64("log_fde")?);
-    let (collision, at_fault) = (c.bool_req("collision")?, c.bool_req("at_fault_collision")?);
-    let first_collision = c.u32("first_collision_step")?;
-    let (offroad, max_off) = (c.bool_req("offroad")?, c.f64_req("max_offroad_distance")?);
-    let infeasible = c.bool_req("kinematic_infeasible")?;
-    let (progress, log_progress, ratio) = (
-        c.f64_req("progress")?,
-        c.f64_req("log_progress")?,
-        c.f64("progress_ratio")?,
-    );
-    let stuck = c.bool("stuck")?;
-    let (wrongway, off_route, progression) = (
-        c.bool("sdc_wrongway")?,
-        c.bool("sdc_off_route")?,
-        c.f64("sdc_progression")?,
-    );
-    let (replaced, clipped) = (c.u32_req("replaced_actions")?, c.u32_req("clipped_actions")?);
+    // Every column of the frame's layout, through the setter its getter
+    // sits beside (a record field) or its metric row's reading.
+    let mut out = vec![EpisodeRecord::default(); df.height()];
+    for col in episode_columns() {
+        let name = col.name();
+        match col {
+            EpisodeColumn::Field(_, field) => match field {
+                Field::Str(_, set) => store(&mut out, c.str(name)?, set),
+                Field::U32(_, set) => store(&mut out, c.u32_req(name)?, set),
+                Field::OptU32(_, set) => store(&mut out, c.u32(name)?, set),
+                Field::U64(_, set) => store(&mut out, c.u64_req(name)?, set),
+                Field::F64(_, set) => store(&mut out, c.f64_req(name)?, set),
+            },
+            EpisodeColumn::Metric(m) => match m.def().reading {
+                Reading::Flag(_, Some(set)) => store_metric(&mut out, c.bool_req(name)?, set),
+                Reading::MaybeFlag(_, Some(set)) => store_metric(&mut out, c.bool(name)?, set),
+                Reading::Value(_, Some(set)) => store_metric(&mut out, c.f64(name)?, set),
+                // Derived from other fields (`flagged`): nothing to store.
+                Reading::Flag(_, None) | Reading::MaybeFlag(_, None) | Reading::Value(_, None) => {}
+            },
+        }
+    }
 
     let mut step_map: BTreeMap<(u32, u32, u32), Vec<StepRecord>> = BTreeMap::new();
     if let Some(sp) = steps {
@@ -173,45 +184,10 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
             });
         }
     }
-    let mut out = Vec::with_capacity(df.height());
-    for k in 0..df.height() {
-        out.push(EpisodeRecord {
-            scenario_index: scenario_index[k],
-            scenario_id: scenario_id[k].clone(),
-            source: source[k].clone(),
-            agent: agent[k].clone(),
-            agent_index: agent_index[k],
-            episode: episode[k],
-            seed: seed[k],
-            tags: if tags[k].is_empty() {
-                Vec::new()
-            } else {
-                tags[k].split(',').map(str::to_string).collect()
-            },
-            metrics: EpisodeMetrics {
-                num_steps: num_steps[k],
-                log_ade: log_ade[k],
-                log_fde: log_fde[k],
-                collision: collision[k],
-                at_fault_collision: at_fault[k],
-                first_collision_step: first_collision[k],
-                offroad: offroad[k],
-                max_offroad_distance: max_off[k],
-                kinematic_infeasible: infeasible[k],
-                progress: progress[k],
-                log_progress: log_progress[k],
-                progress_ratio: ratio[k],
-                stuck: stuck[k],
-                sdc_wrongway: wrongway[k],
-                sdc_off_route: off_route[k],
-                sdc_progression: progression[k],
-                replaced_actions: replaced[k],
-                clipped_actions: clipped[k],
-            },
-            steps: step_map
-                .remove(&(agent_index[k], scenario_index[k], episode[k]))
-                .unwrap_or_default(),
-        });
+    for r in &mut out {
+        r.steps = step_map
+            .remove(&(r.agent_index, r.scenario_index, r.episode))
+            .unwrap_or_default();
     }
     Ok(out)
 }

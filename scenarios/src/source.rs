@@ -42,6 +42,13 @@ pub trait ScenarioSource: Send + Sync {
 
     /// Scene `index` (< len), the same every call.
     fn scene(&self, index: u64) -> Result<Scene, SourceError>;
+
+    /// Notices about how the source was built that are not errors (files
+    /// skipped as unsupported), one line each; the caller shows them (the
+    /// CLI on stderr), libraries never print.
+    fn warnings(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// The procedural generator as a source.

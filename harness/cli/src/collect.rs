@@ -95,7 +95,10 @@ pub fn cimrl_params(suite: &Path, agent: &str, ctx: &BuildContext) -> Result<Cim
         Some(p) => serde_json::from_value(p.value.clone())
             .map_err(|e| anyhow!("{}: bad params for agent `{agent}`: {e}", suite.display()))?,
     };
-    ctx.scoped(|| params.train.validate())
+    let params = ctx.bind::<Cimrl>(&params);
+    params
+        .train
+        .check()
         .map_err(|e| anyhow!("{}: agent `{agent}`: {e}", suite.display()))?;
     Ok(params)
 }
@@ -127,7 +130,14 @@ pub fn collect_shard(
     out_dir: &Path,
 ) -> Result<Collected> {
     let bytes = std::fs::read(weights).with_context(|| format!("cannot read weights {}", weights.display()))?;
-    ctx.scoped(|| collect_with_bytes(cfg, ctx, iteration, bytes, shard, out_dir))
+    collect_with_bytes(&bound(cfg, ctx), ctx, iteration, bytes, shard, out_dir)
+}
+
+/// `cfg` with its training data resolving in `ctx`.
+fn bound(cfg: &CimrlConfig, ctx: &BuildContext) -> CimrlConfig {
+    let mut cfg = cfg.clone();
+    cfg.set_data_context(&ctx.data_context());
+    cfg
 }
 
 fn collect_with_bytes(
@@ -211,6 +221,7 @@ pub fn follow(
     idle: Duration,
     mut log: impl FnMut(&Collected),
 ) -> Result<Vec<Collected>> {
+    let cfg = bound(cfg, ctx);
     let mut done: Vec<(usize, [u8; 32])> = Vec::new();
     let mut out = Vec::new();
     let mut waiting_since = Instant::now();
@@ -223,7 +234,7 @@ pub fn follow(
         {
             let digest = sha256(&bytes);
             if !done.contains(&(it, digest)) {
-                let c = ctx.scoped(|| collect_with_bytes(cfg, ctx, it, bytes, shard, dir))?;
+                let c = collect_with_bytes(&cfg, ctx, it, bytes, shard, dir)?;
                 log(&c);
                 done.push((it, digest));
                 out.push(c);
@@ -326,7 +337,15 @@ pub fn learn(
     keep_episodes: bool,
     log: impl FnMut(&train::IterationReport, f64, u64),
 ) -> Result<Learned> {
-    ctx.scoped(|| learn_in_context(params, ctx, dir, shards, timeout, keep_episodes, log))
+    learn_in_context(
+        &ctx.bind::<Cimrl>(params),
+        ctx,
+        dir,
+        shards,
+        timeout,
+        keep_episodes,
+        log,
+    )
 }
 
 fn learn_in_context(
@@ -434,11 +453,13 @@ mod tests {
         .unwrap();
         let ctx = build_context(&suite, None);
         let params = cimrl_params(&suite, "cimrl", &ctx).unwrap();
-        let scenes = ctx.scoped(|| params.train.scene_set()).unwrap();
+        let scenes = params.train.scene_set().unwrap();
         assert!(!scenes.is_empty());
         // Outside the suite's context the same config looks for ./logs.
+        let mut unbound = params.train.clone();
+        unbound.set_data_context(&harness_learn::bc::train::DataContext::default());
         if std::env::var_os("HARNESS_DATA_ROOT").is_none() {
-            assert!(params.train.scene_set().is_err());
+            assert!(unbound.scene_set().is_err());
         }
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -454,6 +454,15 @@ fn err_at<T>(file: &FileCtx, span: &Spanned<T>, message: String) -> SuiteError {
     at(&file.path, file.text, span, message)
 }
 
+/// `src`, after its build notices (`ScenarioSource::warnings`) went to
+/// stderr the way the libraries' progress lines do.
+fn shown(src: Box<dyn ScenarioSource>) -> Box<dyn ScenarioSource> {
+    for w in src.warnings() {
+        harness_learn::ProgressSink::line(&crate::progress::Stderr, &w);
+    }
+    src
+}
+
 /// A build error of `build_source`, at the key or value it concerns.
 fn build_error(file: &FileCtx, kind: &Spanned<String>, params: &Option<Spanned<Value>>, e: SourceError) -> SuiteError {
     let (p, text) = (&file.path, file.text);
@@ -561,7 +570,7 @@ impl Resolver<'_> {
             let scenes = if kind.value == "mined" {
                 self.mined(count, &ps, &s.params, kind, file)?
             } else {
-                build_source(&kind.value, count, &ps, &ctx).map_err(|e| build_error(file, kind, &s.params, e))?
+                shown(build_source(&kind.value, count, &ps, &ctx).map_err(|e| build_error(file, kind, &s.params, e))?)
             };
             let spec = if kind.value == "mined" {
                 Value::Null
@@ -679,7 +688,7 @@ impl Resolver<'_> {
             let src = if ck.value == "mined" {
                 self.mined(Some(k), &ps, &cs.params, ck, file)?
             } else {
-                build_source(&ck.value, Some(k), &ps, &ctx).map_err(|e| build_error(file, ck, &cs.params, e))?
+                shown(build_source(&ck.value, Some(k), &ps, &ctx).map_err(|e| build_error(file, ck, &cs.params, e))?)
             };
             if src.len() != k {
                 return Err(err_at(
@@ -756,8 +765,10 @@ impl Resolver<'_> {
             suite_dir,
             data_root: self.overrides.data_root.clone(),
         };
-        let base = build_source(skind, scount, &sparams, &ctx)
-            .map_err(|e| bad(format!("cannot rebuild the recorded `{skind}` source: {e}")))?;
+        let base = shown(
+            build_source(skind, scount, &sparams, &ctx)
+                .map_err(|e| bad(format!("cannot rebuild the recorded `{skind}` source: {e}")))?,
+        );
         let selected = doc
             .pointer("/selection/selected")
             .and_then(Value::as_array)

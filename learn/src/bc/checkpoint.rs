@@ -95,7 +95,7 @@ pub fn train_or_load(
     retrain: bool,
     progress: Option<&dyn ProgressSink>,
 ) -> Result<Loaded, LearnError> {
-    cfg.validate().map_err(LearnError::Config)?;
+    cfg.validate()?;
     let key = cfg.key();
     let path = checkpoint
         .map(Path::to_path_buf)

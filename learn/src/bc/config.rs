@@ -5,6 +5,7 @@
 
 use super::data::*;
 use crate::bc::model::BcModelConfig;
+use crate::error::ConfigError;
 use harness_scenarios::ProceduralParams;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -64,10 +65,11 @@ pub struct TrainConfig {
 ///   examples: every_vehicle    # or source_egos
 /// ```
 ///
-/// Relative `data_root`s resolve against the suite folder of the build's
-/// `DataContext` (see `with_data_context`), else the current directory;
-/// its override (the CLI's `--data-root`), else `HARNESS_DATA_ROOT` from
-/// the environment, replaces `data_root` as for sources.
+/// Relative `data_root`s resolve against the suite folder of the
+/// selection's `context` (which the build context sets, see
+/// `registry::BuildContext::bind`), else the current directory; its
+/// override (the CLI's `--data-root`), else `HARNESS_DATA_ROOT` from the
+/// environment, replaces `data_root` as for sources.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainData {
@@ -75,6 +77,23 @@ pub struct TrainData {
     pub params: serde_json::Value,
     #[serde(default)]
     pub examples: ExampleVehicles,
+    /// Where this selection resolves. Not a suite key and never
+    /// serialized (so not part of checkpoint keys or sidecars); the
+    /// default is the current directory without an override.
+    #[serde(skip)]
+    pub context: DataContext,
+}
+
+impl TrainData {
+    /// A selection of `kind` with `params`, resolving in the current directory.
+    pub fn new(kind: impl Into<String>, params: serde_json::Value, examples: ExampleVehicles) -> Self {
+        Self {
+            kind: kind.into(),
+            params,
+            examples,
+            context: DataContext::default(),
+        }
+    }
 }
 
 /// Which vehicles of the selected recordings become training examples.
@@ -110,25 +129,35 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    /// Makes relative training-data paths resolve in `ctx`.
+    pub fn set_data_context(&mut self, ctx: &DataContext) {
+        if let Some(data) = &mut self.data {
+            data.context = ctx.clone();
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
         self.model.validate()?;
-        self.procedural
-            .validate()
-            .map_err(|e| format!("train.procedural: {e}"))?;
+        self.procedural.validate().map_err(|source| ConfigError::Procedural {
+            at: "train.procedural",
+            source,
+        })?;
         if self.scenes < 2 || self.scenes > 100_000 {
-            return Err("train.scenes must be in 2..=100000".into());
+            return Err(ConfigError::Rule("train.scenes must be in 2..=100000"));
         }
         if self.batch == 0 || self.batch > 4096 || self.step_stride == 0 || self.eval_every == 0 {
-            return Err("train.batch in 1..=4096, train.step_stride and train.eval_every > 0".into());
+            return Err(ConfigError::Rule(
+                "train.batch in 1..=4096, train.step_stride and train.eval_every > 0",
+            ));
         }
         if self.validation_every < 2 {
-            return Err("train.validation_every must be >= 2".into());
+            return Err(ConfigError::Rule("train.validation_every must be >= 2"));
         }
         if !(self.lr.is_finite() && self.lr > 0.0 && self.lr < 1.0) {
-            return Err("train.lr must be in (0, 1)".into());
+            return Err(ConfigError::Rule("train.lr must be in (0, 1)"));
         }
         if let Some(data) = &self.data {
-            resolve_data(data).map_err(|e| format!("train.data: {e}"))?;
+            resolve_data(data)?;
         }
         Ok(())
     }

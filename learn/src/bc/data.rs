@@ -3,12 +3,12 @@
 //! index, seen in its own frame, from procedural scenes or from recorded
 //! logs (`train.data`), split into training and validation by scene or by
 //! recording. Also where recorded data resolves (`DataContext`,
-//! `with_data_context`, `resolve_data`) and its content fingerprint.
+//! `resolve_data`) and its content fingerprint.
 
 use super::config::*;
 use crate::bc::model::BcModelConfig;
 use crate::encoding::{EgoView, Encoded, encode, logged_route};
-use crate::error::LearnError;
+use crate::error::{ConfigError, DataError, LearnError};
 use harness_core::roadgraph::ArcPolyline;
 use harness_core::{ObjectType, Scene};
 use harness_scenarios::readers::log_replay::{self, LogFormat, LogReplayParams, LogReplaySource};
@@ -145,7 +145,7 @@ pub fn datasets(cfg: &TrainConfig) -> Result<(Dataset, Dataset), LearnError> {
     let Some(data) = &cfg.data else {
         return Ok(build_datasets(cfg));
     };
-    let resolved = resolve_data(data).map_err(|e| LearnError::Config(format!("train.data: {e}")))?;
+    let resolved = resolve_data(data).map_err(ConfigError::Data)?;
     let parts = match data.examples {
         ExampleVehicles::EveryVehicle => every_vehicle_parts(cfg, &resolved)?,
         ExampleVehicles::SourceEgos => source_ego_parts(cfg, &resolved)?,
@@ -153,8 +153,8 @@ pub fn datasets(cfg: &TrainConfig) -> Result<(Dataset, Dataset), LearnError> {
     Ok(split(cfg, parts))
 }
 
-fn data_error(e: impl std::fmt::Display) -> LearnError {
-    LearnError::Config(format!("train.data: {e}"))
+fn data_error(e: impl Into<DataError>) -> LearnError {
+    ConfigError::Data(e.into()).into()
 }
 
 /// The recordings of one file (several for TFRecord), with their map.
@@ -269,42 +269,16 @@ pub struct DataContext {
     pub data_root: Option<PathBuf>,
 }
 
-/// The context `resolve_data` uses while a `with_data_context` call runs.
-/// It exists only for the RL trainers' checkpoint keys and scene sets,
-/// which call `resolve_data` without a context (their signatures belong
-/// to their modules); everything in `registry` passes its `BuildContext`
-/// and scopes this from it, so no caller sets it directly.
-static SCOPED_DATA_CONTEXT: Mutex<Option<DataContext>> = Mutex::new(None);
-
-/// Runs `f` with relative `train.data` roots resolving in `ctx`; the
-/// previous scope comes back afterwards (scopes nest).
-pub fn with_data_context<T>(ctx: &DataContext, f: impl FnOnce() -> T) -> T {
-    struct Restore(Option<DataContext>);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            *SCOPED_DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()) = self.0.take();
-        }
-    }
-    let previous = SCOPED_DATA_CONTEXT
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .replace(ctx.clone());
-    let _restore = Restore(previous);
-    f()
-}
-
-/// The scoped context as a source context; the environment's
-/// `HARNESS_DATA_ROOT` stands in for a missing override (as for sources).
-fn data_context() -> SourceContext {
-    let scoped = SCOPED_DATA_CONTEXT.lock().unwrap_or_else(|e| e.into_inner()).clone();
-    let DataContext { suite_dir, data_root } = scoped.unwrap_or_default();
+/// `ctx` as a source context; the environment's `HARNESS_DATA_ROOT`
+/// stands in for a missing override (as for sources).
+fn source_context(ctx: &DataContext) -> SourceContext {
     let env_root = std::env::var_os("HARNESS_DATA_ROOT")
         .filter(|v| !v.is_empty())
         .map(PathBuf::from);
     SourceContext {
         seed: 0,
-        suite_dir,
-        data_root: data_root.or(env_root),
+        suite_dir: ctx.suite_dir.clone(),
+        data_root: ctx.data_root.clone().or(env_root),
     }
 }
 
@@ -321,22 +295,25 @@ pub struct ResolvedData {
 /// hashes its files once however often the key is asked for.
 static RESOLVED: Mutex<BTreeMap<String, Arc<ResolvedData>>> = Mutex::new(BTreeMap::new());
 
-/// Resolves `data` (errors are messages: bad params, missing data).
-pub fn resolve_data(data: &TrainData) -> Result<Arc<ResolvedData>, String> {
+/// Resolves `data` in its own `data.context` (see `TrainData::context`).
+pub fn resolve_data(data: &TrainData) -> Result<Arc<ResolvedData>, DataError> {
     if data.kind != "log_replay" {
-        return Err(format!("unknown data kind `{}`; known kinds: log_replay", data.kind));
+        return Err(DataError::UnknownKind(data.kind.clone()));
     }
-    let ctx = data_context();
+    let ctx = source_context(&data.context);
     let memo_key = serde_json::to_string(&(data, &ctx.suite_dir, &ctx.data_root)).unwrap_or_default();
     let mut memo = RESOLVED.lock().unwrap_or_else(|e| e.into_inner());
     if let Some(r) = memo.get(&memo_key) {
         return Ok(r.clone());
     }
-    let params: LogReplayParams = serde_json::from_value(data.params.clone()).map_err(|e| format!("params: {e}"))?;
-    let source = log_replay::build(None, &data.params, &ctx).map_err(|e| e.to_string())?;
+    let params: LogReplayParams = serde_json::from_value(data.params.clone()).map_err(DataError::Params)?;
+    let source = log_replay::build(None, &data.params, &ctx)?;
     let mut hasher = Sha256::new();
     for path in source.files() {
-        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let bytes = std::fs::read(path).map_err(|source| DataError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let rel = path.strip_prefix(source.root()).unwrap_or(path);
         hasher.update(rel.to_string_lossy().replace('\\', "/").as_bytes());
         hasher.update([0u8]);

@@ -55,16 +55,17 @@ impl Default for BcModelConfig {
 }
 
 impl BcModelConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::error::ConfigError> {
+        use crate::error::ConfigError::Rule;
         self.encoder.validate()?;
         if !(8..=1024).contains(&self.hidden) {
-            return Err("model.hidden must be in 8..=1024".into());
+            return Err(Rule("model.hidden must be in 8..=1024"));
         }
         if !(1..=64).contains(&self.modes) || !(1..=200).contains(&self.horizon) {
-            return Err("model.modes must be in 1..=64 and model.horizon in 1..=200".into());
+            return Err(Rule("model.modes must be in 1..=64 and model.horizon in 1..=200"));
         }
         if !(self.residual_scale.is_finite() && self.residual_scale > 0.0) {
-            return Err("model.residual_scale must be > 0".into());
+            return Err(Rule("model.residual_scale must be > 0"));
         }
         Ok(())
     }

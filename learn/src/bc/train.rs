@@ -52,9 +52,7 @@ use std::time::Instant;
 // The old paths of everything that moved out of this file.
 pub use super::checkpoint::{Loaded, TrainReport, checkpoint_bytes, curve_png, load_checkpoint, train_or_load};
 pub use super::config::{CODE_VERSION, ExampleVehicles, MISS_THRESHOLD, TrainConfig, TrainData};
-pub use super::data::{
-    DataContext, Dataset, ResolvedData, build_datasets, datasets, resolve_data, scene_examples, with_data_context,
-};
+pub use super::data::{DataContext, Dataset, ResolvedData, build_datasets, datasets, resolve_data, scene_examples};
 pub use super::eval::{OpenLoopMetrics, argmax, evaluate};
 
 /// One row of the learning curve.
@@ -152,7 +150,7 @@ pub fn train_resumable(
     partial: Option<&Path>,
     stop_after: Option<usize>,
 ) -> Result<TrainOutcome, LearnError> {
-    cfg.validate().map_err(LearnError::Config)?;
+    cfg.validate()?;
     let key = cfg.key();
     let (train_set, val_set) = datasets(cfg)?;
     if train_set.is_empty() {
@@ -409,11 +407,11 @@ mod tests {
 
     fn ngsim_config(root: &Path, files: serde_json::Value) -> TrainConfig {
         TrainConfig {
-            data: Some(TrainData {
-                kind: "log_replay".into(),
-                params: serde_json::json!({"format": "commonroad", "data_root": root, "files": files}),
-                examples: ExampleVehicles::EveryVehicle,
-            }),
+            data: Some(TrainData::new(
+                "log_replay",
+                serde_json::json!({"format": "commonroad", "data_root": root, "files": files}),
+                ExampleVehicles::EveryVehicle,
+            )),
             ..tiny()
         }
     }
@@ -427,6 +425,41 @@ mod tests {
         );
         let json = serde_json::to_value(TrainConfig::default()).unwrap();
         assert!(json.get("data").is_none(), "{json}");
+    }
+
+    #[test]
+    fn relative_data_roots_resolve_in_the_bound_context_only() {
+        let dir = std::env::temp_dir().join(format!("harness-bc-data-ctx-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("logs-here")).unwrap();
+        let mut cfg = TrainConfig {
+            data: Some(TrainData::new(
+                "log_replay",
+                serde_json::json!({"format": "commonroad", "data_root": "logs-here"}),
+                ExampleVehicles::EveryVehicle,
+            )),
+            ..tiny()
+        };
+        if std::env::var_os("HARNESS_DATA_ROOT").is_none() {
+            // Unbound: the working directory, which has no `logs-here`.
+            let err = cfg.validate().unwrap_err().to_string();
+            assert!(err.contains("data folder is missing"), "{err}");
+            cfg.set_data_context(&DataContext {
+                suite_dir: dir.clone(),
+                data_root: None,
+            });
+            // Bound: the folder is found (and holds no recording).
+            let err = cfg.validate().unwrap_err().to_string();
+            assert!(err.contains("matches the selection"), "{err}");
+            // The context is not part of the key or the serialization.
+            let mut unbound = cfg.clone();
+            unbound.set_data_context(&DataContext::default());
+            assert_eq!(
+                serde_json::to_string(&cfg).unwrap(),
+                serde_json::to_string(&unbound).unwrap()
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -451,7 +484,7 @@ mod tests {
             }),
             ..cfg.clone()
         };
-        assert!(other.validate().unwrap_err().contains("unknown data kind"));
+        assert!(other.validate().unwrap_err().to_string().contains("unknown data kind"));
         let missing = TrainConfig {
             data: Some(TrainData {
                 params: serde_json::json!({"format": "commonroad", "data_root": "/nonexistent/harness-data"}),
@@ -459,9 +492,12 @@ mod tests {
             }),
             ..cfg.clone()
         };
-        let err = missing.validate().unwrap_err();
+        let err = missing.validate().unwrap_err().to_string();
         assert!(err.contains("data folder is missing"), "{err}");
-        assert!(matches!(datasets(&missing), Err(LearnError::Config(_))));
+        assert!(matches!(
+            datasets(&missing),
+            Err(LearnError::InvalidConfig(crate::error::ConfigError::Data(_)))
+        ));
         let bad = TrainConfig {
             data: Some(TrainData {
                 params: serde_json::json!({"format": "commonroad", "data_root": "/tmp", "min_lenght": 3}),
@@ -469,7 +505,7 @@ mod tests {
             }),
             ..cfg
         };
-        assert!(bad.validate().unwrap_err().contains("min_lenght"));
+        assert!(bad.validate().unwrap_err().to_string().contains("min_lenght"));
     }
 
     #[test]

@@ -123,12 +123,13 @@ impl EncoderConfig {
         self.points_per_polyline * POINT_DIM + MAP_EXTRA
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::error::ConfigError> {
+        use crate::error::ConfigError::Rule;
         if self.history == 0 || self.history > 100 {
-            return Err("encoder.history must be in 1..=100".into());
+            return Err(Rule("encoder.history must be in 1..=100"));
         }
         if self.max_agents == 0 || self.max_polylines == 0 || self.points_per_polyline < 2 || self.route_points == 0 {
-            return Err("encoder sizes must be positive (points_per_polyline >= 2)".into());
+            return Err(Rule("encoder sizes must be positive (points_per_polyline >= 2)"));
         }
         let positive = [
             self.agent_radius,
@@ -137,7 +138,9 @@ impl EncoderConfig {
             self.route_spacing,
         ];
         if positive.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err("encoder radii, chunk_length and route_spacing must be finite and > 0".into());
+            return Err(Rule(
+                "encoder radii, chunk_length and route_spacing must be finite and > 0",
+            ));
         }
         Ok(())
     }

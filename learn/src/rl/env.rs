@@ -110,21 +110,25 @@ impl Default for RewardConfig {
 }
 
 impl RewardConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::error::ConfigError> {
         if !(self.speed_limit.is_finite() && self.speed_limit > 0.0) {
-            return Err("reward.speed_limit must be > 0".into());
+            return Err(crate::error::ConfigError::Rule("reward.speed_limit must be > 0"));
         }
         if !(self.violation_penalty.is_finite() && self.violation_penalty >= 0.0) {
-            return Err("reward.violation_penalty must be >= 0".into());
+            return Err(crate::error::ConfigError::Rule("reward.violation_penalty must be >= 0"));
         }
         if !(self.log_divergence_weight.is_finite() && self.log_divergence_weight >= 0.0) {
-            return Err("reward.log_divergence_weight must be >= 0".into());
+            return Err(crate::error::ConfigError::Rule(
+                "reward.log_divergence_weight must be >= 0",
+            ));
         }
         if !(self.log_divergence_scale.is_finite() && self.log_divergence_scale > 0.0) {
-            return Err("reward.log_divergence_scale must be > 0".into());
+            return Err(crate::error::ConfigError::Rule(
+                "reward.log_divergence_scale must be > 0",
+            ));
         }
         if !(self.progress_slack.is_finite() && self.progress_slack >= 0.0) {
-            return Err("reward.progress_slack must be >= 0".into());
+            return Err(crate::error::ConfigError::Rule("reward.progress_slack must be >= 0"));
         }
         Ok(())
     }

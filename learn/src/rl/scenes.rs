@@ -15,6 +15,7 @@
 
 use crate::LearnError;
 use crate::bc::train::{TrainData, resolve_data};
+use crate::error::ConfigError;
 use harness_core::Scene;
 use harness_scenarios::{ProceduralParams, ScenarioSource, generate_scene};
 
@@ -49,15 +50,13 @@ impl SceneSet {
                 eval_scenes,
             });
         };
-        let resolved = resolve_data(data).map_err(|e| LearnError::Config(format!("train.data: {e}")))?;
+        let resolved = resolve_data(data).map_err(ConfigError::Data)?;
         let source = &resolved.source;
         let n = source.len();
         let held_out: Vec<u64> = (0..n).filter(|i| i % 8 == 7).take(eval_scenes as usize).collect();
         let rest: Vec<u64> = (0..n).filter(|i| !held_out.contains(i)).collect();
         if rest.is_empty() {
-            return Err(LearnError::Config(format!(
-                "train.data selects {n} scenes; RL training needs at least one besides the held-out ones"
-            )));
+            return Err(ConfigError::TooFewRecordedScenes { scenes: n }.into());
         }
         let take = (scenes as usize).clamp(1, rest.len());
         let picked: Vec<u64> = (0..take).map(|k| rest[k * rest.len() / take]).collect();
@@ -66,7 +65,7 @@ impl SceneSet {
                 .map(|&i| {
                     source
                         .scene(i)
-                        .map_err(|e| LearnError::Config(format!("train.data: {e}")))
+                        .map_err(|e| LearnError::from(ConfigError::Data(e.into())))
                 })
                 .collect()
         };
@@ -150,12 +149,12 @@ mod tests {
             eprintln!("notice: {} is absent: recorded RL scene test skipped", root.display());
             return;
         }
-        let data = TrainData {
-            kind: "log_replay".into(),
-            params: serde_json::json!({"format": "commonroad", "data_root": root,
+        let data = TrainData::new(
+            "log_replay",
+            serde_json::json!({"format": "commonroad", "data_root": root,
                 "files": ["ngsim/USA_US101-1*"], "ego": "every_vehicle", "limit": 60}),
-            examples: ExampleVehicles::EveryVehicle,
-        };
+            ExampleVehicles::EveryVehicle,
+        );
         let set = SceneSet::new(&ProceduralParams::default(), 0, 20, 4, Some(&data)).unwrap();
         assert_eq!(set.len(), 20);
         let eval: Vec<String> = set.eval_scenes().into_iter().map(|s| s.id).collect();

@@ -360,15 +360,6 @@ pub fn build(
     if let Some(l) = limit {
         entries.truncate(l as usize);
     }
-    if !skipped.is_empty() {
-        // A library notice, but the alternative is silently fewer scenes.
-        eprintln!(
-            "log_replay: skipped {} unsupported file(s) under {} (first: {})",
-            skipped.len(),
-            root.display(),
-            skipped[0]
-        );
-    }
     if entries.is_empty() {
         return Err(data_error(&root, no_ego_message(ego_rule, &params)));
     }
@@ -602,6 +593,19 @@ impl LogReplaySource {
 impl ScenarioSource for LogReplaySource {
     fn len(&self) -> u64 {
         self.entries.len() as u64
+    }
+
+    /// One line when unsupported files were skipped (else the suite would
+    /// silently hold fewer scenes than the selection suggests).
+    fn warnings(&self) -> Vec<String> {
+        match self.skipped.first() {
+            None => Vec::new(),
+            Some(first) => vec![format!(
+                "log_replay: skipped {} unsupported file(s) under {} (first: {first})",
+                self.skipped.len(),
+                self.root.display(),
+            )],
+        }
     }
 
     fn scene(&self, index: u64) -> Result<Scene, SourceError> {

@@ -17,6 +17,7 @@ use super::env::RewardConfig;
 use super::targets::{Acting, combined_policy};
 use crate::bc::model::BcInput;
 use crate::encoding::{Encoded, EncoderConfig, encode_observation};
+use crate::error::ConfigError;
 use burn::prelude::*;
 use harness_agents::Candidate;
 use harness_agents::lattice::LatticeParams;
@@ -160,36 +161,59 @@ impl Default for CimrlConfig {
 }
 
 impl CimrlConfig {
+    /// Makes relative training-data paths (its own and its BC prior's)
+    /// resolve in `ctx`.
+    pub fn set_data_context(&mut self, ctx: &crate::bc::train::DataContext) {
+        if let Some(data) = &mut self.data {
+            data.context = ctx.clone();
+        }
+        self.bc.train.set_data_context(ctx);
+    }
+
+    /// The rules of a CIMRL config as a message: the form CIMRL's trainer
+    /// (`train`) takes; builds go through the typed [`CimrlConfig::check`].
     pub fn validate(&self) -> Result<(), String> {
+        self.check().map_err(|e| e.to_string())
+    }
+
+    /// Checks every rule of the config; the first broken one is returned.
+    pub fn check(&self) -> Result<(), ConfigError> {
         self.encoder.validate()?;
-        self.lattice.validate().map_err(|e| format!("lattice: {e}"))?;
+        self.lattice.validate()?;
         self.reward.validate()?;
-        self.procedural.validate().map_err(|e| format!("procedural: {e}"))?;
+        self.procedural.validate().map_err(|source| ConfigError::Procedural {
+            at: "procedural",
+            source,
+        })?;
         let unit = |v: f64| v.is_finite() && v > 0.0 && v < 1.0;
         if !(unit(self.gamma_task) && unit(self.gamma_risk)) {
-            return Err("gamma_task and gamma_risk must be in (0, 1)".into());
+            return Err(ConfigError::Rule("gamma_task and gamma_risk must be in (0, 1)"));
         }
         if !(self.eps_risk.is_finite() && self.eps_risk >= 0.0) {
-            return Err("eps_risk must be >= 0".into());
+            return Err(ConfigError::Rule("eps_risk must be >= 0"));
         }
         if !(unit(self.lr) && unit(self.polyak.min(0.999)) && self.polyak > 0.0 && self.polyak <= 1.0) {
-            return Err("lr in (0, 1), polyak in (0, 1]".into());
+            return Err(ConfigError::Rule("lr in (0, 1), polyak in (0, 1]"));
         }
         if !(self.violation_weight.is_finite() && self.violation_weight >= 1.0) {
-            return Err("violation_weight must be >= 1".into());
+            return Err(ConfigError::Rule("violation_weight must be >= 1"));
         }
         if !(self.prior_weight.is_finite()
             && self.prior_weight >= 0.0
             && self.prior_floor > 0.0
             && self.prior_floor < 1.0)
         {
-            return Err("prior_weight >= 0, prior_floor in (0, 1)".into());
+            return Err(ConfigError::Rule("prior_weight >= 0, prior_floor in (0, 1)"));
         }
         if !(self.suppress_tau >= 0.0 && self.suppress_rho > 0.0 && self.q_risk_init > 0.0) {
-            return Err("suppress_tau >= 0, suppress_rho > 0, q_risk_init > 0".into());
+            return Err(ConfigError::Rule(
+                "suppress_tau >= 0, suppress_rho > 0, q_risk_init > 0",
+            ));
         }
         if !(0.0..=1.0).contains(&self.target_entropy_ratio) || !(self.initial_alpha > 0.0 && self.alpha_lr >= 0.0) {
-            return Err("target_entropy_ratio in [0, 1], initial_alpha > 0, alpha_lr >= 0".into());
+            return Err(ConfigError::Rule(
+                "target_entropy_ratio in [0, 1], initial_alpha > 0, alpha_lr >= 0",
+            ));
         }
         if self.scenes == 0
             || self.episodes_per_iteration == 0
@@ -200,11 +224,10 @@ impl CimrlConfig {
             || self.checkpoint_every == 0
             || self.max_candidates == 0
         {
-            return Err(
+            return Err(ConfigError::Rule(
                 "scenes, episodes_per_iteration, batch_episodes, eval_every, checkpoint_every, max_candidates > 0; \
-                 buffer_episodes >= batch_episodes; hidden in 8..=512"
-                    .into(),
-            );
+                 buffer_episodes >= batch_episodes; hidden in 8..=512",
+            ));
         }
         Ok(())
     }

@@ -76,6 +76,7 @@ pub mod train;
 
 use super::env::RewardConfig;
 use super::route_features::{FEATURE_DIM, route_features};
+use crate::error::ConfigError;
 use burn::prelude::*;
 use harness_core::dynamics::MAX_CURVATURE;
 use harness_core::{Action, Agent, AgentError, Decision};
@@ -226,6 +227,13 @@ impl Default for SacConfig {
 }
 
 impl SacConfig {
+    /// Makes relative training-data paths resolve in `ctx`.
+    pub fn set_data_context(&mut self, ctx: &crate::bc::train::DataContext) {
+        if let Some(data) = &mut self.data {
+            data.context = ctx.clone();
+        }
+    }
+
     /// The training and held-out scenes (recorded ones are read here).
     pub fn scene_set(&self) -> Result<crate::rl::scenes::SceneSet, crate::LearnError> {
         crate::rl::scenes::SceneSet::new(
@@ -237,24 +245,27 @@ impl SacConfig {
         )
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         self.reward.validate()?;
-        self.procedural.validate().map_err(|e| format!("procedural: {e}"))?;
+        self.procedural.validate().map_err(|source| ConfigError::Procedural {
+            at: "procedural",
+            source,
+        })?;
         let unit = |v: f64| v.is_finite() && v > 0.0 && v < 1.0;
         if !unit(self.gamma) {
-            return Err("gamma must be in (0, 1)".into());
+            return Err(ConfigError::Rule("gamma must be in (0, 1)"));
         }
         if !(unit(self.lr) && (0.0..1.0).contains(&self.alpha_lr)) {
-            return Err("lr in (0, 1), alpha_lr in [0, 1)".into());
+            return Err(ConfigError::Rule("lr in (0, 1), alpha_lr in [0, 1)"));
         }
         if !(self.tau.is_finite() && self.tau > 0.0 && self.tau <= 1.0) {
-            return Err("tau must be in (0, 1]".into());
+            return Err(ConfigError::Rule("tau must be in (0, 1]"));
         }
         if !(self.initial_alpha.is_finite() && self.initial_alpha > 0.0) || !self.target_entropy.is_finite() {
-            return Err("initial_alpha > 0 and a finite target_entropy".into());
+            return Err(ConfigError::Rule("initial_alpha > 0 and a finite target_entropy"));
         }
         if !(self.max_curvature.is_finite() && self.max_curvature > 0.0 && self.max_curvature <= MAX_CURVATURE) {
-            return Err(format!("max_curvature must be in (0, {MAX_CURVATURE}]"));
+            return Err(ConfigError::MaxCurvature { max: MAX_CURVATURE });
         }
         let weight = |v: f64| v.is_finite() && v >= 0.0;
         if !(weight(self.bc_weight)
@@ -262,11 +273,15 @@ impl SacConfig {
             && weight(self.updates_per_decision)
             && weight(self.demo_noise))
         {
-            return Err("bc_weight, rl_weight, updates_per_decision and demo_noise must be finite and >= 0".into());
+            return Err(ConfigError::Rule(
+                "bc_weight, rl_weight, updates_per_decision and demo_noise must be finite and >= 0",
+            ));
         }
         if self.updates_per_decision > 64.0 || self.noisy_demonstrations > 8 || !(1..=30).contains(&self.label_horizon)
         {
-            return Err("updates_per_decision <= 64, noisy_demonstrations <= 8, label_horizon in 1..=30".into());
+            return Err(ConfigError::Rule(
+                "updates_per_decision <= 64, noisy_demonstrations <= 8, label_horizon in 1..=30",
+            ));
         }
         if self.scenes == 0
             || self.episodes_per_iteration == 0
@@ -277,11 +292,10 @@ impl SacConfig {
             || self.eval_every == 0
             || self.checkpoint_every == 0
         {
-            return Err(
+            return Err(ConfigError::Rule(
                 "scenes, episodes_per_iteration, batch, eval_every, checkpoint_every > 0; \
-                 buffer_transitions >= batch; hidden and actor_hidden in 8..=512"
-                    .into(),
-            );
+                 buffer_transitions >= batch; hidden and actor_hidden in 8..=512",
+            ));
         }
         Ok(())
     }
@@ -384,7 +398,7 @@ mod tests {
         let err = crate::build_agent("sac", "x", &serde_json::json!({"train": {"batchh": 3}}))
             .err()
             .unwrap();
-        assert!(err.contains("batchh"), "{err}");
+        assert!(err.to_string().contains("batchh"), "{err}");
     }
 
     #[test]

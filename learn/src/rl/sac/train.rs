@@ -836,7 +836,7 @@ pub fn train(
     progress: Option<&dyn crate::progress::ProgressSink>,
     stop_after: Option<usize>,
 ) -> Result<Trained, LearnError> {
-    cfg.validate().map_err(LearnError::Config)?;
+    cfg.validate()?;
     let started = Instant::now();
     let (mut tr, mut nets) = Trainer::new(cfg.clone())?;
     let mut resumed_from = None;

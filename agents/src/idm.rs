@@ -8,7 +8,9 @@
 
 use crate::motion::{path_leader, rollout_on_path, to_ego_waypoints};
 use harness_core::dynamics::{BicycleAction, ObjectState};
+use harness_core::geometry::point_segment_distance;
 use harness_core::idm::{IdmParams, Leader, idm_accel};
+use harness_core::scene::MapPolyline;
 use harness_core::{Action, Agent, AgentError, DT, Decision, Observation};
 use serde::{Deserialize, Serialize};
 
@@ -63,6 +65,24 @@ impl IdmAgentParams {
     }
 }
 
+/// The speed limit of the nearest lane segment that has one, at any
+/// distance and heading: the IDM agent's desired speed. Not the limit of
+/// the lane the ego is on (learn's `encoding::ego_lane_speed_limit`, within
+/// 3 m and 60 degrees, none when off every lane).
+pub fn nearest_posted_speed_limit(map: &[MapPolyline], p: [f64; 2]) -> Option<f64> {
+    let mut best: Option<(f64, f64)> = None;
+    for lane in map.iter().filter(|l| l.kind.is_lane()) {
+        let Some(limit) = lane.speed_limit else { continue };
+        for w in lane.points.windows(2) {
+            let d = point_segment_distance(p, w[0], w[1]);
+            if best.is_none_or(|(bd, _)| d < bd) {
+                best = Some((d, limit));
+            }
+        }
+    }
+    best.map(|(_, v)| v)
+}
+
 pub struct IdmAgent {
     name: String,
     params: IdmAgentParams,
@@ -80,17 +100,7 @@ impl IdmAgent {
         if let Some(v) = self.params.desired_speed {
             return v;
         }
-        let mut best: Option<(f64, f64)> = None;
-        for lane in obs.scene.map.iter().filter(|p| p.kind.is_lane()) {
-            let Some(limit) = lane.speed_limit else { continue };
-            for w in lane.points.windows(2) {
-                let d = point_segment_distance([ego.x, ego.y], w[0], w[1]);
-                if best.is_none_or(|(bd, _)| d < bd) {
-                    best = Some((d, limit));
-                }
-            }
-        }
-        best.map_or(IdmParams::default().desired_speed, |(_, v)| v)
+        nearest_posted_speed_limit(&obs.scene.map, [ego.x, ego.y]).unwrap_or(IdmParams::default().desired_speed)
     }
 
     fn plan(&self, obs: &Observation<'_>) -> Action {
@@ -126,17 +136,6 @@ impl IdmAgent {
         });
         Action::Trajectory(to_ego_waypoints(&ego, &states))
     }
-}
-
-fn point_segment_distance(q: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    let d = [b[0] - a[0], b[1] - a[1]];
-    let len2 = d[0] * d[0] + d[1] * d[1];
-    let t = if len2 > 0.0 {
-        (((q[0] - a[0]) * d[0] + (q[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (q[0] - a[0] - t * d[0]).hypot(q[1] - a[1] - t * d[1])
 }
 
 impl Agent for IdmAgent {

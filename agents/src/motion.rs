@@ -7,7 +7,9 @@
 //! runs stay deterministic. `UnionGenerator` composes generators (BC +
 //! heuristics = the union of their sets). Also here: the shared pure-pursuit
 //! rollout that turns a path and a speed rule into feasible waypoints, and
-//! the leader search along a path (used by the IDM agent too).
+//! the leader search along a path (`path_leader`, used by the IDM agent
+//! too; reactive traffic's leader is another question, asked along its
+//! heading in core's sim).
 
 use harness_core::dynamics::{BicycleAction, MAX_CURVATURE, ObjectState, bicycle_step};
 use harness_core::geometry::wrap_angle;

@@ -28,7 +28,7 @@
 
 use crate::families::{BaseSpec, bad_serde, bucket, build_base, push_tags, split_base};
 use crate::source::{ScenarioSource, SourceContext, SourceError};
-use harness_core::geometry::{OrientedBox, boxes_overlap};
+use harness_core::geometry::{OrientedBox, boxes_overlap, point_segment_distance};
 use harness_core::rng::derive_rng;
 use harness_core::roadgraph::ArcPolyline;
 use harness_core::scene::Scene;
@@ -142,22 +142,12 @@ pub fn box_distance(a: &OrientedBox, b: &OrientedBox) -> f64 {
     if boxes_overlap(a, b) {
         return 0.0;
     }
-    let seg_dist = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
-        let d = [r[0] - q[0], r[1] - q[1]];
-        let len2 = d[0] * d[0] + d[1] * d[1];
-        let t = if len2 > 0.0 {
-            (((p[0] - q[0]) * d[0] + (p[1] - q[1]) * d[1]) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        (p[0] - q[0] - t * d[0]).hypot(p[1] - q[1] - t * d[1])
-    };
     let (ca, cb) = (a.corners(), b.corners());
     let mut best = f64::INFINITY;
     for (pts, edges) in [(&ca, &cb), (&cb, &ca)] {
         for p in pts.iter() {
             for k in 0..4 {
-                best = best.min(seg_dist(*p, edges[k], edges[(k + 1) % 4]));
+                best = best.min(point_segment_distance(*p, edges[k], edges[(k + 1) % 4]));
             }
         }
     }

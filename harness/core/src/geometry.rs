@@ -13,6 +13,24 @@ pub fn wrap_angle(a: f64) -> f64 {
     if w.is_finite() { w } else { 0.0 }
 }
 
+/// Distance from `q` to the segment a-b: to its nearest point, or to `a`
+/// when the segment has no length. The workspace's one point-to-segment
+/// distance (the IDM agent's posted speed limit, the encoder's lane speed
+/// limit, the route reader's lane match, mining's box distance); the
+/// readers that also need the foot point compute that first and keep
+/// their own rounding.
+#[inline]
+pub fn point_segment_distance(q: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let len2 = d[0] * d[0] + d[1] * d[1];
+    let t = if len2 > 0.0 {
+        (((q[0] - a[0]) * d[0] + (q[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (q[0] - a[0] - t * d[0]).hypot(q[1] - a[1] - t * d[1])
+}
+
 /// 2D cross product a.x*b.y - a.y*b.x.
 #[inline]
 pub fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {

@@ -290,31 +290,7 @@ impl<'a> Simulation<'a> {
         let mut updates: Vec<(usize, ObjectState)> = Vec::new();
         for i in 0..n {
             let Some(path) = r.paths[i].as_ref() else { continue };
-            let me = self.traj.state(i, t);
-            let (sy, cy) = me.yaw.sin_cos();
-            let oi = &scene.objects[i];
-            let mut leader: Option<Leader> = None;
-            for j in 0..n {
-                if j == i || !self.traj.is_valid(j, t) {
-                    continue;
-                }
-                let other = self.traj.state(j, t);
-                let (dx, dy) = (other.x - me.x, other.y - me.y);
-                let long = dx * cy + dy * sy;
-                let lat = -dx * sy + dy * cy;
-                let oj = &scene.objects[j];
-                if long <= 0.0 || long > 80.0 || lat.abs() > 0.5 * (oi.width + oj.width) + 0.3 {
-                    continue;
-                }
-                let gap = long - 0.5 * (oi.length + oj.length);
-                let speed_along = other.vx * cy + other.vy * sy;
-                if leader.is_none_or(|l| gap < l.gap) {
-                    leader = Some(Leader {
-                        gap,
-                        speed: speed_along,
-                    });
-                }
-            }
+            let leader = heading_frame_leader(scene, &self.traj, i, t);
             let v = r.v[i];
             let a = idm_accel(&r.params, v, leader).clamp(-crate::dynamics::MAX_ACCEL, crate::dynamics::MAX_ACCEL);
             let v1 = (v + a * DT).max(0.0);
@@ -482,4 +458,40 @@ impl<'a> Simulation<'a> {
         };
         (metrics, self.records)
     }
+}
+
+/// The leader of reactive object `i` at step `t`: the nearest valid object
+/// straight ahead in `i`'s heading frame (up to 80 m, laterally within
+/// the two half-widths plus 0.3 m), its bumper gap and speed along that
+/// heading. Reactive traffic follows its own path, so this looks along the
+/// heading only; the ego's IDM agent asks another question
+/// (`harness_agents::motion::path_leader`: along its route path, with
+/// traffic lights).
+fn heading_frame_leader(scene: &Scene, traj: &Trajectories, i: usize, t: usize) -> Option<Leader> {
+    let me = traj.state(i, t);
+    let (sy, cy) = me.yaw.sin_cos();
+    let oi = &scene.objects[i];
+    let mut leader: Option<Leader> = None;
+    for j in 0..scene.num_objects() {
+        if j == i || !traj.is_valid(j, t) {
+            continue;
+        }
+        let other = traj.state(j, t);
+        let (dx, dy) = (other.x - me.x, other.y - me.y);
+        let long = dx * cy + dy * sy;
+        let lat = -dx * sy + dy * cy;
+        let oj = &scene.objects[j];
+        if long <= 0.0 || long > 80.0 || lat.abs() > 0.5 * (oi.width + oj.width) + 0.3 {
+            continue;
+        }
+        let gap = long - 0.5 * (oi.length + oj.length);
+        let speed_along = other.vx * cy + other.vy * sy;
+        if leader.is_none_or(|l| gap < l.gap) {
+            leader = Some(Leader {
+                gap,
+                speed: speed_along,
+            });
+        }
+    }
+    leader
 }

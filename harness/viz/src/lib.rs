@@ -15,7 +15,7 @@ pub mod record;
 pub mod render;
 pub mod trace;
 
-pub use record::{Recording, RecordingStats, read_recording, write_recording};
+pub use record::{EpisodeRecording, RecordingStats, read_recording, write_recording};
 pub use render::{RenderOptions, render_png};
 pub use trace::{DecisionTrace, EpisodeMeta, EpisodeTrace, RecordedAction, ReplayError, replay};
 

@@ -52,7 +52,7 @@ pub struct RecordingStats {
 
 /// What a recording holds for replay.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Recording {
+pub struct EpisodeRecording {
     pub meta: EpisodeMeta,
     pub scene: Scene,
     pub decisions: Vec<DecisionTrace>,
@@ -427,7 +427,7 @@ mod erased {
 
 /// Reads what replay needs from the recording at `path`. A malformed or
 /// foreign file is an error naming the file, never a panic.
-pub fn read_recording(path: &Path) -> Result<Recording, VizError> {
+pub fn read_recording(path: &Path) -> Result<EpisodeRecording, VizError> {
     let p = path.display().to_string();
     let bad = |m: String| VizError::BadRecording {
         path: p.clone(),
@@ -455,10 +455,10 @@ pub fn read_recording(path: &Path) -> Result<Recording, VizError> {
     let scene = scene.ok_or_else(|| bad(format!("no {SCENE_TOPIC} message")))?;
     // Chunks may interleave channels; decisions are replayed in step order.
     decisions.sort_by_key(|d| d.step);
-    Ok(Recording { meta, scene, decisions })
+    Ok(EpisodeRecording { meta, scene, decisions })
 }
 
-impl Recording {
+impl EpisodeRecording {
     /// Re-runs the episode from the recording alone.
     pub fn replay(&self, path: &Path) -> Result<EpisodeTrace, VizError> {
         crate::trace::replay(&self.meta, &self.scene, &self.decisions).map_err(|e| VizError::Replay {

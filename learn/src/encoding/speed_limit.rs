@@ -5,7 +5,7 @@
 //! the answer. This file owns that query and its reach; the boxes belong
 //! to `map_index`.
 
-use harness_core::geometry::wrap_angle;
+use harness_core::geometry::{point_segment_distance, wrap_angle};
 use harness_core::scene::MapPolyline;
 
 use super::map_index::BBox;
@@ -47,8 +47,7 @@ pub(super) fn lane_speed_limit(
             if !(len2 > 0.0) {
                 continue;
             }
-            let t = (((x - w[0][0]) * d[0] + (y - w[0][1]) * d[1]) / len2).clamp(0.0, 1.0);
-            let dist = (x - w[0][0] - t * d[0]).hypot(y - w[0][1] - t * d[1]);
+            let dist = point_segment_distance([x, y], w[0], w[1]);
             // The heading test (an atan2) only for segments that can win.
             if dist < LANE_REACH
                 && best.is_none_or(|(bd, _)| dist < bd)

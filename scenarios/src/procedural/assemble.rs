@@ -7,7 +7,7 @@
 //! `mix(&[seed, index])`, consumed in a fixed order.
 
 use crate::draw::{chance, int_in, uniform, unit, weighted};
-use crate::events::{self, EventKind, Timing};
+use crate::events::{self, ProceduralEvent, Timing};
 use crate::freeway::{self, RoadSpec};
 use crate::intersection;
 use crate::params::{MAX_LANES, MAX_STEPS, ProceduralParams};
@@ -61,7 +61,7 @@ pub(crate) struct Simulated {
     pub tags: Vec<String>,
     /// The event that fired, if any (tests and future per-event reports).
     #[allow(dead_code)]
-    pub event: Option<EventKind>,
+    pub event: Option<ProceduralEvent>,
 }
 
 /// Observer called after each simulated step (white-box tests).
@@ -143,13 +143,13 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
     let e = &params.event_probability;
     let u = unit(&mut rng);
     let kind = if u < e.hard_brake {
-        Some(EventKind::HardBrake)
+        Some(ProceduralEvent::HardBrake)
     } else if u < e.hard_brake + e.cut_in {
-        Some(EventKind::CutIn)
+        Some(ProceduralEvent::CutIn)
     } else if u < e.hard_brake + e.cut_in + e.stalled {
-        Some(EventKind::Stalled)
+        Some(ProceduralEvent::Stalled)
     } else if u < e.hard_brake + e.cut_in + e.stalled + e.blocked_lane {
-        Some(EventKind::BlockedLane)
+        Some(ProceduralEvent::BlockedLane)
     } else {
         None
     };
@@ -272,13 +272,15 @@ pub(crate) fn simulate(params: &ProceduralParams, seed: u64, index: u64, mut hoo
         tags.extend(road.sdc.tags.iter().map(|t| t.to_string()));
         if let Some(kind) = event {
             let happened = match kind {
-                EventKind::CutIn => vehicles[1].forced_change.is_none() && !vehicles[1].log.is_empty(),
-                EventKind::BlockedLane => !vehicles[1].log.is_empty() && vehicles[0].pass.is_some_and(|p| p.started),
+                ProceduralEvent::CutIn => vehicles[1].forced_change.is_none() && !vehicles[1].log.is_empty(),
+                ProceduralEvent::BlockedLane => {
+                    !vehicles[1].log.is_empty() && vehicles[0].pass.is_some_and(|p| p.started)
+                }
                 _ => !vehicles[1].log.is_empty(),
             };
             if happened {
                 tags.push(kind.tag().to_string());
-                if kind == EventKind::BlockedLane {
+                if kind == ProceduralEvent::BlockedLane {
                     let crawls = vehicles[1].control != Control::Stalled;
                     tags.push(format!("blocked_lane:{}", if crawls { "crawler" } else { "stalled" }));
                 }

@@ -16,20 +16,20 @@ use harness_core::DT;
 use harness_core::rng::HarnessRng;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum EventKind {
+pub enum ProceduralEvent {
     HardBrake,
     CutIn,
     Stalled,
     BlockedLane,
 }
 
-impl EventKind {
+impl ProceduralEvent {
     pub fn tag(self) -> &'static str {
         match self {
-            EventKind::HardBrake => "event:hard_brake",
-            EventKind::CutIn => "event:cut_in",
-            EventKind::Stalled => "event:stalled",
-            EventKind::BlockedLane => "event:blocked_lane",
+            ProceduralEvent::HardBrake => "event:hard_brake",
+            ProceduralEvent::CutIn => "event:cut_in",
+            ProceduralEvent::Stalled => "event:stalled",
+            ProceduralEvent::BlockedLane => "event:blocked_lane",
         }
     }
 }
@@ -111,7 +111,7 @@ pub fn place_leader(
 /// Plans `kind` around `sdc` (vehicle 0). None when the road cannot host it
 /// (no adjacent lane for a cut-in, no room ahead, a signal in the way).
 pub fn plan(
-    kind: EventKind,
+    kind: ProceduralEvent,
     road: &Road,
     sdc: &Vehicle,
     rng: &mut HarnessRng,
@@ -128,7 +128,7 @@ pub fn plan(
         .min(latest as i64)
         .max(timing.current_step as i64) as usize;
     match kind {
-        EventKind::HardBrake => {
+        ProceduralEvent::HardBrake => {
             let (mut v, reserved) = place_leader(road, sdc, rng, truck_fraction * 0.5)?;
             v.mobil = false;
             let duration = int_in(rng, 15, 35) as usize;
@@ -145,7 +145,7 @@ pub fn plan(
                 closed_lanes: Vec::new(),
             })
         }
-        EventKind::CutIn => {
+        ProceduralEvent::CutIn => {
             let lane = &road.lanes[sdc_lane as usize];
             if !lane.changes_in || sdc.route.len() != 1 {
                 return None;
@@ -207,7 +207,7 @@ pub fn plan(
                 closed_lanes: Vec::new(),
             })
         }
-        EventKind::Stalled => {
+        ProceduralEvent::Stalled => {
             if road.street || sdc.route.len() != 1 || road.lanes[sdc_lane as usize].dead_end {
                 return None;
             }
@@ -235,7 +235,7 @@ pub fn plan(
                 closed_lanes: Vec::new(),
             })
         }
-        EventKind::BlockedLane => plan_blocked_lane(road, sdc, rng, timing, truck_fraction, blocked),
+        ProceduralEvent::BlockedLane => plan_blocked_lane(road, sdc, rng, timing, truck_fraction, blocked),
     }
 }
 
@@ -386,7 +386,7 @@ mod tests {
 
     /// Checks one simulated blocked-lane scene; returns the blocker's speed.
     fn check_scene(sim: &Simulated, p: &BlockedLaneParams, what: &str) -> f64 {
-        assert_eq!(sim.event, Some(EventKind::BlockedLane), "{what}");
+        assert_eq!(sim.event, Some(ProceduralEvent::BlockedLane), "{what}");
         assert_eq!(sim.sdc_vehicle, 0, "{what}: the planned SDC is the ego");
         for tag in ["event:blocked_lane", "maneuver:lane_change"] {
             assert!(sim.tags.iter().any(|t| t == tag), "{what}: {:?}", sim.tags);

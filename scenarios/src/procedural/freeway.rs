@@ -8,7 +8,7 @@
 //! nose so the offroad sign stays right around it.
 
 use crate::draw::{chance, int_in, uniform};
-use crate::path::{Curve, LanePath, reversed};
+use crate::path::{LanePath, SampledCurve, reversed};
 use crate::road::{Family, FeatureBuilder, Lane, Road, SdcPlan, SpawnZone};
 use harness_core::rng::HarnessRng;
 use harness_core::scene::MapFeatureKind as K;
@@ -153,9 +153,9 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
     let reference = match family {
         Family::Curved => {
             let profile = curvature_profile(rng, length);
-            Curve::integrate(origin, yaw0, length, |s| eval_profile(&profile, s))
+            SampledCurve::integrate(origin, yaw0, length, |s| eval_profile(&profile, s))
         }
-        _ => Curve::integrate(origin, yaw0, length, |_| 0.0),
+        _ => SampledCurve::integrate(origin, yaw0, length, |_| 0.0),
     };
     let npts = reference.len();
     let kind = K::LaneFreeway;
@@ -233,7 +233,7 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
             const NOSE_WIDTH: f64 = 1.0;
             let nose = (i0..ia).rev().find(|&j| dev(j) >= NOSE_WIDTH).unwrap_or(i0);
             let main_edge = right_boundary - GORE_SHOULDER;
-            let mut gore = Curve::default();
+            let mut gore = SampledCurve::default();
             gore.pts = reference.offset(0..nose + 1, |_| main_edge);
             let h = reference.heading[nose];
             let (sh, ch) = h.sin_cos();
@@ -241,7 +241,7 @@ pub fn build(family: Family, rng: &mut HarnessRng, spec: &RoadSpec) -> Road {
             let p = reference.pts[nose];
             let o = main_edge - half;
             let center = [p[0] - o * sh, p[1] + o * ch];
-            let nose_arc = Curve::arc(center, half, h + 0.5 * PI, -PI);
+            let nose_arc = SampledCurve::arc(center, half, h + 0.5 * PI, -PI);
             gore.pts.extend_from_slice(&nose_arc.pts[1..nose_arc.pts.len() - 1]);
             gore.pts
                 .extend(reversed(reference.offset(i0..nose + 1, |j| main_edge - dev(j))));

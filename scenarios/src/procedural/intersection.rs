@@ -10,7 +10,7 @@
 
 use crate::draw::{chance, int_in, uniform, weighted};
 use crate::freeway::RoadSpec;
-use crate::path::{Curve, Frame, LanePath};
+use crate::path::{Frame, LanePath, SampledCurve};
 use crate::road::{Family, FeatureBuilder, Lane, Movement, Road, SdcPlan, Signal, SpawnZone};
 use harness_core::rng::HarnessRng;
 use harness_core::scene::{MapFeatureKind as K, SignalState};
@@ -41,7 +41,7 @@ fn add(a: [f64; 2], b: [f64; 2], t: f64) -> [f64; 2] {
 /// A 90-degree turn from pose (p0, d0) to pose (p1, d1): straight to the
 /// arc, the arc, straight to p1. The radius is the shorter distance to the
 /// corner minus `TURN_STRAIGHT`.
-fn turn_connector(p0: [f64; 2], d0: [f64; 2], p1: [f64; 2], d1: [f64; 2]) -> Curve {
+fn turn_connector(p0: [f64; 2], d0: [f64; 2], p1: [f64; 2], d1: [f64; 2]) -> SampledCurve {
     // Corner = p0 + a d0 = p1 - b d1 (d0 is perpendicular to d1).
     let a = (p1[0] - p0[0]) * d0[0] + (p1[1] - p0[1]) * d0[1];
     let b = -((p0[0] - p1[0]) * d1[0] + (p0[1] - p1[1]) * d1[1]);
@@ -51,15 +51,15 @@ fn turn_connector(p0: [f64; 2], d0: [f64; 2], p1: [f64; 2], d1: [f64; 2]) -> Cur
     let arc_start = add(p0, d0, a - r);
     let center = add(arc_start, normal, r);
     let angle0 = (arc_start[1] - center[1]).atan2(arc_start[0] - center[0]);
-    let mut c = Curve::line(p0, arc_start);
-    c.extend(&Curve::arc(
+    let mut c = SampledCurve::line(p0, arc_start);
+    c.extend(&SampledCurve::arc(
         center,
         r,
         angle0,
         if left { FRAC_PI_2 } else { -FRAC_PI_2 },
     ));
     let arc_end = *c.pts.last().unwrap();
-    c.extend(&Curve::line(arc_end, p1));
+    c.extend(&SampledCurve::line(arc_end, p1));
     c
 }
 
@@ -158,7 +158,7 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
         let v = [-u[1], u[0]];
         for i in 0..lanes_of(leg) {
             let lat = (i as f64 + 0.5) * w;
-            let mut pts = Curve::line(
+            let mut pts = SampledCurve::line(
                 add(add([0.0, 0.0], u, leg_len(leg)), v, lat),
                 add(add([0.0, 0.0], u, stop_dist(leg)), v, lat),
             )
@@ -169,7 +169,7 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
             lane.changes_out = false;
             lane.changes_in = false;
             lanes.push(lane);
-            let mut pts = Curve::line(
+            let mut pts = SampledCurve::line(
                 add(add([0.0, 0.0], u, stop_dist(leg)), v, -lat),
                 add(add([0.0, 0.0], u, leg_len(leg)), v, -lat),
             )
@@ -224,7 +224,7 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
                 let v1 = [-u1[1], u1[0]];
                 let p1 = add(add([0.0, 0.0], u1, stop_dist(to_leg)), v1, -(to_i as f64 + 0.5) * w);
                 let mut curve = match mv {
-                    Movement::Straight => Curve::line(p0, p1),
+                    Movement::Straight => SampledCurve::line(p0, p1),
                     _ => turn_connector(p0, d0, p1, u1),
                 };
                 place(&mut curve.pts);
@@ -260,7 +260,7 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
         let v = [-u[1], u[0]];
         let d = stop_dist(leg);
         let line = |lat: f64| {
-            let mut pts = Curve::line(
+            let mut pts = SampledCurve::line(
                 add(add([0.0, 0.0], u, d), v, lat),
                 add(add([0.0, 0.0], u, leg_len(leg)), v, lat),
             )
@@ -279,14 +279,14 @@ pub fn build(rng: &mut HarnessRng, spec: &RoadSpec, lanes_ns: usize, lanes_ew: u
         let un = unit_dir(leg + 1);
         let (ha, hb) = (half(leg + 1), half(leg));
         let to_world = |p: [f64; 2]| [p[0] * u[0] + p[1] * un[0], p[0] * u[1] + p[1] * un[1]];
-        let mut curb = Curve::line([leg_len(leg), hb], [ha + curb_radius, hb]);
-        curb.extend(&Curve::arc(
+        let mut curb = SampledCurve::line([leg_len(leg), hb], [ha + curb_radius, hb]);
+        curb.extend(&SampledCurve::arc(
             [ha + curb_radius, hb + curb_radius],
             curb_radius,
             -FRAC_PI_2,
             -FRAC_PI_2,
         ));
-        curb.extend(&Curve::line([ha, hb + curb_radius], [ha, leg_len(leg + 1)]));
+        curb.extend(&SampledCurve::line([ha, hb + curb_radius], [ha, leg_len(leg + 1)]));
         let mut pts: Vec<[f64; 2]> = curb.pts.iter().map(|p| to_world(*p)).collect();
         place(&mut pts);
         fb.push(K::RoadEdgeBoundary, pts);

@@ -14,7 +14,7 @@ pub const SPACING: f64 = 1.0;
 
 /// Samples of a curve: points with the heading and curvature at each point.
 #[derive(Clone, Debug, Default)]
-pub struct Curve {
+pub struct SampledCurve {
     pub pts: Vec<[f64; 2]>,
     pub heading: Vec<f64>,
     pub curvature: Vec<f64>,
@@ -22,14 +22,14 @@ pub struct Curve {
     normals: std::cell::OnceCell<Vec<[f64; 2]>>,
 }
 
-impl Curve {
+impl SampledCurve {
     /// Integrates a curvature profile from a start pose over `length`
     /// metres: the heading follows kappa(s) exactly in the midpoint sense,
     /// the position with the midpoint heading of each step.
     pub fn integrate(start: [f64; 2], heading0: f64, length: f64, kappa: impl Fn(f64) -> f64) -> Self {
         let n = (length / SPACING).ceil().max(1.0) as usize;
         let ds = length / n as f64;
-        let mut c = Curve::default();
+        let mut c = SampledCurve::default();
         let (mut x, mut y, mut th) = (start[0], start[1], heading0);
         c.pts.reserve(n + 1);
         for k in 0..=n {
@@ -56,7 +56,7 @@ impl Curve {
             .ceil()
             .max((turn.abs() / 0.2).ceil())
             .max(2.0) as usize;
-        let mut c = Curve::default();
+        let mut c = SampledCurve::default();
         let sign = turn.signum();
         for k in 0..=n {
             let a = angle0 + turn * k as f64 / n as f64;
@@ -72,7 +72,7 @@ impl Curve {
         let len = (b[0] - a[0]).hypot(b[1] - a[1]);
         let n = (len / SPACING).ceil().max(1.0) as usize;
         let h = (b[1] - a[1]).atan2(b[0] - a[0]);
-        let mut c = Curve::default();
+        let mut c = SampledCurve::default();
         for k in 0..=n {
             let t = k as f64 / n as f64;
             c.pts.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
@@ -83,7 +83,7 @@ impl Curve {
     }
 
     /// Appends `other`, dropping its first point when it repeats our last.
-    pub fn extend(&mut self, other: &Curve) {
+    pub fn extend(&mut self, other: &SampledCurve) {
         let skip = match (self.pts.last(), other.pts.first()) {
             (Some(a), Some(b)) => usize::from((a[0] - b[0]).hypot(a[1] - b[1]) < 1e-6),
             _ => 0,
@@ -330,7 +330,7 @@ mod tests {
 
     #[test]
     fn integrated_arc_has_its_curvature() {
-        let c = Curve::integrate([0.0, 0.0], 0.0, 100.0, |_| 0.01);
+        let c = SampledCurve::integrate([0.0, 0.0], 0.0, 100.0, |_| 0.01);
         let lane = LanePath::new(&c.pts);
         assert!((lane.length() - 100.0).abs() < 1e-3);
         assert!((lane.curvature_at(50.0, 0) - 0.01).abs() < 1e-6);
@@ -341,7 +341,7 @@ mod tests {
 
     #[test]
     fn projection_walks_from_the_hint() {
-        let lane = LanePath::new(&Curve::line([0.0, 0.0], [50.0, 0.0]).pts);
+        let lane = LanePath::new(&SampledCurve::line([0.0, 0.0], [50.0, 0.0]).pts);
         let p = lane.project([30.4, 1.5], 0);
         assert!((p.s - 30.4).abs() < 1e-9 && (p.lateral - 1.5).abs() < 1e-9 && p.seg == 30);
         let p = lane.project([3.2, -0.5], 45);
@@ -353,17 +353,17 @@ mod tests {
 
     #[test]
     fn offsets_are_to_the_left() {
-        let c = Curve::line([0.0, 0.0], [10.0, 0.0]);
+        let c = SampledCurve::line([0.0, 0.0], [10.0, 0.0]);
         let left = c.offset(0..c.len(), |_| 2.0);
         assert!(left.iter().all(|p| (p[1] - 2.0).abs() < 1e-12));
     }
 
     #[test]
     fn arcs_turn_the_right_way() {
-        let left = Curve::arc([0.0, 10.0], 10.0, -0.5 * PI, 0.5 * PI);
+        let left = SampledCurve::arc([0.0, 10.0], 10.0, -0.5 * PI, 0.5 * PI);
         let lane = LanePath::new(&left.pts);
         assert!(lane.curvature_at(5.0, 0) > 0.09);
-        let right = Curve::arc([0.0, -10.0], 10.0, 0.5 * PI, -0.5 * PI);
+        let right = SampledCurve::arc([0.0, -10.0], 10.0, 0.5 * PI, -0.5 * PI);
         let lane = LanePath::new(&right.pts);
         assert!(lane.curvature_at(5.0, 0) < -0.09);
         assert!((lane.heading[0]).abs() < 0.1);

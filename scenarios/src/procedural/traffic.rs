@@ -752,7 +752,7 @@ impl<'r> Traffic<'r> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::path::{Curve, LanePath};
+    use crate::path::{LanePath, SampledCurve};
     use crate::road::{Family, SdcPlan};
     use crate::spawn::{Body, draw_driver, make_vehicle};
     use harness_core::rng::rng_from_seed;
@@ -789,7 +789,7 @@ mod tests {
 
     #[test]
     fn stops_before_a_dead_end() {
-        let road = one_lane_road(LanePath::new(&Curve::line([0.0, 0.0], [200.0, 0.0]).pts), true);
+        let road = one_lane_road(LanePath::new(&SampledCurve::line([0.0, 0.0], [200.0, 0.0]).pts), true);
         let driver = draw_driver(&mut rng_from_seed(1), &car());
         let v = make_vehicle(&road, car(), driver, vec![0], 0, 10.0, 18.0);
         let mut traffic = Traffic::new(&road, vec![v]);
@@ -808,8 +808,8 @@ mod tests {
     #[test]
     fn tracks_a_tight_curve_with_feed_forward() {
         // Radius 25 m arc after a straight, as a turning connector would be.
-        let mut c = Curve::line([-30.0, -25.0], [0.0, -25.0]);
-        c.extend(&Curve::arc([0.0, 0.0], 25.0, -0.5 * std::f64::consts::PI, 2.5));
+        let mut c = SampledCurve::line([-30.0, -25.0], [0.0, -25.0]);
+        c.extend(&SampledCurve::arc([0.0, 0.0], 25.0, -0.5 * std::f64::consts::PI, 2.5));
         let road = one_lane_road(LanePath::new(&c.pts), false);
         let driver = draw_driver(&mut rng_from_seed(2), &car());
         let mut v = make_vehicle(&road, car(), driver, vec![0], 0, 2.0, 7.0);

@@ -6,7 +6,7 @@
 //! best-aligned exit at each lane end), and continues straight along the
 //! last heading when there is no lane or the graph ends.
 
-use harness_core::geometry::wrap_angle;
+use harness_core::geometry::{point_segment_distance, wrap_angle};
 use harness_core::{MapPolyline, Trajectories};
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -88,8 +88,7 @@ fn follow_lanes(map: &[MapPolyline], from: [f64; 2], heading: f64, distance: f64
             if len2 < 1e-12 || wrap_angle(d[1].atan2(d[0]) - heading).abs() > LANE_MATCH_HEADING {
                 continue;
             }
-            let t = (((from[0] - a[0]) * d[0] + (from[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0);
-            let dist = (from[0] - a[0] - t * d[0]).hypot(from[1] - a[1] - t * d[1]);
+            let dist = point_segment_distance(from, a, b);
             if dist <= LANE_MATCH_DISTANCE_M && best.is_none_or(|(bd, _, _)| dist < bd) {
                 best = Some((dist, id, k));
             }

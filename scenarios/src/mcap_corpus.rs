@@ -121,11 +121,31 @@ pub fn read_mcap_file(path: &Path) -> Result<Vec<u8>, CorpusError> {
     })
 }
 
+/// Why a JSON message did not decode.
+#[derive(Debug, thiserror::Error)]
+pub enum JsonError {
+    #[error("not UTF-8: {0}")]
+    NotUtf8(#[from] std::str::Utf8Error),
+    /// Not JSON: what the parser found, at which byte.
+    #[error("{what} at byte {at}")]
+    Syntax { what: &'static str, at: usize },
+    /// A number that does not parse (`bad`) or overflows (`non-finite`).
+    #[error("{what} number `{text}` at byte {at}")]
+    Number {
+        what: &'static str,
+        text: String,
+        at: usize,
+    },
+    /// JSON, but not of the expected shape (serde's message).
+    #[error("{0}")]
+    Shape(#[from] serde_json::Error),
+}
+
 /// Decodes one JSON message into `T` with exact float parsing.
-pub fn decode_json<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, String> {
-    let text = std::str::from_utf8(data).map_err(|e| format!("not UTF-8: {e}"))?;
+pub fn decode_json<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, JsonError> {
+    let text = std::str::from_utf8(data)?;
     let value = parse_json_exact(text)?;
-    T::deserialize(value).map_err(|e| e.to_string())
+    Ok(T::deserialize(value)?)
 }
 
 /// Reads every scene on the scene channel of the MCAP file at `path`.
@@ -137,11 +157,11 @@ pub fn read_corpus(path: &Path) -> Result<Vec<Scene>, CorpusError> {
         if topic != SCENE_TOPIC {
             continue;
         }
-        let scene: Scene = decode_json(&data).map_err(|message| CorpusError::Message {
+        let scene: Scene = decode_json(&data).map_err(|e| CorpusError::Message {
             path: p.clone(),
             index,
             topic: topic.clone(),
-            message,
+            message: e.to_string(),
         })?;
         scene.validate().map_err(|e| CorpusError::Message {
             path: p.clone(),
@@ -239,7 +259,7 @@ pub fn build(
 /// Parses JSON into a `serde_json::Value` with exact numbers: integers as
 /// i64/u64, everything else through `str::parse::<f64>` (correctly
 /// rounded), unlike serde_json's default fast path.
-pub fn parse_json_exact(text: &str) -> Result<serde_json::Value, String> {
+pub fn parse_json_exact(text: &str) -> Result<serde_json::Value, JsonError> {
     let mut p = Parser {
         b: text.as_bytes(),
         i: 0,
@@ -248,7 +268,10 @@ pub fn parse_json_exact(text: &str) -> Result<serde_json::Value, String> {
     let v = p.value()?;
     p.ws();
     if p.i != p.b.len() {
-        return Err(format!("trailing characters at byte {}", p.i));
+        return Err(JsonError::Syntax {
+            what: "trailing characters",
+            at: p.i,
+        });
     }
     Ok(v)
 }
@@ -266,11 +289,11 @@ impl Parser<'_> {
         }
     }
 
-    fn err(&self, what: &str) -> String {
-        format!("{what} at byte {}", self.i)
+    fn err(&self, what: &'static str) -> JsonError {
+        JsonError::Syntax { what, at: self.i }
     }
 
-    fn lit(&mut self, word: &[u8], v: serde_json::Value) -> Result<serde_json::Value, String> {
+    fn lit(&mut self, word: &[u8], v: serde_json::Value) -> Result<serde_json::Value, JsonError> {
         if self.b[self.i..].starts_with(word) {
             self.i += word.len();
             Ok(v)
@@ -279,7 +302,7 @@ impl Parser<'_> {
         }
     }
 
-    fn value(&mut self) -> Result<serde_json::Value, String> {
+    fn value(&mut self) -> Result<serde_json::Value, JsonError> {
         use serde_json::Value;
         self.ws();
         let Some(&c) = self.b.get(self.i) else {
@@ -306,7 +329,7 @@ impl Parser<'_> {
         }
     }
 
-    fn array(&mut self) -> Result<serde_json::Value, String> {
+    fn array(&mut self) -> Result<serde_json::Value, JsonError> {
         let mut out = Vec::new();
         self.ws();
         if self.b.get(self.i) == Some(&b']') {
@@ -327,7 +350,7 @@ impl Parser<'_> {
         }
     }
 
-    fn object(&mut self) -> Result<serde_json::Value, String> {
+    fn object(&mut self) -> Result<serde_json::Value, JsonError> {
         let mut out = serde_json::Map::new();
         self.ws();
         if self.b.get(self.i) == Some(&b'}') {
@@ -359,7 +382,7 @@ impl Parser<'_> {
         }
     }
 
-    fn hex4(&mut self) -> Result<u32, String> {
+    fn hex4(&mut self) -> Result<u32, JsonError> {
         let h = self
             .b
             .get(self.i..self.i + 4)
@@ -370,7 +393,7 @@ impl Parser<'_> {
         Ok(v)
     }
 
-    fn string(&mut self) -> Result<String, String> {
+    fn string(&mut self) -> Result<String, JsonError> {
         self.i += 1; // opening quote
         let mut out = String::new();
         loop {
@@ -415,7 +438,7 @@ impl Parser<'_> {
         }
     }
 
-    fn number(&mut self) -> Result<serde_json::Value, String> {
+    fn number(&mut self) -> Result<serde_json::Value, JsonError> {
         let start = self.i;
         let mut float = false;
         while let Some(&c) = self.b.get(self.i) {
@@ -435,10 +458,15 @@ impl Parser<'_> {
                 return Ok(v.into());
             }
         }
-        let f: f64 = s.parse().map_err(|_| format!("bad number `{s}` at byte {start}"))?;
+        let number = |what| JsonError::Number {
+            what,
+            text: s.to_string(),
+            at: start,
+        };
+        let f: f64 = s.parse().map_err(|_| number("bad"))?;
         serde_json::Number::from_f64(f)
             .map(serde_json::Value::Number)
-            .ok_or_else(|| format!("non-finite number `{s}` at byte {start}"))
+            .ok_or_else(|| number("non-finite"))
     }
 }
 

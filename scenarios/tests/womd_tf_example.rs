@@ -357,7 +357,7 @@ fn damaged_records_are_typed_errors_at_their_offset() {
     tfrecord::write_record(&mut bytes, &Example::default().encode_to_vec()).unwrap();
     let (p, _, text) = read_error(&bytes);
     assert!(
-        matches!(p, RecordProblem::Invalid(_)) && text.contains("missing feature `state/id`"),
+        matches!(p, RecordProblem::InvalidExample(_)) && text.contains("missing feature `state/id`"),
         "{text}"
     );
 
@@ -367,7 +367,7 @@ fn damaged_records_are_typed_errors_at_their_offset() {
     if let Some(Kind::FloatList(l)) = &mut f.get_mut("state/future/y").unwrap().kind {
         l.value.pop();
     }
-    let e = example_to_recording(&example, "x", true).unwrap_err();
+    let e = example_to_recording(&example, "x", true).unwrap_err().to_string();
     assert!(e.contains("`state/future/y`"), "{e}");
     // Two SDCs, a fractional id.
     let mut example = scene_to_example(&scenes[0]).unwrap();
@@ -379,6 +379,7 @@ fn damaged_records_are_typed_errors_at_their_offset() {
     assert!(
         example_to_recording(&example, "x", true)
             .unwrap_err()
+            .to_string()
             .contains("is_sdc")
     );
     let mut example = scene_to_example(&scenes[0]).unwrap();
@@ -389,6 +390,7 @@ fn damaged_records_are_typed_errors_at_their_offset() {
     assert!(
         example_to_recording(&example, "x", true)
             .unwrap_err()
+            .to_string()
             .contains("not an integer id")
     );
 }

@@ -312,7 +312,7 @@ fn a_record_that_is_not_a_scenario_is_a_decode_error() {
     let mut bytes = Vec::new();
     tfrecord::write_record(&mut bytes, &Scenario::default().encode_to_vec()).unwrap();
     let (e, text) = record_error(&bytes);
-    assert!(matches!(problem(&e), (RecordProblem::Invalid(_), 0)), "{text}");
+    assert!(matches!(problem(&e), (RecordProblem::InvalidScenario(_), 0)), "{text}");
 
     // The stream goes on past a record that does not decode (its framing
     // is sound): the next scene still reads.

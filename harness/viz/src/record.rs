@@ -443,7 +443,7 @@ pub fn read_recording(path: &Path) -> Result<EpisodeRecording, VizError> {
     let messages = read_messages(&bytes, &p).map_err(|e| bad(e.to_string()))?;
     let (mut meta, mut scene, mut decisions) = (None, None, Vec::new());
     for (k, (topic, _, data)) in messages.iter().enumerate() {
-        let what = |e: String| bad(format!("message {k} on {topic}: {e}"));
+        let what = |e: harness_scenarios::mcap_corpus::JsonError| bad(format!("message {k} on {topic}: {e}"));
         match topic.as_str() {
             EPISODE_TOPIC => meta = Some(decode_json::<EpisodeMeta>(data).map_err(what)?),
             SCENE_TOPIC => scene = Some(decode_json::<Scene>(data).map_err(what)?),

@@ -622,7 +622,8 @@ impl ScenarioSource for LogReplaySource {
         if self.format.is_multi_scene() {
             source = format!("{source}#{}", entry.at.index);
         }
-        rec.into_scene(entry.ego, id, source).map_err(|m| data_error(path, m))
+        rec.into_scene(entry.ego, id, source)
+            .map_err(|e| data_error(path, e.to_string()))
     }
 }
 

@@ -145,9 +145,12 @@ impl Recording {
 
     /// The scene with object `ego` as the SDC and its route, ending at the
     /// ego's last logged step; validated.
-    pub fn into_scene(&self, ego: usize, id: String, source: String) -> Result<Scene, String> {
+    pub fn into_scene(&self, ego: usize, id: String, source: String) -> Result<Scene, IntoSceneError> {
         if ego >= self.objects.len() {
-            return Err(format!("ego index {ego} out of range ({} objects)", self.objects.len()));
+            return Err(IntoSceneError::EgoOutOfRange {
+                ego,
+                objects: self.objects.len(),
+            });
         }
         let route = route::ego_route(&self.log, ego, self.current_index, &self.map, route::ROUTE_EXTENSION_M);
         // The episode lasts while its ego is logged: past its last logged
@@ -174,9 +177,18 @@ impl Recording {
             route,
             tags: self.tags.clone(),
         };
-        scene.validate().map_err(|e| e.to_string())?;
+        scene.validate()?;
         Ok(scene)
     }
+}
+
+/// Why a recording did not become a scene (`Recording::into_scene`).
+#[derive(Debug, thiserror::Error)]
+pub enum IntoSceneError {
+    #[error("ego index {ego} out of range ({objects} objects)")]
+    EgoOutOfRange { ego: usize, objects: usize },
+    #[error(transparent)]
+    Invalid(#[from] harness_core::scene::SceneError),
 }
 
 /// The first `num_steps` steps of every object.

@@ -122,6 +122,42 @@ pub struct Int64List {
 /// The three time groups of WOMD's flattened features, in order.
 const TIME_GROUPS: [&str; 3] = ["past", "current", "future"];
 
+/// Why a tf.Example is not a usable recording; every message names the
+/// feature or the object slot.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ExampleError {
+    #[error("missing feature `{0}`")]
+    Missing(String),
+    #[error("feature `{key}` is not {want}")]
+    WrongType { key: String, want: &'static str },
+    #[error("feature `{key}` has {got} values, expected {want}")]
+    Length { key: String, got: usize, want: usize },
+    #[error("feature `{key}` has {got} values, not a multiple of {slots} objects")]
+    NotPerObject { key: String, got: usize, slots: usize },
+    #[error("`state/id` lists no object")]
+    NoObject,
+    #[error("`state/current/x` holds {0} steps per object, expected 1")]
+    CurrentSteps(usize),
+    #[error("every object slot is padding")]
+    AllPadding,
+    #[error("object slot {slot}: `state/id` {id} is not an integer id")]
+    NonIntegerId { slot: usize, id: f64 },
+    #[error("object slots {first} and {second} are both `state/is_sdc`")]
+    TwoSdcs { first: usize, second: usize },
+    #[error("object slot {slot} (id {id}): invalid size {length} x {width} at step {step}")]
+    InvalidSize {
+        slot: usize,
+        id: f64,
+        length: f64,
+        width: f64,
+        step: usize,
+    },
+    #[error("feature `roadgraph_samples/xyz` has {0} values, not 3 per point")]
+    RoadgraphPoints(usize),
+    #[error("more than {lanes} signalled lanes over {steps} steps")]
+    TooManySignals { lanes: usize, steps: usize },
+}
+
 /// Typed access to an Example's features; errors name the feature.
 struct Fields<'a>(&'a BTreeMap<String, Feature>);
 
@@ -130,30 +166,36 @@ impl<'a> Fields<'a> {
         self.0.get(key).and_then(|f| f.kind.as_ref())
     }
 
-    fn floats(&self, key: &str) -> Result<&'a [f32], String> {
+    fn floats(&self, key: &str) -> Result<&'a [f32], ExampleError> {
         match self.get(key) {
             Some(Kind::FloatList(l)) => Ok(&l.value),
-            Some(_) => Err(format!("feature `{key}` is not a float list")),
-            None => Err(format!("missing feature `{key}`")),
+            Some(_) => Err(ExampleError::WrongType {
+                key: key.to_string(),
+                want: "a float list",
+            }),
+            None => Err(ExampleError::Missing(key.to_string())),
         }
     }
 
-    fn ints(&self, key: &str) -> Result<&'a [i64], String> {
+    fn ints(&self, key: &str) -> Result<&'a [i64], ExampleError> {
         match self.get(key) {
             Some(Kind::Int64List(l)) => Ok(&l.value),
-            Some(_) => Err(format!("feature `{key}` is not an int64 list")),
-            None => Err(format!("missing feature `{key}`")),
+            Some(_) => Err(ExampleError::WrongType {
+                key: key.to_string(),
+                want: "an int64 list",
+            }),
+            None => Err(ExampleError::Missing(key.to_string())),
         }
     }
 
     /// A float feature of exactly `len` values.
-    fn floats_n(&self, key: &str, len: usize) -> Result<&'a [f32], String> {
+    fn floats_n(&self, key: &str, len: usize) -> Result<&'a [f32], ExampleError> {
         let v = self.floats(key)?;
         check_len(key, v.len(), len)?;
         Ok(v)
     }
 
-    fn ints_n(&self, key: &str, len: usize) -> Result<&'a [i64], String> {
+    fn ints_n(&self, key: &str, len: usize) -> Result<&'a [i64], ExampleError> {
         let v = self.ints(key)?;
         check_len(key, v.len(), len)?;
         Ok(v)
@@ -164,11 +206,15 @@ impl<'a> Fields<'a> {
     }
 }
 
-fn check_len(key: &str, got: usize, want: usize) -> Result<(), String> {
+fn check_len(key: &str, got: usize, want: usize) -> Result<(), ExampleError> {
     if got == want {
         Ok(())
     } else {
-        Err(format!("feature `{key}` has {got} values, expected {want}"))
+        Err(ExampleError::Length {
+            key: key.to_string(),
+            got,
+            want,
+        })
     }
 }
 
@@ -177,7 +223,7 @@ fn check_len(key: &str, got: usize, want: usize) -> Result<(), String> {
 pub fn decode_record(data: &[u8], file_name: &str, index: u64, with_map: bool) -> Result<Recording, RecordProblem> {
     let example = Example::decode(data).map_err(RecordProblem::DecodeExample)?;
     let fallback = format!("{file_name}-{index:05}");
-    example_to_recording(&example, &fallback, with_map).map_err(RecordProblem::Invalid)
+    Ok(example_to_recording(&example, &fallback, with_map)?)
 }
 
 /// Streams the scenes of a tf.Example TFRecord file (see `ScenarioReader`).
@@ -207,13 +253,13 @@ pub fn read_record_at(path: &Path, offset: u64, index: u64, with_map: bool) -> R
 /// A decoded tf.Example as a recording named by its `scenario/id` (or
 /// `fallback_name`); `with_map: false` leaves the map empty. Errors say
 /// which feature is missing or inconsistent.
-pub fn example_to_recording(example: &Example, fallback_name: &str, with_map: bool) -> Result<Recording, String> {
+pub fn example_to_recording(example: &Example, fallback_name: &str, with_map: bool) -> Result<Recording, ExampleError> {
     let empty = BTreeMap::new();
     let f = Fields(example.features.as_ref().map_or(&empty, |f| &f.feature));
     let ids = f.floats("state/id")?;
     let slots = ids.len();
     if slots == 0 {
-        return Err("`state/id` lists no object".into());
+        return Err(ExampleError::NoObject);
     }
     let types = f.floats_n("state/type", slots)?;
     let is_sdc = f.ints_n("state/is_sdc", slots)?;
@@ -223,17 +269,12 @@ pub fn example_to_recording(example: &Example, fallback_name: &str, with_map: bo
         let key = format!("state/{group}/x");
         let n = f.floats(&key)?.len();
         if n % slots != 0 {
-            return Err(format!(
-                "feature `{key}` has {n} values, not a multiple of {slots} objects"
-            ));
+            return Err(ExampleError::NotPerObject { key, got: n, slots });
         }
         steps[g] = n / slots;
     }
     if steps[1] != 1 {
-        return Err(format!(
-            "`state/current/x` holds {} steps per object, expected 1",
-            steps[1]
-        ));
+        return Err(ExampleError::CurrentSteps(steps[1]));
     }
     let current_index = steps[0];
     let num_steps = steps[0] + steps[1] + steps[2];
@@ -272,7 +313,7 @@ pub fn example_to_recording(example: &Example, fallback_name: &str, with_map: bo
         }
     }
     if kept.is_empty() {
-        return Err("every object slot is padding".into());
+        return Err(ExampleError::AllPadding);
     }
     let mut objects = Vec::with_capacity(kept.len());
     let mut log = Trajectories::new(kept.len(), num_steps);
@@ -281,11 +322,14 @@ pub fn example_to_recording(example: &Example, fallback_name: &str, with_map: bo
     for (o, &i) in kept.iter().enumerate() {
         let id = f64::from(ids[i]);
         if !(id.is_finite() && id.fract() == 0.0 && id.abs() <= MAX_EXACT_ID as f64) {
-            return Err(format!("object slot {i}: `state/id` {id} is not an integer id"));
+            return Err(ExampleError::NonIntegerId { slot: i, id });
         }
         if is_sdc[i] == 1 {
             if let Some(other) = sdc {
-                return Err(format!("object slots {} and {i} are both `state/is_sdc`", kept[other]));
+                return Err(ExampleError::TwoSdcs {
+                    first: kept[other],
+                    second: i,
+                });
             }
             sdc = Some(o);
         }
@@ -296,7 +340,13 @@ pub fn example_to_recording(example: &Example, fallback_name: &str, with_map: bo
             }
             let (l, w) = (at(&length, i, t), at(&width, i, t));
             if !(l.is_finite() && w.is_finite() && l >= 0.0 && w >= 0.0) {
-                return Err(format!("object slot {i} (id {id}): invalid size {l} x {w} at step {t}"));
+                return Err(ExampleError::InvalidSize {
+                    slot: i,
+                    id,
+                    length: l,
+                    width: w,
+                    step: t,
+                });
             }
             let h = height.as_ref().map_or(0.0, |h| at(h, i, t));
             size_n += 1;
@@ -369,7 +419,12 @@ pub fn example_to_recording(example: &Example, fallback_name: &str, with_map: bo
 
 /// A per-step float feature's three time groups, each checked to hold
 /// `slots` x its steps values.
-fn per_step_floats<'a>(f: &Fields<'a>, name: &str, slots: usize, steps: &[usize; 3]) -> Result<[&'a [f32]; 3], String> {
+fn per_step_floats<'a>(
+    f: &Fields<'a>,
+    name: &str,
+    slots: usize,
+    steps: &[usize; 3],
+) -> Result<[&'a [f32]; 3], ExampleError> {
     let mut parts: [&[f32]; 3] = [&[], &[], &[]];
     for (g, group) in TIME_GROUPS.iter().enumerate() {
         parts[g] = f.floats_n(&format!("state/{group}/{name}"), slots * steps[g])?;
@@ -390,13 +445,10 @@ fn group_of(t: usize, steps: &[usize; 3]) -> (usize, usize) {
 
 /// The roadgraph samples as polylines: runs of valid points with equal
 /// (id, type), in file order, each point with the file's direction.
-fn roadgraph(f: &Fields<'_>) -> Result<Vec<MapPolyline>, String> {
+fn roadgraph(f: &Fields<'_>) -> Result<Vec<MapPolyline>, ExampleError> {
     let xyz = f.floats("roadgraph_samples/xyz")?;
     if xyz.len() % 3 != 0 {
-        return Err(format!(
-            "feature `roadgraph_samples/xyz` has {} values, not 3 per point",
-            xyz.len()
-        ));
+        return Err(ExampleError::RoadgraphPoints(xyz.len()));
     }
     let n = xyz.len() / 3;
     let dir = f.floats_n("roadgraph_samples/dir", 3 * n)?;
@@ -428,7 +480,7 @@ fn roadgraph(f: &Fields<'_>) -> Result<Vec<MapPolyline>, String> {
 /// reader): its state at each step (unknown where the lane is not listed
 /// or the slot is invalid) and its first plausible stop point; a lane
 /// never given a stop point has no light. Absent features: no lights.
-fn traffic_lights(f: &Fields<'_>, steps: &[usize; 3]) -> Result<Vec<TrafficLight>, String> {
+fn traffic_lights(f: &Fields<'_>, steps: &[usize; 3]) -> Result<Vec<TrafficLight>, ExampleError> {
     if !f.has("traffic_light_state/current/state") {
         return Ok(Vec::new());
     }
@@ -454,10 +506,10 @@ fn traffic_lights(f: &Fields<'_>, steps: &[usize; 3]) -> Result<Vec<TrafficLight
                 let lane = id[k];
                 if !by_lane.contains_key(&lane) {
                     if (order.len() + 1).saturating_mul(num_steps) > MAX_SIGNAL_CELLS {
-                        return Err(format!(
-                            "more than {} signalled lanes over {num_steps} steps",
-                            order.len()
-                        ));
+                        return Err(ExampleError::TooManySignals {
+                            lanes: order.len(),
+                            steps: num_steps,
+                        });
                     }
                     order.push(lane);
                     by_lane.insert(lane, (None, vec![SignalState::Unknown; num_steps]));
@@ -763,14 +815,15 @@ mod tests {
     #[test]
     fn missing_and_mistyped_features_are_named() {
         let e = example_to_recording(&Example::default(), "x", true).unwrap_err();
-        assert!(e.contains("missing feature `state/id`"), "{e}");
+        assert_eq!(e, ExampleError::Missing("state/id".into()));
+        assert!(e.to_string().contains("missing feature `state/id`"), "{e}");
         let e = example_to_recording(
             &example(vec![("state/id", ints(vec![1])), ("state/type", floats(vec![1.0]))]),
             "x",
             true,
         )
         .unwrap_err();
-        assert!(e.contains("`state/id` is not a float list"), "{e}");
+        assert!(e.to_string().contains("`state/id` is not a float list"), "{e}");
         let e = example_to_recording(
             &example(vec![
                 ("state/id", floats(vec![1.0, 2.0])),
@@ -780,7 +833,7 @@ mod tests {
             true,
         )
         .unwrap_err();
-        assert!(e.contains("`state/type` has 1 values, expected 2"), "{e}");
+        assert!(e.to_string().contains("`state/type` has 1 values, expected 2"), "{e}");
     }
 
     #[test]

@@ -80,8 +80,43 @@ pub enum RecordProblem {
     DecodeExample(#[source] prost::DecodeError),
     /// A Scenario, but not a usable recording (inconsistent tracks, an
     /// out-of-range SDC or current index, no tracks).
-    #[error("{0}")]
-    Invalid(String),
+    #[error(transparent)]
+    InvalidScenario(#[from] ScenarioError),
+    /// A tf.Example, but not a usable recording (a missing or inconsistent
+    /// feature).
+    #[error(transparent)]
+    InvalidExample(#[from] crate::readers::womd_tf_example::ExampleError),
+}
+
+/// Why a decoded `Scenario` is not a usable recording.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("the scenario has no tracks")]
+    NoTracks,
+    #[error("track 0 has no states")]
+    NoStates,
+    #[error("{timestamps} timestamps but track 0 has {steps} states")]
+    Timestamps { timestamps: usize, steps: usize },
+    #[error("current_time_index {index} out of range ({steps} steps)")]
+    CurrentIndex { index: i32, steps: usize },
+    #[error("track {track} (id {id}) has {states} states, the scenario {steps}")]
+    TrackLength {
+        track: usize,
+        id: i32,
+        states: usize,
+        steps: usize,
+    },
+    #[error("track {track} (id {id}): invalid size {length} x {width}")]
+    InvalidSize {
+        track: usize,
+        id: i32,
+        length: f64,
+        width: f64,
+    },
+    #[error("sdc_track_index {index} out of range ({tracks} tracks)")]
+    SdcIndex { index: i32, tracks: usize },
+    #[error("more than {lanes} signalled lanes over {steps} steps")]
+    TooManySignals { lanes: usize, steps: usize },
 }
 
 /// Why a scene could not be written.
@@ -232,7 +267,7 @@ pub(crate) fn file_name_of(path: &Path) -> String {
 pub fn decode_record(data: &[u8], file_name: &str, index: u64, with_map: bool) -> Result<Recording, RecordProblem> {
     let scenario = Scenario::decode(data)?;
     let fallback = format!("{file_name}-{index:05}");
-    scenario_to_recording(&scenario, &fallback, with_map).map_err(RecordProblem::Invalid)
+    Ok(scenario_to_recording(&scenario, &fallback, with_map)?)
 }
 
 /// Every scene of a file, in order (the whole file's recordings in memory:
@@ -371,35 +406,41 @@ fn map_point(p: [f64; 2]) -> MapPoint {
 /// A decoded `Scenario` as a recording named by its `scenario_id` (or
 /// `fallback_name` when it has none); `with_map: false` leaves the map
 /// empty. Errors say what is inconsistent.
-pub fn scenario_to_recording(s: &Scenario, fallback_name: &str, with_map: bool) -> Result<Recording, String> {
+pub fn scenario_to_recording(s: &Scenario, fallback_name: &str, with_map: bool) -> Result<Recording, ScenarioError> {
     if s.tracks.is_empty() {
-        return Err("the scenario has no tracks".into());
+        return Err(ScenarioError::NoTracks);
     }
     let num_steps = s.tracks[0].states.len();
     if num_steps == 0 {
-        return Err("track 0 has no states".into());
+        return Err(ScenarioError::NoStates);
     }
     if !s.timestamps_seconds.is_empty() && s.timestamps_seconds.len() != num_steps {
-        return Err(format!(
-            "{} timestamps but track 0 has {num_steps} states",
-            s.timestamps_seconds.len()
-        ));
+        return Err(ScenarioError::Timestamps {
+            timestamps: s.timestamps_seconds.len(),
+            steps: num_steps,
+        });
     }
     let current_index = match s.current_time_index {
         None => WOMD_CURRENT_INDEX.min(num_steps - 1),
         Some(k) if k >= 0 && (k as usize) < num_steps => k as usize,
-        Some(k) => return Err(format!("current_time_index {k} out of range ({num_steps} steps)")),
+        Some(k) => {
+            return Err(ScenarioError::CurrentIndex {
+                index: k,
+                steps: num_steps,
+            });
+        }
     };
     let mut objects = Vec::with_capacity(s.tracks.len());
     let mut log = Trajectories::new(s.tracks.len(), num_steps);
     let mut zero_sizes = 0usize;
     for (i, track) in s.tracks.iter().enumerate() {
         if track.states.len() != num_steps {
-            return Err(format!(
-                "track {i} (id {}) has {} states, the scenario {num_steps}",
-                track.id,
-                track.states.len()
-            ));
+            return Err(ScenarioError::TrackLength {
+                track: i,
+                id: track.id,
+                states: track.states.len(),
+                steps: num_steps,
+            });
         }
         for (t, st) in track.states.iter().enumerate() {
             let values = [
@@ -433,7 +474,12 @@ pub fn scenario_to_recording(s: &Scenario, fallback_name: &str, with_map: bool) 
         let size_state = &track.states[sized.unwrap_or(0)];
         let (length, width) = (f64::from(size_state.length), f64::from(size_state.width));
         if ever_valid && !(length.is_finite() && width.is_finite() && length >= 0.0 && width >= 0.0) {
-            return Err(format!("track {i} (id {}): invalid size {length} x {width}", track.id));
+            return Err(ScenarioError::InvalidSize {
+                track: i,
+                id: track.id,
+                length,
+                width,
+            });
         }
         // As in womd_json: a zero size stays zero (Waymax's overlap never
         // counts such a box); only pictures impute one.
@@ -452,7 +498,12 @@ pub fn scenario_to_recording(s: &Scenario, fallback_name: &str, with_map: bool) 
     }
     let sdc = match s.sdc_track_index {
         Some(k) if k >= 0 && (k as usize) < objects.len() => Some(k as usize),
-        Some(k) => return Err(format!("sdc_track_index {k} out of range ({} tracks)", objects.len())),
+        Some(k) => {
+            return Err(ScenarioError::SdcIndex {
+                index: k,
+                tracks: objects.len(),
+            });
+        }
         None => None,
     };
     let mut map = Vec::new();
@@ -540,17 +591,17 @@ fn map_polyline(f: &MapFeature) -> Option<MapPolyline> {
 /// One light per lane, in order of first appearance: its state at each
 /// step (unknown where the lane is not listed) and its first finite stop
 /// point; a lane never given a stop point has no light (as in womd_json).
-fn traffic_lights(states: &[DynamicMapState], num_steps: usize) -> Result<Vec<TrafficLight>, String> {
+fn traffic_lights(states: &[DynamicMapState], num_steps: usize) -> Result<Vec<TrafficLight>, ScenarioError> {
     let mut order: Vec<i64> = Vec::new();
     let mut by_lane: BTreeMap<i64, (Option<[f64; 2]>, Vec<SignalState>)> = BTreeMap::new();
     for (t, step) in states.iter().enumerate().take(num_steps) {
         for lane_state in &step.lane_states {
             if !by_lane.contains_key(&lane_state.lane) {
                 if (order.len() + 1).saturating_mul(num_steps) > MAX_SIGNAL_CELLS {
-                    return Err(format!(
-                        "more than {} signalled lanes over {num_steps} steps",
-                        order.len()
-                    ));
+                    return Err(ScenarioError::TooManySignals {
+                        lanes: order.len(),
+                        steps: num_steps,
+                    });
                 }
                 order.push(lane_state.lane);
                 by_lane.insert(lane_state.lane, (None, vec![SignalState::Unknown; num_steps]));
@@ -868,7 +919,8 @@ mod tests {
             ..Scenario::default()
         };
         let e = scenario_to_recording(&s, "x", true).unwrap_err();
-        assert!(e.contains("signalled lanes"), "{e}");
+        assert!(matches!(e, ScenarioError::TooManySignals { .. }), "{e}");
+        assert!(e.to_string().contains("signalled lanes"), "{e}");
     }
 
     #[test]

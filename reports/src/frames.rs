@@ -11,7 +11,7 @@
 
 use std::path::Path;
 
-use harness_core::EpisodeRecord;
+use harness_core::{EpisodeRecord, StepRecord};
 use polars::prelude::*;
 
 use crate::error::{ReportError, Result};
@@ -147,32 +147,83 @@ pub fn episode_column_names() -> Vec<&'static str> {
     episode_columns().iter().map(EpisodeColumn::name).collect()
 }
 
-/// Column names of [`steps_frame`], in order.
-pub const STEP_COLUMNS: &[&str] = &[
-    "agent",
-    "agent_index",
-    "scenario_index",
-    "scenario_id",
-    "episode",
-    "step",
-    "x",
-    "y",
-    "yaw",
-    "vx",
-    "vy",
-    "accel",
-    "curvature",
-    "log_valid",
-    "log_divergence",
-    "overlap",
-    "edge_distance",
-    "offroad",
-    "infeasible",
-    "progress",
-    "wrongway_distance",
-    "off_route_distance",
-    "progression",
-];
+/// How a `StepRecord` field is written to its steps column and read back.
+#[derive(Clone, Copy)]
+pub enum StepField {
+    U32(fn(&StepRecord) -> u32, fn(&mut StepRecord, u32)),
+    F64(fn(&StepRecord) -> f64, fn(&mut StepRecord, f64)),
+    Bool(fn(&StepRecord) -> bool, fn(&mut StepRecord, bool)),
+    /// A non-finite value is stored as null.
+    OptF64(fn(&StepRecord) -> Option<f64>, fn(&mut StepRecord, Option<f64>)),
+}
+
+/// One column of the steps frame: a key of the step's episode (a record
+/// field) or a field of the step.
+#[derive(Clone, Copy)]
+pub enum StepColumn {
+    Key(&'static str, Field),
+    Step(&'static str, StepField),
+}
+
+impl StepColumn {
+    pub fn name(&self) -> &'static str {
+        match self {
+            StepColumn::Key(name, _) | StepColumn::Step(name, _) => name,
+        }
+    }
+}
+
+/// The columns of [`steps_frame`], in order; `readback` restores the steps
+/// (and the keys that group them) through the same setters.
+pub const STEP_COLUMNS: &[StepColumn] = {
+    use StepColumn::{Key as K, Step as S};
+    &[
+        K("agent", Field::Str(|r| r.agent.clone(), |r, v| r.agent = v)),
+        K("agent_index", Field::U32(|r| r.agent_index, |r, v| r.agent_index = v)),
+        K(
+            "scenario_index",
+            Field::U32(|r| r.scenario_index, |r, v| r.scenario_index = v),
+        ),
+        K(
+            "scenario_id",
+            Field::Str(|r| r.scenario_id.clone(), |r, v| r.scenario_id = v),
+        ),
+        K("episode", Field::U32(|r| r.episode, |r, v| r.episode = v)),
+        S("step", StepField::U32(|s| s.step, |s, v| s.step = v)),
+        S("x", StepField::F64(|s| s.x, |s, v| s.x = v)),
+        S("y", StepField::F64(|s| s.y, |s, v| s.y = v)),
+        S("yaw", StepField::F64(|s| s.yaw, |s, v| s.yaw = v)),
+        S("vx", StepField::F64(|s| s.vx, |s, v| s.vx = v)),
+        S("vy", StepField::F64(|s| s.vy, |s, v| s.vy = v)),
+        S("accel", StepField::F64(|s| s.accel, |s, v| s.accel = v)),
+        S("curvature", StepField::F64(|s| s.curvature, |s, v| s.curvature = v)),
+        S("log_valid", StepField::Bool(|s| s.log_valid, |s, v| s.log_valid = v)),
+        S(
+            "log_divergence",
+            StepField::OptF64(|s| s.log_divergence, |s, v| s.log_divergence = v),
+        ),
+        S("overlap", StepField::Bool(|s| s.overlap, |s, v| s.overlap = v)),
+        S(
+            "edge_distance",
+            StepField::OptF64(|s| s.edge_distance, |s, v| s.edge_distance = v),
+        ),
+        S("offroad", StepField::Bool(|s| s.offroad, |s, v| s.offroad = v)),
+        S("infeasible", StepField::Bool(|s| s.infeasible, |s, v| s.infeasible = v)),
+        S("progress", StepField::F64(|s| s.progress, |s, v| s.progress = v)),
+        S(
+            "wrongway_distance",
+            StepField::OptF64(|s| s.wrongway_distance, |s, v| s.wrongway_distance = v),
+        ),
+        S(
+            "off_route_distance",
+            StepField::OptF64(|s| s.off_route_distance, |s, v| s.off_route_distance = v),
+        ),
+        S(
+            "progression",
+            StepField::OptF64(|s| s.progression, |s, v| s.progression = v),
+        ),
+    ]
+};
 
 fn finite(v: Option<f64>) -> Option<f64> {
     v.filter(|x| x.is_finite())
@@ -242,61 +293,40 @@ pub fn steps_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
         .iter()
         .flat_map(|r| r.steps.iter().map(move |s| (r, s)))
         .collect();
-    let f = |g: &dyn Fn(&harness_core::StepRecord) -> f64| rows.iter().map(|(_, s)| g(s)).collect::<Vec<_>>();
-    let b = |g: &dyn Fn(&harness_core::StepRecord) -> bool| rows.iter().map(|(_, s)| g(s)).collect::<Vec<_>>();
-    let columns = vec![
-        column("agent", rows.iter().map(|(r, _)| r.agent.as_str()).collect::<Vec<_>>()),
-        column(
-            "agent_index",
-            rows.iter().map(|(r, _)| r.agent_index).collect::<Vec<_>>(),
-        ),
-        column(
-            "scenario_index",
-            rows.iter().map(|(r, _)| r.scenario_index).collect::<Vec<_>>(),
-        ),
-        column(
-            "scenario_id",
-            rows.iter().map(|(r, _)| r.scenario_id.as_str()).collect::<Vec<_>>(),
-        ),
-        column("episode", rows.iter().map(|(r, _)| r.episode).collect::<Vec<_>>()),
-        column("step", rows.iter().map(|(_, s)| s.step).collect::<Vec<_>>()),
-        column("x", f(&|s| s.x)),
-        column("y", f(&|s| s.y)),
-        column("yaw", f(&|s| s.yaw)),
-        column("vx", f(&|s| s.vx)),
-        column("vy", f(&|s| s.vy)),
-        column("accel", f(&|s| s.accel)),
-        column("curvature", f(&|s| s.curvature)),
-        column("log_valid", b(&|s| s.log_valid)),
-        column(
-            "log_divergence",
-            rows.iter().map(|(_, s)| finite(s.log_divergence)).collect::<Vec<_>>(),
-        ),
-        column("overlap", b(&|s| s.overlap)),
-        column(
-            "edge_distance",
-            rows.iter().map(|(_, s)| finite(s.edge_distance)).collect::<Vec<_>>(),
-        ),
-        column("offroad", b(&|s| s.offroad)),
-        column("infeasible", b(&|s| s.infeasible)),
-        column("progress", f(&|s| s.progress)),
-        column(
-            "wrongway_distance",
-            rows.iter()
-                .map(|(_, s)| finite(s.wrongway_distance))
-                .collect::<Vec<_>>(),
-        ),
-        column(
-            "off_route_distance",
-            rows.iter()
-                .map(|(_, s)| finite(s.off_route_distance))
-                .collect::<Vec<_>>(),
-        ),
-        column(
-            "progression",
-            rows.iter().map(|(_, s)| finite(s.progression)).collect::<Vec<_>>(),
-        ),
-    ];
+    let columns = STEP_COLUMNS
+        .iter()
+        .map(|c| match *c {
+            StepColumn::Key(name, Field::Str(get, _)) => {
+                let values: Vec<String> = rows.iter().map(|(r, _)| get(r)).collect();
+                column(name, values.iter().map(String::as_str).collect::<Vec<&str>>())
+            }
+            StepColumn::Key(name, Field::U32(get, _)) => {
+                column(name, rows.iter().map(|(r, _)| get(r)).collect::<Vec<u32>>())
+            }
+            StepColumn::Key(name, Field::OptU32(get, _)) => {
+                column(name, rows.iter().map(|(r, _)| get(r)).collect::<Vec<Option<u32>>>())
+            }
+            StepColumn::Key(name, Field::U64(get, _)) => {
+                column(name, rows.iter().map(|(r, _)| get(r)).collect::<Vec<u64>>())
+            }
+            StepColumn::Key(name, Field::F64(get, _)) => {
+                column(name, rows.iter().map(|(r, _)| get(r)).collect::<Vec<f64>>())
+            }
+            StepColumn::Step(name, StepField::U32(get, _)) => {
+                column(name, rows.iter().map(|(_, s)| get(s)).collect::<Vec<u32>>())
+            }
+            StepColumn::Step(name, StepField::F64(get, _)) => {
+                column(name, rows.iter().map(|(_, s)| get(s)).collect::<Vec<f64>>())
+            }
+            StepColumn::Step(name, StepField::Bool(get, _)) => {
+                column(name, rows.iter().map(|(_, s)| get(s)).collect::<Vec<bool>>())
+            }
+            StepColumn::Step(name, StepField::OptF64(get, _)) => column(
+                name,
+                rows.iter().map(|(_, s)| finite(get(s))).collect::<Vec<Option<f64>>>(),
+            ),
+        })
+        .collect::<Vec<_>>();
     Ok(DataFrame::new(rows.len(), columns)?)
 }
 
@@ -430,7 +460,34 @@ mod tests {
         let df = steps_frame(&recs).unwrap();
         assert_eq!(df.height(), n);
         let names: Vec<String> = df.get_column_names().iter().map(|s| s.to_string()).collect();
-        assert_eq!(names, STEP_COLUMNS);
+        assert_eq!(names, STEP_COLUMNS.iter().map(StepColumn::name).collect::<Vec<_>>());
+        // The published order (outside tools read these files).
+        let published = [
+            "agent",
+            "agent_index",
+            "scenario_index",
+            "scenario_id",
+            "episode",
+            "step",
+            "x",
+            "y",
+            "yaw",
+            "vx",
+            "vy",
+            "accel",
+            "curvature",
+            "log_valid",
+            "log_divergence",
+            "overlap",
+            "edge_distance",
+            "offroad",
+            "infeasible",
+            "progress",
+            "wrongway_distance",
+            "off_route_distance",
+            "progression",
+        ];
+        assert_eq!(names, published);
     }
 
     #[test]

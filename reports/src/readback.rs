@@ -3,11 +3,12 @@
 //! `frames::steps_frame`. `harness merge` rebuilds the records of every
 //! shard with it, so a merged report is computed from exactly the values
 //! an unsharded run holds in memory (Parquet stores f64 bit for bit).
-//! The episode columns come from `frames::episode_columns` (each with the
-//! setter beside its getter), so no column name is spelled here.
+//! The columns come from `frames::episode_columns` and
+//! `frames::STEP_COLUMNS` (each with the setter beside its getter), so no
+//! column name is spelled here.
 
 use crate::error::{ReportError, Result};
-use crate::frames::{EpisodeColumn, Field, episode_columns};
+use crate::frames::{EpisodeColumn, Field, STEP_COLUMNS, StepColumn, StepField, episode_columns};
 use crate::metric::Reading;
 use harness_core::{EpisodeMetrics, EpisodeRecord, StepRecord};
 use polars::prelude::*;
@@ -84,7 +85,7 @@ impl<'a> Cols<'a> {
     }
 }
 
-fn store<T>(records: &mut [EpisodeRecord], values: Vec<T>, set: fn(&mut EpisodeRecord, T)) {
+fn store<R, T>(records: &mut [R], values: Vec<T>, set: fn(&mut R, T)) {
     for (r, v) in records.iter_mut().zip(values) {
         set(r, v);
     }
@@ -131,57 +132,32 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
     if let Some(sp) = steps {
         let sdf = read_frame(sp)?;
         let s = Cols { df: &sdf, path: sp };
-        let (ai, si, ep, st) = (
-            s.u32_req("agent_index")?,
-            s.u32_req("scenario_index")?,
-            s.u32_req("episode")?,
-            s.u32_req("step")?,
-        );
-        let (x, y, yaw, vx, vy) = (
-            s.f64_req("x")?,
-            s.f64_req("y")?,
-            s.f64_req("yaw")?,
-            s.f64_req("vx")?,
-            s.f64_req("vy")?,
-        );
-        let (accel, curvature) = (s.f64_req("accel")?, s.f64_req("curvature")?);
-        let (log_valid, divergence, overlap) = (
-            s.bool_req("log_valid")?,
-            s.f64("log_divergence")?,
-            s.bool_req("overlap")?,
-        );
-        let (edge, off, inf, prog) = (
-            s.f64("edge_distance")?,
-            s.bool_req("offroad")?,
-            s.bool_req("infeasible")?,
-            s.f64_req("progress")?,
-        );
-        let (wrongway_d, off_route_d, progression_s) = (
-            s.f64("wrongway_distance")?,
-            s.f64("off_route_distance")?,
-            s.f64("progression")?,
-        );
-        for k in 0..sdf.height() {
-            step_map.entry((ai[k], si[k], ep[k])).or_default().push(StepRecord {
-                step: st[k],
-                x: x[k],
-                y: y[k],
-                yaw: yaw[k],
-                vx: vx[k],
-                vy: vy[k],
-                accel: accel[k],
-                curvature: curvature[k],
-                log_valid: log_valid[k],
-                log_divergence: divergence[k],
-                overlap: overlap[k],
-                edge_distance: edge[k],
-                offroad: off[k],
-                infeasible: inf[k],
-                progress: prog[k],
-                wrongway_distance: wrongway_d[k],
-                off_route_distance: off_route_d[k],
-                progression: progression_s[k],
-            });
+        // Each row's episode keys (in a scratch record) and its step.
+        let mut keys = vec![EpisodeRecord::default(); sdf.height()];
+        let mut rows = vec![StepRecord::default(); sdf.height()];
+        for col in STEP_COLUMNS {
+            let name = col.name();
+            match *col {
+                StepColumn::Key(_, field) => match field {
+                    Field::Str(_, set) => store(&mut keys, s.str(name)?, set),
+                    Field::U32(_, set) => store(&mut keys, s.u32_req(name)?, set),
+                    Field::OptU32(_, set) => store(&mut keys, s.u32(name)?, set),
+                    Field::U64(_, set) => store(&mut keys, s.u64_req(name)?, set),
+                    Field::F64(_, set) => store(&mut keys, s.f64_req(name)?, set),
+                },
+                StepColumn::Step(_, field) => match field {
+                    StepField::U32(_, set) => store(&mut rows, s.u32_req(name)?, set),
+                    StepField::F64(_, set) => store(&mut rows, s.f64_req(name)?, set),
+                    StepField::Bool(_, set) => store(&mut rows, s.bool_req(name)?, set),
+                    StepField::OptF64(_, set) => store(&mut rows, s.f64(name)?, set),
+                },
+            }
+        }
+        for (k, step) in keys.iter().zip(rows) {
+            step_map
+                .entry((k.agent_index, k.scenario_index, k.episode))
+                .or_default()
+                .push(step);
         }
     }
     for r in &mut out {

@@ -42,6 +42,11 @@ pub enum OnnxError {
     UnknownInput { path: String, input: String },
     #[error("ONNX model {path}: {message}")]
     Layout { path: String, message: String },
+    /// Inference failed (a tract error, or a caught tract panic).
+    #[error("{path}: {message}")]
+    Run { path: String, message: String },
+    #[error("{path}: output value {index} is {value} (actions must be finite)")]
+    NonFiniteOutput { path: String, index: usize, value: f32 },
 }
 
 /// Suite `params:` of `kind: onnx`.
@@ -214,7 +219,7 @@ impl OnnxAgent {
     }
 
     /// The model's action for one encoded decision.
-    pub fn run_encoded(&self, e: &Encoded) -> Result<Action, String> {
+    pub fn run_encoded(&self, e: &Encoded) -> Result<Action, OnnxError> {
         let out = guarded(|| {
             let mut tv: TVec<TValue> = tvec![];
             for &k in &self.inputs {
@@ -223,12 +228,16 @@ impl OnnxAgent {
             let out = self.plan.run(tv)?;
             Ok(out[0].as_slice::<f32>()?.to_vec())
         })
-        .map_err(|m| format!("{}: {m}", self.path))?;
+        .map_err(|message| OnnxError::Run {
+            path: self.path.clone(),
+            message,
+        })?;
         if let Some(i) = out.iter().position(|v| !v.is_finite()) {
-            return Err(format!(
-                "{}: output value {i} is {} (actions must be finite)",
-                self.path, out[i]
-            ));
+            return Err(OnnxError::NonFiniteOutput {
+                path: self.path.clone(),
+                index: i,
+                value: out[i],
+            });
         }
         Ok(match self.output {
             OutputKind::Bicycle => Action::Bicycle(BicycleAction {
@@ -254,9 +263,9 @@ impl Agent for OnnxAgent {
             .iter()
             .map(|d| {
                 self.run_encoded(&encode_observation(&self.enc, &d.obs))
-                    .map_err(|message| AgentError::Failed {
+                    .map_err(|e| AgentError::Failed {
                         agent: self.name.clone(),
-                        message,
+                        message: e.to_string(),
                     })
             })
             .collect()

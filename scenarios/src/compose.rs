@@ -2,8 +2,9 @@
 //! (components one after the other, counts allocated by largest
 //! remainder, each scene tagged `mix:<component>`) and `mined` (the scenes
 //! a `harness mine` index selected from its base source, tagged with their
-//! score bucket). The suite resolver builds their parts; the scenes and
-//! tags come from here.
+//! score bucket). The suite resolver builds their parts (and shows the
+//! parts' `warnings`, so these sources add none); the scenes and tags come
+//! from here.
 
 use crate::source::{ScenarioSource, SourceError};
 use harness_core::Scene;

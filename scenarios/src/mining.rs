@@ -389,6 +389,11 @@ pub struct LongTailSource {
 }
 
 impl ScenarioSource for LongTailSource {
+    /// The base source's notices (this source builds it).
+    fn warnings(&self) -> Vec<String> {
+        self.base.warnings()
+    }
+
     fn len(&self) -> u64 {
         self.selected.len() as u64
     }

@@ -351,3 +351,28 @@ fn lattice_proposes_lane_changes_on_real_womd_scenes() {
     eprintln!("lattice on real WOMD SDC logs: {changes} lane-change candidates over {decisions} decisions");
     assert!(changes > 0);
 }
+
+/// Unsupported (set-based) files are skipped with a notice the source
+/// returns instead of printing; a family built over the source passes it on.
+#[test]
+fn skipped_files_are_a_returned_notice() {
+    let Some(dir) = shared_data("commonroad") else { return };
+    let base = serde_json::json!({"format": "commonroad", "data_root": dir, "files": ["ngsim/USA_Lanker-1_1_*"]});
+    let w = source(base.clone()).warnings();
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert!(
+        w[0].starts_with("log_replay: skipped 1 unsupported file(s)") && w[0].contains("USA_Lanker-1_1_S-1.xml"),
+        "{w:?}"
+    );
+    let mined = build_source(
+        "long_tail",
+        None,
+        &serde_json::json!({"base": {"kind": "log_replay", "params": base}, "top_k": 1}),
+        &SourceContext::default(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(mined.warnings(), w);
+    let supported = source(serde_json::json!({"format": "commonroad", "data_root": dir,
+        "files": ["ngsim/USA_Lanker-1_1_T-1.xml"]}));
+    assert!(supported.warnings().is_empty());
+}

@@ -319,6 +319,11 @@ pub struct CutInSource {
 }
 
 impl ScenarioSource for CutInSource {
+    /// The base source's notices (this source builds it).
+    fn warnings(&self) -> Vec<String> {
+        self.base.warnings()
+    }
+
     fn len(&self) -> u64 {
         self.count
     }

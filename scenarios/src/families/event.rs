@@ -526,6 +526,11 @@ pub struct EventSource {
 }
 
 impl ScenarioSource for EventSource {
+    /// The base source's notices (this source builds it).
+    fn warnings(&self) -> Vec<String> {
+        self.base.warnings()
+    }
+
     fn len(&self) -> u64 {
         self.count
     }

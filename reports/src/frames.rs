@@ -11,69 +11,219 @@
 
 use std::path::Path;
 
-use harness_core::EpisodeRecord;
+use harness_core::{EpisodeRecord, StepRecord};
 use polars::prelude::*;
 
 use crate::error::{ReportError, Result};
-use crate::metric::{METRICS, MetricDef, Reading};
+use crate::metric::{METRICS, Metric, MetricDef, Reading};
 
-/// Column names of [`episodes_frame`], in order.
-pub const EPISODE_COLUMNS: &[&str] = &[
-    "agent",
-    "agent_index",
-    "scenario_index",
-    "scenario_id",
-    "source",
-    "episode",
-    "seed",
-    "tags",
-    "num_steps",
-    "log_ade",
-    "log_fde",
-    "collision",
-    "at_fault_collision",
-    "first_collision_step",
-    "offroad",
-    "max_offroad_distance",
-    "kinematic_infeasible",
-    "progress",
-    "log_progress",
-    "progress_ratio",
-    "stuck",
-    "sdc_wrongway",
-    "sdc_off_route",
-    "sdc_progression",
-    "replaced_actions",
-    "clipped_actions",
-    "flagged",
-];
+/// How a column of the episodes frame that is not a reported metric is
+/// written from a record and read back into one (`readback`): one getter
+/// and one setter per column, so the two directions cannot drift apart.
+#[derive(Clone, Copy)]
+pub enum Field {
+    Str(fn(&EpisodeRecord) -> String, fn(&mut EpisodeRecord, String)),
+    U32(fn(&EpisodeRecord) -> u32, fn(&mut EpisodeRecord, u32)),
+    OptU32(fn(&EpisodeRecord) -> Option<u32>, fn(&mut EpisodeRecord, Option<u32>)),
+    U64(fn(&EpisodeRecord) -> u64, fn(&mut EpisodeRecord, u64)),
+    F64(fn(&EpisodeRecord) -> f64, fn(&mut EpisodeRecord, f64)),
+}
 
-/// Column names of [`steps_frame`], in order.
-pub const STEP_COLUMNS: &[&str] = &[
-    "agent",
-    "agent_index",
-    "scenario_index",
-    "scenario_id",
-    "episode",
-    "step",
-    "x",
-    "y",
-    "yaw",
-    "vx",
-    "vy",
-    "accel",
-    "curvature",
-    "log_valid",
-    "log_divergence",
-    "overlap",
-    "edge_distance",
-    "offroad",
-    "infeasible",
-    "progress",
-    "wrongway_distance",
-    "off_route_distance",
-    "progression",
-];
+/// One column of the episodes frame: a record field, or a reported metric
+/// (its row of [`METRICS`] says how it is read and stored back).
+#[derive(Clone, Copy)]
+pub enum EpisodeColumn {
+    Field(&'static str, Field),
+    Metric(Metric),
+}
+
+impl EpisodeColumn {
+    pub fn name(&self) -> &'static str {
+        match self {
+            EpisodeColumn::Field(name, _) => name,
+            EpisodeColumn::Metric(m) => m.name(),
+        }
+    }
+}
+
+/// The record's keys, tags and the `EpisodeMetrics` fields in field order,
+/// each metric where its field is; a metric of [`METRICS`] not placed here
+/// comes after these (see [`episode_columns`]).
+const EPISODE_LAYOUT: &[EpisodeColumn] = {
+    use EpisodeColumn::{Field as C, Metric as M};
+    &[
+        C("agent", Field::Str(|r| r.agent.clone(), |r, v| r.agent = v)),
+        C("agent_index", Field::U32(|r| r.agent_index, |r, v| r.agent_index = v)),
+        C(
+            "scenario_index",
+            Field::U32(|r| r.scenario_index, |r, v| r.scenario_index = v),
+        ),
+        C(
+            "scenario_id",
+            Field::Str(|r| r.scenario_id.clone(), |r, v| r.scenario_id = v),
+        ),
+        C("source", Field::Str(|r| r.source.clone(), |r, v| r.source = v)),
+        C("episode", Field::U32(|r| r.episode, |r, v| r.episode = v)),
+        C("seed", Field::U64(|r| r.seed, |r, v| r.seed = v)),
+        C(
+            "tags",
+            Field::Str(
+                |r| r.tags.join(","),
+                |r, v| {
+                    r.tags = if v.is_empty() {
+                        Vec::new()
+                    } else {
+                        v.split(',').map(str::to_string).collect()
+                    }
+                },
+            ),
+        ),
+        C(
+            "num_steps",
+            Field::U32(|r| r.metrics.num_steps, |r, v| r.metrics.num_steps = v),
+        ),
+        M(Metric::LogAde),
+        M(Metric::LogFde),
+        M(Metric::Collision),
+        M(Metric::AtFaultCollision),
+        C(
+            "first_collision_step",
+            Field::OptU32(
+                |r| r.metrics.first_collision_step,
+                |r, v| r.metrics.first_collision_step = v,
+            ),
+        ),
+        M(Metric::Offroad),
+        C(
+            "max_offroad_distance",
+            Field::F64(
+                |r| r.metrics.max_offroad_distance,
+                |r, v| r.metrics.max_offroad_distance = v,
+            ),
+        ),
+        M(Metric::KinematicInfeasible),
+        C(
+            "progress",
+            Field::F64(|r| r.metrics.progress, |r, v| r.metrics.progress = v),
+        ),
+        C(
+            "log_progress",
+            Field::F64(|r| r.metrics.log_progress, |r, v| r.metrics.log_progress = v),
+        ),
+        M(Metric::ProgressRatio),
+        M(Metric::Stuck),
+        M(Metric::SdcWrongway),
+        M(Metric::SdcOffRoute),
+        M(Metric::SdcProgression),
+        C(
+            "replaced_actions",
+            Field::U32(|r| r.metrics.replaced_actions, |r, v| r.metrics.replaced_actions = v),
+        ),
+        C(
+            "clipped_actions",
+            Field::U32(|r| r.metrics.clipped_actions, |r, v| r.metrics.clipped_actions = v),
+        ),
+        M(Metric::Flagged),
+    ]
+};
+
+/// The columns of [`episodes_frame`], in order: [`EPISODE_LAYOUT`], then
+/// every metric it does not place, in [`METRICS`] order.
+pub fn episode_columns() -> Vec<EpisodeColumn> {
+    let mut cols = EPISODE_LAYOUT.to_vec();
+    for def in &METRICS {
+        if !EPISODE_LAYOUT
+            .iter()
+            .any(|c| matches!(c, EpisodeColumn::Metric(m) if *m == def.metric))
+        {
+            cols.push(EpisodeColumn::Metric(def.metric));
+        }
+    }
+    cols
+}
+
+/// The names of [`episode_columns`], in order.
+pub fn episode_column_names() -> Vec<&'static str> {
+    episode_columns().iter().map(EpisodeColumn::name).collect()
+}
+
+/// How a `StepRecord` field is written to its steps column and read back.
+#[derive(Clone, Copy)]
+pub enum StepField {
+    U32(fn(&StepRecord) -> u32, fn(&mut StepRecord, u32)),
+    F64(fn(&StepRecord) -> f64, fn(&mut StepRecord, f64)),
+    Bool(fn(&StepRecord) -> bool, fn(&mut StepRecord, bool)),
+    /// A non-finite value is stored as null.
+    OptF64(fn(&StepRecord) -> Option<f64>, fn(&mut StepRecord, Option<f64>)),
+}
+
+/// One column of the steps frame: a key of the step's episode (a record
+/// field) or a field of the step.
+#[derive(Clone, Copy)]
+pub enum StepColumn {
+    Key(&'static str, Field),
+    Step(&'static str, StepField),
+}
+
+impl StepColumn {
+    pub fn name(&self) -> &'static str {
+        match self {
+            StepColumn::Key(name, _) | StepColumn::Step(name, _) => name,
+        }
+    }
+}
+
+/// The columns of [`steps_frame`], in order; `readback` restores the steps
+/// (and the keys that group them) through the same setters.
+pub const STEP_COLUMNS: &[StepColumn] = {
+    use StepColumn::{Key as K, Step as S};
+    &[
+        K("agent", Field::Str(|r| r.agent.clone(), |r, v| r.agent = v)),
+        K("agent_index", Field::U32(|r| r.agent_index, |r, v| r.agent_index = v)),
+        K(
+            "scenario_index",
+            Field::U32(|r| r.scenario_index, |r, v| r.scenario_index = v),
+        ),
+        K(
+            "scenario_id",
+            Field::Str(|r| r.scenario_id.clone(), |r, v| r.scenario_id = v),
+        ),
+        K("episode", Field::U32(|r| r.episode, |r, v| r.episode = v)),
+        S("step", StepField::U32(|s| s.step, |s, v| s.step = v)),
+        S("x", StepField::F64(|s| s.x, |s, v| s.x = v)),
+        S("y", StepField::F64(|s| s.y, |s, v| s.y = v)),
+        S("yaw", StepField::F64(|s| s.yaw, |s, v| s.yaw = v)),
+        S("vx", StepField::F64(|s| s.vx, |s, v| s.vx = v)),
+        S("vy", StepField::F64(|s| s.vy, |s, v| s.vy = v)),
+        S("accel", StepField::F64(|s| s.accel, |s, v| s.accel = v)),
+        S("curvature", StepField::F64(|s| s.curvature, |s, v| s.curvature = v)),
+        S("log_valid", StepField::Bool(|s| s.log_valid, |s, v| s.log_valid = v)),
+        S(
+            "log_divergence",
+            StepField::OptF64(|s| s.log_divergence, |s, v| s.log_divergence = v),
+        ),
+        S("overlap", StepField::Bool(|s| s.overlap, |s, v| s.overlap = v)),
+        S(
+            "edge_distance",
+            StepField::OptF64(|s| s.edge_distance, |s, v| s.edge_distance = v),
+        ),
+        S("offroad", StepField::Bool(|s| s.offroad, |s, v| s.offroad = v)),
+        S("infeasible", StepField::Bool(|s| s.infeasible, |s, v| s.infeasible = v)),
+        S("progress", StepField::F64(|s| s.progress, |s, v| s.progress = v)),
+        S(
+            "wrongway_distance",
+            StepField::OptF64(|s| s.wrongway_distance, |s, v| s.wrongway_distance = v),
+        ),
+        S(
+            "off_route_distance",
+            StepField::OptF64(|s| s.off_route_distance, |s, v| s.off_route_distance = v),
+        ),
+        S(
+            "progression",
+            StepField::OptF64(|s| s.progression, |s, v| s.progression = v),
+        ),
+    ]
+};
 
 fn finite(v: Option<f64>) -> Option<f64> {
     v.filter(|x| x.is_finite())
@@ -92,12 +242,12 @@ where
 /// float column for values (a non-finite value stored as null).
 fn metric_column(def: &MetricDef, records: &[EpisodeRecord]) -> Column {
     match def.reading {
-        Reading::Flag(f) => column(def.name, records.iter().map(|r| f(&r.metrics)).collect::<Vec<bool>>()),
-        Reading::MaybeFlag(f) => column(
+        Reading::Flag(f, _) => column(def.name, records.iter().map(|r| f(&r.metrics)).collect::<Vec<bool>>()),
+        Reading::MaybeFlag(f, _) => column(
             def.name,
             records.iter().map(|r| f(&r.metrics)).collect::<Vec<Option<bool>>>(),
         ),
-        Reading::Value(f) => column(
+        Reading::Value(f, _) => column(
             def.name,
             records
                 .iter()
@@ -107,53 +257,31 @@ fn metric_column(def: &MetricDef, records: &[EpisodeRecord]) -> Column {
     }
 }
 
-/// The column `name` of [`EPISODE_COLUMNS`] that is not a reported metric:
-/// the record's keys and the metrics' raw parts.
-fn record_column(name: &str, records: &[EpisodeRecord]) -> Option<Column> {
-    let u = |f: &dyn Fn(&EpisodeRecord) -> u32| records.iter().map(f).collect::<Vec<_>>();
-    let x = |f: &dyn Fn(&EpisodeRecord) -> f64| records.iter().map(f).collect::<Vec<_>>();
-    let s = |f: &dyn Fn(&EpisodeRecord) -> &str| records.iter().map(f).collect::<Vec<_>>();
-    Some(match name {
-        "agent" => column(name, s(&|r| r.agent.as_str())),
-        "agent_index" => column(name, u(&|r| r.agent_index)),
-        "scenario_index" => column(name, u(&|r| r.scenario_index)),
-        "scenario_id" => column(name, s(&|r| r.scenario_id.as_str())),
-        "source" => column(name, s(&|r| r.source.as_str())),
-        "episode" => column(name, u(&|r| r.episode)),
-        "seed" => column(name, records.iter().map(|r| r.seed).collect::<Vec<u64>>()),
-        "tags" => {
-            let tags: Vec<String> = records.iter().map(|r| r.tags.join(",")).collect();
-            column(name, tags.iter().map(String::as_str).collect::<Vec<&str>>())
+/// The column `name` of a record field over `records`.
+fn field_column(name: &str, field: Field, records: &[EpisodeRecord]) -> Column {
+    match field {
+        Field::Str(get, _) => {
+            let values: Vec<String> = records.iter().map(get).collect();
+            column(name, values.iter().map(String::as_str).collect::<Vec<&str>>())
         }
-        "num_steps" => column(name, u(&|r| r.metrics.num_steps)),
-        "first_collision_step" => column(
-            name,
-            records
-                .iter()
-                .map(|r| r.metrics.first_collision_step)
-                .collect::<Vec<Option<u32>>>(),
-        ),
-        "max_offroad_distance" => column(name, x(&|r| r.metrics.max_offroad_distance)),
-        "progress" => column(name, x(&|r| r.metrics.progress)),
-        "log_progress" => column(name, x(&|r| r.metrics.log_progress)),
-        "replaced_actions" => column(name, u(&|r| r.metrics.replaced_actions)),
-        "clipped_actions" => column(name, u(&|r| r.metrics.clipped_actions)),
-        _ => return None,
-    })
+        Field::U32(get, _) => column(name, records.iter().map(get).collect::<Vec<u32>>()),
+        Field::OptU32(get, _) => column(name, records.iter().map(get).collect::<Vec<Option<u32>>>()),
+        Field::U64(get, _) => column(name, records.iter().map(get).collect::<Vec<u64>>()),
+        Field::F64(get, _) => column(name, records.iter().map(get).collect::<Vec<f64>>()),
+    }
 }
 
-/// One row per episode, in the order given. Columns: [`EPISODE_COLUMNS`]
+/// One row per episode, in the order given. Columns: [`episode_columns`]
 /// (the key fields, tags joined by ",", every `EpisodeMetrics` field and
 /// every metric of [`METRICS`], read as its row says).
 pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
-    let columns = EPISODE_COLUMNS
+    let columns = episode_columns()
         .iter()
-        .map(|&name| match METRICS.iter().find(|d| d.name == name) {
-            Some(def) => Ok(metric_column(def, records)),
-            None => record_column(name, records)
-                .ok_or_else(|| ReportError::Records(format!("episodes column `{name}` has no reader"))),
+        .map(|c| match *c {
+            EpisodeColumn::Field(name, field) => field_column(name, field, records),
+            EpisodeColumn::Metric(m) => metric_column(m.def(), records),
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<Vec<_>>();
     Ok(DataFrame::new(records.len(), columns)?)
 }
 
@@ -165,61 +293,40 @@ pub fn steps_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
         .iter()
         .flat_map(|r| r.steps.iter().map(move |s| (r, s)))
         .collect();
-    let f = |g: &dyn Fn(&harness_core::StepRecord) -> f64| rows.iter().map(|(_, s)| g(s)).collect::<Vec<_>>();
-    let b = |g: &dyn Fn(&harness_core::StepRecord) -> bool| rows.iter().map(|(_, s)| g(s)).collect::<Vec<_>>();
-    let columns = vec![
-        column("agent", rows.iter().map(|(r, _)| r.agent.as_str()).collect::<Vec<_>>()),
-        column(
-            "agent_index",
-            rows.iter().map(|(r, _)| r.agent_index).collect::<Vec<_>>(),
-        ),
-        column(
-            "scenario_index",
-            rows.iter().map(|(r, _)| r.scenario_index).collect::<Vec<_>>(),
-        ),
-        column(
-            "scenario_id",
-            rows.iter().map(|(r, _)| r.scenario_id.as_str()).collect::<Vec<_>>(),
-        ),
-        column("episode", rows.iter().map(|(r, _)| r.episode).collect::<Vec<_>>()),
-        column("step", rows.iter().map(|(_, s)| s.step).collect::<Vec<_>>()),
-        column("x", f(&|s| s.x)),
-        column("y", f(&|s| s.y)),
-        column("yaw", f(&|s| s.yaw)),
-        column("vx", f(&|s| s.vx)),
-        column("vy", f(&|s| s.vy)),
-        column("accel", f(&|s| s.accel)),
-        column("curvature", f(&|s| s.curvature)),
-        column("log_valid", b(&|s| s.log_valid)),
-        column(
-            "log_divergence",
-            rows.iter().map(|(_, s)| finite(s.log_divergence)).collect::<Vec<_>>(),
-        ),
-        column("overlap", b(&|s| s.overlap)),
-        column(
-            "edge_distance",
-            rows.iter().map(|(_, s)| finite(s.edge_distance)).collect::<Vec<_>>(),
-        ),
-        column("offroad", b(&|s| s.offroad)),
-        column("infeasible", b(&|s| s.infeasible)),
-        column("progress", f(&|s| s.progress)),
-        column(
-            "wrongway_distance",
-            rows.iter()
-                .map(|(_, s)| finite(s.wrongway_distance))
-                .collect::<Vec<_>>(),
-        ),
-        column(
-            "off_route_distance",
-            rows.iter()
-                .map(|(_, s)| finite(s.off_route_distance))
-                .collect::<Vec<_>>(),
-        ),
-        column(
-            "progression",
-            rows.iter().map(|(_, s)| finite(s.progression)).collect::<Vec<_>>(),
-        ),
-    ];
+    let columns = STEP_COLUMNS
+        .iter()
+        .map(|c| match *c {
+            StepColumn::Key(name, Field::Str(get, _)) => {
+                let values: Vec<String> = rows.iter().map(|(r, _)| get(r)).collect();
+                column(name, values.iter().map(String::as_str).collect::<Vec<&str>>())
+            }
+            StepColumn::Key(name, Field::U32(get, _)) => {
+                column(name, rows.iter().map(|(r, _)| get(r)).collect::<Vec<u32>>())
+            }
+            StepColumn::Key(name, Field::OptU32(get, _)) => {
+                column(name, rows.iter().map(|(r, _)| get(r)).collect::<Vec<Option<u32>>>())
+            }
+            StepColumn::Key(name, Field::U64(get, _)) => {
+                column(name, rows.iter().map(|(r, _)| get(r)).collect::<Vec<u64>>())
+            }
+            StepColumn::Key(name, Field::F64(get, _)) => {
+                column(name, rows.iter().map(|(r, _)| get(r)).collect::<Vec<f64>>())
+            }
+            StepColumn::Step(name, StepField::U32(get, _)) => {
+                column(name, rows.iter().map(|(_, s)| get(s)).collect::<Vec<u32>>())
+            }
+            StepColumn::Step(name, StepField::F64(get, _)) => {
+                column(name, rows.iter().map(|(_, s)| get(s)).collect::<Vec<f64>>())
+            }
+            StepColumn::Step(name, StepField::Bool(get, _)) => {
+                column(name, rows.iter().map(|(_, s)| get(s)).collect::<Vec<bool>>())
+            }
+            StepColumn::Step(name, StepField::OptF64(get, _)) => column(
+                name,
+                rows.iter().map(|(_, s)| finite(get(s))).collect::<Vec<Option<f64>>>(),
+            ),
+        })
+        .collect::<Vec<_>>();
     Ok(DataFrame::new(rows.len(), columns)?)
 }
 
@@ -273,7 +380,7 @@ mod tests {
         let df = episodes_frame(&recs).unwrap();
         assert_eq!(df.height(), recs.len());
         let names: Vec<String> = df.get_column_names().iter().map(|s| s.to_string()).collect();
-        assert_eq!(names, EPISODE_COLUMNS);
+        assert_eq!(names, episode_column_names());
         let agents = df.column("agent").unwrap().str().unwrap();
         for (i, r) in recs.iter().enumerate() {
             assert_eq!(agents.get(i), Some(r.agent.as_str()));
@@ -288,6 +395,45 @@ mod tests {
     }
 
     #[test]
+    fn episode_columns_keep_their_published_order() {
+        // Outside tools read these by name; the order is part of the file.
+        let published = [
+            "agent",
+            "agent_index",
+            "scenario_index",
+            "scenario_id",
+            "source",
+            "episode",
+            "seed",
+            "tags",
+            "num_steps",
+            "log_ade",
+            "log_fde",
+            "collision",
+            "at_fault_collision",
+            "first_collision_step",
+            "offroad",
+            "max_offroad_distance",
+            "kinematic_infeasible",
+            "progress",
+            "log_progress",
+            "progress_ratio",
+            "stuck",
+            "sdc_wrongway",
+            "sdc_off_route",
+            "sdc_progression",
+            "replaced_actions",
+            "clipped_actions",
+            "flagged",
+        ];
+        assert_eq!(episode_column_names(), published);
+        // Every metric has its column, once.
+        for def in &METRICS {
+            assert_eq!(published.iter().filter(|n| **n == def.name).count(), 1, "{}", def.name);
+        }
+    }
+
+    #[test]
     fn non_finite_optional_metrics_become_null() {
         let mut recs = records();
         recs[0].metrics.log_ade = Some(f64::NAN);
@@ -299,7 +445,7 @@ mod tests {
     fn empty_records_give_empty_frames() {
         let df = episodes_frame(&[]).unwrap();
         assert_eq!(df.height(), 0);
-        assert_eq!(df.width(), EPISODE_COLUMNS.len());
+        assert_eq!(df.width(), episode_columns().len());
         let st = steps_frame(&[]).unwrap();
         assert_eq!(st.height(), 0);
         assert_eq!(st.width(), STEP_COLUMNS.len());
@@ -314,7 +460,34 @@ mod tests {
         let df = steps_frame(&recs).unwrap();
         assert_eq!(df.height(), n);
         let names: Vec<String> = df.get_column_names().iter().map(|s| s.to_string()).collect();
-        assert_eq!(names, STEP_COLUMNS);
+        assert_eq!(names, STEP_COLUMNS.iter().map(StepColumn::name).collect::<Vec<_>>());
+        // The published order (outside tools read these files).
+        let published = [
+            "agent",
+            "agent_index",
+            "scenario_index",
+            "scenario_id",
+            "episode",
+            "step",
+            "x",
+            "y",
+            "yaw",
+            "vx",
+            "vy",
+            "accel",
+            "curvature",
+            "log_valid",
+            "log_divergence",
+            "overlap",
+            "edge_distance",
+            "offroad",
+            "infeasible",
+            "progress",
+            "wrongway_distance",
+            "off_route_distance",
+            "progression",
+        ];
+        assert_eq!(names, published);
     }
 
     #[test]

@@ -52,7 +52,7 @@ pub struct RecordingStats {
 
 /// What a recording holds for replay.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Recording {
+pub struct EpisodeRecording {
     pub meta: EpisodeMeta,
     pub scene: Scene,
     pub decisions: Vec<DecisionTrace>,
@@ -427,7 +427,7 @@ mod erased {
 
 /// Reads what replay needs from the recording at `path`. A malformed or
 /// foreign file is an error naming the file, never a panic.
-pub fn read_recording(path: &Path) -> Result<Recording, VizError> {
+pub fn read_recording(path: &Path) -> Result<EpisodeRecording, VizError> {
     let p = path.display().to_string();
     let bad = |m: String| VizError::BadRecording {
         path: p.clone(),
@@ -443,7 +443,7 @@ pub fn read_recording(path: &Path) -> Result<Recording, VizError> {
     let messages = read_messages(&bytes, &p).map_err(|e| bad(e.to_string()))?;
     let (mut meta, mut scene, mut decisions) = (None, None, Vec::new());
     for (k, (topic, _, data)) in messages.iter().enumerate() {
-        let what = |e: String| bad(format!("message {k} on {topic}: {e}"));
+        let what = |e: harness_scenarios::mcap_corpus::JsonError| bad(format!("message {k} on {topic}: {e}"));
         match topic.as_str() {
             EPISODE_TOPIC => meta = Some(decode_json::<EpisodeMeta>(data).map_err(what)?),
             SCENE_TOPIC => scene = Some(decode_json::<Scene>(data).map_err(what)?),
@@ -455,10 +455,10 @@ pub fn read_recording(path: &Path) -> Result<Recording, VizError> {
     let scene = scene.ok_or_else(|| bad(format!("no {SCENE_TOPIC} message")))?;
     // Chunks may interleave channels; decisions are replayed in step order.
     decisions.sort_by_key(|d| d.step);
-    Ok(Recording { meta, scene, decisions })
+    Ok(EpisodeRecording { meta, scene, decisions })
 }
 
-impl Recording {
+impl EpisodeRecording {
     /// Re-runs the episode from the recording alone.
     pub fn replay(&self, path: &Path) -> Result<EpisodeTrace, VizError> {
         crate::trace::replay(&self.meta, &self.scene, &self.decisions).map_err(|e| VizError::Replay {

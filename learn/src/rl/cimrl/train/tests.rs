@@ -1,0 +1,224 @@
+//! Training tests: byte-identical reruns, well-formed episodes, chunked
+//! and distributed collection giving the same bytes, resumption.
+
+use super::*;
+use crate::bc::BcGenerator;
+use crate::bc::model::BcModelConfig;
+use crate::encoding::EncoderConfig;
+use crate::rl::candidates::PriorKind;
+use crate::rl::nn::module_bytes;
+use harness_core::rng::{HarnessRng, derive_rng};
+use harness_scenarios::generate_scene;
+use sha2::{Digest, Sha256};
+
+fn tiny() -> CimrlConfig {
+    CimrlConfig {
+        scenes: 6,
+        eval_scenes: 4,
+        priors: PriorKind::BcHeuristic,
+        max_candidates: 12,
+        encoder: EncoderConfig {
+            max_agents: 4,
+            max_polylines: 8,
+            ..EncoderConfig::default()
+        },
+        hidden: 16,
+        iterations: 3,
+        episodes_per_iteration: 6,
+        updates_per_iteration: 3,
+        batch_episodes: 4,
+        buffer_episodes: 40,
+        warmup_iterations: 1,
+        eval_every: 3,
+        checkpoint_every: 100,
+        ..CimrlConfig::default()
+    }
+}
+
+fn priors(cfg: &CimrlConfig) -> Priors {
+    let bc = BcModelConfig {
+        hidden: 16,
+        ..BcModelConfig::default()
+    };
+    Priors::new(
+        cfg.priors,
+        BcGenerator::new("bc", bc.init(5, &Device::flex()), bc),
+        cfg.lattice.clone(),
+        cfg.max_candidates,
+    )
+}
+
+fn digest(net: &CimrlNet) -> String {
+    let bytes = module_bytes(net).unwrap();
+    harness_core::fsio::hex(&Sha256::digest(&bytes))
+}
+
+#[test]
+fn a_short_training_is_byte_identical_twice() {
+    let cfg = tiny();
+    let a = train(&cfg, &|| priors(&cfg), None, false, None).unwrap();
+    let b = train(&cfg, &|| priors(&cfg), None, false, None).unwrap();
+    assert_eq!(digest(&a.net), digest(&b.net));
+    assert_eq!(a.curve, b.curve);
+    assert_eq!(
+        a.updates, 9,
+        "3 updates per iteration, from the end of the warm-up collection on"
+    );
+    assert!(a.env_steps > 0);
+    // The curve has one row per iteration and an evaluation at the end.
+    assert_eq!(a.curve.rows.len(), 3);
+    assert!(a.curve.rows[2][11].is_some() && a.curve.rows[1][11].is_none());
+    // Different seed, different weights.
+    let other = CimrlConfig {
+        seed: 12,
+        ..cfg.clone()
+    };
+    let c = train(&other, &|| priors(&other), None, false, None).unwrap();
+    assert_ne!(digest(&a.net), digest(&c.net));
+}
+
+#[test]
+fn collected_episodes_are_whole_and_well_formed() {
+    let cfg = tiny();
+    let policy = CimrlPolicy::new(cfg.net().init(1, &Device::flex()), cfg.clone(), priors(&cfg));
+    let scenes: Vec<Scene> = (0..4).map(|i| generate_scene(&cfg.procedural, 3, i)).collect();
+    let mut rngs: Vec<HarnessRng> = scenes.iter().map(|s| derive_rng(1, &s.id, 0, "t")).collect();
+    let eps = collect(&policy, &scenes, &mut rngs, SimConfig::default(), false).unwrap();
+    assert_eq!(eps.len(), 4);
+    for e in &eps {
+        match e.end {
+            // 16 decisions + the bootstrap state.
+            EpisodeEnd::TimeLimit => assert_eq!(e.steps.len(), 17),
+            EpisodeEnd::Violation => {
+                assert!(e.collided || e.offroad);
+                assert_eq!(e.steps.last().unwrap().cost, 1.0);
+            }
+        }
+        for s in &e.steps {
+            assert!(s.action < s.candidates() && s.candidates() <= cfg.max_candidates);
+            assert!(s.features.len() % CAND_DIM == 0);
+        }
+        let costs = e.steps.iter().filter(|s| s.cost > 0.0).count();
+        assert!(costs <= 1, "a violation ends the episode");
+    }
+}
+
+fn episode_bits(e: &StoredEpisode) -> Vec<u64> {
+    let mut v = vec![
+        e.end as u64,
+        e.collided as u64,
+        e.offroad as u64,
+        e.progress_m.to_bits(),
+        e.reward.to_bits(),
+    ];
+    for s in &e.steps {
+        v.extend(s.state.flat().iter().map(|x| x.to_bits() as u64));
+        v.extend(s.features.iter().map(|x| x.to_bits() as u64));
+        v.extend([
+            s.action as u64,
+            s.reward.to_bits() as u64,
+            s.cost.to_bits() as u64,
+            s.acting as u64,
+        ]);
+    }
+    v
+}
+
+#[test]
+fn a_chunk_collected_alone_matches_the_full_iteration() {
+    let cfg = CimrlConfig {
+        episodes_per_iteration: 20,
+        ..tiny()
+    };
+    assert_eq!(chunks_per_iteration(&cfg), 3);
+    let policy = CimrlPolicy::new(cfg.net().init(3, &Device::flex()), cfg.clone(), priors(&cfg));
+    let scenes = cfg.scene_set().unwrap();
+    for it in [0, 1] {
+        let all = collect_chunks(&policy, &scenes, it, &[0, 1, 2]).unwrap();
+        assert_eq!(all.len(), 20);
+        let mut alone = collect_chunks(&policy, &scenes, it, &[2]).unwrap();
+        let mut first = collect_chunks(&policy, &scenes, it, &[1, 0]).unwrap();
+        // [1, 0] comes back in that order: chunk 1 (8..16), then chunk 0.
+        let chunk0 = first.split_off(8);
+        let pieced: Vec<StoredEpisode> = chunk0.into_iter().chain(first).chain(alone.drain(..)).collect();
+        let a: Vec<_> = all.iter().map(episode_bits).collect();
+        let b: Vec<_> = pieced.iter().map(episode_bits).collect();
+        assert_eq!(a, b, "iteration {it}");
+    }
+}
+
+#[test]
+fn a_distributed_training_is_byte_identical_to_train() {
+    use crate::rl::episodes_io::{
+        Expected, ShardHeader, assemble, check_shard, decode_shard, encode_shard, sha256, shard_chunks, shard_episodes,
+    };
+    let cfg = CimrlConfig {
+        episodes_per_iteration: 20,
+        ..tiny()
+    };
+    let local = train(&cfg, &|| priors(&cfg), None, false, None).unwrap();
+    let key = key(&cfg);
+    let mut learner = Learner::new(&cfg, None).unwrap();
+    let scenes = cfg.scene_set().unwrap();
+    while !learner.done() {
+        let it = learner.iteration();
+        let weights = learner.weights_for_iteration(it).unwrap();
+        assert!(learner.weights_for_iteration(it + 1).is_err());
+        let w = sha256(&weights);
+        let n = 2;
+        let shards: Vec<Vec<StoredEpisode>> = (0..n)
+            .map(|k| {
+                // What an actor does: weights from bytes, its chunks, a file.
+                let policy = policy_from_weights(&cfg, weights.clone(), priors(&cfg)).unwrap();
+                let eps = collect_chunks(&policy, &scenes, it, &shard_chunks(&cfg, k, n)).unwrap();
+                let header = ShardHeader {
+                    key: key.clone(),
+                    iteration: it as u64,
+                    shard_index: k,
+                    shard_count: n,
+                    episodes_per_iteration: cfg.episodes_per_iteration as u64,
+                    weights_sha256: w,
+                    indices: shard_episodes(&cfg, k, n),
+                };
+                let bytes = encode_shard(&header, &eps).unwrap();
+                let (h, back) = decode_shard(&bytes).unwrap();
+                let x = Expected {
+                    cfg: &cfg,
+                    key: &key,
+                    iteration: it as u64,
+                    shard_index: k,
+                    shard_count: n,
+                    weights_sha256: w,
+                };
+                check_shard(&h, &back, &x).unwrap();
+                back
+            })
+            .collect();
+        let eps = assemble(&cfg, shards).unwrap();
+        learner.ingest_and_update(it, eps, &|| priors(&cfg)).unwrap();
+    }
+    let dist = learner.finish();
+    assert_eq!(digest(&dist.net), digest(&local.net));
+    assert_eq!(dist.curve.csv(), local.curve.csv());
+    assert_eq!((dist.env_steps, dist.updates), (local.env_steps, local.updates));
+}
+
+#[test]
+fn a_stopped_training_resumes_from_its_partial_checkpoint() {
+    let dir = std::env::temp_dir().join(format!("harness-cimrl-resume-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("cimrl.bpk");
+    let cfg = tiny();
+    let first = train(&cfg, &|| priors(&cfg), Some(&path), false, Some(2)).unwrap();
+    assert_eq!(first.curve.rows.len(), 2);
+    assert!(dir.join("cimrl.partial.json").exists());
+    let resumed = train(&cfg, &|| priors(&cfg), Some(&path), false, None).unwrap();
+    assert_eq!(resumed.resumed_from, Some(2));
+    assert_eq!(resumed.curve.rows.len(), 3);
+    // (Compared as CSV: the JSON of the partial may round the last bit.)
+    let head = |c: &Curve| c.csv().lines().take(3).collect::<Vec<_>>().join("\n");
+    assert_eq!(head(&resumed.curve), head(&first.curve));
+    assert_eq!(resumed.updates, 9);
+    assert!(!dir.join("cimrl.partial.json").exists(), "partials removed when done");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -52,6 +52,18 @@ fn episodes_digest(eps: &[StoredEpisode]) -> String {
     h.finalize().iter().take(8).map(|b| format!("{b:02x}")).collect()
 }
 
+/// SHA-256 of a module's checkpoint bytes: equal digests after the same
+/// updates mean an update change kept the same bytes.
+fn weights_digest<M: burn::module::Module>(m: &M) -> String {
+    use sha2::{Digest, Sha256};
+    let bytes = harness_learn::rl::nn::module_bytes(m).expect("weights");
+    Sha256::digest(&bytes)
+        .iter()
+        .take(8)
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 fn pools() -> Vec<(String, rayon::ThreadPool)> {
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut v = vec![1];
@@ -101,7 +113,11 @@ fn cimrl(c: &mut Criterion) {
                 .collect();
             tr.update(&picks, &mut optim).expect("update");
         }
-        eprintln!("{n} updates in {:.3} s", started.elapsed().as_secs_f64());
+        eprintln!(
+            "{n} updates in {:.3} s, online weights sha256 {}",
+            started.elapsed().as_secs_f64(),
+            weights_digest(&tr.online)
+        );
         return;
     }
     let mut g = c.benchmark_group("cimrl");
@@ -155,9 +171,10 @@ fn bc(c: &mut Criterion) {
             .install(|| harness_learn::bc::train::train(&cfg, None))
             .expect("bc training");
         eprintln!(
-            "bc/{name}: {:.0} samples/s ({:.1} Adam steps/s at batch 64)",
+            "bc/{name}: {:.0} samples/s ({:.1} Adam steps/s at batch 64), weights sha256 {}",
             t.samples_per_second,
-            t.samples_per_second / 64.0
+            t.samples_per_second / 64.0,
+            weights_digest(&t.model)
         );
     }
 }
@@ -182,6 +199,28 @@ fn sac(c: &mut Criterion) {
         let mut optim_critic = AdamConfig::new().init();
         let mut optim_actor = AdamConfig::new().init();
         let mut rng = rng_from_seed(mix(&[13, 256]));
+        if let Some(n) = std::env::var("THROUGHPUT_FIXED_UPDATES")
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+        {
+            let started = std::time::Instant::now();
+            for _ in 0..n {
+                let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % rows) as usize).collect();
+                let current = nets.take().expect("networks");
+                let (next, _) = pool
+                    .install(|| tr.update(current, &picks, &mut rng, &mut optim_critic, &mut optim_actor))
+                    .expect("update");
+                nets = Some(next);
+            }
+            let n_ = nets.as_ref().expect("networks");
+            eprintln!(
+                "sac/{name}: {n} updates in {:.3} s, weights sha256 {} {}",
+                started.elapsed().as_secs_f64(),
+                weights_digest(&n_.net),
+                weights_digest(&n_.target)
+            );
+            continue;
+        }
         g.bench_function(format!("update/{name}"), |b| {
             b.iter(|| {
                 let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % rows) as usize).collect();

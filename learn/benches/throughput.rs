@@ -235,5 +235,38 @@ fn sac(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, cimrl, sac, bc);
+/// The achieved f32 matmul rate of the Flex backend on one core and on
+/// every core, for a large square product and for the learners' typical
+/// shapes (rows x 64 x 64 as in CIMRL, rows x 128 x 128 as in BC): the
+/// ceiling the learners' FLOP counts are compared against.
+fn matmul_rate(c: &mut Criterion) {
+    let _ = c;
+    let d = Device::flex();
+    for (name, pool) in pools() {
+        for (m, k, n) in [(1024, 1024, 1024), (6000, 64, 64), (4096, 128, 128)] {
+            let a = Tensor::<2>::from_data(
+                TensorData::new((0..m * k).map(|i| (i % 97) as f32 * 0.01).collect::<Vec<f32>>(), [m, k]),
+                &d,
+            );
+            let b = Tensor::<2>::from_data(
+                TensorData::new((0..k * n).map(|i| (i % 89) as f32 * 0.01).collect::<Vec<f32>>(), [k, n]),
+                &d,
+            );
+            let reps = (4e9 / (2.0 * (m * k * n) as f64)).ceil() as usize;
+            let started = std::time::Instant::now();
+            pool.install(|| {
+                for _ in 0..reps {
+                    let _ = a.clone().matmul(b.clone()).into_data();
+                }
+            });
+            let secs = started.elapsed().as_secs_f64();
+            eprintln!(
+                "matmul/{name} {m}x{k}x{n}: {:.1} GFLOP/s",
+                2.0 * (m * k * n) as f64 * reps as f64 / secs / 1e9
+            );
+        }
+    }
+}
+
+criterion_group!(benches, cimrl, sac, bc, matmul_rate);
 criterion_main!(benches);

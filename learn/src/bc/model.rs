@@ -164,31 +164,46 @@ pub struct BcInput {
 }
 
 impl BcInput {
-    /// Stacks encodings (all from the same `cfg`) into one batch.
+    /// Stacks encodings into the batch tensors. The object and map-chunk
+    /// sets are cut after the batch's last real element (at least one
+    /// row): the rows dropped are padding in every element of the batch,
+    /// whose masked outputs are 0, and the max-pool over non-negative ReLU
+    /// outputs is the same with or without them. The shapes are then
+    /// `[B, K', _]` and `[B, L', _]` with `K' <= K`, `L' <= L`.
     pub fn from_encoded(cfg: &EncoderConfig, batch: &[&Encoded], device: &Device) -> Self {
         let b = batch.len();
-        let (k, l) = (cfg.max_agents, cfg.max_polylines);
-        let cat = |part: fn(&Encoded) -> &[f32]| -> Vec<f32> {
-            let mut v = Vec::with_capacity(b * part(batch[0]).len());
+        let used = |mask: fn(&Encoded) -> &[f32], cap: usize| -> usize {
+            batch
+                .iter()
+                .map(|e| mask(e).iter().rposition(|m| *m != 0.0).map_or(0, |i| i + 1))
+                .max()
+                .unwrap_or(0)
+                .clamp(1, cap.max(1))
+        };
+        let k = used(|e| &e.agent_mask, cfg.max_agents);
+        let l = used(|e| &e.map_mask, cfg.max_polylines);
+        let cat = |part: fn(&Encoded) -> &[f32], rows: usize, width: usize| -> Vec<f32> {
+            let n = rows * width;
+            let mut v = Vec::with_capacity(b * n);
             for e in batch {
-                v.extend_from_slice(part(e));
+                v.extend_from_slice(&part(e)[..n]);
             }
             v
         };
         let t2 = |v: Vec<f32>, d: usize| Tensor::<2>::from_data(TensorData::new(v, [b, d]), device);
         let t3 = |v: Vec<f32>, n: usize, d: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, d]), device);
+        let (ego, agent, map, cv) = (cfg.ego_dim(), cfg.agent_dim(), cfg.map_dim(), 2);
         Self {
-            ego: t2(cat(|e| &e.ego), cfg.ego_dim()),
-            agents: t3(cat(|e| &e.agents), k, cfg.agent_dim()),
-            agent_mask: t3(cat(|e| &e.agent_mask), k, 1),
-            map: t3(cat(|e| &e.map), l, cfg.map_dim()),
-            map_mask: t3(cat(|e| &e.map_mask), l, 1),
-            cv: t2(cat(|e| &e.cv), 2),
+            ego: t2(cat(|e| &e.ego, 1, ego), ego),
+            agents: t3(cat(|e| &e.agents, k, agent), k, agent),
+            agent_mask: t3(cat(|e| &e.agent_mask, k, 1), k, 1),
+            map: t3(cat(|e| &e.map, l, map), l, map),
+            map_mask: t3(cat(|e| &e.map_mask, l, 1), l, 1),
+            cv: t2(cat(|e| &e.cv, 1, cv), cv),
         }
     }
 }
 
-/// The network's output (see `# Shapes`).
 #[derive(Clone, Debug)]
 pub struct BcOutput {
     pub traj: Tensor<4>,

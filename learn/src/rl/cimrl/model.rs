@@ -148,7 +148,7 @@ impl CimrlNet {
         if let Some(bias) = &self.joint1.bias {
             s = s + bias.val().unsqueeze::<2>();
         }
-        a.matmul(w_cand.unsqueeze::<3>()) + s.reshape([b, 1, h])
+        burn::tensor::module::linear(a, w_cand, None) + s.reshape([b, 1, h])
     }
 
     /// `prior_weight * ln p` per candidate, `p` the prior's probability

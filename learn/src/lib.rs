@@ -7,6 +7,7 @@
 //! `BuildContext` and generic train-or-load (`registry`). burn lives only
 //! here; harness-core and harness-agents stay free of it.
 
+pub mod allocator;
 pub mod artifacts;
 pub mod bc;
 pub mod encoding;

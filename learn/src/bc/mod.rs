@@ -35,6 +35,7 @@ pub struct BcGenerator {
 impl BcGenerator {
     /// `model` must live on `Device::flex()` (not autodiff).
     pub fn new(name: &str, model: BcModel, cfg: BcModelConfig) -> Self {
+        crate::allocator::tune_allocator();
         Self {
             name: name.to_string(),
             model,

@@ -154,6 +154,7 @@ pub fn train_resumable(
 ) -> Result<TrainOutcome, LearnError> {
     cfg.validate().map_err(LearnError::Config)?;
     let key = cfg.key();
+    crate::allocator::tune_allocator();
     let (train_set, val_set) = datasets(cfg)?;
     if train_set.is_empty() {
         return Err(LearnError::NoExamples);

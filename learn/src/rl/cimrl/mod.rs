@@ -293,6 +293,7 @@ pub struct CimrlPolicy {
 impl CimrlPolicy {
     /// `net` must live on `Device::flex()` (not autodiff).
     pub fn new(net: CimrlNet, cfg: CimrlConfig, priors: Priors) -> Self {
+        crate::allocator::tune_allocator();
         Self {
             net,
             cfg,

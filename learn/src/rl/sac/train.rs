@@ -421,6 +421,7 @@ fn bc_loss(mean: Tensor<2>, rows: &[&Transition], dagger: DaggerLabels, device: 
 
 impl Trainer {
     pub fn new(cfg: SacConfig) -> Result<(Self, Nets), LearnError> {
+        crate::allocator::tune_allocator();
         let scenes = Arc::new(cfg.scene_set()?);
         let device = Device::flex().autodiff();
         let net = cfg.net().init(cfg.seed, &device);

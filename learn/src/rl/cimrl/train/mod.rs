@@ -146,6 +146,7 @@ pub const CURVE_COLUMNS: &[&str] = &[
 
 impl Trainer {
     pub fn new(cfg: CimrlConfig) -> Result<Self, LearnError> {
+        crate::allocator::tune_allocator();
         let scenes = std::sync::Arc::new(cfg.scene_set()?);
         let device = Device::flex().autodiff();
         let net = cfg.net();

@@ -11,7 +11,7 @@ use harness_core::rng::{mix, rng_from_seed};
 use harness_learn::bc::BcGenerator;
 use harness_learn::rl::candidates::{PriorKind, Priors};
 use harness_learn::rl::cimrl::CimrlConfig;
-use harness_learn::rl::cimrl::train::{StoredEpisode, Trainer};
+use harness_learn::rl::cimrl::train::{StoredEpisode, StoredStep, Trainer};
 use rand::Rng;
 use std::time::Duration;
 
@@ -64,6 +64,37 @@ fn weights_digest<M: burn::module::Module>(m: &M) -> String {
         .collect()
 }
 
+/// Multiply-adds of one CIMRL forward over a batch of whole episodes, as
+/// the network runs it: the state encoder once per row (objects and map
+/// chunks cut after the batch's last real one, as `BcInput` does), the
+/// action encoder, the joint layers and both heads per candidate slot
+/// (`n_max` per row, padding included), the joint layer's state half once
+/// per row.
+fn forward_macs(cfg: &CimrlConfig, eps: &[&StoredEpisode]) -> f64 {
+    use harness_learn::rl::candidates::CAND_DIM;
+    let e = &cfg.encoder;
+    let h = cfg.hidden as f64;
+    let rows: Vec<_> = eps.iter().flat_map(|e| e.steps.iter()).collect();
+    let used = |m: &dyn Fn(&StoredStep) -> &[f32]| {
+        rows.iter()
+            .map(|r| m(r).iter().rposition(|v| *v != 0.0).map_or(0, |i| i + 1))
+            .max()
+            .unwrap_or(0)
+            .max(1) as f64
+    };
+    let k = used(&|r| &r.state.agent_mask);
+    let l = used(&|r| &r.state.map_mask);
+    let n_max = rows.iter().map(|r| r.candidates()).max().unwrap_or(1) as f64;
+    let state = e.ego_dim() as f64 * h
+        + h * h
+        + k * (e.agent_dim() as f64 * h + h * h)
+        + l * (e.map_dim() as f64 * h + h * h)
+        + 3.0 * h * h
+        + h * h;
+    let cand = CAND_DIM as f64 * h + 3.0 * h * h + 4.0 * h;
+    rows.len() as f64 * (state + n_max * cand)
+}
+
 fn pools() -> Vec<(String, rayon::ThreadPool)> {
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut v = vec![1];
@@ -107,16 +138,24 @@ fn cimrl(c: &mut Criterion) {
         let mut optim = AdamConfig::new().init();
         let mut rng = rng_from_seed(mix(&[7, 15]));
         let started = std::time::Instant::now();
+        let mut macs = 0.0;
         for _ in 0..n {
             let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
                 .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
                 .collect();
+            macs += forward_macs(&cfg, &picks);
             tr.update(&picks, &mut optim).expect("update");
         }
+        let secs = started.elapsed().as_secs_f64();
+        // Forward + backward (about twice the forward) of the online net
+        // and the target net's forward: four forwards' worth.
         eprintln!(
-            "{n} updates in {:.3} s, online weights sha256 {}",
-            started.elapsed().as_secs_f64(),
-            weights_digest(&tr.online)
+            "{n} updates in {secs:.3} s, online weights sha256 {}; {:.0} M multiply-adds per forward, \
+             ~{:.2} GFLOP per update (4 forwards), {:.1} GFLOP/s achieved",
+            weights_digest(&tr.online),
+            macs / n as f64 / 1e6,
+            8.0 * macs / n as f64 / 1e9,
+            8.0 * macs / secs / 1e9
         );
         return;
     }

@@ -281,7 +281,10 @@ impl ArcPolyline {
             if !(p[0].is_finite() && p[1].is_finite()) {
                 continue;
             }
+            // (The squared test first: hypot only for points that may be
+            // repeats, the same ones are dropped.)
             if let Some(l) = points.last()
+                && (p[0] - l[0]).powi(2) + (p[1] - l[1]).powi(2) < 1e-12 * (1.0 + 1e-6)
                 && (p[0] - l[0]).hypot(p[1] - l[1]) < 1e-6
             {
                 continue;
@@ -311,13 +314,41 @@ impl ArcPolyline {
     }
 
     /// Orthogonal projection on the nearest segment (ends extend the line).
+    ///
+    /// Interior segments that cannot be nearer than the best so far are
+    /// skipped without being measured: every point of segments `k..j` lies
+    /// within arc length `s[j + 1] - s[k]` of point `k` (a chord is never
+    /// longer than its arc), so when that is below `|q - p_k| - best -
+    /// SKIP_MARGIN` none of them can win the strict `<` below. The margin
+    /// (1 um) dwarfs the rounding of `s` and of the foot points, so the
+    /// segments measured, and the result, are the same as scanning all.
     pub fn project(&self, q: [f64; 2]) -> Option<Projection> {
+        const SKIP_MARGIN: f64 = 1e-6;
         if self.is_empty() {
             return None;
         }
         let last = self.points.len() - 2;
         let mut best: Option<(f64, Projection)> = None;
-        for k in 0..=last {
+        let mut k = 0;
+        while k <= last {
+            if k > 0
+                && k < last
+                && let Some((bd, _)) = best
+            {
+                let a = self.points[k];
+                // sqrt instead of hypot: a few ulps, far inside the margin.
+                let (dx, dy) = (q[0] - a[0], q[1] - a[1]);
+                let slack = (dx * dx + dy * dy).sqrt() - bd.sqrt() - SKIP_MARGIN;
+                if slack > 0.0 {
+                    let from = k;
+                    while k < last && self.s[k + 1] - self.s[from] <= slack {
+                        k += 1;
+                    }
+                    if k != from {
+                        continue;
+                    }
+                }
+            }
             let a = self.points[k];
             let b = self.points[k + 1];
             let d = [b[0] - a[0], b[1] - a[1]];
@@ -340,6 +371,7 @@ impl ArcPolyline {
                     },
                 ));
             }
+            k += 1;
         }
         best.map(|(_, p)| p)
     }
@@ -425,6 +457,66 @@ mod tests {
                 let d = |i: usize| (line[i][0] - q[0]).powi(2) + (line[i][1] - q[1]).powi(2);
                 // The k-d tree fallback may break exact ties differently.
                 proptest::prop_assert!(got == brute || d(got) == d(brute));
+            }
+        }
+    }
+
+    /// The projection of every segment, in order, first strict minimum of
+    /// the squared distance kept: what `project` computes without skipping.
+    fn project_scanning_all(pl: &ArcPolyline, q: [f64; 2]) -> Option<Projection> {
+        let last = pl.points.len().checked_sub(2)?;
+        let mut best: Option<(f64, Projection)> = None;
+        for k in 0..=last {
+            let (a, b) = (pl.points[k], pl.points[k + 1]);
+            let d = [b[0] - a[0], b[1] - a[1]];
+            let len2 = d[0] * d[0] + d[1] * d[1];
+            let t_raw = ((q[0] - a[0]) * d[0] + (q[1] - a[1]) * d[1]) / len2;
+            let lo = if k == 0 { f64::NEG_INFINITY } else { 0.0 };
+            let hi = if k == last { f64::INFINITY } else { 1.0 };
+            let t = t_raw.clamp(lo, hi);
+            let f = [a[0] + t * d[0], a[1] + t * d[1]];
+            let dist2 = (q[0] - f[0]).powi(2) + (q[1] - f[1]).powi(2);
+            if best.as_ref().is_none_or(|(bd, _)| dist2 < *bd) {
+                let len = len2.sqrt();
+                let lateral = cross(d, [q[0] - a[0], q[1] - a[1]]) / len;
+                let s = pl.s[k] + t * len;
+                best = Some((dist2, Projection { s, lateral, segment: k }));
+            }
+        }
+        best.map(|(_, p)| p)
+    }
+
+    proptest::proptest! {
+        /// Skipping segments that cannot win changes nothing, bit for bit:
+        /// random walks (dense and sparse points, turns and reversals) and
+        /// queries on, near and far from them.
+        #[test]
+        fn projection_skipping_matches_the_full_scan(
+            steps in proptest::collection::vec((0.05..6.0f64, -2.5..2.5f64), 1..120),
+            queries in proptest::collection::vec((-0.5..1.5f64, -30.0..30.0f64), 1..30),
+        ) {
+            let (mut x, mut y, mut h) = (0.0, 0.0, 0.0);
+            let mut raw = vec![[x, y]];
+            for (len, turn) in &steps {
+                h += turn;
+                x += len * f64::cos(h);
+                y += len * f64::sin(h);
+                raw.push([x, y]);
+            }
+            let pl = ArcPolyline::new(&raw);
+            for (u, off) in queries {
+                // Along the walk's chord, off to the side.
+                let q = [u * x - off * y.signum(), u * y + off];
+                let got = pl.project(q);
+                let want = project_scanning_all(&pl, q);
+                proptest::prop_assert_eq!(got.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)),
+                    want.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)));
+                // And exactly on a vertex.
+                if let Some(v) = pl.points.get(pl.points.len() / 2) {
+                    let got = pl.project(*v).map(|p| (p.s.to_bits(), p.segment));
+                    let want = project_scanning_all(&pl, *v).map(|p| (p.s.to_bits(), p.segment));
+                    proptest::prop_assert_eq!(got, want);
+                }
             }
         }
     }

@@ -48,7 +48,13 @@ pub(super) fn lane_speed_limit(
                 continue;
             }
             let t = (((x - w[0][0]) * d[0] + (y - w[0][1]) * d[1]) / len2).clamp(0.0, 1.0);
-            let dist = (x - w[0][0] - t * d[0]).hypot(y - w[0][1] - t * d[1]);
+            let (ex, ey) = (x - w[0][0] - t * d[0], y - w[0][1] - t * d[1]);
+            // Segments clearly beyond the reach (squared, with a margin for
+            // hypot's rounding) skip the hypot: the same ones fail below.
+            if ex * ex + ey * ey > LANE_REACH * LANE_REACH * (1.0 + 1e-9) {
+                continue;
+            }
+            let dist = ex.hypot(ey);
             // The heading test (an atan2) only for segments that can win.
             if dist < LANE_REACH
                 && best.is_none_or(|(bd, _)| dist < bd)

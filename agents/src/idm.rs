@@ -6,7 +6,7 @@
 //! construction. The desired speed defaults to the speed limit of the
 //! nearest lane (30 m/s, Waymax's v0, where the map has none).
 
-use crate::motion::{path_leader, rollout_on_path, to_ego_waypoints};
+use crate::motion::{path_leader, rollout_on_path_from, to_ego_waypoints};
 use harness_core::dynamics::{BicycleAction, ObjectState};
 use harness_core::idm::{IdmParams, Leader, idm_accel};
 use harness_core::{Action, Agent, AgentError, DT, Decision, Observation};
@@ -117,7 +117,7 @@ impl IdmAgent {
             p.obey_traffic_lights,
             p.comfort_decel,
         );
-        let states = rollout_on_path(ego, route, obs.action_repeat, |k, st, s| {
+        let states = rollout_on_path_from(ego, route, proj.s, obs.action_repeat, |k, st, s| {
             let lead = leader.map(|l| Leader {
                 gap: l.rear_s + l.speed * k as f64 * DT - (s + 0.5 * ego_len),
                 speed: l.speed,

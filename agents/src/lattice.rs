@@ -6,7 +6,7 @@
 //! so all are kinematically feasible. Where the ego is on no lane the
 //! route stands in for the lane.
 
-use crate::motion::{Candidate, MotionGenerator, path_leader, rollout_on_path, to_ego_waypoints};
+use crate::motion::{Candidate, MotionGenerator, path_leader, rollout_on_path_from, to_ego_waypoints};
 use harness_core::geometry::wrap_angle;
 use harness_core::idm::{IdmParams, Leader, idm_accel};
 use harness_core::roadgraph::ArcPolyline;
@@ -324,7 +324,7 @@ impl LaneLattice {
                     desired_speed: limit.max(1.0),
                     ..IdmParams::default()
                 };
-                let states = rollout_on_path(ego, &lp.path, steps, |k, st, s| match profile {
+                let states = rollout_on_path_from(ego, &lp.path, ego_s, steps, |k, st, s| match profile {
                     SpeedProfile::Stop => -p.stop_decel,
                     SpeedProfile::Follow => {
                         let lead = leader.map(|l| Leader {

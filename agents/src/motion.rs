@@ -79,10 +79,25 @@ pub fn rollout_on_path(
     start: ObjectState,
     path: &ArcPolyline,
     steps: usize,
+    accel: impl FnMut(usize, &ObjectState, f64) -> f64,
+) -> Vec<ObjectState> {
+    let s = path.project([start.x, start.y]).map_or(0.0, |p| p.s);
+    rollout_on_path_from(start, path, s, steps, accel)
+}
+
+/// `rollout_on_path` from a known arc length of `start` on `path` (what
+/// `rollout_on_path` computes first: `path.project([start.x, start.y])`'s
+/// `s`, 0 without a projection), for callers that roll out several speed
+/// profiles from one start and projected it already.
+pub fn rollout_on_path_from(
+    start: ObjectState,
+    path: &ArcPolyline,
+    start_s: f64,
+    steps: usize,
     mut accel: impl FnMut(usize, &ObjectState, f64) -> f64,
 ) -> Vec<ObjectState> {
     let mut state = start;
-    let mut s = path.project([start.x, start.y]).map_or(0.0, |p| p.s);
+    let mut s = start_s;
     let mut out = Vec::with_capacity(steps);
     for k in 0..steps {
         let v = state.speed();

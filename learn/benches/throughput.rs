@@ -95,6 +95,28 @@ fn forward_macs(cfg: &CimrlConfig, eps: &[&StoredEpisode]) -> f64 {
     rows.len() as f64 * (state + n_max * cand)
 }
 
+/// CPU seconds of this process so far (user + system, every thread, from
+/// /proc/self/stat at 100 ticks per second; 0 where that is missing). A
+/// loaded machine stretches wall time but hardly CPU time, so
+/// `THROUGHPUT_CPU=1` reports rates per CPU second of one thread.
+fn cpu_secs() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<f64> = rest.split_whitespace().map(|v| v.parse().unwrap_or(0.0)).collect();
+    (f.get(11).copied().unwrap_or(0.0) + f.get(12).copied().unwrap_or(0.0)) / 100.0
+}
+
+fn cpu_mode() -> bool {
+    std::env::var("THROUGHPUT_CPU").is_ok_and(|v| v == "1")
+}
+
+fn one_thread() -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("thread pool")
+}
+
 fn pools() -> Vec<(String, rayon::ThreadPool)> {
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut v = vec![1];
@@ -118,11 +140,39 @@ fn cimrl(c: &mut Criterion) {
     // A buffer of two collected iterations (64 episodes) of the untrained
     // policy over the BC + lattice priors (the waymax row's candidates).
     let mut buffer: Vec<StoredEpisode> = Vec::new();
+    let single = one_thread();
+    let (cpu0, wall0) = (cpu_secs(), std::time::Instant::now());
     for it in 0..2 {
         tr.iteration = it;
-        buffer.extend(tr.collect_iteration(&|| priors(&cfg)).expect("collect"));
+        let mut run = || tr.collect_iteration(&|| priors(&cfg)).expect("collect");
+        buffer.extend(if cpu_mode() { single.install(run) } else { run() });
     }
     let decisions: u64 = buffer.iter().map(|e| e.steps.len() as u64).sum();
+    if cpu_mode() {
+        let (cpu, wall) = (cpu_secs() - cpu0, wall0.elapsed().as_secs_f64());
+        eprintln!(
+            "cpu: cimrl collect (1 thread) {:.0} decisions per CPU second ({:.0} per wall second)",
+            decisions as f64 / cpu,
+            decisions as f64 / wall
+        );
+        let mut optim = AdamConfig::new().init();
+        let mut rng = rng_from_seed(mix(&[7, 15]));
+        let n = 40;
+        let (cpu0, wall0) = (cpu_secs(), std::time::Instant::now());
+        for _ in 0..n {
+            let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
+                .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
+                .collect();
+            single.install(|| tr.update(&picks, &mut optim).expect("update"));
+        }
+        let (cpu, wall) = (cpu_secs() - cpu0, wall0.elapsed().as_secs_f64());
+        eprintln!(
+            "cpu: cimrl update (1 thread) {:.1} updates per CPU second ({:.1} per wall second), weights sha256 {}",
+            n as f64 / cpu,
+            n as f64 / wall,
+            weights_digest(&tr.online)
+        );
+    }
     let rows_per_batch = decisions as f64 / buffer.len() as f64 * cfg.batch_episodes as f64;
     eprintln!(
         "cimrl: {} episodes, {decisions} stored decisions, ~{rows_per_batch:.0} rows per batch, episodes sha256 {}",
@@ -131,6 +181,9 @@ fn cimrl(c: &mut Criterion) {
     );
     // A fixed number of updates outside criterion, for instruction
     // counts under callgrind (repeatable on a loaded machine).
+    if cpu_mode() {
+        return;
+    }
     if let Some(n) = std::env::var("THROUGHPUT_FIXED_UPDATES")
         .ok()
         .and_then(|v| v.parse::<usize>().ok())
@@ -206,9 +259,25 @@ fn bc(c: &mut Criterion) {
             eval_every: 40,
             ..Default::default()
         };
+        if cpu_mode() && pool.current_num_threads() != 1 {
+            continue;
+        }
+        let cfg = harness_learn::bc::train::TrainConfig {
+            steps: if cpu_mode() { 200 } else { cfg.steps },
+            eval_every: if cpu_mode() { 200 } else { cfg.eval_every },
+            ..cfg
+        };
+        let cpu0 = cpu_secs();
         let t = pool
             .install(|| harness_learn::bc::train::train(&cfg, None))
             .expect("bc training");
+        if cpu_mode() {
+            eprintln!(
+                "cpu: bc training of {} steps (1 thread, dataset included) {:.1} CPU seconds",
+                cfg.steps,
+                cpu_secs() - cpu0
+            );
+        }
         eprintln!(
             "bc/{name}: {:.0} samples/s ({:.1} Adam steps/s at batch 64), weights sha256 {}",
             t.samples_per_second,
@@ -238,6 +307,28 @@ fn sac(c: &mut Criterion) {
         let mut optim_critic = AdamConfig::new().init();
         let mut optim_actor = AdamConfig::new().init();
         let mut rng = rng_from_seed(mix(&[13, 256]));
+        if cpu_mode() {
+            if pool.current_num_threads() != 1 {
+                continue;
+            }
+            let n = 300;
+            let (cpu0, wall0) = (cpu_secs(), std::time::Instant::now());
+            for _ in 0..n {
+                let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % rows) as usize).collect();
+                let current = nets.take().expect("networks");
+                let (next, _) = pool
+                    .install(|| tr.update(current, &picks, &mut rng, &mut optim_critic, &mut optim_actor))
+                    .expect("update");
+                nets = Some(next);
+            }
+            let (cpu, wall) = (cpu_secs() - cpu0, wall0.elapsed().as_secs_f64());
+            eprintln!(
+                "cpu: sac update (1 thread) {:.1} updates per CPU second ({:.1} per wall second)",
+                n as f64 / cpu,
+                n as f64 / wall
+            );
+            continue;
+        }
         if let Some(n) = std::env::var("THROUGHPUT_FIXED_UPDATES")
             .ok()
             .and_then(|v| v.parse::<usize>().ok())

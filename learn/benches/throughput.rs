@@ -182,6 +182,36 @@ fn cimrl(c: &mut Criterion) {
     // A fixed number of updates outside criterion, for instruction
     // counts under callgrind (repeatable on a loaded machine).
     if cpu_mode() {
+        // As training runs them: an iteration's collection, then its
+        // updates, twice (the allocator sees the phases alternate).
+        let single = one_thread();
+        let mut optim = AdamConfig::new().init();
+        let mut rng = rng_from_seed(mix(&[7, 16]));
+        let (mut c_cpu, mut u_cpu, mut c_n, mut u_n) = (0.0, 0.0, 0u64, 0usize);
+        for it in 2..4 {
+            tr.iteration = it;
+            let t = cpu_secs();
+            let eps = single.install(|| tr.collect_iteration(&|| priors(&cfg)).expect("collect"));
+            c_cpu += cpu_secs() - t;
+            c_n += eps.iter().map(|e| e.steps.len() as u64).sum::<u64>();
+            buffer.extend(eps);
+            let t = cpu_secs();
+            for _ in 0..cfg.updates_per_iteration {
+                let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
+                    .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
+                    .collect();
+                single.install(|| tr.update(&picks, &mut optim).expect("update"));
+                u_n += 1;
+            }
+            u_cpu += cpu_secs() - t;
+        }
+        eprintln!(
+            "cpu: cimrl loop (1 thread, 2 x (collect {} episodes, {} updates)): {:.0} decisions and {:.1} updates per CPU second",
+            cfg.episodes_per_iteration,
+            cfg.updates_per_iteration,
+            c_n as f64 / c_cpu,
+            u_n as f64 / u_cpu
+        );
         return;
     }
     if let Some(n) = std::env::var("THROUGHPUT_FIXED_UPDATES")

@@ -3,8 +3,8 @@
 //! op, and at our sizes (0.1-2 MB per activation) glibc's defaults hand
 //! each one back to the kernel when it is freed (mmap'd chunks, and trims
 //! of the heap top), so the next op page-faults the same memory in again:
-//! a profile of a CIMRL update showed ~17% of the time in page faults
-//! under `FlexTensor::empty`. Raising the mmap threshold to glibc's
+//! in a profile of the throughput bench's fixed CIMRL updates ~17% of
+//! the samples were page faults, most under `FlexTensor::empty`. Raising the mmap threshold to glibc's
 //! maximum (32 MB) and the trim threshold to 512 MB keeps that memory in
 //! the process for reuse. Only the allocator's reuse changes, never a
 //! value: every digest of the throughput bench is the same with and

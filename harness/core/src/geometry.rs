@@ -21,6 +21,15 @@ pub fn wrap_angle(a: f64) -> f64 {
 /// their own rounding.
 #[inline]
 pub fn point_segment_distance(q: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let [ex, ey] = point_segment_offset(q, a, b);
+    ex.hypot(ey)
+}
+
+/// The vector from the nearest point of segment a-b to `q` (its length is
+/// `point_segment_distance`): callers that reject far segments compare its
+/// squared length before paying for the hypot.
+#[inline]
+pub fn point_segment_offset(q: [f64; 2], a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
     let d = [b[0] - a[0], b[1] - a[1]];
     let len2 = d[0] * d[0] + d[1] * d[1];
     let t = if len2 > 0.0 {
@@ -28,7 +37,7 @@ pub fn point_segment_distance(q: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     } else {
         0.0
     };
-    (q[0] - a[0] - t * d[0]).hypot(q[1] - a[1] - t * d[1])
+    [q[0] - a[0] - t * d[0], q[1] - a[1] - t * d[1]]
 }
 
 /// 2D cross product a.x*b.y - a.y*b.x.

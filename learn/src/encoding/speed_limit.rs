@@ -5,7 +5,7 @@
 //! the answer. This file owns that query and its reach; the boxes belong
 //! to `map_index`.
 
-use harness_core::geometry::{point_segment_distance, wrap_angle};
+use harness_core::geometry::{point_segment_offset, wrap_angle};
 use harness_core::scene::MapPolyline;
 
 use super::map_index::BBox;
@@ -47,7 +47,13 @@ pub(super) fn lane_speed_limit(
             if !(len2 > 0.0) {
                 continue;
             }
-            let dist = point_segment_distance([x, y], w[0], w[1]);
+            let [ex, ey] = point_segment_offset([x, y], w[0], w[1]);
+            // Segments clearly beyond the reach (squared, with a margin for
+            // hypot's rounding) skip the hypot: the same ones fail below.
+            if ex * ex + ey * ey > LANE_REACH * LANE_REACH * (1.0 + 1e-9) {
+                continue;
+            }
+            let dist = ex.hypot(ey);
             // The heading test (an atan2) only for segments that can win.
             if dist < LANE_REACH
                 && best.is_none_or(|(bd, _)| dist < bd)

@@ -170,12 +170,6 @@ impl CimrlConfig {
         self.bc.train.set_data_context(ctx);
     }
 
-    /// The rules of a CIMRL config as a message: the form CIMRL's trainer
-    /// (`train`) takes; builds go through the typed [`CimrlConfig::check`].
-    pub fn validate(&self) -> Result<(), String> {
-        self.check().map_err(|e| e.to_string())
-    }
-
     /// Checks every rule of the config; the first broken one is returned.
     pub fn check(&self) -> Result<(), ConfigError> {
         self.encoder.validate()?;
@@ -316,6 +310,7 @@ pub struct CimrlPolicy {
 impl CimrlPolicy {
     /// `net` must live on `Device::flex()` (not autodiff).
     pub fn new(net: CimrlNet, cfg: CimrlConfig, priors: Priors) -> Self {
+        crate::allocator::tune_allocator();
         Self {
             net,
             cfg,

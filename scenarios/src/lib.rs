@@ -31,7 +31,7 @@
 pub mod compose;
 pub mod families;
 pub mod mcap_corpus;
-pub mod mcap_read;
+pub(crate) mod mcap_read;
 pub mod mining;
 pub mod procedural;
 pub mod readers;

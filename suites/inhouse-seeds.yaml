@@ -74,6 +74,7 @@ agents:
         bc: *bc
         prior_weight: 0
         iterations: 30
+        suppress_rho: 0.03
         seed: 11
         eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
@@ -86,6 +87,7 @@ agents:
         bc: *bc
         prior_weight: 0
         iterations: 30
+        suppress_rho: 0.03
         seed: 13
         eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
@@ -98,6 +100,7 @@ agents:
         bc: *bc
         prior_weight: 0
         iterations: 30
+        suppress_rho: 0.03
         seed: 17
         eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }

@@ -61,15 +61,20 @@ agents:
   # Both CIMRL rows choose among the candidates of that BC (`bc: *bc`).
   # CIMRL (BC) starts from BC's choice at half weight (prior_weight 0.5:
   # its task logits begin at 0.5 ln p_BC; the default 2.0 keeps it on BC's
-  # most probable mode, stuck as BC). The risk threshold eps_risk 2.0
-  # (default 0.1; the critic is trained with violation_weight 10, so it
-  # reads ~10x the true risk) was chosen on validation scenes (this suite
-  # at `--seed 78`, BC stuck 14.50%) over 0.2-5.0 by the mean stuck rate of
-  # three training seeds, collisions not worse: CIMRL (BC) 3.50 / 4.00 /
-  # 10.25% at 2.0 (8.75 / 7.00 / 13.50 at 0.3), CIMRL (BC+H) 8.00 / 8.75 /
-  # 0.25% (2.25 / 16.50 / 17.75 at 0.2); 3.0 and up admit every candidate.
-  # On these scenes (seed 77, BC 15.25%) with seeds 11 (default) / 13 / 17:
-  # CIMRL (BC) 4.75 / 4.75 / 11.25%, CIMRL (BC+H) 7.75 / 8.75 / 0.25%;
+  # most probable mode, stuck as BC). Two settings were chosen on
+  # validation scenes (this suite at `--seed 78`, BC stuck 14.50%) by the
+  # mean stuck rate over three training seeds (11, 13, 17), collisions not
+  # worse, one after the other:
+  # - eps_risk 2.0 for both rows (0.2-5.0 tried; default 0.1; the critic is
+  #   trained with violation_weight 10, so it reads ~10x the true risk;
+  #   3.0 and up admit every candidate): CIMRL (BC) 3.50 / 4.00 / 10.25%
+  #   (8.75 / 7.00 / 13.50 at 0.3), CIMRL (BC+H) 8.00 / 8.75 / 0.25% (2.25 /
+  #   16.50 / 17.75 at 0.2);
+  # - suppress_rho 0.03 for CIMRL (BC+H) (0.02-0.5 tried; default 0.05):
+  #   1.00 / 11.50 / 1.75%; CIMRL (BC) keeps 0.05 (0.03: 8.75 / 12.25 /
+  #   12.50%).
+  # On these scenes (seed 77, BC 15.25%) at seeds 11 (default) / 13 / 17:
+  # CIMRL (BC) 4.75 / 4.75 / 11.25%, CIMRL (BC+H) 1.25 / 13.50 / 2.00%;
   # suites/inhouse-seeds.yaml runs the seeds side by side.
   - name: cimrl-bc
     kind: cimrl
@@ -90,6 +95,7 @@ agents:
         bc: *bc
         prior_weight: 0
         iterations: 30
+        suppress_rho: 0.03
         # A uniform start over the candidates (no BC prior in the task
         # logits), as before BC saw blocked lanes.
         eps_risk: 2.0

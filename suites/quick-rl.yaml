@@ -62,6 +62,7 @@ agents:
         bc: *bc
         prior_weight: 0
         iterations: 30
+        suppress_rho: 0.03
         eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }

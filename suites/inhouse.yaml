@@ -73,9 +73,11 @@ agents:
   # - suppress_rho 0.03 for CIMRL (BC+H) (0.02-0.5 tried; default 0.05):
   #   1.00 / 11.50 / 1.75%; CIMRL (BC) keeps 0.05 (0.03: 8.75 / 12.25 /
   #   12.50%).
-  # On these scenes (seed 77, BC 15.25%) at seeds 11 (default) / 13 / 17:
-  # CIMRL (BC) 4.75 / 4.75 / 11.25%, CIMRL (BC+H) 1.25 / 13.50 / 2.00%;
-  # suites/inhouse-seeds.yaml runs the seeds side by side.
+  # (The figures above are of CIMRL code cimrl-4; with cimrl-5 CIMRL
+  # (BC)'s seed-11 weights changed, validation 3.50% -> 4.75%.)
+  # On these scenes (seed 77, BC 15.25%) at seeds 11 (default) / 13 / 17,
+  # cimrl-5: CIMRL (BC) 5.25 / 4.75 / 11.25%, CIMRL (BC+H) 1.25 / 13.50 /
+  # 2.00%; suites/inhouse-seeds.yaml runs the seeds side by side.
   - name: cimrl-bc
     kind: cimrl
     params:

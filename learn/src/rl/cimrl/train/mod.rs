@@ -58,8 +58,13 @@ use sha2::{Digest, Sha256};
 use std::path::Path;
 use std::time::Instant;
 
-/// Bumped when training semantics change (part of the key).
-pub const CODE_VERSION: &str = "cimrl-4";
+/// Bumped when training semantics change (part of the key). cimrl-5: the
+/// throughput changes of issue 15 (the joint layer's candidate half as one
+/// folded matmul, trimmed set padding) keep the bytes of the BC + lattice
+/// configs but not of every config (CIMRL (BC) of suites/inhouse.yaml, 6
+/// candidates per decision, trains to different weights), so checkpoints
+/// of the older code are not reused.
+pub const CODE_VERSION: &str = "cimrl-5";
 
 /// One stored decision.
 #[derive(Clone, Debug)]

@@ -2,20 +2,6 @@
 # its logged path under IDM instead of replaying the log, so a planner
 # that slows down (for a stalled car, a cut-in) is not rear-ended by a
 # non-reactive follower. Same scenes, agents and checkpoints as inhouse.
-# Skeleton of the paper's in-house comparison: collision and stuck relative
-# to BC = 100 on a long-tail flavoured scene set (the mined hardest 10% of
-# a procedural corpus, synthetic cut-ins, stalled vehicles injected into
-# the ego lane of a finished log, and blocked lanes: a nearly stopped ego
-# 10-20 m behind a stalled car or a crawler, with the open neighbour lane
-# the logged ego passes through and no logged follower, so stopping is the
-# easy wrong answer — the stuck test), the paper's in-house table printed
-# under ours. Rows: BC (highest prob; blocked lanes are among its training
-# scenes), CIMRL over the BC candidates, CIMRL over BC + lane-lattice
-# candidates (both trained inside harness on event-rich procedural scenes:
-# hard braking, cut-ins, stalled vehicles and blocked lanes), and the
-# heuristic-best prior and IDM as references.
-# The lattice's lane changes blend over at least 8 m here (default 15 m),
-# so a slow ego can pass a blocker 10-20 m ahead.
 name: inhouse-reactive
 description: >
   Long-tail flavoured closed-loop evaluation with reactive (IDM) traffic: 100 mined hard procedural
@@ -46,13 +32,8 @@ scenarios:
       families: { straight: 1, curved: 1, merge: 0, intersection: 0 }
       event_probability: { hard_brake: 0, cut_in: 0, stalled: 0, blocked_lane: 1 }
 agents:
-  # The agents of suites/inhouse.yaml, unchanged (same checkpoints).
-  # BC's training scenes have the default event mix plus blocked lanes (30%
-  # of scenes), whose logged ego passes: the in-house BC has seen the
-  # manoeuvre, so its modes can propose it (bc_sample is stuck in 11% of the
-  # blocked lanes) while its most probable mode still mostly stops. Without
-  # blocked lanes in training (the default mix) BC had never seen a pass
-  # and CIMRL (BC), choosing among BC's modes, could not be stuck less.
+  # The agents of suites/inhouse.yaml, unchanged (the same checkpoints);
+  # why each setting is what it is, and its figures, are noted there.
   - name: bc
     kind: bc_highest
     params: &bc
@@ -63,26 +44,6 @@ agents:
         batch: 64
         lr: 0.001
         procedural: { event_probability: { hard_brake: 0.1, cut_in: 0.1, stalled: 0.05, blocked_lane: 0.3 } }
-  # Both CIMRL rows choose among the candidates of that BC (`bc: *bc`).
-  # CIMRL (BC) starts from BC's choice at half weight (prior_weight 0.5:
-  # its task logits begin at 0.5 ln p_BC; the default 2.0 keeps it on BC's
-  # most probable mode, stuck as BC). Two settings were chosen on
-  # validation scenes (this suite at `--seed 78`, BC stuck 14.50%) by the
-  # mean stuck rate over three training seeds (11, 13, 17), collisions not
-  # worse, one after the other:
-  # - eps_risk 2.0 for both rows (0.2-5.0 tried; default 0.1; the critic is
-  #   trained with violation_weight 10, so it reads ~10x the true risk;
-  #   3.0 and up admit every candidate): CIMRL (BC) 3.50 / 4.00 / 10.25%
-  #   (8.75 / 7.00 / 13.50 at 0.3), CIMRL (BC+H) 8.00 / 8.75 / 0.25% (2.25 /
-  #   16.50 / 17.75 at 0.2);
-  # - suppress_rho 0.03 for CIMRL (BC+H) (0.02-0.5 tried; default 0.05):
-  #   1.00 / 11.50 / 1.75%; CIMRL (BC) keeps 0.05 (0.03: 8.75 / 12.25 /
-  #   12.50%).
-  # (The figures above are of CIMRL code cimrl-4; with cimrl-5 CIMRL
-  # (BC)'s seed-11 weights changed, validation 3.50% -> 4.75%.)
-  # On these scenes (seed 77, BC 15.25%) at seeds 11 (default) / 13 / 17,
-  # cimrl-5: CIMRL (BC) 5.25 / 4.75 / 11.25%, CIMRL (BC+H) 1.25 / 13.50 /
-  # 2.00%; suites/inhouse-seeds.yaml runs the seeds side by side.
   - name: cimrl-bc
     kind: cimrl
     params:
@@ -91,7 +52,6 @@ agents:
         bc: *bc
         prior_weight: 0.5
         iterations: 30
-        # Risk threshold (see the note above the rows).
         eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-heuristics
@@ -103,8 +63,6 @@ agents:
         prior_weight: 0
         iterations: 30
         suppress_rho: 0.03
-        # A uniform start over the candidates (no BC prior in the task
-        # logits), as before BC saw blocked lanes.
         eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }

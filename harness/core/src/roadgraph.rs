@@ -349,31 +349,39 @@ impl ArcPolyline {
                     }
                 }
             }
-            let a = self.points[k];
-            let b = self.points[k + 1];
-            let d = [b[0] - a[0], b[1] - a[1]];
-            let len2 = d[0] * d[0] + d[1] * d[1];
-            let t_raw = ((q[0] - a[0]) * d[0] + (q[1] - a[1]) * d[1]) / len2;
-            let lo = if k == 0 { f64::NEG_INFINITY } else { 0.0 };
-            let hi = if k == last { f64::INFINITY } else { 1.0 };
-            let t = t_raw.clamp(lo, hi);
-            let f = [a[0] + t * d[0], a[1] + t * d[1]];
-            let dist2 = (q[0] - f[0]).powi(2) + (q[1] - f[1]).powi(2);
-            if best.as_ref().is_none_or(|(bd, _)| dist2 < *bd) {
-                let len = len2.sqrt();
-                let lateral = cross(d, [q[0] - a[0], q[1] - a[1]]) / len;
-                best = Some((
-                    dist2,
-                    Projection {
-                        s: self.s[k] + t * len,
-                        lateral,
-                        segment: k,
-                    },
-                ));
-            }
+            self.measure_segment(k, last, q, &mut best);
             k += 1;
         }
         best.map(|(_, p)| p)
+    }
+
+    /// Segment `k`'s foot point of `q` (the first and last segments extend
+    /// their lines, `last` = the last segment's index); it replaces `best`
+    /// when its squared distance is strictly smaller.
+    #[inline]
+    fn measure_segment(&self, k: usize, last: usize, q: [f64; 2], best: &mut Option<(f64, Projection)>) {
+        let a = self.points[k];
+        let b = self.points[k + 1];
+        let d = [b[0] - a[0], b[1] - a[1]];
+        let len2 = d[0] * d[0] + d[1] * d[1];
+        let t_raw = ((q[0] - a[0]) * d[0] + (q[1] - a[1]) * d[1]) / len2;
+        let lo = if k == 0 { f64::NEG_INFINITY } else { 0.0 };
+        let hi = if k == last { f64::INFINITY } else { 1.0 };
+        let t = t_raw.clamp(lo, hi);
+        let f = [a[0] + t * d[0], a[1] + t * d[1]];
+        let dist2 = (q[0] - f[0]).powi(2) + (q[1] - f[1]).powi(2);
+        if best.as_ref().is_none_or(|(bd, _)| dist2 < *bd) {
+            let len = len2.sqrt();
+            let lateral = cross(d, [q[0] - a[0], q[1] - a[1]]) / len;
+            *best = Some((
+                dist2,
+                Projection {
+                    s: self.s[k] + t * len,
+                    lateral,
+                    segment: k,
+                },
+            ));
+        }
     }
 
     /// Point and heading at arc length `s` (clamped to the line).
@@ -461,27 +469,13 @@ mod tests {
         }
     }
 
-    /// The projection of every segment, in order, first strict minimum of
-    /// the squared distance kept: what `project` computes without skipping.
+    /// Every segment measured, in order (first strict minimum kept): what
+    /// `project` computes without skipping.
     fn project_scanning_all(pl: &ArcPolyline, q: [f64; 2]) -> Option<Projection> {
         let last = pl.points.len().checked_sub(2)?;
-        let mut best: Option<(f64, Projection)> = None;
+        let mut best = None;
         for k in 0..=last {
-            let (a, b) = (pl.points[k], pl.points[k + 1]);
-            let d = [b[0] - a[0], b[1] - a[1]];
-            let len2 = d[0] * d[0] + d[1] * d[1];
-            let t_raw = ((q[0] - a[0]) * d[0] + (q[1] - a[1]) * d[1]) / len2;
-            let lo = if k == 0 { f64::NEG_INFINITY } else { 0.0 };
-            let hi = if k == last { f64::INFINITY } else { 1.0 };
-            let t = t_raw.clamp(lo, hi);
-            let f = [a[0] + t * d[0], a[1] + t * d[1]];
-            let dist2 = (q[0] - f[0]).powi(2) + (q[1] - f[1]).powi(2);
-            if best.as_ref().is_none_or(|(bd, _)| dist2 < *bd) {
-                let len = len2.sqrt();
-                let lateral = cross(d, [q[0] - a[0], q[1] - a[1]]) / len;
-                let s = pl.s[k] + t * len;
-                best = Some((dist2, Projection { s, lateral, segment: k }));
-            }
+            pl.measure_segment(k, last, q, &mut best);
         }
         best.map(|(_, p)| p)
     }

@@ -205,6 +205,7 @@ impl BcInput {
     }
 }
 
+/// The network's output (see `# Shapes`).
 #[derive(Clone, Debug)]
 pub struct BcOutput {
     pub traj: Tensor<4>,

@@ -174,6 +174,20 @@ fn cimrl(c: &mut Criterion) {
         );
     }
     let rows_per_batch = decisions as f64 / buffer.len() as f64 * cfg.batch_episodes as f64;
+    {
+        let real = |m: &[f32]| m.iter().filter(|v| **v != 0.0).count() as f64;
+        let n = decisions as f64;
+        let steps = || buffer.iter().flat_map(|e| e.steps.iter());
+        eprintln!(
+            "cimrl rows: mean real objects {:.1} of {}, map chunks {:.1} of {}, candidates {:.1} (max {})",
+            steps().map(|s| real(&s.state.agent_mask)).sum::<f64>() / n,
+            cfg.encoder.max_agents,
+            steps().map(|s| real(&s.state.map_mask)).sum::<f64>() / n,
+            cfg.encoder.max_polylines,
+            steps().map(|s| s.candidates() as f64).sum::<f64>() / n,
+            steps().map(|s| s.candidates()).max().unwrap_or(0),
+        );
+    }
     eprintln!(
         "cimrl: {} episodes, {decisions} stored decisions, ~{rows_per_batch:.0} rows per batch, episodes sha256 {}",
         buffer.len(),

@@ -73,8 +73,10 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Bumped when training semantics change (part of the key).
-pub const CODE_VERSION: &str = "sac-3";
+/// Bumped when training semantics or bytes change (part of the key).
+/// sac-4: gemm's AVX-512 kernels (issue 15) sum some of SAC's products
+/// in another order, so the same config trains to other weights.
+pub const CODE_VERSION: &str = "sac-4";
 
 /// The checkpoint key: SHA-256 of (config, code version).
 pub fn key(cfg: &SacConfig) -> String {

@@ -15,9 +15,15 @@ use harness_learn::rl::cimrl::train::{StoredEpisode, StoredStep, Trainer};
 use rand::Rng;
 use std::time::Duration;
 
+/// The waymax row's CIMRL config; `THROUGHPUT_SHARDS=k` sets
+/// `update_shards` for the fixed-update and CPU-second modes.
 fn cimrl_cfg() -> CimrlConfig {
     CimrlConfig {
         priors: PriorKind::BcHeuristic,
+        update_shards: std::env::var("THROUGHPUT_SHARDS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1),
         ..CimrlConfig::default()
     }
 }
@@ -260,6 +266,27 @@ fn cimrl(c: &mut Criterion) {
     g.sample_size(10)
         .measurement_time(Duration::from_secs(8))
         .warm_up_time(Duration::from_secs(2));
+    // The same updates with the batch split into two groups of whole
+    // episodes (`update_shards: 2`, other float order, so other bytes):
+    // what a second core buys the update.
+    let mut sharded = Trainer::new(CimrlConfig {
+        update_shards: 2,
+        ..cfg.clone()
+    })
+    .expect("trainer");
+    for (name, pool) in pools() {
+        g.throughput(Throughput::Elements(1));
+        g.bench_function(format!("update_2shards/{name}"), |b| {
+            let mut optim = AdamConfig::new().init();
+            let mut rng = rng_from_seed(mix(&[7, 15]));
+            b.iter(|| {
+                let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
+                    .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
+                    .collect();
+                pool.install(|| sharded.update(&picks, &mut optim).expect("update"))
+            })
+        });
+    }
     for (name, pool) in pools() {
         g.throughput(Throughput::Elements(1));
         g.bench_function(format!("update/{name}"), |b| {
@@ -295,6 +322,24 @@ fn cimrl(c: &mut Criterion) {
 /// excluded): one short training per pool size.
 fn bc(c: &mut Criterion) {
     let _ = c;
+    {
+        let cfg = harness_learn::bc::train::TrainConfig {
+            scenes: 12,
+            ..Default::default()
+        };
+        let (train, _) = harness_learn::bc::data::build_datasets(&cfg);
+        let e = &cfg.model.encoder;
+        let real = |m: &[f32]| m.iter().filter(|v| **v != 0.0).count() as f64;
+        let n = train.examples.len().max(1) as f64;
+        eprintln!(
+            "bc examples: {} , mean real objects {:.1} of {}, map chunks {:.1} of {}",
+            train.examples.len(),
+            train.examples.iter().map(|x| real(&x.agent_mask)).sum::<f64>() / n,
+            e.max_agents,
+            train.examples.iter().map(|x| real(&x.map_mask)).sum::<f64>() / n,
+            e.max_polylines,
+        );
+    }
     for (name, pool) in pools() {
         let cfg = harness_learn::bc::train::TrainConfig {
             scenes: 12,

@@ -107,7 +107,19 @@ pub struct CimrlConfig {
     pub eval_every: usize,
     /// Iterations between resumable checkpoints.
     pub checkpoint_every: usize,
+    /// Groups of whole episodes an update's batch is split into, each
+    /// with its own forward and backward (on its own core where there is
+    /// one), gradients summed before one Adam step. 1 (the default) keeps
+    /// the single pass; more gives the same loss with another float
+    /// summation order, so other weights (see `train::update`). Left out
+    /// of the serialised form while 1, so existing checkpoint keys stay.
+    #[serde(skip_serializing_if = "is_one")]
+    pub update_shards: usize,
     pub reward: RewardConfig,
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
 }
 
 impl Default for CimrlConfig {
@@ -155,6 +167,7 @@ impl Default for CimrlConfig {
             violation_weight: 10.0,
             eval_every: 5,
             checkpoint_every: 5,
+            update_shards: 1,
             reward: RewardConfig::default(),
         }
     }
@@ -217,10 +230,11 @@ impl CimrlConfig {
             || self.eval_every == 0
             || self.checkpoint_every == 0
             || self.max_candidates == 0
+            || !(1..=16).contains(&self.update_shards)
         {
             return Err(ConfigError::Rule(
                 "scenes, episodes_per_iteration, batch_episodes, eval_every, checkpoint_every, max_candidates > 0; \
-                 buffer_episodes >= batch_episodes; hidden in 8..=512",
+                 buffer_episodes >= batch_episodes; hidden in 8..=512; update_shards in 1..=16",
             ));
         }
         Ok(())

@@ -7,8 +7,10 @@
 //!
 //! Determinism: collection runs in fixed chunks of 8 episodes on rayon
 //! with every RNG stream derived from (seed, scene id, iteration), results
-//! are kept in chunk order, and updates run on one thread in a fixed
-//! order, so a run is byte-identical at any thread count and across runs.
+//! are kept in chunk order, and updates run in a fixed order (one pass,
+//! or `update_shards` fixed groups of episodes whose gradients are summed
+//! in group order), so a run is byte-identical at any thread count and
+//! across runs.
 //!
 //! Losses per batch (rows = stored transitions of the sampled episodes):
 //! - task critic: `((Q_task(s, a) - G_task) / R_max)^2` over D_task rows

@@ -222,3 +222,72 @@ fn a_stopped_training_resumes_from_its_partial_checkpoint() {
     assert!(!dir.join("cimrl.partial.json").exists(), "partials removed when done");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A trainer with a filled buffer (one warm-up collection), for updates.
+fn trainer_with_episodes(cfg: &CimrlConfig) -> (Trainer, Vec<StoredEpisode>) {
+    let mut tr = Trainer::new(cfg.clone()).unwrap();
+    let eps = tr.collect_iteration(&|| priors(cfg)).unwrap();
+    assert!(eps.len() >= 4 && eps.iter().all(|e| !e.steps.is_empty()));
+    (tr, eps)
+}
+
+fn updated(cfg: &CimrlConfig, eps: &[StoredEpisode], threads: usize) -> (String, Vec<f32>, UpdateStats) {
+    let (mut tr, _) = trainer_with_episodes(cfg);
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let mut optim = burn::optim::AdamConfig::new().init();
+    let picks: Vec<&StoredEpisode> = eps.iter().take(4).collect();
+    let stats = pool.install(|| tr.update(&picks, &mut optim)).unwrap();
+    struct Flat(Vec<f32>);
+    impl burn::module::ModuleVisitor for Flat {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            self.0.extend(crate::rl::nn::values(param.val()).unwrap());
+        }
+    }
+    let mut flat = Flat(Vec::new());
+    tr.online.valid().visit(&mut flat);
+    (digest(&tr.online.valid()), flat.0, stats)
+}
+
+#[test]
+fn a_sharded_update_is_the_same_step_and_independent_of_threads() {
+    let single = tiny();
+    let sharded = CimrlConfig {
+        update_shards: 2,
+        ..tiny()
+    };
+    let (_, eps) = trainer_with_episodes(&single);
+    let (d1, w1, s1) = updated(&single, &eps, 1);
+    let (d2a, w2, s2) = updated(&sharded, &eps, 1);
+    let (d2b, _, _) = updated(&sharded, &eps, 2);
+    // The groups are fixed by the batch, not by the pool.
+    assert_eq!(d2a, d2b);
+    // The same objective: losses equal up to float order, the same Adam
+    // step on every weight (Adam's first step moves each weight by about
+    // lr whatever the gradient's size, so equal steps mean equal signs).
+    for (a, b) in [
+        (s1.task, s2.task),
+        (s1.risk, s2.risk),
+        (s1.pi_task, s2.pi_task),
+        (s1.pi_recov, s2.pi_recov),
+    ] {
+        assert!((a - b).abs() <= 1e-5 * (1.0 + a.abs()), "{a} vs {b}");
+    }
+    assert!((s1.entropy_task - s2.entropy_task).abs() < 1e-6);
+    assert_eq!(w1.len(), w2.len());
+    let moved_apart = w1.iter().zip(&w2).filter(|(a, b)| (*a - *b).abs() > 1e-4).count();
+    assert!(
+        moved_apart * 100 <= w1.len(),
+        "{moved_apart} of {} weights differ by more than 1e-4",
+        w1.len()
+    );
+    // One shard is the single pass, byte for byte.
+    let (d1b, ..) = updated(
+        &CimrlConfig {
+            update_shards: 1,
+            ..tiny()
+        },
+        &eps,
+        2,
+    );
+    assert_eq!(d1, d1b);
+}

@@ -322,6 +322,10 @@ fn cimrl(c: &mut Criterion) {
 /// excluded): one short training per pool size.
 fn bc(c: &mut Criterion) {
     let _ = c;
+    let shards: usize = std::env::var("THROUGHPUT_SHARDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
     {
         let cfg = harness_learn::bc::train::TrainConfig {
             scenes: 12,
@@ -346,6 +350,7 @@ fn bc(c: &mut Criterion) {
             steps: 40,
             batch: 64,
             eval_every: 40,
+            shards,
             ..Default::default()
         };
         if cpu_mode() && pool.current_num_threads() != 1 {
@@ -368,7 +373,7 @@ fn bc(c: &mut Criterion) {
             );
         }
         eprintln!(
-            "bc/{name}: {:.0} samples/s ({:.1} Adam steps/s at batch 64), weights sha256 {}",
+            "bc/{name} ({shards} shard(s)): {:.0} samples/s ({:.1} Adam steps/s at batch 64), weights sha256 {}",
             t.samples_per_second,
             t.samples_per_second / 64.0,
             weights_digest(&t.model)

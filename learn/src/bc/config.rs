@@ -47,6 +47,18 @@ pub struct TrainConfig {
     /// serialized, so the default config keeps its checkpoint key.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub data: Option<TrainData>,
+    /// Groups each batch is split into, each with its own forward and
+    /// backward (on its own core where there is one), gradients summed in
+    /// group order before one Adam step. 1 (the default) is the single
+    /// pass; more gives the same loss with another float summation order,
+    /// so other weights. Left out of the serialised form while 1, so
+    /// existing checkpoint keys stay.
+    #[serde(skip_serializing_if = "is_one")]
+    pub shards: usize,
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
 }
 
 /// Recorded training data (`train.data:`): the recordings a scenario
@@ -124,6 +136,7 @@ impl Default for TrainConfig {
             procedural: ProceduralParams::default(),
             model: BcModelConfig::default(),
             data: None,
+            shards: 1,
         }
     }
 }
@@ -149,6 +162,9 @@ impl TrainConfig {
             return Err(ConfigError::Rule(
                 "train.batch in 1..=4096, train.step_stride and train.eval_every > 0",
             ));
+        }
+        if !(1..=16).contains(&self.shards) {
+            return Err(ConfigError::Rule("train.shards must be in 1..=16"));
         }
         if self.validation_every < 2 {
             return Err(ConfigError::Rule("train.validation_every must be >= 2"));

@@ -86,6 +86,19 @@ fn wta_loss(
     idx: &[usize],
     device: &Device,
 ) -> Result<Tensor<1>, LearnError> {
+    wta_loss_part(model, cfg, data, idx, idx.len(), device)
+}
+
+/// The examples `idx`'s part of the loss of a batch of `batch` examples
+/// (the parts of a split batch sum to its loss).
+fn wta_loss_part(
+    model: &BcModel,
+    cfg: &BcModelConfig,
+    data: &Dataset,
+    idx: &[usize],
+    batch: usize,
+    device: &Device,
+) -> Result<Tensor<1>, LearnError> {
     let (m, t) = (cfg.modes, cfg.horizon);
     let b = idx.len();
     let refs: Vec<&Encoded> = idx.iter().map(|&i| &data.examples[i]).collect();
@@ -111,9 +124,53 @@ fn wta_loss(
     let q = a.clone().clamp_max(1.0);
     let huber = q.clone() * (a - q.mul_scalar(0.5));
     let reg = huber.sum_dim(3).mean_dim(2).reshape([b, m]);
-    let reg = (reg * onehot.clone()).sum().div_scalar(b as f64);
-    let ce = (log_softmax(out.logits, 1) * onehot).sum().div_scalar(-(b as f64));
+    let reg = (reg * onehot.clone()).sum().div_scalar(batch as f64);
+    let ce = (log_softmax(out.logits, 1) * onehot).sum().div_scalar(-(batch as f64));
     Ok(reg + ce)
+}
+
+/// One step's loss and gradients with the batch split into `cfg.shards`
+/// fixed groups (by position in the batch, never by thread count), each
+/// on a fork of the model (its own autodiff graph) in a one-thread pool
+/// of its own, the gradients summed in group order.
+fn sharded_step(
+    model: &BcModel,
+    cfg: &TrainConfig,
+    data: &Dataset,
+    idx: &[usize],
+    device: &Device,
+    step: usize,
+) -> Result<(f64, GradientsParams), LearnError> {
+    use rayon::prelude::*;
+    let n = idx.len();
+    let s = cfg.shards.clamp(1, n.max(1));
+    let groups: Vec<&[usize]> = (0..s)
+        .map(|k| &idx[k * n / s..(k + 1) * n / s])
+        .filter(|g| !g.is_empty())
+        .collect();
+    let parts: Vec<Result<(f64, GradientsParams), LearnError>> = groups
+        .par_iter()
+        .enumerate()
+        .map(|(k, g)| {
+            crate::pools::group_pool(k).install(|| {
+                let net = model.clone().fork(device);
+                let loss = wta_loss_part(&net, &cfg.model, data, g, n, device)?;
+                let value = tensor_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN) as f64;
+                Ok((value, GradientsParams::from_grads(loss.backward(), &net)))
+            })
+        })
+        .collect();
+    let mut acc = burn::optim::GradientsAccumulator::<BcModel>::new();
+    let mut value = 0.0;
+    for part in parts {
+        let (v, grads) = part?;
+        value += v;
+        acc.accumulate(model, grads);
+    }
+    if !value.is_finite() {
+        return Err(LearnError::NonFiniteLoss { step });
+    }
+    Ok((value, acc.grads()))
 }
 
 fn shuffle(order: &mut [usize], rng: &mut HarnessRng) {
@@ -211,12 +268,16 @@ pub fn train_resumable(
         }
         let idx = &order[cursor..cursor + batch];
         cursor += batch;
-        let loss = wta_loss(&model, &cfg.model, &train_set, idx, &device)?;
-        let value = tensor_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN) as f64;
-        if !value.is_finite() {
-            return Err(LearnError::NonFiniteLoss { step });
-        }
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let (value, grads) = if cfg.shards <= 1 {
+            let loss = wta_loss(&model, &cfg.model, &train_set, idx, &device)?;
+            let value = tensor_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN) as f64;
+            if !value.is_finite() {
+                return Err(LearnError::NonFiniteLoss { step });
+            }
+            (value, GradientsParams::from_grads(loss.backward(), &model))
+        } else {
+            sharded_step(&model, cfg, &train_set, idx, &device, step)?
+        };
         model = optim.step(cfg.lr, model, grads);
         train_secs += started.elapsed().as_secs_f64();
         window += value;
@@ -415,6 +476,33 @@ mod tests {
             )),
             ..tiny()
         }
+    }
+
+    #[test]
+    fn a_sharded_training_matches_the_single_pass_up_to_float_order() {
+        let single = TrainConfig { steps: 10, ..tiny() };
+        let sharded = TrainConfig {
+            shards: 2,
+            ..single.clone()
+        };
+        let run = |cfg: &TrainConfig, threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| train(cfg, None)).unwrap()
+        };
+        let (a, b1, b2) = (run(&single, 2), run(&sharded, 1), run(&sharded, 2));
+        let h = |t: &Trained| hash(&checkpoint_bytes(&t.model).unwrap());
+        assert_eq!(h(&b1), h(&b2), "the groups depend on the batch, not on the pool");
+        assert_ne!(h(&a), h(&b1), "another summation order");
+        // The same objective: the learning curves agree to float error.
+        for (p, q) in a.curve.iter().zip(&b1.curve) {
+            assert!(
+                (p.train_loss - q.train_loss).abs() < 1e-3 * (1.0 + p.train_loss.abs()),
+                "{p:?} vs {q:?}"
+            );
+        }
+        let json = serde_json::to_value(&sharded).unwrap();
+        assert_eq!(json["shards"], 2);
+        assert!(serde_json::to_value(&single).unwrap().get("shards").is_none());
     }
 
     #[test]

@@ -135,7 +135,8 @@ impl Trainer {
             };
             let parts: Vec<Result<(ShardResult, GradientsParams), LearnError>> = groups
                 .par_iter()
-                .map(|g| side_pool_for(g.start).install(|| run(g)))
+                .enumerate()
+                .map(|(k, g)| side_pool_for(k).install(|| run(g)))
                 .collect();
             let mut acc = GradientsAccumulator::<CimrlNet>::new();
             let mut shards = Vec::with_capacity(parts.len());
@@ -205,24 +206,12 @@ impl Trainer {
 
 /// The one-thread pool the single pass's target network runs in.
 fn side_pool() -> &'static rayon::ThreadPool {
-    static POOL: std::sync::OnceLock<rayon::ThreadPool> = std::sync::OnceLock::new();
-    POOL.get_or_init(|| one_thread_pool())
+    crate::pools::group_pool(1)
 }
 
-/// A one-thread pool per episode group (two, alternating by the group's
-/// first episode): a group's matmuls stay on its own core instead of
-/// splitting across the other group's.
-fn side_pool_for(first_episode: usize) -> &'static rayon::ThreadPool {
-    static POOLS: std::sync::OnceLock<[rayon::ThreadPool; 2]> = std::sync::OnceLock::new();
-    let pools = POOLS.get_or_init(|| [one_thread_pool(), one_thread_pool()]);
-    &pools[first_episode % 2]
-}
-
-fn one_thread_pool() -> rayon::ThreadPool {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .expect("a one-thread rayon pool")
+/// The one-thread pool of episode group `k`.
+fn side_pool_for(k: usize) -> &'static rayon::ThreadPool {
+    crate::pools::group_pool(k)
 }
 
 /// `shards` contiguous groups of whole episodes out of `n`, as equal in

@@ -1,0 +1,23 @@
+//! One-thread rayon pools for the learners' data-parallel groups (a
+//! batch split into fixed groups, each with its own forward and backward).
+//! burn's Flex backend splits a large matmul across every thread of the
+//! current pool; a group running in a one-thread pool of its own keeps
+//! its matmuls on one core, so two groups run side by side instead of
+//! contending for both cores. gemm never splits the summed dimension, so
+//! which pool runs a group does not change a value.
+
+use std::sync::OnceLock;
+
+/// The one-thread pool of group `k` (two pools, alternating by `k`).
+pub fn group_pool(k: usize) -> &'static rayon::ThreadPool {
+    static POOLS: OnceLock<[rayon::ThreadPool; 2]> = OnceLock::new();
+    let pools = POOLS.get_or_init(|| [one_thread_pool(), one_thread_pool()]);
+    &pools[k % 2]
+}
+
+fn one_thread_pool() -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("a one-thread rayon pool")
+}

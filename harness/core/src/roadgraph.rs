@@ -322,12 +322,36 @@ impl ArcPolyline {
     /// SKIP_MARGIN` none of them can win the strict `<` below. The margin
     /// (1 um) dwarfs the rounding of `s` and of the foot points, so the
     /// segments measured, and the result, are the same as scanning all.
+    ///
+    /// "Best" is also bounded from the start by the nearest of every
+    /// `BOUND_STRIDE`-th vertex (and the last): a vertex is a point of the
+    /// line, so the winning segment is no farther than it. Without that
+    /// bound a scan measures every segment up to the nearest one (each is
+    /// about as near as the best before it); with it, the scan jumps to
+    /// the few segments around the nearest vertex. Segments the bound
+    /// skips are more than `SKIP_MARGIN` farther than the winner, so the
+    /// result stays that of scanning all.
     pub fn project(&self, q: [f64; 2]) -> Option<Projection> {
         const SKIP_MARGIN: f64 = 1e-6;
+        const BOUND_STRIDE: usize = 8;
         if self.is_empty() {
             return None;
         }
         let last = self.points.len() - 2;
+        let square = |a: [f64; 2]| {
+            let (dx, dy) = (q[0] - a[0], q[1] - a[1]);
+            dx * dx + dy * dy
+        };
+        // NaN squares (a non-finite query) never lower the bound.
+        let vertex_bound =
+            self.points
+                .iter()
+                .step_by(BOUND_STRIDE)
+                .chain(self.points.last())
+                .fold(f64::INFINITY, |m, a| {
+                    let d2 = square(*a);
+                    if d2 < m { d2 } else { m }
+                });
         let mut best: Option<(f64, Projection)> = None;
         let mut k = 0;
         while k <= last {
@@ -336,9 +360,9 @@ impl ArcPolyline {
                 && let Some((bd, _)) = best
             {
                 let a = self.points[k];
+                let bd = if vertex_bound < bd { vertex_bound } else { bd };
                 // sqrt instead of hypot: a few ulps, far inside the margin.
-                let (dx, dy) = (q[0] - a[0], q[1] - a[1]);
-                let slack = (dx * dx + dy * dy).sqrt() - bd.sqrt() - SKIP_MARGIN;
+                let slack = square(a).sqrt() - bd.sqrt() - SKIP_MARGIN;
                 if slack > 0.0 {
                     let from = k;
                     while k < last && self.s[k + 1] - self.s[from] <= slack {
@@ -505,6 +529,15 @@ mod tests {
                 let want = project_scanning_all(&pl, q);
                 proptest::prop_assert_eq!(got.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)),
                     want.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)));
+                // Near a vertex (where the vertex bound is tightest: every
+                // eighth one bounds the search) and far from the whole walk.
+                let v = pl.points[((u.abs() * 997.0) as usize) % pl.points.len()];
+                for q in [[v[0] + 0.01 * off, v[1] - 0.003 * off], [v[0] + 10.0 * off, v[1] + 7.0 * off]] {
+                    let got = pl.project(q);
+                    let want = project_scanning_all(&pl, q);
+                    proptest::prop_assert_eq!(got.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)),
+                        want.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)));
+                }
                 // And exactly on a vertex.
                 if let Some(v) = pl.points.get(pl.points.len() / 2) {
                     let got = pl.project(*v).map(|p| (p.s.to_bits(), p.segment));

@@ -239,8 +239,8 @@ fn blended_path(from: &ArcPolyline, to: &ArcPolyline, ego: [f64; 2], distance: f
     while d <= length {
         let u = (d / distance).clamp(0.0, 1.0);
         let w = u * u * (3.0 - 2.0 * u);
-        let (a, _) = from.at(s0 + d);
-        let (b, _) = to.at(t0 + d);
+        let a = from.point_at(s0 + d);
+        let b = to.point_at(t0 + d);
         pts.push([(1.0 - w) * a[0] + w * b[0], (1.0 - w) * a[1] + w * b[1]]);
         d += 1.0;
     }

@@ -104,7 +104,7 @@ pub fn rollout_on_path_from(
     for k in 0..steps {
         let v = state.speed();
         let lookahead = (0.8 * v + 4.0).max(4.0);
-        let (target, _) = path.at(s + lookahead);
+        let target = path.point_at(s + lookahead);
         let alpha = wrap_angle((target[1] - state.y).atan2(target[0] - state.x) - state.yaw);
         let dist = (target[0] - state.x).hypot(target[1] - state.y).max(1.0);
         let curvature = (2.0 * alpha.sin() / dist).clamp(-MAX_CURVATURE, MAX_CURVATURE);

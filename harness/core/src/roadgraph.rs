@@ -410,22 +410,39 @@ impl ArcPolyline {
 
     /// Point and heading at arc length `s` (clamped to the line).
     pub fn at(&self, s: f64) -> ([f64; 2], f64) {
-        if self.is_empty() {
+        let Some((k, t)) = self.segment_at(s) else {
             return ([0.0, 0.0], 0.0);
+        };
+        let (a, b) = (self.points[k], self.points[k + 1]);
+        (self.lerp(k, t), (b[1] - a[1]).atan2(b[0] - a[0]))
+    }
+
+    /// The point of `at(s)` alone: the same arithmetic without the
+    /// heading's atan2, for callers that only need the point (pure-pursuit
+    /// targets, resampling).
+    pub fn point_at(&self, s: f64) -> [f64; 2] {
+        self.segment_at(s).map_or([0.0, 0.0], |(k, t)| self.lerp(k, t))
+    }
+
+    /// The segment and the fraction along it at arc length `s` (clamped).
+    #[inline]
+    fn segment_at(&self, s: f64) -> Option<(usize, f64)> {
+        if self.is_empty() {
+            return None;
         }
         let s = s.clamp(0.0, self.length());
         let k = match self.s.binary_search_by(|v| v.total_cmp(&s)) {
             Ok(k) => k.min(self.points.len() - 2),
             Err(k) => k.saturating_sub(1).min(self.points.len() - 2),
         };
-        let a = self.points[k];
-        let b = self.points[k + 1];
         let seg = self.s[k + 1] - self.s[k];
-        let t = if seg > 0.0 { (s - self.s[k]) / seg } else { 0.0 };
-        (
-            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])],
-            (b[1] - a[1]).atan2(b[0] - a[0]),
-        )
+        Some((k, if seg > 0.0 { (s - self.s[k]) / seg } else { 0.0 }))
+    }
+
+    #[inline]
+    fn lerp(&self, k: usize, t: f64) -> [f64; 2] {
+        let (a, b) = (self.points[k], self.points[k + 1]);
+        [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
     }
 }
 
@@ -544,6 +561,27 @@ mod tests {
                     let want = project_scanning_all(&pl, *v).map(|p| (p.s.to_bits(), p.segment));
                     proptest::prop_assert_eq!(got, want);
                 }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// `point_at` is `at`'s point, bit for bit, inside the line, at its
+        /// vertices and clamped beyond both ends.
+        #[test]
+        fn point_at_is_the_point_of_at(
+            pts in proptest::collection::vec((-50.0..50.0f64, -50.0..50.0f64), 0..40),
+            fractions in proptest::collection::vec(-0.2..1.2f64, 1..20),
+        ) {
+            let raw: Vec<[f64; 2]> = pts.iter().map(|&(x, y)| [x, y]).collect();
+            let pl = ArcPolyline::new(&raw);
+            let bits = |p: [f64; 2]| (p[0].to_bits(), p[1].to_bits());
+            for f in fractions {
+                let s = f * pl.length();
+                proptest::prop_assert_eq!(bits(pl.point_at(s)), bits(pl.at(s).0));
+            }
+            for &s in &pl.s {
+                proptest::prop_assert_eq!(bits(pl.point_at(s)), bits(pl.at(s).0));
             }
         }
     }

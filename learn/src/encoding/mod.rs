@@ -407,7 +407,7 @@ fn encode_with(cfg: &EncoderConfig, view: &EgoView<'_>, index: &MapIndex) -> Enc
         let s = s0.map(|s0| s0 + k as f64 * cfg.route_spacing);
         match s.filter(|s| *s <= route.length()) {
             Some(s) => {
-                let (q, _) = route.at(s);
+                let q = route.point_at(s);
                 let lp = frame.point(q);
                 ego.extend_from_slice(&[f(lp[0] / MAP_SCALE), f(lp[1] / MAP_SCALE), 1.0]);
             }

@@ -3,10 +3,12 @@
 //! (`MapIndex`), with the bounding boxes and circles that let the search
 //! for the nearest chunks reject all but the few near the ego, and a
 //! thread-local cache so a map is indexed once per thread rather than once
-//! per decision. It exists only for speed: the encoder reads the same
-//! points it would have resampled itself, and `reference` (tests) proves
-//! the result bit-identical. This file owns the index, its cache and the
-//! slack of its rejection tests.
+//! per decision (a hit compares the whole map with the cache's copy, except
+//! for maps a caller pins with `with_pinned_maps` while it keeps them
+//! borrowed: those are compared once per pin). It exists only for speed:
+//! the encoder reads the same points it would have resampled itself, and
+//! `reference` (tests) proves the result bit-identical. This file owns the
+//! index, its cache, the pins and the slack of its rejection tests.
 
 use harness_core::roadgraph::ArcPolyline;
 use harness_core::scene::MapPolyline;
@@ -192,8 +194,71 @@ thread_local! {
     static INDEXES: std::cell::RefCell<Vec<CachedIndex>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// The `MapIndex` of `map` under `cfg`, from this thread's cache or built.
+/// A map slice that a caller of `with_pinned_maps` keeps borrowed, by
+/// address and length, with the indexes a lookup has found for it.
+struct Pin {
+    addr: usize,
+    len: usize,
+    indexes: Vec<std::rc::Rc<MapIndex>>,
+}
+
+thread_local! {
+    static PINNED: std::cell::RefCell<Vec<Pin>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with `maps` pinned on this thread: the first index lookup of a
+/// pinned map compares it with the cache's copy as always, later ones
+/// reuse that answer without the comparison (a whole map, read twice per
+/// CIMRL decision: once for the BC prior's encoding, once for CIMRL's).
+/// Sound because `maps` stay borrowed, hence unchanged, while `f` runs,
+/// and no other slice of maps can have the same address and length.
+pub fn with_pinned_maps<R>(maps: &[&[MapPolyline]], f: impl FnOnce() -> R) -> R {
+    /// Unpins on the way out, unwinding included.
+    struct Unpin(usize);
+    impl Drop for Unpin {
+        fn drop(&mut self) {
+            PINNED.with(|p| p.borrow_mut().truncate(self.0));
+        }
+    }
+    let _unpin = PINNED.with(|p| {
+        let mut pins = p.borrow_mut();
+        let before = pins.len();
+        pins.extend(maps.iter().map(|m| Pin {
+            addr: m.as_ptr() as usize,
+            len: m.len(),
+            indexes: Vec::new(),
+        }));
+        Unpin(before)
+    });
+    f()
+}
+
+/// The `MapIndex` of `map` under `cfg`: the one already found for this
+/// pinned map, else from this thread's cache or built.
 pub(super) fn cached_index(cfg: &EncoderConfig, map: &[MapPolyline]) -> std::rc::Rc<MapIndex> {
+    let (addr, len) = (map.as_ptr() as usize, map.len());
+    let is_this = |p: &Pin| p.addr == addr && p.len == len;
+    if let Some(ix) = PINNED.with(|p| {
+        p.borrow()
+            .iter()
+            .filter(|p| is_this(p))
+            .find_map(|p| p.indexes.iter().find(|ix| ix.fits(cfg)).cloned())
+    }) {
+        return ix;
+    }
+    let ix = index_from_cache(cfg, map);
+    // Kept by the outermost pin of this map, which lives longest (a
+    // nested pin of the same map then finds it too).
+    PINNED.with(|p| {
+        if let Some(pin) = p.borrow_mut().iter_mut().find(|p| is_this(p)) {
+            pin.indexes.push(ix.clone());
+        }
+    });
+    ix
+}
+
+/// The `MapIndex` of `map` under `cfg`, from this thread's cache or built.
+fn index_from_cache(cfg: &EncoderConfig, map: &[MapPolyline]) -> std::rc::Rc<MapIndex> {
     INDEXES.with(|cell| {
         let mut cache = cell.borrow_mut();
         let sum = summary(map);
@@ -255,4 +320,39 @@ fn same_map(a: &[MapPolyline], b: &[MapPolyline]) -> bool {
                     acc | (u[0].to_bits() ^ v[0].to_bits()) | (u[1].to_bits() ^ v[1].to_bits())
                 }) == 0
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use harness_scenarios::{ProceduralParams, generate_scene};
+
+    fn pins() -> Vec<(usize, usize, usize)> {
+        PINNED.with(|p| p.borrow().iter().map(|p| (p.addr, p.len, p.indexes.len())).collect())
+    }
+
+    /// A pinned map is looked up in the cache once and then served from its
+    /// pin (nested pins of the same map share the outer one's index); an
+    /// equal map elsewhere in memory is not pinned; every pin is gone when
+    /// its scope ends, a panicking one included.
+    #[test]
+    fn pins_serve_their_own_map_and_end_with_their_scope() {
+        let cfg = EncoderConfig::default();
+        let a = generate_scene(&ProceduralParams::default(), 11, 3).map;
+        let copy = a.clone();
+        let b = generate_scene(&ProceduralParams::default(), 11, 4).map;
+        with_pinned_maps(&[&a, &b], || {
+            let first = cached_index(&cfg, &a);
+            let again = with_pinned_maps(&[&a], || cached_index(&cfg, &a));
+            assert!(std::rc::Rc::ptr_eq(&first, &again));
+            let _ = cached_index(&cfg, &copy);
+            let _ = cached_index(&cfg, &b);
+            let counts: Vec<usize> = pins().iter().map(|p| p.2).collect();
+            assert_eq!(counts, vec![1, 1], "one index per pinned map, none for the copy");
+        });
+        assert!(pins().is_empty());
+        let unwound = std::panic::catch_unwind(|| with_pinned_maps(&[&a], || panic!("inside a pin")));
+        assert!(unwound.is_err());
+        assert!(pins().is_empty());
+    }
 }

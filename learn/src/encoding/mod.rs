@@ -54,6 +54,7 @@ mod map_index;
 mod reference;
 mod speed_limit;
 
+pub use map_index::with_pinned_maps;
 use map_index::{MapIndex, cached_index, chunk_distance};
 pub use speed_limit::ego_lane_speed_limit;
 use speed_limit::lane_speed_limit;

@@ -16,7 +16,7 @@ use super::candidates::{CAND_DIM, PriorKind, Priors, candidate_features};
 use super::env::RewardConfig;
 use super::targets::{Acting, combined_policy};
 use crate::bc::model::BcInput;
-use crate::encoding::{Encoded, EncoderConfig, encode_observation};
+use crate::encoding::{Encoded, EncoderConfig, encode_observation, with_pinned_maps};
 use crate::error::ConfigError;
 use burn::prelude::*;
 use harness_agents::Candidate;
@@ -324,17 +324,23 @@ impl CimrlPolicy {
         if batch.is_empty() {
             return Ok(Vec::new());
         }
-        let sets = self.priors.propose(batch)?;
-        let mut features = Vec::with_capacity(batch.len());
-        let mut states = Vec::with_capacity(batch.len());
-        for (o, set) in batch.iter().zip(&sets) {
-            let mut f = Vec::with_capacity(set.len() * CAND_DIM);
-            for c in set {
-                f.extend_from_slice(&candidate_features(o, c));
+        // The BC prior and CIMRL encode each observation: its map is
+        // compared with the index cache's copy once, not twice.
+        let maps: Vec<&[harness_core::MapPolyline]> = batch.iter().map(|o| o.scene.map.as_slice()).collect();
+        let (sets, features, states) = with_pinned_maps(&maps, || {
+            let sets = self.priors.propose(batch)?;
+            let mut features = Vec::with_capacity(batch.len());
+            let mut states = Vec::with_capacity(batch.len());
+            for (o, set) in batch.iter().zip(&sets) {
+                let mut f = Vec::with_capacity(set.len() * CAND_DIM);
+                for c in set {
+                    f.extend_from_slice(&candidate_features(o, c));
+                }
+                features.push(f);
+                states.push(encode_observation(&self.cfg.encoder, o));
             }
-            features.push(f);
-            states.push(encode_observation(&self.cfg.encoder, o));
-        }
+            Ok::<_, AgentError>((sets, features, states))
+        })?;
         self.score_encoded(sets, features, states)
     }
 

@@ -152,7 +152,11 @@ pub fn collect_chunks(
                 .iter()
                 .map(|s| derive_rng(seed, &s.id, iteration as u64, "cimrl-collect"))
                 .collect();
-            collect(policy, &scenes, &mut rngs, sim, uniform)
+            // Each decision encodes every live scene's map twice (the BC
+            // prior's encoding and CIMRL's); pinned while the chunk runs,
+            // a map is compared with the index cache's copy once.
+            let maps: Vec<&[harness_core::MapPolyline]> = scenes.iter().map(|s| s.map.as_slice()).collect();
+            crate::encoding::with_pinned_maps(&maps, || collect(policy, &scenes, &mut rngs, sim, uniform))
         })
         .collect();
     Ok(per_chunk?.into_iter().flatten().collect())

@@ -176,19 +176,19 @@ fn ego_lane<'m>(lanes: &BTreeMap<i64, &'m MapPolyline>, x: f64, y: f64, yaw: f64
     best.map(|(_, l)| l)
 }
 
-/// Lane chains from `start`, following exit lanes until `length` metres of
-/// lane lie ahead of the point `(x, y)`, branching at forks (at most
-/// `max_branches` chains).
+/// Lane chains from `start` (`start_line`: `ArcPolyline::new` of its
+/// points), following exit lanes until `length` metres of lane lie ahead
+/// of the point `(x, y)`, branching at forks (at most `max_branches`
+/// chains).
 fn chains<'m>(
     lanes: &BTreeMap<i64, &'m MapPolyline>,
     start: &'m MapPolyline,
+    start_line: &ArcPolyline,
     from: [f64; 2],
     length: f64,
     max_branches: usize,
 ) -> Vec<Vec<&'m MapPolyline>> {
-    let behind = ArcPolyline::new(&start.points)
-        .project(from)
-        .map_or(0.0, |p| p.s.max(0.0));
+    let behind = start_line.project(from).map_or(0.0, |p| p.s.max(0.0));
     let length = length + behind;
     let lane_len = |l: &MapPolyline| {
         l.points
@@ -196,8 +196,15 @@ fn chains<'m>(
             .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
             .sum::<f64>()
     };
+    // Where `new` kept every point, the line's length is the same sum of
+    // the same hypots in the same order: the lane is not measured again.
+    let start_len = if start_line.points.len() == start.points.len() {
+        start_line.length()
+    } else {
+        lane_len(start)
+    };
     let mut done = Vec::new();
-    let mut open = vec![(vec![start], lane_len(start))];
+    let mut open = vec![(vec![start], start_len)];
     while let Some((chain, len)) = open.pop() {
         let last = chain[chain.len() - 1];
         let next: Vec<&MapPolyline> = last
@@ -224,9 +231,14 @@ fn chains<'m>(
     done
 }
 
-fn chain_path(chain: &[&MapPolyline]) -> ArcPolyline {
-    let pts: Vec<[f64; 2]> = chain.iter().flat_map(|l| l.points.iter().copied()).collect();
-    ArcPolyline::new(&pts)
+/// The path along a chain from `chains` (`start_line`: its first lane's
+/// line), continuing the first lane's measured line where it has one.
+fn chain_path(start_line: &ArcPolyline, chain: &[&MapPolyline]) -> ArcPolyline {
+    let rest: Vec<[f64; 2]> = chain[1..].iter().flat_map(|l| l.points.iter().copied()).collect();
+    start_line.extended(&rest).unwrap_or_else(|| {
+        let pts: Vec<[f64; 2]> = chain.iter().flat_map(|l| l.points.iter().copied()).collect();
+        ArcPolyline::new(&pts)
+    })
 }
 
 /// Blends from `from` (at the ego) into `to` over `distance` metres with a
@@ -274,10 +286,18 @@ impl LaneLattice {
             };
         };
         let mut out = Vec::new();
-        let keep: Vec<ArcPolyline> = chains(&lanes, lane, [ego.x, ego.y], length, self.params.max_branches)
-            .iter()
-            .map(|c| chain_path(c))
-            .collect();
+        let lane_line = ArcPolyline::new(&lane.points);
+        let keep: Vec<ArcPolyline> = chains(
+            &lanes,
+            lane,
+            &lane_line,
+            [ego.x, ego.y],
+            length,
+            self.params.max_branches,
+        )
+        .iter()
+        .map(|c| chain_path(&lane_line, c))
+        .collect();
         for (k, p) in keep.iter().enumerate() {
             if !p.is_empty() {
                 out.push(LanePath {
@@ -291,9 +311,10 @@ impl LaneLattice {
             let distance = (v * self.params.lane_change_time).max(self.params.min_lane_change_distance);
             for (side, ids) in [("left", &lane.left_neighbors), ("right", &lane.right_neighbors)] {
                 if let Some(nb) = ids.iter().filter_map(|id| lanes.get(id)).next() {
-                    let target = chains(&lanes, nb, [ego.x, ego.y], length, 1)
+                    let nb_line = ArcPolyline::new(&nb.points);
+                    let target = chains(&lanes, nb, &nb_line, [ego.x, ego.y], length, 1)
                         .first()
-                        .map(|c| chain_path(c))
+                        .map(|c| chain_path(&nb_line, c))
                         .unwrap_or_default();
                     if !target.is_empty() {
                         let path = blended_path(&keep[0], &target, [ego.x, ego.y], distance, length);

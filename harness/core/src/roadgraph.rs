@@ -276,33 +276,58 @@ pub struct Projection {
 impl ArcPolyline {
     /// Drops repeated points; fewer than two distinct points give an empty line.
     pub fn new(raw: &[[f64; 2]]) -> Self {
-        let mut points: Vec<[f64; 2]> = Vec::with_capacity(raw.len());
+        let mut line = Self {
+            points: Vec::with_capacity(raw.len()),
+            s: Vec::with_capacity(raw.len()),
+        };
+        line.append(raw);
+        if line.points.len() < 2 {
+            return Self::default();
+        }
+        line
+    }
+
+    /// `ArcPolyline::new(raw ++ more)` for this line built as `new(raw)`,
+    /// bit for bit, without measuring `raw` again (lane paths that start
+    /// with a lane already measured). `None` when this line is empty: the
+    /// point `new` may have kept of `raw` is gone with it.
+    pub fn extended(&self, more: &[[f64; 2]]) -> Option<Self> {
+        if self.is_empty() {
+            return None;
+        }
+        let mut line = self.clone();
+        line.append(more);
+        Some(line)
+    }
+
+    /// `new`'s scan, continued from the points kept so far: drops
+    /// non-finite points and repeats of the last kept point, and carries
+    /// the arc length on from the last one (the same additions, in the
+    /// same order, as one scan of everything).
+    fn append(&mut self, raw: &[[f64; 2]]) {
+        let measured = self.points.len();
         for p in raw {
             if !(p[0].is_finite() && p[1].is_finite()) {
                 continue;
             }
             // (The squared test first: hypot only for points that may be
             // repeats, the same ones are dropped.)
-            if let Some(l) = points.last()
+            if let Some(l) = self.points.last()
                 && (p[0] - l[0]).powi(2) + (p[1] - l[1]).powi(2) < 1e-12 * (1.0 + 1e-6)
                 && (p[0] - l[0]).hypot(p[1] - l[1]) < 1e-6
             {
                 continue;
             }
-            points.push(*p);
+            self.points.push(*p);
         }
-        let mut s = Vec::with_capacity(points.len());
-        let mut acc = 0.0;
-        for k in 0..points.len() {
+        let mut acc = self.s.last().copied().unwrap_or(0.0);
+        for k in measured..self.points.len() {
             if k > 0 {
-                acc += (points[k][0] - points[k - 1][0]).hypot(points[k][1] - points[k - 1][1]);
+                let (a, b) = (self.points[k - 1], self.points[k]);
+                acc += (b[0] - a[0]).hypot(b[1] - a[1]);
             }
-            s.push(acc);
+            self.s.push(acc);
         }
-        if points.len() < 2 {
-            return Self::default();
-        }
-        Self { points, s }
     }
 
     pub fn is_empty(&self) -> bool {
@@ -582,6 +607,45 @@ mod tests {
             }
             for &s in &pl.s {
                 proptest::prop_assert_eq!(bits(pl.point_at(s)), bits(pl.at(s).0));
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// `new(a).extended(b)` is `new(a ++ b)`, bit for bit, with repeats
+        /// and non-finite points on either side of the seam; `None` exactly
+        /// when `new(a)` is empty.
+        #[test]
+        fn extended_is_new_of_the_concatenation(
+            a in proptest::collection::vec((0u8..8, -30.0..30.0f64, -30.0..30.0f64), 0..30),
+            b in proptest::collection::vec((0u8..8, -30.0..30.0f64, -30.0..30.0f64), 0..30),
+        ) {
+            // 0: a repeat of the previous point, 1: a NaN, else the point.
+            let raw = |v: &[(u8, f64, f64)], prev: Option<[f64; 2]>| {
+                let mut out: Vec<[f64; 2]> = Vec::new();
+                for &(kind, x, y) in v {
+                    let last = out.last().copied().or(prev);
+                    out.push(match (kind, last) {
+                        (0, Some(l)) => [l[0] + 1e-9, l[1]],
+                        (1, _) => [f64::NAN, y],
+                        _ => [x, y],
+                    });
+                }
+                out
+            };
+            let ra = raw(&a, None);
+            let rb = raw(&b, ra.last().copied());
+            let whole: Vec<[f64; 2]> = ra.iter().chain(&rb).copied().collect();
+            let bits = |l: &ArcPolyline| {
+                (
+                    l.points.iter().map(|p| (p[0].to_bits(), p[1].to_bits())).collect::<Vec<_>>(),
+                    l.s.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                )
+            };
+            let head = ArcPolyline::new(&ra);
+            match head.extended(&rb) {
+                Some(got) => proptest::prop_assert_eq!(bits(&got), bits(&ArcPolyline::new(&whole))),
+                None => proptest::prop_assert!(head.is_empty()),
             }
         }
     }

@@ -4,11 +4,12 @@
 //! the paper's in-house table) and proposes one set per decision, in a
 //! fixed order (BC modes, then lattice candidates) capped at
 //! `max_candidates`. `candidate_features` turns one candidate into a fixed
-//! vector: its shape (positions and speeds at 0.5 s intervals in the ego
-//! frame), where it came from (BC probability, prior one-hot) and how it
-//! meets the scene over its horizon (clearance to and first overlap with
-//! the other objects extrapolated at constant velocity, and the worst road
-//! edge distance of the ego box along it). The interaction features are
+//! vector (`set_features`: a decision's whole set): its shape (positions
+//! and speeds at 0.5 s intervals in the ego frame), where it came from (BC
+//! probability, prior one-hot) and how it meets the scene over its horizon
+//! (clearance to and first overlap with the other objects extrapolated at
+//! constant velocity, and the worst road edge distance of the ego box
+//! along it). The interaction features are
 //! part of the trajectory encoder's input rather than something the
 //! network must discover: with minutes of CPU training the state encoder
 //! alone cannot learn box geometry, and every prior-choosing planner in
@@ -73,8 +74,38 @@ impl Priors {
     }
 }
 
+/// The other objects valid at a decision, as the interaction features
+/// read them: state, length, width and half-diagonal.
+type Others = Vec<(harness_core::ObjectState, f64, f64, f64)>;
+
+fn others(obs: &Observation<'_>) -> Others {
+    (0..obs.scene.num_objects())
+        .filter(|&j| j != obs.scene.sdc)
+        .filter_map(|j| {
+            let o = obs.object(j)?;
+            let info = &obs.scene.objects[j];
+            Some((o, info.length, info.width, 0.5 * info.length.hypot(info.width)))
+        })
+        .collect()
+}
+
 /// The trajectory encoder's input for one candidate (see the module doc).
 pub fn candidate_features(obs: &Observation<'_>, cand: &Candidate) -> [f32; CAND_DIM] {
+    features_among(obs, &others(obs), cand)
+}
+
+/// `candidate_features` of every candidate of a decision's set, one after
+/// the other (the other objects gathered once, not once per candidate).
+pub fn set_features(obs: &Observation<'_>, set: &[Candidate]) -> Vec<f32> {
+    let others = others(obs);
+    let mut f = Vec::with_capacity(set.len() * CAND_DIM);
+    for c in set {
+        f.extend_from_slice(&features_among(obs, &others, c));
+    }
+    f
+}
+
+fn features_among(obs: &Observation<'_>, others: &Others, cand: &Candidate) -> [f32; CAND_DIM] {
     let mut f = [0f32; CAND_DIM];
     let w = &cand.waypoints;
     if w.is_empty() {
@@ -112,16 +143,6 @@ pub fn candidate_features(obs: &Observation<'_>, cand: &Candidate) -> [f32; CAND
     let mut first_hit: Option<f64> = None;
     let mut worst_edge = f64::NEG_INFINITY;
     let my_half_diag = 0.5 * me.length.hypot(me.width);
-    // The other objects at the decision (their half-diagonals computed
-    // once, not once per sample time).
-    let others: Vec<(harness_core::ObjectState, f64, f64, f64)> = (0..obs.scene.num_objects())
-        .filter(|&j| j != obs.scene.sdc)
-        .filter_map(|j| {
-            let o = obs.object(j)?;
-            let info = &obs.scene.objects[j];
-            Some((o, info.length, info.width, 0.5 * info.length.hypot(info.width)))
-        })
-        .collect();
     for &k in &SAMPLES {
         if k >= w.len() {
             break;
@@ -132,7 +153,7 @@ pub fn candidate_features(obs: &Observation<'_>, cand: &Candidate) -> [f32; CAND
         if let Some(d) = max_corner_edge_distance(&obs.geometry.edges, &mine) {
             worst_edge = worst_edge.max(d);
         }
-        for &(o, length, width, half_diag) in &others {
+        for &(o, length, width, half_diag) in others {
             let (ox, oy) = (o.x + o.vx * t, o.y + o.vy * t);
             let reach = my_half_diag + half_diag;
             let (dx, dy) = (ox - x, oy - y);
@@ -218,5 +239,10 @@ mod tests {
             label: "x".into(),
         };
         assert!(candidate_features(&obs, &off)[24] > 0.0);
+        // A whole set at once: the same features, in order.
+        let set = [straight, left, off];
+        let one_by_one: Vec<f32> = set.iter().flat_map(|c| candidate_features(&obs, c)).collect();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&set_features(&obs, &set)), bits(&one_by_one));
     }
 }

@@ -12,7 +12,7 @@
 pub mod model;
 pub mod train;
 
-use super::candidates::{CAND_DIM, PriorKind, Priors, candidate_features};
+use super::candidates::{CAND_DIM, PriorKind, Priors, set_features};
 use super::env::RewardConfig;
 use super::targets::{Acting, combined_policy};
 use crate::bc::model::BcInput;
@@ -332,11 +332,7 @@ impl CimrlPolicy {
             let mut features = Vec::with_capacity(batch.len());
             let mut states = Vec::with_capacity(batch.len());
             for (o, set) in batch.iter().zip(&sets) {
-                let mut f = Vec::with_capacity(set.len() * CAND_DIM);
-                for c in set {
-                    f.extend_from_slice(&candidate_features(o, c));
-                }
-                features.push(f);
+                features.push(set_features(o, set));
                 states.push(encode_observation(&self.cfg.encoder, o));
             }
             Ok::<_, AgentError>((sets, features, states))

@@ -151,6 +151,14 @@ fn ego_lane<'m>(lanes: &BTreeMap<i64, &'m MapPolyline>, x: f64, y: f64, yaw: f64
     let mut best: Option<(f64, &MapPolyline)> = None;
     for lane in lanes.values() {
         for w in lane.points.windows(2) {
+            // A segment whose bounding box is more than 3 m (and 1 mm, far
+            // beyond rounding) away fails the squared test below too: it is
+            // skipped before the division.
+            let (a, b) = (w[0], w[1]);
+            let r = 3.0 + 1e-3;
+            if x < a[0].min(b[0]) - r || x > a[0].max(b[0]) + r || y < a[1].min(b[1]) - r || y > a[1].max(b[1]) + r {
+                continue;
+            }
             let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
             let len2 = d[0] * d[0] + d[1] * d[1];
             if len2 <= 0.0 {
@@ -384,5 +392,67 @@ impl MotionGenerator for LaneLattice {
 
     fn propose(&self, batch: &[Observation<'_>]) -> Result<Vec<Vec<Candidate>>, AgentError> {
         Ok(batch.iter().map(|o| self.candidates(o)).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use harness_core::scene::MapFeatureKind;
+
+    /// `ego_lane` as defined: every segment of every lane measured.
+    fn ego_lane_scanning_all(lanes: &BTreeMap<i64, &MapPolyline>, x: f64, y: f64, yaw: f64) -> Option<i64> {
+        let mut best: Option<(f64, i64)> = None;
+        for lane in lanes.values() {
+            for w in lane.points.windows(2) {
+                let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
+                let len2 = d[0] * d[0] + d[1] * d[1];
+                if len2 <= 0.0 {
+                    continue;
+                }
+                let t = (((x - w[0][0]) * d[0] + (y - w[0][1]) * d[1]) / len2).clamp(0.0, 1.0);
+                let dist = (x - w[0][0] - t * d[0]).hypot(y - w[0][1] - t * d[1]);
+                if dist < 3.0
+                    && best.is_none_or(|(bd, _)| dist < bd)
+                    && wrap_angle(d[1].atan2(d[0]) - yaw).abs() < std::f64::consts::FRAC_PI_3
+                {
+                    best = Some((dist, lane.id));
+                }
+            }
+        }
+        best.map(|(_, id)| id)
+    }
+
+    proptest::proptest! {
+        /// Skipping far segments (box and squared tests) picks the same
+        /// lane: random-walk lanes, egos on, beside and far from them.
+        #[test]
+        fn ego_lane_skipping_matches_the_full_scan(
+            lanes in proptest::collection::vec(
+                (proptest::collection::vec((0.2..4.0f64, -0.6..0.6f64), 1..40), -8.0..8.0f64),
+                1..5,
+            ),
+            egos in proptest::collection::vec((-10.0..60.0f64, -15.0..15.0f64, -3.2..3.2f64), 1..30),
+        ) {
+            let map: Vec<MapPolyline> = lanes
+                .iter()
+                .enumerate()
+                .map(|(i, (steps, y0))| {
+                    let (mut x, mut y, mut h) = (0.0, *y0, 0.0);
+                    let mut pts = vec![[x, y]];
+                    for (len, turn) in steps {
+                        h += turn;
+                        x += len * h.cos();
+                        y += len * h.sin();
+                        pts.push([x, y]);
+                    }
+                    MapPolyline::new(i as i64, MapFeatureKind::LaneSurfaceStreet, pts)
+                })
+                .collect();
+            let lanes = lanes_by_id(&map);
+            for (x, y, yaw) in egos {
+                proptest::prop_assert_eq!(ego_lane(&lanes, x, y, yaw).map(|l| l.id), ego_lane_scanning_all(&lanes, x, y, yaw));
+            }
+        }
     }
 }

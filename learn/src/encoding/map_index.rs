@@ -322,6 +322,13 @@ fn same_map(a: &[MapPolyline], b: &[MapPolyline]) -> bool {
         })
 }
 
+/// A map's index under the default chunking, outside the cache (tests of
+/// the queries that read it).
+#[cfg(test)]
+pub(super) fn test_index(map: &[MapPolyline]) -> MapIndex {
+    MapIndex::new(&EncoderConfig::default(), map)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,7 +9,7 @@ use harness_core::scene::MapPolyline;
 
 /// The speed limit of the lane the ego is on: nearest lane centre within
 /// 3 m whose direction is within 60 degrees of the ego's heading.
-fn reference_lane_speed_limit(map: &[MapPolyline], x: f64, y: f64, yaw: f64) -> Option<f64> {
+pub(super) fn reference_lane_speed_limit(map: &[MapPolyline], x: f64, y: f64, yaw: f64) -> Option<f64> {
     let mut best: Option<(f64, Option<f64>)> = None;
     for lane in map.iter().filter(|p| p.kind.is_lane()) {
         for w in lane.points.windows(2) {

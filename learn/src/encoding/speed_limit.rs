@@ -19,6 +19,9 @@ pub fn ego_lane_speed_limit(map: &[MapPolyline], x: f64, y: f64, yaw: f64) -> Op
 /// Lanes closer than this can hold the ego (`ego_lane_speed_limit`), m.
 const LANE_REACH: f64 = 3.0;
 
+/// Slack of the segment box test, m.
+const SEGMENT_SLACK: f64 = 1e-3;
+
 /// `ego_lane_speed_limit`, skipping lanes whose bounding box (`boxes[i]` of
 /// `map[i]`, when given) is farther than `LANE_REACH`: no segment of such a
 /// lane can pass the exact test, so the result is the same.
@@ -42,6 +45,15 @@ pub(super) fn lane_speed_limit(
             }
         }
         for w in lane.points.windows(2) {
+            // A segment whose bounding box is beyond the reach (by far more
+            // than rounding) fails the squared test below too: it is
+            // skipped before point_segment_offset's division. (A NaN ego
+            // is never skipped here; a NaN point fails `len2 > 0`.)
+            let (a, b) = (w[0], w[1]);
+            let r = LANE_REACH + SEGMENT_SLACK;
+            if x < a[0].min(b[0]) - r || x > a[0].max(b[0]) + r || y < a[1].min(b[1]) - r || y > a[1].max(b[1]) + r {
+                continue;
+            }
             let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
             let len2 = d[0] * d[0] + d[1] * d[1];
             if !(len2 > 0.0) {
@@ -64,4 +76,50 @@ pub(super) fn lane_speed_limit(
         }
     }
     best.and_then(|(_, l)| l).filter(|l| l.is_finite() && *l > 0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use harness_core::rng::{rng_from_seed, unit_f64};
+    use harness_core::scene::MapFeatureKind;
+
+    /// The skipping (lane boxes, segment boxes, the squared test) changes
+    /// no answer: 300 seeded maps of random-walk lanes, egos on, beside and
+    /// far from them at any heading, against the plain definition of the
+    /// reference encoder.
+    #[test]
+    fn lane_speed_limit_is_the_plain_definition() {
+        let mut rng = rng_from_seed(15);
+        let mut u = |lo: f64, hi: f64| lo + (hi - lo) * unit_f64(&mut rng);
+        let mut found = 0;
+        for _ in 0..300 {
+            let map: Vec<MapPolyline> = (0..u(1.0, 5.0) as i64)
+                .map(|i| {
+                    let (mut x, mut y, mut h) = (0.0, u(-8.0, 8.0), 0.0);
+                    let mut pts = vec![[x, y]];
+                    for _ in 0..u(1.0, 40.0) as usize {
+                        let len: f64 = u(0.2, 4.0);
+                        h += u(-0.6, 0.6);
+                        x += len * f64::cos(h);
+                        y += len * f64::sin(h);
+                        pts.push([x, y]);
+                    }
+                    let mut lane = MapPolyline::new(i, MapFeatureKind::LaneSurfaceStreet, pts);
+                    lane.speed_limit = Some(u(5.0, 30.0));
+                    lane
+                })
+                .collect();
+            let index = super::super::map_index::test_index(&map);
+            for _ in 0..20 {
+                let (x, y, yaw) = (u(-10.0, 60.0), u(-15.0, 15.0), u(-3.2, 3.2));
+                let want = super::super::reference::reference_lane_speed_limit(&map, x, y, yaw).map(f64::to_bits);
+                found += want.is_some() as usize;
+                assert_eq!(lane_speed_limit(&map, None, x, y, yaw).map(f64::to_bits), want);
+                let boxes = (index.lane_boxes.as_slice(), index.tolerance(x, y));
+                assert_eq!(lane_speed_limit(&map, Some(boxes), x, y, yaw).map(f64::to_bits), want);
+            }
+        }
+        assert!(found > 300, "egos on a lane: {found}");
+    }
 }

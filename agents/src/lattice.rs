@@ -151,6 +151,14 @@ fn ego_lane<'m>(lanes: &BTreeMap<i64, &'m MapPolyline>, x: f64, y: f64, yaw: f64
     let mut best: Option<(f64, &MapPolyline)> = None;
     for lane in lanes.values() {
         for w in lane.points.windows(2) {
+            // A segment whose bounding box is more than 3 m (and 1 mm, far
+            // beyond rounding) away fails the squared test below too: it is
+            // skipped before the division.
+            let (a, b) = (w[0], w[1]);
+            let r = 3.0 + 1e-3;
+            if x < a[0].min(b[0]) - r || x > a[0].max(b[0]) + r || y < a[1].min(b[1]) - r || y > a[1].max(b[1]) + r {
+                continue;
+            }
             let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
             let len2 = d[0] * d[0] + d[1] * d[1];
             if len2 <= 0.0 {
@@ -176,19 +184,19 @@ fn ego_lane<'m>(lanes: &BTreeMap<i64, &'m MapPolyline>, x: f64, y: f64, yaw: f64
     best.map(|(_, l)| l)
 }
 
-/// Lane chains from `start`, following exit lanes until `length` metres of
-/// lane lie ahead of the point `(x, y)`, branching at forks (at most
-/// `max_branches` chains).
+/// Lane chains from `start` (`start_line`: `ArcPolyline::new` of its
+/// points), following exit lanes until `length` metres of lane lie ahead
+/// of the point `(x, y)`, branching at forks (at most `max_branches`
+/// chains).
 fn chains<'m>(
     lanes: &BTreeMap<i64, &'m MapPolyline>,
     start: &'m MapPolyline,
+    start_line: &ArcPolyline,
     from: [f64; 2],
     length: f64,
     max_branches: usize,
 ) -> Vec<Vec<&'m MapPolyline>> {
-    let behind = ArcPolyline::new(&start.points)
-        .project(from)
-        .map_or(0.0, |p| p.s.max(0.0));
+    let behind = start_line.project(from).map_or(0.0, |p| p.s.max(0.0));
     let length = length + behind;
     let lane_len = |l: &MapPolyline| {
         l.points
@@ -196,8 +204,15 @@ fn chains<'m>(
             .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
             .sum::<f64>()
     };
+    // Where `new` kept every point, the line's length is the same sum of
+    // the same hypots in the same order: the lane is not measured again.
+    let start_len = if start_line.points.len() == start.points.len() {
+        start_line.length()
+    } else {
+        lane_len(start)
+    };
     let mut done = Vec::new();
-    let mut open = vec![(vec![start], lane_len(start))];
+    let mut open = vec![(vec![start], start_len)];
     while let Some((chain, len)) = open.pop() {
         let last = chain[chain.len() - 1];
         let next: Vec<&MapPolyline> = last
@@ -224,9 +239,14 @@ fn chains<'m>(
     done
 }
 
-fn chain_path(chain: &[&MapPolyline]) -> ArcPolyline {
-    let pts: Vec<[f64; 2]> = chain.iter().flat_map(|l| l.points.iter().copied()).collect();
-    ArcPolyline::new(&pts)
+/// The path along a chain from `chains` (`start_line`: its first lane's
+/// line), continuing the first lane's measured line where it has one.
+fn chain_path(start_line: &ArcPolyline, chain: &[&MapPolyline]) -> ArcPolyline {
+    let rest: Vec<[f64; 2]> = chain[1..].iter().flat_map(|l| l.points.iter().copied()).collect();
+    start_line.extended(&rest).unwrap_or_else(|| {
+        let pts: Vec<[f64; 2]> = chain.iter().flat_map(|l| l.points.iter().copied()).collect();
+        ArcPolyline::new(&pts)
+    })
 }
 
 /// Blends from `from` (at the ego) into `to` over `distance` metres with a
@@ -239,8 +259,8 @@ fn blended_path(from: &ArcPolyline, to: &ArcPolyline, ego: [f64; 2], distance: f
     while d <= length {
         let u = (d / distance).clamp(0.0, 1.0);
         let w = u * u * (3.0 - 2.0 * u);
-        let (a, _) = from.at(s0 + d);
-        let (b, _) = to.at(t0 + d);
+        let a = from.point_at(s0 + d);
+        let b = to.point_at(t0 + d);
         pts.push([(1.0 - w) * a[0] + w * b[0], (1.0 - w) * a[1] + w * b[1]]);
         d += 1.0;
     }
@@ -274,10 +294,18 @@ impl LaneLattice {
             };
         };
         let mut out = Vec::new();
-        let keep: Vec<ArcPolyline> = chains(&lanes, lane, [ego.x, ego.y], length, self.params.max_branches)
-            .iter()
-            .map(|c| chain_path(c))
-            .collect();
+        let lane_line = ArcPolyline::new(&lane.points);
+        let keep: Vec<ArcPolyline> = chains(
+            &lanes,
+            lane,
+            &lane_line,
+            [ego.x, ego.y],
+            length,
+            self.params.max_branches,
+        )
+        .iter()
+        .map(|c| chain_path(&lane_line, c))
+        .collect();
         for (k, p) in keep.iter().enumerate() {
             if !p.is_empty() {
                 out.push(LanePath {
@@ -291,9 +319,10 @@ impl LaneLattice {
             let distance = (v * self.params.lane_change_time).max(self.params.min_lane_change_distance);
             for (side, ids) in [("left", &lane.left_neighbors), ("right", &lane.right_neighbors)] {
                 if let Some(nb) = ids.iter().filter_map(|id| lanes.get(id)).next() {
-                    let target = chains(&lanes, nb, [ego.x, ego.y], length, 1)
+                    let nb_line = ArcPolyline::new(&nb.points);
+                    let target = chains(&lanes, nb, &nb_line, [ego.x, ego.y], length, 1)
                         .first()
-                        .map(|c| chain_path(c))
+                        .map(|c| chain_path(&nb_line, c))
                         .unwrap_or_default();
                     if !target.is_empty() {
                         let path = blended_path(&keep[0], &target, [ego.x, ego.y], distance, length);
@@ -363,5 +392,67 @@ impl MotionGenerator for LaneLattice {
 
     fn propose(&self, batch: &[Observation<'_>]) -> Result<Vec<Vec<Candidate>>, AgentError> {
         Ok(batch.iter().map(|o| self.candidates(o)).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use harness_core::scene::MapFeatureKind;
+
+    /// `ego_lane` as defined: every segment of every lane measured.
+    fn ego_lane_scanning_all(lanes: &BTreeMap<i64, &MapPolyline>, x: f64, y: f64, yaw: f64) -> Option<i64> {
+        let mut best: Option<(f64, i64)> = None;
+        for lane in lanes.values() {
+            for w in lane.points.windows(2) {
+                let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
+                let len2 = d[0] * d[0] + d[1] * d[1];
+                if len2 <= 0.0 {
+                    continue;
+                }
+                let t = (((x - w[0][0]) * d[0] + (y - w[0][1]) * d[1]) / len2).clamp(0.0, 1.0);
+                let dist = (x - w[0][0] - t * d[0]).hypot(y - w[0][1] - t * d[1]);
+                if dist < 3.0
+                    && best.is_none_or(|(bd, _)| dist < bd)
+                    && wrap_angle(d[1].atan2(d[0]) - yaw).abs() < std::f64::consts::FRAC_PI_3
+                {
+                    best = Some((dist, lane.id));
+                }
+            }
+        }
+        best.map(|(_, id)| id)
+    }
+
+    proptest::proptest! {
+        /// Skipping far segments (box and squared tests) picks the same
+        /// lane: random-walk lanes, egos on, beside and far from them.
+        #[test]
+        fn ego_lane_skipping_matches_the_full_scan(
+            lanes in proptest::collection::vec(
+                (proptest::collection::vec((0.2..4.0f64, -0.6..0.6f64), 1..40), -8.0..8.0f64),
+                1..5,
+            ),
+            egos in proptest::collection::vec((-10.0..60.0f64, -15.0..15.0f64, -3.2..3.2f64), 1..30),
+        ) {
+            let map: Vec<MapPolyline> = lanes
+                .iter()
+                .enumerate()
+                .map(|(i, (steps, y0))| {
+                    let (mut x, mut y, mut h) = (0.0, *y0, 0.0);
+                    let mut pts = vec![[x, y]];
+                    for (len, turn) in steps {
+                        h += turn;
+                        x += len * h.cos();
+                        y += len * h.sin();
+                        pts.push([x, y]);
+                    }
+                    MapPolyline::new(i as i64, MapFeatureKind::LaneSurfaceStreet, pts)
+                })
+                .collect();
+            let lanes = lanes_by_id(&map);
+            for (x, y, yaw) in egos {
+                proptest::prop_assert_eq!(ego_lane(&lanes, x, y, yaw).map(|l| l.id), ego_lane_scanning_all(&lanes, x, y, yaw));
+            }
+        }
     }
 }

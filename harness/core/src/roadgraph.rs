@@ -276,33 +276,58 @@ pub struct Projection {
 impl ArcPolyline {
     /// Drops repeated points; fewer than two distinct points give an empty line.
     pub fn new(raw: &[[f64; 2]]) -> Self {
-        let mut points: Vec<[f64; 2]> = Vec::with_capacity(raw.len());
+        let mut line = Self {
+            points: Vec::with_capacity(raw.len()),
+            s: Vec::with_capacity(raw.len()),
+        };
+        line.append(raw);
+        if line.points.len() < 2 {
+            return Self::default();
+        }
+        line
+    }
+
+    /// `ArcPolyline::new(raw ++ more)` for this line built as `new(raw)`,
+    /// bit for bit, without measuring `raw` again (lane paths that start
+    /// with a lane already measured). `None` when this line is empty: the
+    /// point `new` may have kept of `raw` is gone with it.
+    pub fn extended(&self, more: &[[f64; 2]]) -> Option<Self> {
+        if self.is_empty() {
+            return None;
+        }
+        let mut line = self.clone();
+        line.append(more);
+        Some(line)
+    }
+
+    /// `new`'s scan, continued from the points kept so far: drops
+    /// non-finite points and repeats of the last kept point, and carries
+    /// the arc length on from the last one (the same additions, in the
+    /// same order, as one scan of everything).
+    fn append(&mut self, raw: &[[f64; 2]]) {
+        let measured = self.points.len();
         for p in raw {
             if !(p[0].is_finite() && p[1].is_finite()) {
                 continue;
             }
             // (The squared test first: hypot only for points that may be
             // repeats, the same ones are dropped.)
-            if let Some(l) = points.last()
+            if let Some(l) = self.points.last()
                 && (p[0] - l[0]).powi(2) + (p[1] - l[1]).powi(2) < 1e-12 * (1.0 + 1e-6)
                 && (p[0] - l[0]).hypot(p[1] - l[1]) < 1e-6
             {
                 continue;
             }
-            points.push(*p);
+            self.points.push(*p);
         }
-        let mut s = Vec::with_capacity(points.len());
-        let mut acc = 0.0;
-        for k in 0..points.len() {
+        let mut acc = self.s.last().copied().unwrap_or(0.0);
+        for k in measured..self.points.len() {
             if k > 0 {
-                acc += (points[k][0] - points[k - 1][0]).hypot(points[k][1] - points[k - 1][1]);
+                let (a, b) = (self.points[k - 1], self.points[k]);
+                acc += (b[0] - a[0]).hypot(b[1] - a[1]);
             }
-            s.push(acc);
+            self.s.push(acc);
         }
-        if points.len() < 2 {
-            return Self::default();
-        }
-        Self { points, s }
     }
 
     pub fn is_empty(&self) -> bool {
@@ -322,12 +347,36 @@ impl ArcPolyline {
     /// SKIP_MARGIN` none of them can win the strict `<` below. The margin
     /// (1 um) dwarfs the rounding of `s` and of the foot points, so the
     /// segments measured, and the result, are the same as scanning all.
+    ///
+    /// "Best" is also bounded from the start by the nearest of every
+    /// `BOUND_STRIDE`-th vertex (and the last): a vertex is a point of the
+    /// line, so the winning segment is no farther than it. Without that
+    /// bound a scan measures every segment up to the nearest one (each is
+    /// about as near as the best before it); with it, the scan jumps to
+    /// the few segments around the nearest vertex. Segments the bound
+    /// skips are more than `SKIP_MARGIN` farther than the winner, so the
+    /// result stays that of scanning all.
     pub fn project(&self, q: [f64; 2]) -> Option<Projection> {
         const SKIP_MARGIN: f64 = 1e-6;
+        const BOUND_STRIDE: usize = 8;
         if self.is_empty() {
             return None;
         }
         let last = self.points.len() - 2;
+        let square = |a: [f64; 2]| {
+            let (dx, dy) = (q[0] - a[0], q[1] - a[1]);
+            dx * dx + dy * dy
+        };
+        // NaN squares (a non-finite query) never lower the bound.
+        let vertex_bound =
+            self.points
+                .iter()
+                .step_by(BOUND_STRIDE)
+                .chain(self.points.last())
+                .fold(f64::INFINITY, |m, a| {
+                    let d2 = square(*a);
+                    if d2 < m { d2 } else { m }
+                });
         let mut best: Option<(f64, Projection)> = None;
         let mut k = 0;
         while k <= last {
@@ -336,9 +385,9 @@ impl ArcPolyline {
                 && let Some((bd, _)) = best
             {
                 let a = self.points[k];
+                let bd = if vertex_bound < bd { vertex_bound } else { bd };
                 // sqrt instead of hypot: a few ulps, far inside the margin.
-                let (dx, dy) = (q[0] - a[0], q[1] - a[1]);
-                let slack = (dx * dx + dy * dy).sqrt() - bd.sqrt() - SKIP_MARGIN;
+                let slack = square(a).sqrt() - bd.sqrt() - SKIP_MARGIN;
                 if slack > 0.0 {
                     let from = k;
                     while k < last && self.s[k + 1] - self.s[from] <= slack {
@@ -386,22 +435,39 @@ impl ArcPolyline {
 
     /// Point and heading at arc length `s` (clamped to the line).
     pub fn at(&self, s: f64) -> ([f64; 2], f64) {
-        if self.is_empty() {
+        let Some((k, t)) = self.segment_at(s) else {
             return ([0.0, 0.0], 0.0);
+        };
+        let (a, b) = (self.points[k], self.points[k + 1]);
+        (self.lerp(k, t), (b[1] - a[1]).atan2(b[0] - a[0]))
+    }
+
+    /// The point of `at(s)` alone: the same arithmetic without the
+    /// heading's atan2, for callers that only need the point (pure-pursuit
+    /// targets, resampling).
+    pub fn point_at(&self, s: f64) -> [f64; 2] {
+        self.segment_at(s).map_or([0.0, 0.0], |(k, t)| self.lerp(k, t))
+    }
+
+    /// The segment and the fraction along it at arc length `s` (clamped).
+    #[inline]
+    fn segment_at(&self, s: f64) -> Option<(usize, f64)> {
+        if self.is_empty() {
+            return None;
         }
         let s = s.clamp(0.0, self.length());
         let k = match self.s.binary_search_by(|v| v.total_cmp(&s)) {
             Ok(k) => k.min(self.points.len() - 2),
             Err(k) => k.saturating_sub(1).min(self.points.len() - 2),
         };
-        let a = self.points[k];
-        let b = self.points[k + 1];
         let seg = self.s[k + 1] - self.s[k];
-        let t = if seg > 0.0 { (s - self.s[k]) / seg } else { 0.0 };
-        (
-            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])],
-            (b[1] - a[1]).atan2(b[0] - a[0]),
-        )
+        Some((k, if seg > 0.0 { (s - self.s[k]) / seg } else { 0.0 }))
+    }
+
+    #[inline]
+    fn lerp(&self, k: usize, t: f64) -> [f64; 2] {
+        let (a, b) = (self.points[k], self.points[k + 1]);
+        [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
     }
 }
 
@@ -505,12 +571,81 @@ mod tests {
                 let want = project_scanning_all(&pl, q);
                 proptest::prop_assert_eq!(got.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)),
                     want.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)));
+                // Near a vertex (where the vertex bound is tightest: every
+                // eighth one bounds the search) and far from the whole walk.
+                let v = pl.points[((u.abs() * 997.0) as usize) % pl.points.len()];
+                for q in [[v[0] + 0.01 * off, v[1] - 0.003 * off], [v[0] + 10.0 * off, v[1] + 7.0 * off]] {
+                    let got = pl.project(q);
+                    let want = project_scanning_all(&pl, q);
+                    proptest::prop_assert_eq!(got.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)),
+                        want.map(|p| (p.s.to_bits(), p.lateral.to_bits(), p.segment)));
+                }
                 // And exactly on a vertex.
                 if let Some(v) = pl.points.get(pl.points.len() / 2) {
                     let got = pl.project(*v).map(|p| (p.s.to_bits(), p.segment));
                     let want = project_scanning_all(&pl, *v).map(|p| (p.s.to_bits(), p.segment));
                     proptest::prop_assert_eq!(got, want);
                 }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// `point_at` is `at`'s point, bit for bit, inside the line, at its
+        /// vertices and clamped beyond both ends.
+        #[test]
+        fn point_at_is_the_point_of_at(
+            pts in proptest::collection::vec((-50.0..50.0f64, -50.0..50.0f64), 0..40),
+            fractions in proptest::collection::vec(-0.2..1.2f64, 1..20),
+        ) {
+            let raw: Vec<[f64; 2]> = pts.iter().map(|&(x, y)| [x, y]).collect();
+            let pl = ArcPolyline::new(&raw);
+            let bits = |p: [f64; 2]| (p[0].to_bits(), p[1].to_bits());
+            for f in fractions {
+                let s = f * pl.length();
+                proptest::prop_assert_eq!(bits(pl.point_at(s)), bits(pl.at(s).0));
+            }
+            for &s in &pl.s {
+                proptest::prop_assert_eq!(bits(pl.point_at(s)), bits(pl.at(s).0));
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// `new(a).extended(b)` is `new(a ++ b)`, bit for bit, with repeats
+        /// and non-finite points on either side of the seam; `None` exactly
+        /// when `new(a)` is empty.
+        #[test]
+        fn extended_is_new_of_the_concatenation(
+            a in proptest::collection::vec((0u8..8, -30.0..30.0f64, -30.0..30.0f64), 0..30),
+            b in proptest::collection::vec((0u8..8, -30.0..30.0f64, -30.0..30.0f64), 0..30),
+        ) {
+            // 0: a repeat of the previous point, 1: a NaN, else the point.
+            let raw = |v: &[(u8, f64, f64)], prev: Option<[f64; 2]>| {
+                let mut out: Vec<[f64; 2]> = Vec::new();
+                for &(kind, x, y) in v {
+                    let last = out.last().copied().or(prev);
+                    out.push(match (kind, last) {
+                        (0, Some(l)) => [l[0] + 1e-9, l[1]],
+                        (1, _) => [f64::NAN, y],
+                        _ => [x, y],
+                    });
+                }
+                out
+            };
+            let ra = raw(&a, None);
+            let rb = raw(&b, ra.last().copied());
+            let whole: Vec<[f64; 2]> = ra.iter().chain(&rb).copied().collect();
+            let bits = |l: &ArcPolyline| {
+                (
+                    l.points.iter().map(|p| (p[0].to_bits(), p[1].to_bits())).collect::<Vec<_>>(),
+                    l.s.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                )
+            };
+            let head = ArcPolyline::new(&ra);
+            match head.extended(&rb) {
+                Some(got) => proptest::prop_assert_eq!(bits(&got), bits(&ArcPolyline::new(&whole))),
+                None => proptest::prop_assert!(head.is_empty()),
             }
         }
     }

@@ -54,6 +54,7 @@ mod map_index;
 mod reference;
 mod speed_limit;
 
+pub use map_index::with_pinned_maps;
 use map_index::{MapIndex, cached_index, chunk_distance};
 pub use speed_limit::ego_lane_speed_limit;
 use speed_limit::lane_speed_limit;
@@ -407,7 +408,7 @@ fn encode_with(cfg: &EncoderConfig, view: &EgoView<'_>, index: &MapIndex) -> Enc
         let s = s0.map(|s0| s0 + k as f64 * cfg.route_spacing);
         match s.filter(|s| *s <= route.length()) {
             Some(s) => {
-                let (q, _) = route.at(s);
+                let q = route.point_at(s);
                 let lp = frame.point(q);
                 ego.extend_from_slice(&[f(lp[0] / MAP_SCALE), f(lp[1] / MAP_SCALE), 1.0]);
             }

@@ -152,7 +152,7 @@ fn sharded_step(
         .par_iter()
         .enumerate()
         .map(|(k, g)| {
-            crate::pools::group_pool(k).install(|| {
+            crate::pools::in_group(k, || {
                 let net = model.clone().fork(device);
                 let loss = wta_loss_part(&net, &cfg.model, data, g, n, device)?;
                 let value = tensor_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN) as f64;

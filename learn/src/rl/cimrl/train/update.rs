@@ -90,12 +90,12 @@ impl Trainer {
             // The target network's pass (for the targets) and the online
             // forward with gradients are independent: on two cores they
             // run side by side, the target pass in a one-thread pool of its
-            // own so its matmuls do not split across the online pass's
-            // core. Each is the same computation on its own thread as it
-            // would be alone, so the bytes do not depend on the pool size.
-            let side = side_pool();
+            // own (`pools::in_group`) so its matmuls do not split across
+            // the online pass's core. Each is the same computation on its
+            // own thread as it would be alone, so the bytes do not depend
+            // on the pool size.
             let (target, online) = rayon::join(
-                || side.install(|| target_values(&self.target, &rows, &cfg)),
+                || crate::pools::in_group(1, || target_values(&self.target, &rows, &cfg)),
                 || {
                     let ob = batch_tensors(&rows, &cfg, d);
                     let out = self.online.forward(&ob.state, ob.cands.clone());
@@ -136,7 +136,7 @@ impl Trainer {
             let parts: Vec<Result<(ShardResult, GradientsParams), LearnError>> = groups
                 .par_iter()
                 .enumerate()
-                .map(|(k, g)| side_pool_for(k).install(|| run(g)))
+                .map(|(k, g)| crate::pools::in_group(k, || run(g)))
                 .collect();
             let mut acc = GradientsAccumulator::<CimrlNet>::new();
             let mut shards = Vec::with_capacity(parts.len());
@@ -202,16 +202,6 @@ impl Trainer {
             risk_others: sum.risk_o / sum.n_o.max(1) as f64,
         })
     }
-}
-
-/// The one-thread pool the single pass's target network runs in.
-fn side_pool() -> &'static rayon::ThreadPool {
-    crate::pools::group_pool(1)
-}
-
-/// The one-thread pool of episode group `k`.
-fn side_pool_for(k: usize) -> &'static rayon::ThreadPool {
-    crate::pools::group_pool(k)
 }
 
 /// `shards` contiguous groups of whole episodes out of `n`, as equal in

@@ -1,8 +1,12 @@
 //! Training throughput of the learners (issue 15): CIMRL updates per
-//! second at the default batch (12 whole episodes), CIMRL env decisions
+//! second at the default batch (12 whole episodes), in one pass and split
+//! into two data-parallel groups (`update_shards: 2`), CIMRL env decisions
 //! per second while collecting, SAC updates per second at batch 256, BC
-//! samples per second. Each is measured on
-//! one core (a one-thread rayon pool) and on every core of the machine.
+//! samples per second. Each is measured on one core (a one-thread rayon
+//! pool) and on every core of the machine. `THROUGHPUT_CPU=1` reports
+//! rates per CPU second of one thread instead (load hardly moves them),
+//! `THROUGHPUT_FIXED_UPDATES=n` times n updates outside criterion, and
+//! `THROUGHPUT_SHARDS=k` sets the CIMRL and BC groups for both modes.
 
 use burn::optim::AdamConfig;
 use burn::prelude::*;

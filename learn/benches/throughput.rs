@@ -24,10 +24,7 @@ use std::time::Duration;
 fn cimrl_cfg() -> CimrlConfig {
     CimrlConfig {
         priors: PriorKind::BcHeuristic,
-        update_shards: std::env::var("THROUGHPUT_SHARDS")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(1),
+        update_shards: env_usize("THROUGHPUT_SHARDS").unwrap_or(1),
         ..CimrlConfig::default()
     }
 }
@@ -105,6 +102,14 @@ fn forward_macs(cfg: &CimrlConfig, eps: &[&StoredEpisode]) -> f64 {
     rows.len() as f64 * (state + n_max * cand)
 }
 
+/// A gradient batch: `n` episodes of `buffer` drawn uniformly with
+/// replacement, as the trainer draws them.
+fn pick_episodes<'a>(rng: &mut impl Rng, buffer: &'a [StoredEpisode], n: usize) -> Vec<&'a StoredEpisode> {
+    (0..n)
+        .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
+        .collect()
+}
+
 /// CPU seconds of this process so far (user + system, every thread, from
 /// /proc/self/stat at 100 ticks per second; 0 where that is missing). A
 /// loaded machine stretches wall time but hardly CPU time, so
@@ -114,6 +119,11 @@ fn cpu_secs() -> f64 {
     let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
     let f: Vec<f64> = rest.split_whitespace().map(|v| v.parse().unwrap_or(0.0)).collect();
     (f.get(11).copied().unwrap_or(0.0) + f.get(12).copied().unwrap_or(0.0)) / 100.0
+}
+
+/// A numeric bench setting from the environment.
+fn env_usize(name: &str) -> Option<usize> {
+    std::env::var(name).ok().and_then(|v| v.parse().ok())
 }
 
 fn cpu_mode() -> bool {
@@ -170,9 +180,7 @@ fn cimrl(c: &mut Criterion) {
         let n = 40;
         let (cpu0, wall0) = (cpu_secs(), std::time::Instant::now());
         for _ in 0..n {
-            let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
-                .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
-                .collect();
+            let picks = pick_episodes(&mut rng, &buffer, cfg.batch_episodes);
             single.install(|| tr.update(&picks, &mut optim).expect("update"));
         }
         let (cpu, wall) = (cpu_secs() - cpu0, wall0.elapsed().as_secs_f64());
@@ -221,9 +229,7 @@ fn cimrl(c: &mut Criterion) {
             buffer.extend(eps);
             let t = cpu_secs();
             for _ in 0..cfg.updates_per_iteration {
-                let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
-                    .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
-                    .collect();
+                let picks = pick_episodes(&mut rng, &buffer, cfg.batch_episodes);
                 single.install(|| tr.update(&picks, &mut optim).expect("update"));
                 u_n += 1;
             }
@@ -238,18 +244,13 @@ fn cimrl(c: &mut Criterion) {
         );
         return;
     }
-    if let Some(n) = std::env::var("THROUGHPUT_FIXED_UPDATES")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
+    if let Some(n) = env_usize("THROUGHPUT_FIXED_UPDATES") {
         let mut optim = AdamConfig::new().init();
         let mut rng = rng_from_seed(mix(&[7, 15]));
         let started = std::time::Instant::now();
         let mut macs = 0.0;
         for _ in 0..n {
-            let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
-                .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
-                .collect();
+            let picks = pick_episodes(&mut rng, &buffer, cfg.batch_episodes);
             macs += forward_macs(&cfg, &picks);
             tr.update(&picks, &mut optim).expect("update");
         }
@@ -278,31 +279,20 @@ fn cimrl(c: &mut Criterion) {
         ..cfg.clone()
     })
     .expect("trainer");
-    for (name, pool) in pools() {
-        g.throughput(Throughput::Elements(1));
-        g.bench_function(format!("update_2shards/{name}"), |b| {
-            let mut optim = AdamConfig::new().init();
-            let mut rng = rng_from_seed(mix(&[7, 15]));
-            b.iter(|| {
-                let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
-                    .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
-                    .collect();
-                pool.install(|| sharded.update(&picks, &mut optim).expect("update"))
-            })
-        });
+    for (label, trainer) in [("update_2shards", &mut sharded), ("update", &mut tr)] {
+        for (name, pool) in pools() {
+            g.throughput(Throughput::Elements(1));
+            g.bench_function(format!("{label}/{name}"), |b| {
+                let mut optim = AdamConfig::new().init();
+                let mut rng = rng_from_seed(mix(&[7, 15]));
+                b.iter(|| {
+                    let picks = pick_episodes(&mut rng, &buffer, cfg.batch_episodes);
+                    pool.install(|| trainer.update(&picks, &mut optim).expect("update"))
+                })
+            });
+        }
     }
     for (name, pool) in pools() {
-        g.throughput(Throughput::Elements(1));
-        g.bench_function(format!("update/{name}"), |b| {
-            let mut optim = AdamConfig::new().init();
-            let mut rng = rng_from_seed(mix(&[7, 15]));
-            b.iter(|| {
-                let picks: Vec<&StoredEpisode> = (0..cfg.batch_episodes)
-                    .map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize])
-                    .collect();
-                pool.install(|| tr.update(&picks, &mut optim).expect("update"))
-            })
-        });
         // One collection chunk of 8 episodes per iteration of the bench.
         let per_chunk = decisions as f64 / buffer.len() as f64 * 8.0;
         g.throughput(Throughput::Elements(
@@ -326,10 +316,7 @@ fn cimrl(c: &mut Criterion) {
 /// excluded): one short training per pool size.
 fn bc(c: &mut Criterion) {
     let _ = c;
-    let shards: usize = std::env::var("THROUGHPUT_SHARDS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1);
+    let shards: usize = env_usize("THROUGHPUT_SHARDS").unwrap_or(1);
     {
         let cfg = harness_learn::bc::train::TrainConfig {
             scenes: 12,
@@ -427,10 +414,7 @@ fn sac(c: &mut Criterion) {
             );
             continue;
         }
-        if let Some(n) = std::env::var("THROUGHPUT_FIXED_UPDATES")
-            .ok()
-            .and_then(|v| v.parse::<usize>().ok())
-        {
+        if let Some(n) = env_usize("THROUGHPUT_FIXED_UPDATES") {
             let started = std::time::Instant::now();
             for _ in 0..n {
                 let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % rows) as usize).collect();

@@ -7,7 +7,7 @@
 //! route stands in for the lane.
 
 use crate::motion::{Candidate, MotionGenerator, path_leader, rollout_on_path_from, to_ego_waypoints};
-use harness_core::geometry::wrap_angle;
+use harness_core::geometry::{beyond_segment_box, wrap_angle};
 use harness_core::idm::{IdmParams, Leader, idm_accel};
 use harness_core::roadgraph::ArcPolyline;
 use harness_core::scene::MapPolyline;
@@ -154,9 +154,7 @@ fn ego_lane<'m>(lanes: &BTreeMap<i64, &'m MapPolyline>, x: f64, y: f64, yaw: f64
             // A segment whose bounding box is more than 3 m (and 1 mm, far
             // beyond rounding) away fails the squared test below too: it is
             // skipped before the division.
-            let (a, b) = (w[0], w[1]);
-            let r = 3.0 + 1e-3;
-            if x < a[0].min(b[0]) - r || x > a[0].max(b[0]) + r || y < a[1].min(b[1]) - r || y > a[1].max(b[1]) + r {
+            if beyond_segment_box([x, y], w[0], w[1], 3.0 + 1e-3) {
                 continue;
             }
             let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];

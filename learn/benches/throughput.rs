@@ -392,6 +392,15 @@ fn sac(c: &mut Criterion) {
         let mut optim_critic = AdamConfig::new().init();
         let mut optim_actor = AdamConfig::new().init();
         let mut rng = rng_from_seed(mix(&[13, 256]));
+        // One update on a uniform batch of the buffer, as the trainer runs it.
+        let mut step = |nets: &mut Option<_>| {
+            let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % rows) as usize).collect();
+            let current = nets.take().expect("networks");
+            let (next, _) = pool
+                .install(|| tr.update(current, &picks, &mut rng, &mut optim_critic, &mut optim_actor))
+                .expect("update");
+            *nets = Some(next);
+        };
         if cpu_mode() {
             if pool.current_num_threads() != 1 {
                 continue;
@@ -399,12 +408,7 @@ fn sac(c: &mut Criterion) {
             let n = 300;
             let (cpu0, wall0) = (cpu_secs(), std::time::Instant::now());
             for _ in 0..n {
-                let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % rows) as usize).collect();
-                let current = nets.take().expect("networks");
-                let (next, _) = pool
-                    .install(|| tr.update(current, &picks, &mut rng, &mut optim_critic, &mut optim_actor))
-                    .expect("update");
-                nets = Some(next);
+                step(&mut nets);
             }
             let (cpu, wall) = (cpu_secs() - cpu0, wall0.elapsed().as_secs_f64());
             eprintln!(
@@ -417,12 +421,7 @@ fn sac(c: &mut Criterion) {
         if let Some(n) = env_usize("THROUGHPUT_FIXED_UPDATES") {
             let started = std::time::Instant::now();
             for _ in 0..n {
-                let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % rows) as usize).collect();
-                let current = nets.take().expect("networks");
-                let (next, _) = pool
-                    .install(|| tr.update(current, &picks, &mut rng, &mut optim_critic, &mut optim_actor))
-                    .expect("update");
-                nets = Some(next);
+                step(&mut nets);
             }
             let n_ = nets.as_ref().expect("networks");
             eprintln!(
@@ -435,12 +434,7 @@ fn sac(c: &mut Criterion) {
         }
         g.bench_function(format!("update/{name}"), |b| {
             b.iter(|| {
-                let picks: Vec<usize> = (0..cfg.batch).map(|_| (rng.next_u64() % rows) as usize).collect();
-                let current = nets.take().expect("networks");
-                let (next, _) = pool
-                    .install(|| tr.update(current, &picks, &mut rng, &mut optim_critic, &mut optim_actor))
-                    .expect("update");
-                nets = Some(next);
+                step(&mut nets);
             })
         });
     }

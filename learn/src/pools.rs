@@ -33,3 +33,10 @@ fn one_thread_pool() -> rayon::ThreadPool {
         .build()
         .expect("a one-thread rayon pool")
 }
+
+/// Whether a group-count setting (`train.shards`, `update_shards`) is the
+/// one-pass default: configs leave it out of their serialized form then,
+/// so the checkpoint keys of one-pass configs stay what they were.
+pub(crate) fn is_one_pass(groups: &usize) -> bool {
+    *groups == 1
+}

@@ -40,6 +40,18 @@ pub fn point_segment_offset(q: [f64; 2], a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
     [q[0] - a[0] - t * d[0], q[1] - a[1] - t * d[1]]
 }
 
+/// Whether `q` is more than `reach` outside segment a-b's bounding box
+/// on either axis: then no point of the segment is within `reach` of `q`,
+/// so a nearest-segment search can skip it before any division (a NaN
+/// `q` is never outside).
+#[inline]
+pub fn beyond_segment_box(q: [f64; 2], a: [f64; 2], b: [f64; 2], reach: f64) -> bool {
+    q[0] < a[0].min(b[0]) - reach
+        || q[0] > a[0].max(b[0]) + reach
+        || q[1] < a[1].min(b[1]) - reach
+        || q[1] > a[1].max(b[1]) + reach
+}
+
 /// 2D cross product a.x*b.y - a.y*b.x.
 #[inline]
 pub fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {

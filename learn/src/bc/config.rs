@@ -53,12 +53,8 @@ pub struct TrainConfig {
     /// pass; more gives the same loss with another float summation order,
     /// so other weights. Left out of the serialised form while 1, so
     /// existing checkpoint keys stay.
-    #[serde(skip_serializing_if = "is_one")]
+    #[serde(skip_serializing_if = "crate::pools::is_one_pass")]
     pub shards: usize,
-}
-
-fn is_one(v: &usize) -> bool {
-    *v == 1
 }
 
 /// Recorded training data (`train.data:`): the recordings a scenario

@@ -78,20 +78,10 @@ pub struct Trained {
     pub resumed_from: usize,
 }
 
-/// The WTA + classification loss of one batch (scalar, `[1]`).
+/// The WTA + classification loss (scalar, `[1]`) of the examples `idx`
+/// as their part of a batch of `batch` examples: the whole batch when
+/// `batch == idx.len()`; the parts of a split batch sum to its loss.
 fn wta_loss(
-    model: &BcModel,
-    cfg: &BcModelConfig,
-    data: &Dataset,
-    idx: &[usize],
-    device: &Device,
-) -> Result<Tensor<1>, LearnError> {
-    wta_loss_part(model, cfg, data, idx, idx.len(), device)
-}
-
-/// The examples `idx`'s part of the loss of a batch of `batch` examples
-/// (the parts of a split batch sum to its loss).
-fn wta_loss_part(
     model: &BcModel,
     cfg: &BcModelConfig,
     data: &Dataset,
@@ -154,7 +144,7 @@ fn sharded_step(
         .map(|(k, g)| {
             crate::pools::in_group(k, || {
                 let net = model.clone().fork(device);
-                let loss = wta_loss_part(&net, &cfg.model, data, g, n, device)?;
+                let loss = wta_loss(&net, &cfg.model, data, g, n, device)?;
                 let value = tensor_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN) as f64;
                 Ok((value, GradientsParams::from_grads(loss.backward(), &net)))
             })
@@ -269,7 +259,7 @@ pub fn train_resumable(
         let idx = &order[cursor..cursor + batch];
         cursor += batch;
         let (value, grads) = if cfg.shards <= 1 {
-            let loss = wta_loss(&model, &cfg.model, &train_set, idx, &device)?;
+            let loss = wta_loss(&model, &cfg.model, &train_set, idx, idx.len(), &device)?;
             let value = tensor_vec(loss.clone())?.first().copied().unwrap_or(f32::NAN) as f64;
             if !value.is_finite() {
                 return Err(LearnError::NonFiniteLoss { step });

@@ -5,7 +5,7 @@
 //! the answer. This file owns that query and its reach; the boxes belong
 //! to `map_index`.
 
-use harness_core::geometry::{point_segment_offset, wrap_angle};
+use harness_core::geometry::{beyond_segment_box, point_segment_offset, wrap_angle};
 use harness_core::scene::MapPolyline;
 
 use super::map_index::BBox;
@@ -49,9 +49,7 @@ pub(super) fn lane_speed_limit(
             // than rounding) fails the squared test below too: it is
             // skipped before point_segment_offset's division. (A NaN ego
             // is never skipped here; a NaN point fails `len2 > 0`.)
-            let (a, b) = (w[0], w[1]);
-            let r = LANE_REACH + SEGMENT_SLACK;
-            if x < a[0].min(b[0]) - r || x > a[0].max(b[0]) + r || y < a[1].min(b[1]) - r || y > a[1].max(b[1]) + r {
+            if beyond_segment_box([x, y], w[0], w[1], LANE_REACH + SEGMENT_SLACK) {
                 continue;
             }
             let d = [w[1][0] - w[0][0], w[1][1] - w[0][1]];

@@ -127,6 +127,16 @@ pub enum EpisodeEnd {
     TimeLimit,
 }
 
+/// The rows of an episode of `steps` stored steps that get a target: all
+/// of them after a violation, all but the bootstrap state s_T at the
+/// time limit.
+pub fn target_rows(steps: usize, end: EpisodeEnd) -> usize {
+    match end {
+        EpisodeEnd::Violation => steps,
+        EpisodeEnd::TimeLimit => steps.saturating_sub(1),
+    }
+}
+
 /// Targets `(G_task, G_risk)` for every transition row of one episode
 /// (`steps.len() - 1` rows for `TimeLimit`, all rows for `Violation`).
 pub fn episode_targets(steps: &[StepValues], end: EpisodeEnd, p: &BackupParams) -> Vec<(f64, f64)> {
@@ -135,10 +145,7 @@ pub fn episode_targets(steps: &[StepValues], end: EpisodeEnd, p: &BackupParams) 
         return Vec::new();
     }
     let down = |s: &StepValues, a: usize| suppressed(s.q_task[a], s.q_risk[a], p.suppress_tau, p.suppress_rho);
-    let rows = match end {
-        EpisodeEnd::Violation => n,
-        EpisodeEnd::TimeLimit => n - 1,
-    };
+    let rows = target_rows(n, end);
     let mut out = vec![(0.0, 0.0); rows];
     // (G_task, G_risk) of the row after the current one.
     let mut next: (f64, f64) = match end {

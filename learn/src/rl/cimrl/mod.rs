@@ -113,13 +113,9 @@ pub struct CimrlConfig {
     /// the single pass; more gives the same loss with another float
     /// summation order, so other weights (see `train::update`). Left out
     /// of the serialised form while 1, so existing checkpoint keys stay.
-    #[serde(skip_serializing_if = "is_one")]
+    #[serde(skip_serializing_if = "crate::pools::is_one_pass")]
     pub update_shards: usize,
     pub reward: RewardConfig,
-}
-
-fn is_one(v: &usize) -> bool {
-    *v == 1
 }
 
 impl Default for CimrlConfig {

@@ -18,7 +18,7 @@ use crate::bc::model::BcInput;
 use crate::encoding::Encoded;
 use crate::rl::cimrl::{CimrlConfig, RiskData, candidate_tensor};
 use crate::rl::nn::{polyak, scalar, values};
-use crate::rl::targets::{Acting, EpisodeEnd, StepValues, episode_targets, suppressed};
+use crate::rl::targets::{Acting, StepValues, episode_targets, suppressed, target_rows};
 use burn::optim::{GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
@@ -180,7 +180,6 @@ impl Trainer {
         self.log_alpha_task = (self.log_alpha_task - cfg.alpha_lr * gap_t).clamp(-12.0, 3.0);
         self.log_alpha_recov = (self.log_alpha_recov - cfg.alpha_lr * gap_r).clamp(-12.0, 3.0);
 
-        drop(shards);
         let online = std::mem::replace(&mut self.online, cfg.net().init(0, d));
         self.online = optim.step(cfg.lr, online, grads);
         let target = std::mem::replace(&mut self.target, cfg.net().init(0, &Device::flex()));
@@ -249,10 +248,7 @@ fn loss_weights(episodes: &[&StoredEpisode], cfg: &CimrlConfig) -> LossWeights {
         risk: Vec::new(),
     };
     for e in episodes {
-        let targets = match e.end {
-            EpisodeEnd::Violation => e.steps.len(),
-            EpisodeEnd::TimeLimit => e.steps.len().saturating_sub(1),
-        };
+        let targets = target_rows(e.steps.len(), e.end);
         for (k, s) in e.steps.iter().enumerate() {
             let has_target = (k < targets) as u8 as f32;
             let weight = if s.cost > 0.0 { cfg.violation_weight as f32 } else { 1.0 };

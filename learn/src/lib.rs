@@ -12,6 +12,7 @@ pub mod artifacts;
 pub mod bc;
 pub mod encoding;
 pub mod error;
+pub mod infer;
 pub mod pools;
 pub mod progress;
 pub mod registry;

@@ -2,7 +2,7 @@
 //! FDE, the miss rate (best FDE above `MISS_THRESHOLD`) and the top-1 ADE.
 
 use super::{config::*, data::*};
-use crate::bc::model::{BcInput, BcModel, BcModelConfig};
+use crate::bc::model::{BcModel, BcModelConfig, BcRows, EncodedBatch};
 use crate::encoding::Encoded;
 use crate::error::LearnError;
 use burn::prelude::*;
@@ -47,20 +47,15 @@ pub(crate) fn tensor_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, Learn
         .map_err(|e| LearnError::Tensor(format!("{e:?}")))
 }
 
-/// Open-loop metrics of `model` (on its own device) over `data`.
-pub fn evaluate(
-    model: &BcModel,
-    cfg: &BcModelConfig,
-    data: &Dataset,
-    device: &Device,
-) -> Result<OpenLoopMetrics, LearnError> {
+/// Open-loop metrics of `model` over `data` (through its fused inference
+/// form, whose outputs are its `forward`'s, bit for bit).
+pub fn evaluate(model: &BcModel, cfg: &BcModelConfig, data: &Dataset) -> Result<OpenLoopMetrics, LearnError> {
     let (m, t) = (cfg.modes, cfg.horizon);
+    let fused = model.fused();
     let mut sum = OpenLoopMetrics::default();
     for chunk in (0..data.len()).collect::<Vec<_>>().chunks(256) {
         let refs: Vec<&Encoded> = chunk.iter().map(|&i| &data.examples[i]).collect();
-        let out = model.forward(BcInput::from_encoded(&cfg.encoder, &refs, device));
-        let traj = tensor_vec(out.traj)?;
-        let logits = tensor_vec(out.logits)?;
+        let BcRows { traj, logits } = fused.forward(&EncodedBatch::new(&cfg.encoder, &refs));
         for (r, &i) in chunk.iter().enumerate() {
             let errs = mode_errors(&traj[r * m * t * 2..(r + 1) * m * t * 2], &data.targets[i], m, t);
             let best = errs

@@ -7,7 +7,8 @@
 //! probability of a candidate is the softmax of the mode logits.
 //! `bc_highest` executes the most probable mode, `bc_sample` draws one by
 //! probability from the decision's own RNG; both replan every decision.
-//! Inference runs on the Flex CPU backend without autodiff.
+//! Inference runs the model's fused form (`crate::infer`), whose outputs
+//! are those of its burn forward, bit for bit.
 
 pub mod checkpoint;
 pub mod config;
@@ -18,18 +19,18 @@ pub mod partial;
 pub mod train;
 
 use crate::encoding::{Encoded, encode_observation};
-use burn::prelude::*;
 use harness_agents::motion::to_ego_waypoints;
 use harness_agents::{Candidate, MotionGenerator};
 use harness_core::{Action, Agent, AgentError, DT, Decision, ObjectState, Observation};
-use model::{BcInput, BcModel, BcModelConfig};
+use model::{BcModel, BcModelConfig, BcRows, EncodedBatch, FusedBc};
 
 /// The BC network as a motion generator.
 pub struct BcGenerator {
     name: String,
-    model: BcModel,
+    /// The model's inference form (`crate::infer`): same outputs as its
+    /// `forward`, bit for bit.
+    fused: FusedBc,
     cfg: BcModelConfig,
-    device: Device,
 }
 
 impl BcGenerator {
@@ -38,9 +39,8 @@ impl BcGenerator {
         crate::allocator::tune_allocator();
         Self {
             name: name.to_string(),
-            model,
+            fused: model.fused(),
             cfg,
-            device: Device::flex(),
         }
     }
 
@@ -50,25 +50,11 @@ impl BcGenerator {
         if batch.is_empty() {
             return Ok(Vec::new());
         }
-        let fail = |message: String| AgentError::Failed {
-            agent: self.name.clone(),
-            message,
-        };
         let enc: Vec<Encoded> = batch.iter().map(|o| encode_observation(&self.cfg.encoder, o)).collect();
         let refs: Vec<&Encoded> = enc.iter().collect();
-        let out = self
-            .model
-            .forward(BcInput::from_encoded(&self.cfg.encoder, &refs, &self.device));
-        let read = |t: Tensor<2>| -> Result<Vec<f32>, AgentError> {
-            t.into_data()
-                .convert::<f32>()
-                .try_into_vec::<f32>()
-                .map_err(|e| fail(format!("reading the network output: {e:?}")))
-        };
+        let BcRows { traj, logits } = self.fused.forward(&EncodedBatch::new(&self.cfg.encoder, &refs));
         let (m, t) = (self.cfg.modes, self.cfg.horizon);
         let b = batch.len();
-        let traj = read(out.traj.reshape([b, m * t * 2]))?;
-        let logits = read(out.logits)?;
         Ok((0..b)
             .map(|r| {
                 let modes = (0..m)
@@ -270,7 +256,7 @@ mod tests {
             hidden: 32,
             ..BcModelConfig::default()
         };
-        BcGenerator::new("bc", cfg.init(5, &Device::flex()), cfg)
+        BcGenerator::new("bc", cfg.init(5, &burn::prelude::Device::flex()), cfg)
     }
 
     fn scenes(n: u64) -> Vec<Scene> {

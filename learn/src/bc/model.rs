@@ -19,6 +19,7 @@
 //! k at (k + 1) * 0.1 s) and `logits` `[B, M]`.
 
 use crate::encoding::{Encoded, EncoderConfig};
+use crate::infer::{Dense, SetPool, concat_rows};
 use burn::module::{Param, ParamId};
 use burn::nn::Linear;
 use burn::prelude::*;
@@ -164,15 +165,30 @@ pub struct BcInput {
     pub cv: Tensor<2>,
 }
 
-impl BcInput {
-    /// Stacks encodings into the batch tensors. The object and map-chunk
-    /// sets are cut after the batch's last real element (at least one
-    /// row): the rows dropped are padding in every element of the batch,
-    /// whose masked outputs are 0, and the max-pool over non-negative ReLU
-    /// outputs is the same with or without them. The shapes are then
-    /// `[B, K', _]` and `[B, L', _]` with `K' <= K`, `L' <= L`.
-    pub fn from_encoded(cfg: &EncoderConfig, batch: &[&Encoded], device: &Device) -> Self {
-        let b = batch.len();
+/// A batch of encoded decisions as row-major host arrays, the object and
+/// map-chunk sets cut after the batch's last real element (at least one
+/// row): the rows dropped are padding in every element of the batch, whose
+/// masked outputs are 0, and the max-pool over non-negative ReLU outputs
+/// is the same with or without them. `BcInput` is these arrays as
+/// tensors; the fused inference passes (`crate::infer`) read them as they
+/// are.
+#[derive(Clone, Debug)]
+pub struct EncodedBatch {
+    pub b: usize,
+    /// Object rows kept per decision (`K' <= K`).
+    pub k: usize,
+    /// Map-chunk rows kept per decision (`L' <= L`).
+    pub l: usize,
+    pub ego: Vec<f32>,
+    pub agents: Vec<f32>,
+    pub agent_mask: Vec<f32>,
+    pub map: Vec<f32>,
+    pub map_mask: Vec<f32>,
+    pub cv: Vec<f32>,
+}
+
+impl EncodedBatch {
+    pub fn new(cfg: &EncoderConfig, batch: &[&Encoded]) -> Self {
         let used = |mask: fn(&Encoded) -> &[f32], cap: usize| -> usize {
             batch
                 .iter()
@@ -185,22 +201,41 @@ impl BcInput {
         let l = used(|e| &e.map_mask, cfg.max_polylines);
         let cat = |part: fn(&Encoded) -> &[f32], rows: usize, width: usize| -> Vec<f32> {
             let n = rows * width;
-            let mut v = Vec::with_capacity(b * n);
+            let mut v = Vec::with_capacity(batch.len() * n);
             for e in batch {
                 v.extend_from_slice(&part(e)[..n]);
             }
             v
         };
+        Self {
+            b: batch.len(),
+            k,
+            l,
+            ego: cat(|e| &e.ego, 1, cfg.ego_dim()),
+            agents: cat(|e| &e.agents, k, cfg.agent_dim()),
+            agent_mask: cat(|e| &e.agent_mask, k, 1),
+            map: cat(|e| &e.map, l, cfg.map_dim()),
+            map_mask: cat(|e| &e.map_mask, l, 1),
+            cv: cat(|e| &e.cv, 1, 2),
+        }
+    }
+}
+
+impl BcInput {
+    /// Stacks encodings into the batch tensors (shapes `[B, K', _]` and
+    /// `[B, L', _]`, see `EncodedBatch`).
+    pub fn from_encoded(cfg: &EncoderConfig, batch: &[&Encoded], device: &Device) -> Self {
+        let e = EncodedBatch::new(cfg, batch);
+        let b = e.b;
         let t2 = |v: Vec<f32>, d: usize| Tensor::<2>::from_data(TensorData::new(v, [b, d]), device);
         let t3 = |v: Vec<f32>, n: usize, d: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, d]), device);
-        let (ego, agent, map, cv) = (cfg.ego_dim(), cfg.agent_dim(), cfg.map_dim(), 2);
         Self {
-            ego: t2(cat(|e| &e.ego, 1, ego), ego),
-            agents: t3(cat(|e| &e.agents, k, agent), k, agent),
-            agent_mask: t3(cat(|e| &e.agent_mask, k, 1), k, 1),
-            map: t3(cat(|e| &e.map, l, map), l, map),
-            map_mask: t3(cat(|e| &e.map_mask, l, 1), l, 1),
-            cv: t2(cat(|e| &e.cv, 1, cv), cv),
+            ego: t2(e.ego, cfg.ego_dim()),
+            agents: t3(e.agents, e.k, cfg.agent_dim()),
+            agent_mask: t3(e.agent_mask, e.k, 1),
+            map: t3(e.map, e.l, cfg.map_dim()),
+            map_mask: t3(e.map_mask, e.l, 1),
+            cv: t2(e.cv, 2),
         }
     }
 }
@@ -252,6 +287,120 @@ impl BcModel {
         BcOutput {
             traj: traj + prior,
             logits,
+        }
+    }
+}
+
+/// The network's output for a batch as host arrays: `traj` is `B x (M * T
+/// * 2)` (mode-major, then step, then x/y), `logits` is `B x M`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BcRows {
+    pub traj: Vec<f32>,
+    pub logits: Vec<f32>,
+}
+
+/// `BcModel::forward` for inference (`crate::infer`): the same outputs,
+/// bit for bit, without burn tensors.
+#[derive(Clone, Debug)]
+pub struct FusedBc {
+    ego1: Dense,
+    ego2: Dense,
+    agents: SetPool,
+    map: SetPool,
+    fuse1: Dense,
+    fuse2: Dense,
+    head: Dense,
+    modes: usize,
+    horizon: usize,
+    residual_scale: f32,
+}
+
+impl BcModel {
+    /// The weights as they are now, in the fused inference form.
+    pub fn fused(&self) -> FusedBc {
+        FusedBc {
+            ego1: Dense::new(&self.ego1),
+            ego2: Dense::new(&self.ego2),
+            agents: SetPool::new(&self.agent1, &self.agent2),
+            map: SetPool::new(&self.map1, &self.map2),
+            fuse1: Dense::new(&self.fuse1),
+            fuse2: Dense::new(&self.fuse2),
+            head: Dense::new(&self.head),
+            modes: self.modes,
+            horizon: self.horizon,
+            residual_scale: self.residual_scale as f32,
+        }
+    }
+}
+
+impl FusedBc {
+    pub fn forward(&self, e: &EncodedBatch) -> BcRows {
+        let b = e.b;
+        let h = self.ego2.d_out();
+        let ego = self.ego2.forward(&self.ego1.forward(&e.ego, b, true), b, true);
+        let agents = self.agents.forward(&e.agents, &e.agent_mask, b, e.k);
+        let map = self.map.forward(&e.map, &e.map_mask, b, e.l);
+        let x = concat_rows(&[(&ego, h), (&agents, h), (&map, h)], b);
+        let x = self.fuse1.forward(&x, b, true);
+        let x = self.fuse2.forward(&x, b, true);
+        let out = self.head.forward(&x, b, false);
+        let (m, t) = (self.modes, self.horizon);
+        let width = m * (2 * t + 1);
+        let times: Vec<f32> = (1..=t).map(|k| k as f32 * harness_core::DT as f32).collect();
+        let mut traj = Vec::with_capacity(b * m * t * 2);
+        let mut logits = Vec::with_capacity(b * m);
+        for r in 0..b {
+            let row = &out[r * width..(r + 1) * width];
+            for (j, v) in row[..m * t * 2].iter().enumerate() {
+                let prior = e.cv[r * 2 + j % 2] * times[(j / 2) % t];
+                traj.push(*v * self.residual_scale + prior);
+            }
+            logits.extend_from_slice(&row[m * t * 2..]);
+        }
+        BcRows { traj, logits }
+    }
+}
+
+#[cfg(test)]
+mod fused_tests {
+    use super::*;
+    use crate::encoding::encode_observation;
+    use harness_core::{SceneGeometry, SimConfig, Simulation};
+    use harness_scenarios::{ProceduralParams, generate_scene};
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap()
+    }
+
+    #[test]
+    fn the_fused_forward_is_the_burn_forward_bit_for_bit() {
+        let cfg = BcModelConfig::default();
+        let model = cfg.init(7, &Device::flex());
+        let fused = model.fused();
+        let scenes: Vec<_> = (0..9).map(|k| generate_scene(&ProceduralParams::default(), 3, k)).collect();
+        let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
+        let mut sims: Vec<Simulation> = scenes
+            .iter()
+            .zip(&geos)
+            .map(|(s, g)| Simulation::new(s, g, SimConfig::default()))
+            .collect();
+        for s in &mut sims {
+            for _ in 0..12 {
+                s.apply(&harness_core::Action::Bicycle(harness_core::BicycleAction::default()));
+            }
+        }
+        let enc: Vec<Encoded> = sims.iter().map(|s| encode_observation(&cfg.encoder, &s.observation())).collect();
+        for batch in [1usize, 2, 5, 9] {
+            let refs: Vec<&Encoded> = enc[..batch].iter().collect();
+            let out = model.forward(BcInput::from_encoded(&cfg.encoder, &refs, &Device::flex()));
+            let [b, m, t, _] = out.traj.dims();
+            let rows = fused.forward(&EncodedBatch::new(&cfg.encoder, &refs));
+            assert_eq!(bits(&host(out.traj.reshape([b, m * t * 2]))), bits(&rows.traj), "batch {batch}");
+            assert_eq!(bits(&host(out.logits)), bits(&rows.logits), "batch {batch}");
         }
     }
 }

@@ -205,7 +205,6 @@ pub fn train_resumable(
         return Err(LearnError::NoExamples);
     }
     let device = Device::flex().autodiff();
-    let inner = Device::flex();
     let mut model = cfg.model.init(cfg.seed, &device);
     let mut optim = AdamConfig::new().init();
     let mut rng = rng_from_seed(harness_core::rng::mix(&[cfg.seed, 0xB47C]));
@@ -278,7 +277,7 @@ pub fn train_resumable(
             let val = if val_set.is_empty() {
                 None
             } else {
-                Some(evaluate(&model.valid(), &cfg.model, &val_set, &inner)?.min_ade)
+                Some(evaluate(&model.valid(), &cfg.model, &val_set)?.min_ade)
             };
             curve.push(CurvePoint {
                 step,
@@ -307,7 +306,7 @@ pub fn train_resumable(
     }
     bar.finish_and_clear();
     let model = model.valid();
-    let validation = evaluate(&model, &cfg.model, &val_set, &inner)?;
+    let validation = evaluate(&model, &cfg.model, &val_set)?;
     Ok(TrainOutcome::Done(Box::new(Trained {
         model,
         curve,

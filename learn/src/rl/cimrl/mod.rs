@@ -15,7 +15,7 @@ pub mod train;
 use super::candidates::{CAND_DIM, PriorKind, Priors, set_features};
 use super::env::RewardConfig;
 use super::targets::{Acting, combined_policy};
-use crate::bc::model::BcInput;
+use crate::bc::model::EncodedBatch;
 use crate::encoding::{Encoded, EncoderConfig, encode_observation, with_pinned_maps};
 use crate::error::ConfigError;
 use burn::prelude::*;
@@ -23,7 +23,7 @@ use harness_agents::Candidate;
 use harness_agents::lattice::LatticeParams;
 use harness_core::{Action, Agent, AgentError, BicycleAction, Decision, Observation};
 use harness_scenarios::ProceduralParams;
-use model::{CimrlNet, CimrlNetConfig};
+use model::{CimrlNet, CimrlNetConfig, FusedCimrl};
 use serde::{Deserialize, Serialize};
 
 /// Which data each critic regresses on.
@@ -296,13 +296,20 @@ impl Scored {
     }
 }
 
-/// Stacks candidate features into `[B, N_max, CAND_DIM]` (zero padding).
-pub fn candidate_tensor(sets: &[&[f32]], device: &Device) -> (Tensor<3>, usize) {
+/// Stacks candidate features into `B x N_max x CAND_DIM` host rows (zero
+/// padding), with `N_max`.
+pub fn candidate_rows(sets: &[&[f32]]) -> (Vec<f32>, usize) {
     let n_max = sets.iter().map(|f| f.len() / CAND_DIM).max().unwrap_or(1).max(1);
     let mut v = vec![0f32; sets.len() * n_max * CAND_DIM];
     for (r, f) in sets.iter().enumerate() {
         v[r * n_max * CAND_DIM..r * n_max * CAND_DIM + f.len()].copy_from_slice(f);
     }
+    (v, n_max)
+}
+
+/// Stacks candidate features into `[B, N_max, CAND_DIM]` (zero padding).
+pub fn candidate_tensor(sets: &[&[f32]], device: &Device) -> (Tensor<3>, usize) {
+    let (v, n_max) = candidate_rows(sets);
     (
         Tensor::<3>::from_data(TensorData::new(v, [sets.len(), n_max, CAND_DIM]), device),
         n_max,
@@ -311,10 +318,11 @@ pub fn candidate_tensor(sets: &[&[f32]], device: &Device) -> (Tensor<3>, usize) 
 
 /// The network with its priors, for batched inference.
 pub struct CimrlPolicy {
-    pub net: CimrlNet,
+    /// The network's inference form (`crate::infer`): the outputs of its
+    /// `forward`, bit for bit.
+    net: FusedCimrl,
     pub cfg: CimrlConfig,
     pub priors: Priors,
-    device: Device,
 }
 
 impl CimrlPolicy {
@@ -322,10 +330,9 @@ impl CimrlPolicy {
     pub fn new(net: CimrlNet, cfg: CimrlConfig, priors: Priors) -> Self {
         crate::allocator::tune_allocator();
         Self {
-            net,
+            net: net.fused(),
             cfg,
             priors,
-            device: Device::flex(),
         }
     }
 
@@ -362,10 +369,10 @@ impl CimrlPolicy {
             message: e.to_string(),
         };
         let refs: Vec<&Encoded> = states.iter().collect();
-        let input = BcInput::from_encoded(&self.cfg.encoder, &refs, &self.device);
+        let input = EncodedBatch::new(&self.cfg.encoder, &refs);
         let frefs: Vec<&[f32]> = features.iter().map(|f| f.as_slice()).collect();
-        let (cands, n_max) = candidate_tensor(&frefs, &self.device);
-        let out = self.net.forward(&input, cands);
+        let (cands, n_max) = candidate_rows(&frefs);
+        let out = self.net.forward(&input, cands, n_max);
         let read = |t: Tensor<2>| super::nn::values(t).map_err(fail);
         let (qt, qr, lt, lr) = (
             read(out.q_task)?,

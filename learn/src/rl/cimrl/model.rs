@@ -22,8 +22,9 @@
 //! mask `[B, N]` (1 real, 0 padding). Outputs `[B, N]` each.
 
 use super::super::candidates::{CAND_DIM, PROB_FEATURE};
-use super::super::nn::{StateEncoder, init};
-use crate::bc::model::BcInput;
+use super::super::nn::{FusedState, StateEncoder, init};
+use crate::bc::model::{BcInput, EncodedBatch};
+use crate::infer::Dense;
 use crate::encoding::EncoderConfig;
 use burn::nn::Linear;
 use burn::prelude::*;
@@ -114,23 +115,41 @@ impl CimrlNetConfig {
 impl CimrlNet {
     pub fn forward(&self, state: &BcInput, cands: Tensor<3>) -> CimrlOutput {
         let s = self.state.forward(state);
-        let [b, n, _] = cands.dims();
-        let prior = self.prior_logits(&cands);
+        let [b, _, _] = cands.dims();
+        let heads = self.heads();
+        let prior = heads.prior_logits(&cands);
         let h = s.dims()[1];
         let a = relu(self.action2.forward(relu(self.action1.forward(cands))));
         let x = relu(self.joint_first(s, a, b, h));
         let x = relu(self.joint2.forward(x));
         let q = self.head.forward(x.clone());
         let pi = self.policy_head.forward(x.detach());
-        let part = |t: &Tensor<3>, k: usize| t.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
-        CimrlOutput {
-            q_task: sigmoid(part(&q, 0)).mul_scalar(self.r_max),
-            q_risk: softplus(part(&q, 1).add_scalar(self.risk_bias), 1.0),
-            task_logits: match prior {
-                Some(p) => part(&pi, 0) + p,
-                None => part(&pi, 0),
-            },
-            recov_logits: part(&pi, 1),
+        heads.outputs(q, pi, prior)
+    }
+
+    fn heads(&self) -> Heads {
+        Heads {
+            r_max: self.r_max,
+            risk_bias: self.risk_bias,
+            prior_weight: self.prior_weight,
+            prior_floor: self.prior_floor,
+        }
+    }
+
+    /// The weights as they are now, in the fused inference form.
+    pub fn fused(&self) -> FusedCimrl {
+        let h = self.joint1.weight.dims()[1];
+        let joint1 = Dense::new(&self.joint1);
+        FusedCimrl {
+            state: self.state.fused(),
+            action1: Dense::new(&self.action1),
+            action2: Dense::new(&self.action2),
+            joint_state: joint1.rows(0, h, true),
+            joint_cand: joint1.rows(h, 2 * h, false),
+            joint2: Dense::new(&self.joint2),
+            head: Dense::new(&self.head),
+            policy_head: Dense::new(&self.policy_head),
+            heads: self.heads(),
         }
     }
 
@@ -150,6 +169,34 @@ impl CimrlNet {
         }
         burn::tensor::module::linear(a, w_cand, None) + s.reshape([b, 1, h])
     }
+}
+
+/// The output transforms' constants: what turns the two heads into the
+/// four outputs, shared by `forward` and the fused form.
+#[derive(Clone, Copy, Debug)]
+struct Heads {
+    r_max: f64,
+    risk_bias: f64,
+    prior_weight: f64,
+    prior_floor: f64,
+}
+
+impl Heads {
+    /// The four outputs from the two heads' `[B, N, 2]` pre-activations
+    /// and the prior's logits.
+    fn outputs(&self, q: Tensor<3>, pi: Tensor<3>, prior: Option<Tensor<2>>) -> CimrlOutput {
+        let [b, n, _] = q.dims();
+        let part = |t: &Tensor<3>, k: usize| t.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
+        CimrlOutput {
+            q_task: sigmoid(part(&q, 0)).mul_scalar(self.r_max),
+            q_risk: softplus(part(&q, 1).add_scalar(self.risk_bias), 1.0),
+            task_logits: match prior {
+                Some(p) => part(&pi, 0) + p,
+                None => part(&pi, 0),
+            },
+            recov_logits: part(&pi, 1),
+        }
+    }
 
     /// `prior_weight * ln p` per candidate, `p` the prior's probability
     /// (candidate feature 18) for BC modes (feature 19) and `prior_floor`
@@ -168,6 +215,51 @@ impl CimrlNet {
         let ln_p = p.clamp_min(floor).log();
         let mixed = ln_p.clone() * is_bc.clone() + is_bc.neg().add_scalar(1.0).mul_scalar(floor.ln());
         Some(mixed.mul_scalar(self.prior_weight))
+    }
+}
+
+/// `CimrlNet::forward` for inference (`crate::infer`): the layers on host
+/// rows, the output transforms (`Heads`) on the small `[B, N]` tensors as
+/// `forward` runs them, so every output is the same, bit for bit.
+#[derive(Clone, Debug)]
+pub struct FusedCimrl {
+    state: FusedState,
+    action1: Dense,
+    action2: Dense,
+    joint_state: Dense,
+    joint_cand: Dense,
+    joint2: Dense,
+    head: Dense,
+    policy_head: Dense,
+    heads: Heads,
+}
+
+impl FusedCimrl {
+    /// `state` for `B` decisions, `cands` their `B x N x CAND_DIM`
+    /// candidate rows (zero padding, as `candidate_tensor` stacks them).
+    pub fn forward(&self, state: &EncodedBatch, cands: Vec<f32>, n: usize) -> CimrlOutput {
+        let b = state.b;
+        let s = self.joint_state.forward(&self.state.forward(state), b, false);
+        let a = self.action1.forward(&cands, b * n, true);
+        let a = self.action2.forward(&a, b * n, true);
+        let mut x = self.joint_cand.forward(&a, b * n, false);
+        let h = self.joint_cand.d_out();
+        for (r, rows) in x.chunks_exact_mut(n * h).enumerate() {
+            let s = &s[r * h..(r + 1) * h];
+            for row in rows.chunks_exact_mut(h) {
+                for (v, s) in row.iter_mut().zip(s) {
+                    *v += *s;
+                }
+            }
+        }
+        crate::infer::relu_in_place(&mut x);
+        let x = self.joint2.forward(&x, b * n, true);
+        let d = Device::flex();
+        let t3 = |v: Vec<f32>, w: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, w]), &d);
+        let q = t3(self.head.forward(&x, b * n, false), 2);
+        let pi = t3(self.policy_head.forward(&x, b * n, false), 2);
+        let prior = self.heads.prior_logits(&t3(cands, CAND_DIM));
+        self.heads.outputs(q, pi, prior)
     }
 }
 
@@ -235,6 +327,55 @@ mod tests {
         // Fewer candidates (a variable set): the shared ones are unchanged.
         let (qt3, ..) = run(feats[..3 * CAND_DIM].to_vec(), 3);
         assert_eq!(&qt3[..], &qt[..3]);
+    }
+
+    #[test]
+    fn the_fused_forward_is_the_burn_forward_bit_for_bit() {
+        let d = Device::flex();
+        let cfg = CimrlNetConfig {
+            encoder: EncoderConfig::default(),
+            hidden: 64,
+            r_max: 10.0,
+            q_risk_init: 0.02,
+            prior_weight: 2.0,
+            prior_floor: 0.005,
+        };
+        let net = cfg.init(4, &d);
+        let fused = net.fused();
+        let encs: Vec<Encoded> = (0..6)
+            .map(|k| {
+                let scene = generate_scene(&ProceduralParams::default(), 8, k);
+                let geo = SceneGeometry::new(&scene);
+                let sim = Simulation::new(&scene, &geo, SimConfig::default());
+                encode_observation(&cfg.encoder, &sim.observation())
+            })
+            .collect();
+        for b in [1usize, 3, 6] {
+            let refs: Vec<&Encoded> = encs[..b].iter().collect();
+            // Sets of 3 to 8 candidates, some probabilities and BC flags.
+            let sets: Vec<Vec<f32>> = (0..b)
+                .map(|r| {
+                    (0..(3 + r) * CAND_DIM)
+                        .map(|k| match k % CAND_DIM {
+                            PROB_FEATURE => ((k * 31 + r) % 97) as f32 / 97.0,
+                            f if f == PROB_FEATURE + 1 => (k % 2) as f32,
+                            _ => ((k * 7919 + r) % 101) as f32 / 50.0 - 1.0,
+                        })
+                        .collect()
+                })
+                .collect();
+            let frefs: Vec<&[f32]> = sets.iter().map(|f| f.as_slice()).collect();
+            let (cands, n) = crate::rl::cimrl::candidate_tensor(&frefs, &d);
+            let burn = net.forward(&BcInput::from_encoded(&cfg.encoder, &refs, &d), cands);
+            let (rows, n2) = crate::rl::cimrl::candidate_rows(&frefs);
+            assert_eq!(n, n2);
+            let ours = fused.forward(&EncodedBatch::new(&cfg.encoder, &refs), rows, n);
+            let bits = |t: Tensor<2>| values(t).unwrap().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(burn.q_task), bits(ours.q_task), "q_task, batch {b}");
+            assert_eq!(bits(burn.q_risk), bits(ours.q_risk), "q_risk, batch {b}");
+            assert_eq!(bits(burn.task_logits), bits(ours.task_logits), "task_logits, batch {b}");
+            assert_eq!(bits(burn.recov_logits), bits(ours.recov_logits), "recov_logits, batch {b}");
+        }
     }
 
     #[test]

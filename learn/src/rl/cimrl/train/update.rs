@@ -14,9 +14,9 @@
 use super::super::model::CimrlNet;
 use super::{StoredEpisode, StoredStep, Trainer};
 use crate::LearnError;
-use crate::bc::model::BcInput;
+use crate::bc::model::{BcInput, EncodedBatch};
 use crate::encoding::Encoded;
-use crate::rl::cimrl::{CimrlConfig, RiskData, candidate_tensor};
+use crate::rl::cimrl::{CimrlConfig, RiskData, candidate_rows, candidate_tensor};
 use crate::rl::nn::{polyak, scalar, values};
 use crate::rl::targets::{Acting, StepValues, episode_targets, suppressed, target_rows};
 use burn::optim::{GradientsAccumulator, GradientsParams, ModuleOptimizer};
@@ -223,14 +223,19 @@ struct TargetValues {
 }
 
 fn target_values(target: &CimrlNet, rows: &[&StoredStep], cfg: &CimrlConfig) -> Result<TargetValues, LearnError> {
-    let tb = batch_tensors(rows, cfg, &Device::flex());
-    let out = target.forward(&tb.state, tb.cands);
+    let refs: Vec<&Encoded> = rows.iter().map(|r| &r.state).collect();
+    let state = EncodedBatch::new(&cfg.encoder, &refs);
+    let frefs: Vec<&[f32]> = rows.iter().map(|r| r.features.as_slice()).collect();
+    let (cands, n_max) = candidate_rows(&frefs);
+    // The fused form: the target network's outputs of `forward`, bit for
+    // bit, without its per-op tensors.
+    let out = target.fused().forward(&state, cands, n_max);
     Ok(TargetValues {
         q_task: values(out.q_task)?,
         q_risk: values(out.q_risk)?,
         task_logits: values(out.task_logits)?,
         recov_logits: values(out.recov_logits)?,
-        n_max: tb.n_max,
+        n_max,
     })
 }
 

@@ -371,8 +371,7 @@ impl CimrlPolicy {
         let refs: Vec<&Encoded> = states.iter().collect();
         let input = EncodedBatch::new(&self.cfg.encoder, &refs);
         let frefs: Vec<&[f32]> = features.iter().map(|f| f.as_slice()).collect();
-        let (cands, n_max) = candidate_rows(&frefs);
-        let out = self.net.forward(&input, cands, n_max);
+        let (out, n_max) = self.net.forward(&input, &frefs);
         let read = |t: Tensor<2>| super::nn::values(t).map_err(fail);
         let (qt, qr, lt, lr) = (
             read(out.q_task)?,

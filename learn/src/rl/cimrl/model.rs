@@ -235,31 +235,50 @@ pub struct FusedCimrl {
 }
 
 impl FusedCimrl {
-    /// `state` for `B` decisions, `cands` their `B x N x CAND_DIM`
-    /// candidate rows (zero padding, as `candidate_tensor` stacks them).
-    pub fn forward(&self, state: &EncodedBatch, cands: Vec<f32>, n: usize) -> CimrlOutput {
+    /// `state` for `B` decisions and `sets` their candidates' features
+    /// (`n_r x CAND_DIM` each). Returns the outputs as `[B, N_max]`
+    /// tensors and `N_max`. Only the real candidates go through the
+    /// layers (each row of a product is computed on its own, so a real
+    /// slot's value does not depend on the padding beside it): the
+    /// padding slots hold the heads' values at zero, not what `forward`
+    /// computes from zero features, and no caller reads them.
+    pub fn forward(&self, state: &EncodedBatch, sets: &[&[f32]]) -> (CimrlOutput, usize) {
         let b = state.b;
+        let counts: Vec<usize> = sets.iter().map(|f| f.len() / CAND_DIM).collect();
+        let real: usize = counts.iter().sum();
         let s = self.joint_state.forward(&self.state.forward(state), b, false);
-        let a = self.action1.forward(&cands, b * n, true);
-        let a = self.action2.forward(&a, b * n, true);
-        let mut x = self.joint_cand.forward(&a, b * n, false);
+        let feats: Vec<f32> = sets.iter().flat_map(|f| f.iter().copied()).collect();
+        let a = self.action1.forward(&feats, real, true);
+        let a = self.action2.forward(&a, real, true);
+        let mut x = self.joint_cand.forward(&a, real, false);
         let h = self.joint_cand.d_out();
-        for (r, rows) in x.chunks_exact_mut(n * h).enumerate() {
+        let mut rows = x.chunks_exact_mut(h);
+        for (r, &n) in counts.iter().enumerate() {
             let s = &s[r * h..(r + 1) * h];
-            for row in rows.chunks_exact_mut(h) {
+            for row in rows.by_ref().take(n) {
                 for (v, s) in row.iter_mut().zip(s) {
                     *v += *s;
                 }
             }
         }
         crate::infer::relu_in_place(&mut x);
-        let x = self.joint2.forward(&x, b * n, true);
+        let x = self.joint2.forward(&x, real, true);
+        let (q, pi) = (self.head.forward(&x, real, false), self.policy_head.forward(&x, real, false));
+        let (padded, n_max) = super::candidate_rows(sets);
+        let spread = |compact: Vec<f32>| -> Vec<f32> {
+            let mut out = vec![0f32; b * n_max * 2];
+            let mut from = 0;
+            for (r, &n) in counts.iter().enumerate() {
+                out[r * n_max * 2..(r * n_max + n) * 2].copy_from_slice(&compact[from * 2..(from + n) * 2]);
+                from += n;
+            }
+            out
+        };
         let d = Device::flex();
-        let t3 = |v: Vec<f32>, w: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n, w]), &d);
-        let q = t3(self.head.forward(&x, b * n, false), 2);
-        let pi = t3(self.policy_head.forward(&x, b * n, false), 2);
-        let prior = self.heads.prior_logits(&t3(cands, CAND_DIM));
-        self.heads.outputs(q, pi, prior)
+        let t3 = |v: Vec<f32>, w: usize| Tensor::<3>::from_data(TensorData::new(v, [b, n_max, w]), &d);
+        let (q, pi) = (t3(spread(q), 2), t3(spread(pi), 2));
+        let prior = self.heads.prior_logits(&t3(padded, CAND_DIM));
+        (self.heads.outputs(q, pi, prior), n_max)
     }
 }
 
@@ -367,14 +386,21 @@ mod tests {
             let frefs: Vec<&[f32]> = sets.iter().map(|f| f.as_slice()).collect();
             let (cands, n) = crate::rl::cimrl::candidate_tensor(&frefs, &d);
             let burn = net.forward(&BcInput::from_encoded(&cfg.encoder, &refs, &d), cands);
-            let (rows, n2) = crate::rl::cimrl::candidate_rows(&frefs);
+            let (ours, n2) = fused.forward(&EncodedBatch::new(&cfg.encoder, &refs), &frefs);
             assert_eq!(n, n2);
-            let ours = fused.forward(&EncodedBatch::new(&cfg.encoder, &refs), rows, n);
-            let bits = |t: Tensor<2>| values(t).unwrap().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(burn.q_task), bits(ours.q_task), "q_task, batch {b}");
-            assert_eq!(bits(burn.q_risk), bits(ours.q_risk), "q_risk, batch {b}");
-            assert_eq!(bits(burn.task_logits), bits(ours.task_logits), "task_logits, batch {b}");
-            assert_eq!(bits(burn.recov_logits), bits(ours.recov_logits), "recov_logits, batch {b}");
+            // Every real slot, bit for bit (padding is never read).
+            let real = |t: Tensor<2>| -> Vec<u32> {
+                let v = values(t).unwrap();
+                sets.iter()
+                    .enumerate()
+                    .flat_map(|(r, f)| v[r * n..r * n + f.len() / CAND_DIM].to_vec())
+                    .map(|x| x.to_bits())
+                    .collect()
+            };
+            assert_eq!(real(burn.q_task), real(ours.q_task), "q_task, batch {b}");
+            assert_eq!(real(burn.q_risk), real(ours.q_risk), "q_risk, batch {b}");
+            assert_eq!(real(burn.task_logits), real(ours.task_logits), "task_logits, batch {b}");
+            assert_eq!(real(burn.recov_logits), real(ours.recov_logits), "recov_logits, batch {b}");
         }
     }
 

@@ -16,7 +16,7 @@ use super::{StoredEpisode, StoredStep, Trainer};
 use crate::LearnError;
 use crate::bc::model::{BcInput, EncodedBatch};
 use crate::encoding::Encoded;
-use crate::rl::cimrl::{CimrlConfig, RiskData, candidate_rows, candidate_tensor};
+use crate::rl::cimrl::{CimrlConfig, RiskData, candidate_tensor};
 use crate::rl::nn::{polyak, scalar, values};
 use crate::rl::targets::{Acting, StepValues, episode_targets, suppressed, target_rows};
 use burn::optim::{GradientsAccumulator, GradientsParams, ModuleOptimizer};
@@ -180,9 +180,15 @@ impl Trainer {
         self.log_alpha_task = (self.log_alpha_task - cfg.alpha_lr * gap_t).clamp(-12.0, 3.0);
         self.log_alpha_recov = (self.log_alpha_recov - cfg.alpha_lr * gap_r).clamp(-12.0, 3.0);
 
-        let online = std::mem::replace(&mut self.online, cfg.net().init(0, d));
+        // The networks are taken by value; what stands in their place
+        // meanwhile is a clone (shared buffers, dropped at once), not a
+        // freshly initialised network (drawing its weights was 4% of an
+        // update).
+        let stand_in = self.online.clone();
+        let online = std::mem::replace(&mut self.online, stand_in);
         self.online = optim.step(cfg.lr, online, grads);
-        let target = std::mem::replace(&mut self.target, cfg.net().init(0, &Device::flex()));
+        let stand_in = self.target.clone();
+        let target = std::mem::replace(&mut self.target, stand_in);
         self.target = polyak(target, &self.online.valid(), cfg.polyak);
         self.updates += 1;
         self.update_secs += started.elapsed().as_secs_f64();
@@ -226,10 +232,9 @@ fn target_values(target: &CimrlNet, rows: &[&StoredStep], cfg: &CimrlConfig) -> 
     let refs: Vec<&Encoded> = rows.iter().map(|r| &r.state).collect();
     let state = EncodedBatch::new(&cfg.encoder, &refs);
     let frefs: Vec<&[f32]> = rows.iter().map(|r| r.features.as_slice()).collect();
-    let (cands, n_max) = candidate_rows(&frefs);
-    // The fused form: the target network's outputs of `forward`, bit for
-    // bit, without its per-op tensors.
-    let out = target.fused().forward(&state, cands, n_max);
+    // The fused form: the target network's outputs of `forward` on every
+    // real candidate, bit for bit, without its per-op tensors or padding.
+    let (out, n_max) = target.fused().forward(&state, &frefs);
     Ok(TargetValues {
         q_task: values(out.q_task)?,
         q_risk: values(out.q_risk)?,

@@ -88,8 +88,9 @@ impl Dense {
         self.d_out
     }
 
-    /// Rows `d_in x ..` of the weight taken apart: rows `from..to` as a
-    /// layer of its own (no bias), and `bias` kept for the caller.
+    /// Rows `from..to` of the weight as a layer of its own, with this
+    /// layer's bias when `keep_bias` (a layer over a concatenated input,
+    /// taken apart by input block).
     pub fn rows(&self, from: usize, to: usize, keep_bias: bool) -> Dense {
         Dense {
             weight: self.weight[from * self.d_out..to * self.d_out].to_vec(),
@@ -185,9 +186,41 @@ impl SetPool {
     }
 }
 
-/// Rows `[a | b | c]` of a batch: each row the concatenation of one row of
-/// each part (widths `wa`, `wb`, `wc`).
-pub fn concat_rows(parts: &[(&[f32], usize)], rows: usize) -> Vec<f32> {
+/// The three set encoders every network here starts with: the ego's
+/// two-layer MLP, the object set and the map-chunk set, their outputs
+/// side by side per decision (`[ego | objects | map]`, `3 x H` wide), as
+/// `Tensor::cat` of the three lays them out.
+#[derive(Clone, Debug)]
+pub struct SceneSets {
+    ego1: Dense,
+    ego2: Dense,
+    agents: SetPool,
+    map: SetPool,
+}
+
+impl SceneSets {
+    pub fn new(ego: (&Linear, &Linear), agents: (&Linear, &Linear), map: (&Linear, &Linear)) -> Self {
+        Self {
+            ego1: Dense::new(ego.0),
+            ego2: Dense::new(ego.1),
+            agents: SetPool::new(agents.0, agents.1),
+            map: SetPool::new(map.0, map.1),
+        }
+    }
+
+    pub fn forward(&self, e: &crate::bc::model::EncodedBatch) -> Vec<f32> {
+        let b = e.b;
+        let h = self.ego2.d_out();
+        let ego = self.ego2.forward(&self.ego1.forward(&e.ego, b, true), b, true);
+        let agents = self.agents.forward(&e.agents, &e.agent_mask, b, e.k);
+        let map = self.map.forward(&e.map, &e.map_mask, b, e.l);
+        concat_rows(&[(&ego, h), (&agents, h), (&map, h)], b)
+    }
+}
+
+/// Rows of a batch side by side: each output row is one row of each part
+/// (`(values, width)`), in order.
+fn concat_rows(parts: &[(&[f32], usize)], rows: usize) -> Vec<f32> {
     let width: usize = parts.iter().map(|(_, w)| w).sum();
     let mut out = Vec::with_capacity(rows * width);
     for r in 0..rows {

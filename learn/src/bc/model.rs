@@ -19,7 +19,7 @@
 //! k at (k + 1) * 0.1 s) and `logits` `[B, M]`.
 
 use crate::encoding::{Encoded, EncoderConfig};
-use crate::infer::{Dense, SetPool, concat_rows};
+use crate::infer::{Dense, SceneSets};
 use burn::module::{Param, ParamId};
 use burn::nn::Linear;
 use burn::prelude::*;
@@ -303,10 +303,7 @@ pub struct BcRows {
 /// bit for bit, without burn tensors.
 #[derive(Clone, Debug)]
 pub struct FusedBc {
-    ego1: Dense,
-    ego2: Dense,
-    agents: SetPool,
-    map: SetPool,
+    sets: SceneSets,
     fuse1: Dense,
     fuse2: Dense,
     head: Dense,
@@ -319,10 +316,11 @@ impl BcModel {
     /// The weights as they are now, in the fused inference form.
     pub fn fused(&self) -> FusedBc {
         FusedBc {
-            ego1: Dense::new(&self.ego1),
-            ego2: Dense::new(&self.ego2),
-            agents: SetPool::new(&self.agent1, &self.agent2),
-            map: SetPool::new(&self.map1, &self.map2),
+            sets: SceneSets::new(
+                (&self.ego1, &self.ego2),
+                (&self.agent1, &self.agent2),
+                (&self.map1, &self.map2),
+            ),
             fuse1: Dense::new(&self.fuse1),
             fuse2: Dense::new(&self.fuse2),
             head: Dense::new(&self.head),
@@ -336,12 +334,7 @@ impl BcModel {
 impl FusedBc {
     pub fn forward(&self, e: &EncodedBatch) -> BcRows {
         let b = e.b;
-        let h = self.ego2.d_out();
-        let ego = self.ego2.forward(&self.ego1.forward(&e.ego, b, true), b, true);
-        let agents = self.agents.forward(&e.agents, &e.agent_mask, b, e.k);
-        let map = self.map.forward(&e.map, &e.map_mask, b, e.l);
-        let x = concat_rows(&[(&ego, h), (&agents, h), (&map, h)], b);
-        let x = self.fuse1.forward(&x, b, true);
+        let x = self.fuse1.forward(&self.sets.forward(e), b, true);
         let x = self.fuse2.forward(&x, b, true);
         let out = self.head.forward(&x, b, false);
         let (m, t) = (self.modes, self.horizon);

@@ -7,7 +7,7 @@
 
 use crate::LearnError;
 use crate::bc::model::{BcInput, EncodedBatch, Init};
-use crate::infer::{Dense, SetPool, concat_rows};
+use crate::infer::{Dense, SceneSets};
 use crate::encoding::EncoderConfig;
 use burn::module::{ModuleMapper, ModuleVisitor, Param};
 use burn::nn::Linear;
@@ -66,10 +66,11 @@ impl StateEncoder {
     /// The weights as they are now, in the fused inference form.
     pub fn fused(&self) -> FusedState {
         FusedState {
-            ego1: Dense::new(&self.ego1),
-            ego2: Dense::new(&self.ego2),
-            agents: SetPool::new(&self.agent1, &self.agent2),
-            map: SetPool::new(&self.map1, &self.map2),
+            sets: SceneSets::new(
+                (&self.ego1, &self.ego2),
+                (&self.agent1, &self.agent2),
+                (&self.map1, &self.map2),
+            ),
             fuse: Dense::new(&self.fuse),
         }
     }
@@ -79,26 +80,13 @@ impl StateEncoder {
 /// embedding, bit for bit, as `B x H` host rows.
 #[derive(Clone, Debug)]
 pub struct FusedState {
-    ego1: Dense,
-    ego2: Dense,
-    agents: SetPool,
-    map: SetPool,
+    sets: SceneSets,
     fuse: Dense,
 }
 
 impl FusedState {
     pub fn forward(&self, e: &EncodedBatch) -> Vec<f32> {
-        let b = e.b;
-        let h = self.ego2.d_out();
-        let ego = self.ego2.forward(&self.ego1.forward(&e.ego, b, true), b, true);
-        let agents = self.agents.forward(&e.agents, &e.agent_mask, b, e.k);
-        let map = self.map.forward(&e.map, &e.map_mask, b, e.l);
-        self.fuse
-            .forward(&concat_rows(&[(&ego, h), (&agents, h), (&map, h)], b), b, true)
-    }
-
-    pub fn width(&self) -> usize {
-        self.fuse.d_out()
+        self.fuse.forward(&self.sets.forward(e), e.b, true)
     }
 }
 

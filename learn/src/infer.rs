@@ -71,7 +71,12 @@ pub struct Dense {
 impl Dense {
     pub fn new(l: &Linear) -> Self {
         let [d_in, d_out] = l.weight.dims();
-        Self::from_parts(host(l.weight.val()), l.bias.as_ref().map(|b| host(b.val())), d_in, d_out)
+        Self::from_parts(
+            host(l.weight.val()),
+            l.bias.as_ref().map(|b| host(b.val())),
+            d_in,
+            d_out,
+        )
     }
 
     pub fn from_parts(weight: Vec<f32>, bias: Option<Vec<f32>>, d_in: usize, d_out: usize) -> Self {
@@ -256,7 +261,9 @@ mod tests {
             let bias: Vec<f32> = values(1, d_out, 5);
             l.bias = Some(crate::bc::model::Init::new(1, &d).param(TensorData::new(bias, [d_out])));
             let x = values(rows, d_in, rows as u64);
-            let burn = host(relu(l.forward(Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, d_in]), &d))));
+            let burn = host(relu(
+                l.forward(Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, d_in]), &d)),
+            ));
             let ours = Dense::new(&l).forward(&x, rows, true);
             assert_eq!(
                 burn.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
@@ -273,7 +280,10 @@ mod tests {
         let x = values(b * n, 4, 3);
         let mask = [1.0, 0.0, 1.0, 0.0, 0.0, 0.0];
         let out = pool.forward(&x, &mask, b, n);
-        let one = |e: usize| pool.second.forward(&pool.first.forward(&x[e * 4..(e + 1) * 4], 1, true), 1, true);
+        let one = |e: usize| {
+            pool.second
+                .forward(&pool.first.forward(&x[e * 4..(e + 1) * 4], 1, true), 1, true)
+        };
         let (e0, e2) = (one(0), one(2));
         for j in 0..8 {
             assert_eq!(out[j], e0[j].max(e2[j]));

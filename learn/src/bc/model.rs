@@ -374,7 +374,9 @@ mod fused_tests {
         let cfg = BcModelConfig::default();
         let model = cfg.init(7, &Device::flex());
         let fused = model.fused();
-        let scenes: Vec<_> = (0..9).map(|k| generate_scene(&ProceduralParams::default(), 3, k)).collect();
+        let scenes: Vec<_> = (0..9)
+            .map(|k| generate_scene(&ProceduralParams::default(), 3, k))
+            .collect();
         let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
         let mut sims: Vec<Simulation> = scenes
             .iter()
@@ -386,13 +388,20 @@ mod fused_tests {
                 s.apply(&harness_core::Action::Bicycle(harness_core::BicycleAction::default()));
             }
         }
-        let enc: Vec<Encoded> = sims.iter().map(|s| encode_observation(&cfg.encoder, &s.observation())).collect();
+        let enc: Vec<Encoded> = sims
+            .iter()
+            .map(|s| encode_observation(&cfg.encoder, &s.observation()))
+            .collect();
         for batch in [1usize, 2, 5, 9] {
             let refs: Vec<&Encoded> = enc[..batch].iter().collect();
             let out = model.forward(BcInput::from_encoded(&cfg.encoder, &refs, &Device::flex()));
             let [b, m, t, _] = out.traj.dims();
             let rows = fused.forward(&EncodedBatch::new(&cfg.encoder, &refs));
-            assert_eq!(bits(&host(out.traj.reshape([b, m * t * 2]))), bits(&rows.traj), "batch {batch}");
+            assert_eq!(
+                bits(&host(out.traj.reshape([b, m * t * 2]))),
+                bits(&rows.traj),
+                "batch {batch}"
+            );
             assert_eq!(bits(&host(out.logits)), bits(&rows.logits), "batch {batch}");
         }
     }

@@ -7,8 +7,8 @@
 
 use crate::LearnError;
 use crate::bc::model::{BcInput, EncodedBatch, Init};
-use crate::infer::{Dense, SceneSets};
 use crate::encoding::EncoderConfig;
+use crate::infer::{Dense, SceneSets};
 use burn::module::{ModuleMapper, ModuleVisitor, Param};
 use burn::nn::Linear;
 use burn::prelude::*;

@@ -24,8 +24,8 @@
 use super::super::candidates::{CAND_DIM, PROB_FEATURE};
 use super::super::nn::{FusedState, StateEncoder, init};
 use crate::bc::model::{BcInput, EncodedBatch};
-use crate::infer::Dense;
 use crate::encoding::EncoderConfig;
+use crate::infer::Dense;
 use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::activation::{relu, sigmoid, softplus};
@@ -263,7 +263,10 @@ impl FusedCimrl {
         }
         crate::infer::relu_in_place(&mut x);
         let x = self.joint2.forward(&x, real, true);
-        let (q, pi) = (self.head.forward(&x, real, false), self.policy_head.forward(&x, real, false));
+        let (q, pi) = (
+            self.head.forward(&x, real, false),
+            self.policy_head.forward(&x, real, false),
+        );
         let (padded, n_max) = super::candidate_rows(sets);
         let spread = |compact: Vec<f32>| -> Vec<f32> {
             let mut out = vec![0f32; b * n_max * 2];
@@ -400,7 +403,11 @@ mod tests {
             assert_eq!(real(burn.q_task), real(ours.q_task), "q_task, batch {b}");
             assert_eq!(real(burn.q_risk), real(ours.q_risk), "q_risk, batch {b}");
             assert_eq!(real(burn.task_logits), real(ours.task_logits), "task_logits, batch {b}");
-            assert_eq!(real(burn.recov_logits), real(ours.recov_logits), "recov_logits, batch {b}");
+            assert_eq!(
+                real(burn.recov_logits),
+                real(ours.recov_logits),
+                "recov_logits, batch {b}"
+            );
         }
     }
 

@@ -2,8 +2,9 @@
 //! network's values in an update) on plain f32 rows instead of burn
 //! tensors. Nothing there needs gradients, and at these sizes (batches of
 //! 1 to 200 decisions, layers of 64 to 256 units) burn's per-op tensors,
-//! allocations and one-pass-per-op elementwise work cost about as much as
-//! the products themselves.
+//! allocations and one-pass-per-op elementwise work are a fifth to a
+//! quarter of a pass (callgrind, issue 15: the BC prior's forward -18%,
+//! CIMRL's scoring -29%, the target network's values -26%).
 //!
 //! Each layer is the gemm product burn's Flex backend runs for it (same
 //! crate, same row-major operands, the summed dimension never split), then

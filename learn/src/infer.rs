@@ -72,19 +72,11 @@ pub struct Dense {
 impl Dense {
     pub fn new(l: &Linear) -> Self {
         let [d_in, d_out] = l.weight.dims();
-        Self::from_parts(
-            host(l.weight.val()),
-            l.bias.as_ref().map(|b| host(b.val())),
-            d_in,
-            d_out,
-        )
-    }
-
-    pub fn from_parts(weight: Vec<f32>, bias: Option<Vec<f32>>, d_in: usize, d_out: usize) -> Self {
+        let weight = host(l.weight.val());
         assert_eq!(weight.len(), d_in * d_out, "Dense: weight is not d_in x d_out");
         Self {
             weight,
-            bias,
+            bias: l.bias.as_ref().map(|b| host(b.val())),
             d_in,
             d_out,
         }

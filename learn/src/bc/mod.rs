@@ -246,6 +246,7 @@ impl Agent for BcAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::prelude::Device;
     use harness_core::contract::check_agent;
     use harness_core::dynamics::{bicycle_step, track_waypoint};
     use harness_core::{Scene, SceneGeometry, SimConfig, Simulation};
@@ -256,7 +257,7 @@ mod tests {
             hidden: 32,
             ..BcModelConfig::default()
         };
-        BcGenerator::new("bc", cfg.init(5, &burn::prelude::Device::flex()), cfg)
+        BcGenerator::new("bc", cfg.init(5, &Device::flex()), cfg)
     }
 
     fn scenes(n: u64) -> Vec<Scene> {

@@ -293,7 +293,7 @@ impl BcModel {
 
 /// The network's output for a batch as host arrays: `traj` is `B x (M * T
 /// * 2)` (mode-major, then step, then x/y), `logits` is `B x M`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct BcRows {
     pub traj: Vec<f32>,
     pub logits: Vec<f32>,

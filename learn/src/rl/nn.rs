@@ -60,9 +60,7 @@ impl StateEncoder {
         let map = Self::pool(&self.map1, &self.map2, input.map.clone(), input.map_mask.clone());
         relu(self.fuse.forward(Tensor::cat(vec![ego, agents, map], 1)))
     }
-}
 
-impl StateEncoder {
     /// The weights as they are now, in the fused inference form.
     pub fn fused(&self) -> FusedState {
         FusedState {

@@ -4,12 +4,13 @@
 # download. heuristic-best picks among the heuristic lane-lattice priors
 # (a sanity row for the motion priors). bc-highest / bc-sample are the
 # learned BC generator (the paper's MTR rows), trained when the suite is
-# resolved on a disjoint procedural corpus (train.seed 7; about a minute on
-# 2 cores) or loaded from the checkpoint cache ($HARNESS_CACHE, default
-# target/harness-cache). sac (continuous SAC over (a, kappa)) and cimrl
-# (CIMRL over the BC + lane-lattice candidates) are trained inside harness
-# the same way, on their own procedural training scenes (scene seed 9001,
-# disjoint from this suite's seed), about 2 minutes each on 2 cores.
+# resolved on a disjoint procedural corpus (train.seed 7; about half a
+# minute on 2 cores) or loaded from the checkpoint cache ($HARNESS_CACHE,
+# default target/harness-cache). sac (continuous SAC over (a, kappa)) and
+# cimrl (CIMRL over the BC + lane-lattice candidates) are trained inside
+# harness the same way, on their own procedural training scenes (scene seed
+# 9001, disjoint from this suite's seed): SAC about a minute, beside BC;
+# CIMRL under half a minute, once BC is there.
 name: waymax
 description: >
   Waymax-style closed-loop evaluation on 400 procedural WOMD-shaped scenes

@@ -20,7 +20,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &cfg,
         &|| harness_learn::cimrl_priors(&cfg).expect("loaded above"),
         None,
-        true,
+        Some(&harness_learn::progress::BarsOnly),
         None,
     )?;
     print!("{}", trained.curve.csv());

@@ -55,9 +55,14 @@ pub struct BuildContext {
     pub progress: Arc<dyn ProgressSink>,
     /// Models trained or loaded in this context, by checkpoint path: two
     /// agents of one config (or CIMRL's BC prior and a BC agent) train or
-    /// load once, even with `Retrain`.
-    models: Mutex<BTreeMap<PathBuf, Arc<dyn Any + Send + Sync>>>,
+    /// load once, even with `Retrain`, and even when they are built at the
+    /// same time (a suite builds its agents concurrently): the first build
+    /// of a path holds its slot while it trains, later ones wait for it.
+    models: Mutex<BTreeMap<PathBuf, Arc<ModelSlot>>>,
 }
+
+/// One checkpoint path's model, once trained or loaded.
+type ModelSlot = Mutex<Option<Arc<dyn Any + Send + Sync>>>;
 
 impl BuildContext {
     /// A context over `$HARNESS_CACHE` (see `artifacts::cache_dir`).
@@ -106,14 +111,10 @@ impl BuildContext {
         bound
     }
 
-    fn remembered<M: Clone + 'static>(&self, path: &Path) -> Option<M> {
-        let models = self.models.lock().unwrap_or_else(|e| e.into_inner());
-        models.get(path).and_then(|m| m.downcast_ref::<M>()).cloned()
-    }
-
-    fn remember<M: Send + Sync + 'static>(&self, path: PathBuf, model: M) {
+    /// The slot of `path` (created empty on first use).
+    fn slot(&self, path: &Path) -> Arc<ModelSlot> {
         let mut models = self.models.lock().unwrap_or_else(|e| e.into_inner());
-        models.insert(path, Arc::new(model));
+        Arc::clone(models.entry(path.to_path_buf()).or_default())
     }
 }
 
@@ -319,8 +320,14 @@ where
         let cfg = &params.train;
         L::validate(cfg)?;
         let path = checkpoint_path::<L>(params, ctx);
-        if let Some(model) = ctx.remembered::<L::Model>(&path) {
-            return Ok(model);
+        // Held until the model is in the slot: a concurrent build of the
+        // same checkpoint waits here instead of training it a second time.
+        // (Builds only ever wait on a prior's slot while holding their
+        // own, CIMRL on BC, so the waits cannot form a cycle.)
+        let slot = ctx.slot(&path);
+        let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(model) = slot.as_ref().and_then(|m| m.downcast_ref::<L::Model>()) {
+            return Ok(model.clone());
         }
         // The data source's notices (files skipped as unsupported).
         if let Some(Ok(resolved)) = L::data(cfg).map(resolve_data) {
@@ -348,7 +355,7 @@ where
             L::train(cfg, &path, retrain, ctx)?
         };
         ctx.progress.line(&line);
-        ctx.remember(path, model.clone());
+        *slot = Some(Arc::new(model.clone()));
         Ok(model)
     }
 }
@@ -450,7 +457,7 @@ impl Learned for Cimrl {
         drop(cimrl_priors(cfg, ctx)?);
         let started = Instant::now();
         let priors_for = || cimrl_priors(cfg, ctx).expect("BC prior loaded above");
-        let trained = rl::cimrl::train::train(cfg, &priors_for, Some(path), true, None)?;
+        let trained = rl::cimrl::train::train(cfg, &priors_for, Some(path), Some(ctx.progress.as_ref()), None)?;
         let curve = write_rl_artifacts(path, &trained, &rl::cimrl::train::CURVE_PLOT, cfg, &Self::key(cfg))?;
         let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))
@@ -622,5 +629,42 @@ mod tests {
         let check = BuildContext::standalone(BuildMode::Check).with_cache(dir.clone());
         build_agent("sac", "sac", &serde_json::Value::Null, &check).unwrap();
         assert!(!dir.exists(), "a check build wrote into the cache");
+    }
+
+    /// Collects the progress lines.
+    struct Lines(Mutex<Vec<String>>);
+
+    impl ProgressSink for Lines {
+        fn line(&self, line: &str) {
+            self.0.lock().unwrap().push(line.to_string());
+        }
+    }
+
+    #[test]
+    fn agents_of_one_checkpoint_built_at_once_train_it_once() {
+        let dir = std::env::temp_dir().join(format!("harness-registry-once-{}", std::process::id()));
+        let lines = Arc::new(Lines(Mutex::new(Vec::new())));
+        let ctx = BuildContext::new(PathBuf::new(), None, BuildMode::Train, lines.clone()).with_cache(dir.clone());
+        let params = serde_json::json!({"train": {
+            "scenes": 4, "steps": 6, "batch": 8, "eval_every": 3, "validation_every": 2,
+            "step_stride": 30, "model": {"hidden": 16}
+        }});
+        // bc_highest and bc_sample of one config, three builds at once.
+        let built: Vec<String> = std::thread::scope(|s| {
+            let handles: Vec<_> = ["bc_highest", "bc_sample", "bc_highest"]
+                .into_iter()
+                .map(|kind| {
+                    let (ctx, params) = (&ctx, &params);
+                    s.spawn(move || build_agent(kind, kind, params, ctx).map(|a| a.name().to_string()))
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap().unwrap()).collect()
+        });
+        assert_eq!(built, ["bc_highest", "bc_sample", "bc_highest"]);
+        let lines = lines.0.lock().unwrap().clone();
+        let trained = lines.iter().filter(|l| l.starts_with("bc: trained")).count();
+        assert_eq!(trained, 1, "one training for three builds of one checkpoint: {lines:?}");
+        assert!(!lines.iter().any(|l| l.starts_with("bc: reused")), "{lines:?}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -59,7 +59,7 @@ pub fn build_context(suite: &Path, data_root: Option<PathBuf>) -> BuildContext {
         suite_dir,
         data_root,
         BuildMode::Train,
-        Arc::new(crate::progress::Stderr),
+        Arc::new(crate::progress::Stderr::new()),
     )
 }
 

@@ -334,9 +334,15 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         file.dir.clone(),
         overrides.data_root.clone(),
         overrides.mode,
-        Arc::new(crate::progress::Stderr),
+        Arc::new(crate::progress::Stderr::new()),
     );
-    let mut agents = Vec::new();
+    // Names first, in file order (their errors point at the file), then
+    // every agent builds at once, one thread each: learned agents train or
+    // load their checkpoints concurrently (SAC beside BC and then CIMRL on
+    // the suite's cores; the registry trains a shared checkpoint once),
+    // and each result is the same bytes as a build on its own. Errors are
+    // reported for the first failing agent in file order.
+    let mut named = Vec::new();
     let mut agent_names = std::collections::BTreeSet::new();
     for a in &raw.agents.value {
         let name = a
@@ -354,33 +360,56 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
                 format!("agent name `{name}` is used twice (set `name:`)"),
             ));
         }
+        named.push((a, name));
+    }
+    let build_one = |a: &RawAgent, name: &str| -> Result<Box<dyn Agent>, SuiteError> {
         // One registry for every kind; learned kinds may train or load a
         // checkpoint, as `overrides.mode` says. `kind: onnx` (harness-onnx)
         // sits above learn (it reuses learn's encoding), so it is built here
         // beside the registry rather than inside it.
-        let agent = if a.kind.value == harness_onnx::KIND {
-            harness_onnx::build_onnx_agent(&name, &params_value(&a.params), &file.dir)
-                .map_err(|e| at(&p, text, &a.kind, e.to_string()))?
-        } else {
-            registry::build_agent(&a.kind.value, &name, &params_value(&a.params), &build).map_err(|e| {
-                match (&e, &a.params) {
-                    (BuildError::BadParams { message, .. }, Some(ps)) => {
-                        at_key(&p, text, ps, e.to_string(), param_field(message).as_deref())
-                    }
-                    (BuildError::Learn { source, .. }, Some(ps)) => {
-                        at_key(&p, text, ps, e.to_string(), field_of(&source.to_string()).as_deref())
-                    }
-                    (BuildError::UnknownKind { .. }, _) => {
-                        at(&p, text, &a.kind, format!("{e}, {}", harness_onnx::KIND))
-                    }
-                    _ => at(&p, text, &a.kind, e.to_string()),
+        if a.kind.value == harness_onnx::KIND {
+            return harness_onnx::build_onnx_agent(name, &params_value(&a.params), &file.dir)
+                .map_err(|e| at(&p, text, &a.kind, e.to_string()));
+        }
+        registry::build_agent(&a.kind.value, name, &params_value(&a.params), &build).map_err(|e| {
+            match (&e, &a.params) {
+                (BuildError::BadParams { message, .. }, Some(ps)) => {
+                    at_key(&p, text, ps, e.to_string(), param_field(message).as_deref())
                 }
-            })?
-        };
+                (BuildError::Learn { source, .. }, Some(ps)) => {
+                    at_key(&p, text, ps, e.to_string(), field_of(&source.to_string()).as_deref())
+                }
+                (BuildError::UnknownKind { .. }, _) => at(&p, text, &a.kind, format!("{e}, {}", harness_onnx::KIND)),
+                _ => at(&p, text, &a.kind, e.to_string()),
+            }
+        })
+    };
+    let built: Vec<Result<Box<dyn Agent>, SuiteError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = named
+            .iter()
+            .map(|(a, name)| scope.spawn(|| build_one(a, name)))
+            .collect();
+        handles
+            .into_iter()
+            .zip(&named)
+            .map(|(h, (a, name))| {
+                h.join().unwrap_or_else(|_| {
+                    Err(at(
+                        &p,
+                        text,
+                        &a.kind,
+                        format!("building agent `{name}` failed unexpectedly (a panic); please report it"),
+                    ))
+                })
+            })
+            .collect()
+    });
+    let mut agents = Vec::new();
+    for ((a, name), agent) in named.into_iter().zip(built) {
         agents.push(SuiteAgent {
             name,
             kind: a.kind.value.clone(),
-            agent,
+            agent: agent?,
         });
     }
     let names: Vec<String> = agents.iter().map(|a| a.name.clone()).collect();
@@ -458,7 +487,7 @@ fn err_at<T>(file: &FileCtx, span: &Spanned<T>, message: String) -> SuiteError {
 /// stderr the way the libraries' progress lines do.
 fn shown(src: Box<dyn ScenarioSource>) -> Box<dyn ScenarioSource> {
     for w in src.warnings() {
-        harness_learn::ProgressSink::line(&crate::progress::Stderr, &w);
+        harness_learn::ProgressSink::line(&crate::progress::Stderr::new(), &w);
     }
     src
 }

@@ -238,11 +238,7 @@ pub fn train_resumable(
             sink.line(&format!("resuming bc training at step {done}/{}", cfg.steps));
         }
     }
-    let bar = if progress.is_some() {
-        indicatif::ProgressBar::new(cfg.steps as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = progress.map_or_else(indicatif::ProgressBar::hidden, |p| p.bar(cfg.steps as u64));
     bar.set_style(
         indicatif::ProgressStyle::with_template("training bc {bar:30} {pos}/{len} steps {msg} [{elapsed}<{eta}]")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),

@@ -851,11 +851,7 @@ pub fn train(
     }
     let mut optim_critic: ModuleOptimizer = AdamConfig::new().init();
     let mut optim_actor: ModuleOptimizer = AdamConfig::new().init();
-    let bar = if progress.is_some() {
-        indicatif::ProgressBar::new(cfg.iterations as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = progress.map_or_else(indicatif::ProgressBar::hidden, |p| p.bar(cfg.iterations as u64));
     bar.set_style(
         indicatif::ProgressStyle::with_template("training sac {bar:30} {pos}/{len} iterations {msg} [{elapsed}<{eta}]")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),

@@ -220,15 +220,11 @@ pub fn train(
     cfg: &CimrlConfig,
     priors_for: &dyn Fn() -> Priors,
     checkpoint: Option<&Path>,
-    progress: bool,
+    progress: Option<&dyn crate::progress::ProgressSink>,
     stop_after: Option<usize>,
 ) -> Result<Trained, LearnError> {
     let mut learner = Learner::new(cfg, checkpoint)?;
-    let bar = if progress {
-        indicatif::ProgressBar::new(cfg.iterations as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = progress.map_or_else(indicatif::ProgressBar::hidden, |p| p.bar(cfg.iterations as u64));
     bar.set_style(
         indicatif::ProgressStyle::with_template(
             "training cimrl {bar:30} {pos}/{len} iterations {msg} [{elapsed}<{eta}]",

@@ -56,8 +56,8 @@ fn digest(net: &CimrlNet) -> String {
 #[test]
 fn a_short_training_is_byte_identical_twice() {
     let cfg = tiny();
-    let a = train(&cfg, &|| priors(&cfg), None, false, None).unwrap();
-    let b = train(&cfg, &|| priors(&cfg), None, false, None).unwrap();
+    let a = train(&cfg, &|| priors(&cfg), None, None, None).unwrap();
+    let b = train(&cfg, &|| priors(&cfg), None, None, None).unwrap();
     assert_eq!(digest(&a.net), digest(&b.net));
     assert_eq!(a.curve, b.curve);
     assert_eq!(
@@ -73,7 +73,7 @@ fn a_short_training_is_byte_identical_twice() {
         seed: 12,
         ..cfg.clone()
     };
-    let c = train(&other, &|| priors(&other), None, false, None).unwrap();
+    let c = train(&other, &|| priors(&other), None, None, None).unwrap();
     assert_ne!(digest(&a.net), digest(&c.net));
 }
 
@@ -156,7 +156,7 @@ fn a_distributed_training_is_byte_identical_to_train() {
         episodes_per_iteration: 20,
         ..tiny()
     };
-    let local = train(&cfg, &|| priors(&cfg), None, false, None).unwrap();
+    let local = train(&cfg, &|| priors(&cfg), None, None, None).unwrap();
     let key = key(&cfg);
     let mut learner = Learner::new(&cfg, None).unwrap();
     let scenes = cfg.scene_set().unwrap();
@@ -209,10 +209,10 @@ fn a_stopped_training_resumes_from_its_partial_checkpoint() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("cimrl.bpk");
     let cfg = tiny();
-    let first = train(&cfg, &|| priors(&cfg), Some(&path), false, Some(2)).unwrap();
+    let first = train(&cfg, &|| priors(&cfg), Some(&path), None, Some(2)).unwrap();
     assert_eq!(first.curve.rows.len(), 2);
     assert!(dir.join("cimrl.partial.json").exists());
-    let resumed = train(&cfg, &|| priors(&cfg), Some(&path), false, None).unwrap();
+    let resumed = train(&cfg, &|| priors(&cfg), Some(&path), None, None).unwrap();
     assert_eq!(resumed.resumed_from, Some(2));
     assert_eq!(resumed.curve.rows.len(), 3);
     // (Compared as CSV: the JSON of the partial may round the last bit.)

@@ -338,10 +338,10 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
     );
     // Names first, in file order (their errors point at the file), then
     // every agent builds at once, one thread each: learned agents train or
-    // load their checkpoints concurrently (SAC beside BC and then CIMRL on
-    // the suite's cores; the registry trains a shared checkpoint once),
-    // and each result is the same bytes as a build on its own. Errors are
-    // reported for the first failing agent in file order.
+    // load their checkpoints concurrently (SAC beside BC and then CIMRL;
+    // the registry trains a shared checkpoint once), and each result is
+    // the same bytes as a build on its own. Errors are reported for the
+    // first failing agent in file order.
     let mut named = Vec::new();
     let mut agent_names = std::collections::BTreeSet::new();
     for a in &raw.agents.value {
@@ -384,10 +384,30 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
             }
         })
     };
+    // The cores are split between the learned builds, each training in a
+    // rayon pool of its own: in one shared pool a trainer's small jobs
+    // (SAC's update halves) queue behind another's large ones (CIMRL's
+    // collection chunks), and pools of all the cores each oversubscribe
+    // them: cold waymax runs took 94-116 s in one shared pool, 106 s with
+    // two threads per build, 90-100 s with the cores split.
+    let learned = named
+        .iter()
+        .filter(|(a, _)| registry::is_learned(&a.kind.value))
+        .count();
+    let threads_per_build = (rayon::current_num_threads() / learned.max(1)).max(1);
+    let build_in_pool = |a: &RawAgent, name: &str| {
+        if !registry::is_learned(&a.kind.value) {
+            return build_one(a, name);
+        }
+        match rayon::ThreadPoolBuilder::new().num_threads(threads_per_build).build() {
+            Ok(pool) => pool.install(|| build_one(a, name)),
+            Err(_) => build_one(a, name),
+        }
+    };
     let built: Vec<Result<Box<dyn Agent>, SuiteError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = named
             .iter()
-            .map(|(a, name)| scope.spawn(|| build_one(a, name)))
+            .map(|(a, name)| scope.spawn(|| build_in_pool(a, name)))
             .collect();
         handles
             .into_iter()

@@ -57,6 +57,21 @@ fn unknown_agent_kind_points_at_the_kind() {
 }
 
 #[test]
+fn of_two_bad_agents_built_at_once_the_first_in_the_file_is_reported() {
+    // Agents build concurrently; the error must not depend on which
+    // thread fails first. The idm (second) fails in its params, the
+    // expert (first) in its kind.
+    let text = GOOD
+        .replace("kind: expert", "kind: mtr")
+        .replace("headway: 1.5", "headwey: 1.5");
+    for _ in 0..8 {
+        let e = err(&text);
+        assert_eq!(position(&e), (7, 11), "{e}");
+        assert!(e.to_string().contains("unknown agent kind `mtr`"), "{e}");
+    }
+}
+
+#[test]
 fn unknown_agent_param_points_at_the_key() {
     let e = err(&GOOD.replace("headway: 1.5", "headwey: 1.5"));
     assert_eq!(position(&e), (10, 7), "{e}");

@@ -31,9 +31,7 @@ pub struct Silent;
 impl ProgressSink for Silent {
     fn line(&self, _: &str) {}
 
-    fn bar(&self, len: u64) -> indicatif::ProgressBar {
-        let bar = indicatif::ProgressBar::hidden();
-        bar.set_length(len);
-        bar
+    fn bar(&self, _: u64) -> indicatif::ProgressBar {
+        indicatif::ProgressBar::hidden()
     }
 }

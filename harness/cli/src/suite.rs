@@ -404,34 +404,32 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
             Err(_) => build_one(a, name),
         }
     };
-    let built: Vec<Result<Box<dyn Agent>, SuiteError>> = std::thread::scope(|scope| {
+    let agents = std::thread::scope(|scope| {
         let handles: Vec<_> = named
             .iter()
             .map(|(a, name)| scope.spawn(|| build_in_pool(a, name)))
             .collect();
+        // Joined in file order, so the first error is the file's first.
         handles
             .into_iter()
             .zip(&named)
             .map(|(h, (a, name))| {
-                h.join().unwrap_or_else(|_| {
+                let agent = h.join().unwrap_or_else(|_| {
                     Err(at(
                         &p,
                         text,
                         &a.kind,
                         format!("building agent `{name}` failed unexpectedly (a panic); please report it"),
                     ))
+                })?;
+                Ok(SuiteAgent {
+                    name: name.clone(),
+                    kind: a.kind.value.clone(),
+                    agent,
                 })
             })
-            .collect()
-    });
-    let mut agents = Vec::new();
-    for ((a, name), agent) in named.into_iter().zip(built) {
-        agents.push(SuiteAgent {
-            name,
-            kind: a.kind.value.clone(),
-            agent: agent?,
-        });
-    }
+            .collect::<Result<Vec<_>, SuiteError>>()
+    })?;
     let names: Vec<String> = agents.iter().map(|a| a.name.clone()).collect();
     for t in &raw.tables {
         t.value.validate(&names).map_err(|e| {

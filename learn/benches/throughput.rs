@@ -1,7 +1,8 @@
 //! Training throughput of the learners (issue 15): CIMRL updates per
 //! second at the default batch (12 whole episodes), in one pass and split
 //! into two data-parallel groups (`update_shards: 2`), CIMRL env decisions
-//! per second while collecting, SAC updates per second at batch 256, BC
+//! per second while collecting (on training scenes already prepared, and
+//! on scenes met for the first time), SAC updates per second at batch 256, BC
 //! samples per second. Each is measured on one core (a one-thread rayon
 //! pool) and on every core of the machine. `THROUGHPUT_CPU=1` reports
 //! rates per CPU second of one thread instead (load hardly moves them),
@@ -298,10 +299,23 @@ fn cimrl(c: &mut Criterion) {
         g.throughput(Throughput::Elements(
             (per_chunk * pool.current_num_threads() as f64) as u64,
         ));
+        // Over training scenes already prepared (generated, geometry
+        // built), as a training meets each scene after its first visit.
         g.bench_function(format!("collect_chunk/{name}"), |b| {
             let policy = harness_learn::rl::cimrl::CimrlPolicy::new(tr.online.valid(), cfg.clone(), priors(&cfg));
             let scenes = cfg.scene_set().expect("scenes");
             b.iter(|| {
+                let chunks: Vec<usize> = (0..pool.current_num_threads()).collect();
+                pool.install(|| harness_learn::rl::cimrl::train::collect_chunks(&policy, &scenes, 3, &chunks))
+                    .expect("collect")
+            })
+        });
+        // Every scene met for the first time (generated and prepared in
+        // the measurement), as the first visit of each is.
+        g.bench_function(format!("collect_chunk_first_visit/{name}"), |b| {
+            let policy = harness_learn::rl::cimrl::CimrlPolicy::new(tr.online.valid(), cfg.clone(), priors(&cfg));
+            b.iter(|| {
+                let scenes = cfg.scene_set().expect("scenes");
                 let chunks: Vec<usize> = (0..pool.current_num_threads()).collect();
                 pool.install(|| harness_learn::rl::cimrl::train::collect_chunks(&policy, &scenes, 3, &chunks))
                     .expect("collect")

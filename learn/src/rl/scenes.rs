@@ -6,6 +6,15 @@
 //! trainer starts, because a source caches only a few files and the
 //! trainers visit scenes in a cycling order that would re-read them.
 //!
+//! A training scene is prepared once, with its `SceneGeometry`, and kept
+//! for the trainer's lifetime (`PreparedScene`): the trainers cycle over
+//! their scenes, CIMRL meeting each of the waymax row's 320 about three
+//! times and SAC's demonstration rounds each several times, and
+//! generating a procedural scene (its traffic is simulated) and indexing
+//! its road edges took about a fifth of CIMRL's collection. The cache
+//! changes no value: generation is a pure function of (params, seed,
+//! index), the geometry of the scene.
+//!
 //! The split of recorded scenes: every 8th scene of the source (index
 //! `i % 8 == 7`) is held out for the learning curve, up to `eval_scenes`
 //! of them; at most `scenes` of the others train, picked evenly over the
@@ -16,11 +25,32 @@
 use crate::LearnError;
 use crate::bc::train::{TrainData, resolve_data};
 use crate::error::ConfigError;
-use harness_core::Scene;
+use harness_core::{Scene, SceneGeometry};
 use harness_scenarios::{ProceduralParams, ScenarioSource, generate_scene};
+use std::sync::{Arc, OnceLock};
 
-/// The training and held-out scenes of one RL run.
-pub enum SceneSet {
+/// A training scene with its geometry (road-edge index, route, SDC
+/// paths), built once per trainer.
+pub struct PreparedScene {
+    pub scene: Scene,
+    pub geometry: SceneGeometry,
+}
+
+impl PreparedScene {
+    pub fn new(scene: Scene) -> Self {
+        let geometry = SceneGeometry::new(&scene);
+        Self { scene, geometry }
+    }
+}
+
+/// The training and held-out scenes of one RL run, the training scenes
+/// prepared on first use and kept.
+pub struct SceneSet {
+    source: Source,
+    prepared: Vec<OnceLock<Arc<PreparedScene>>>,
+}
+
+enum Source {
     Procedural {
         params: ProceduralParams,
         seed: u64,
@@ -28,7 +58,6 @@ pub enum SceneSet {
         eval_scenes: u64,
     },
     Recorded {
-        train: Vec<Scene>,
         eval: Vec<Scene>,
     },
 }
@@ -43,12 +72,12 @@ impl SceneSet {
         data: Option<&TrainData>,
     ) -> Result<Self, LearnError> {
         let Some(data) = data else {
-            return Ok(SceneSet::Procedural {
+            return Ok(Self::of(Source::Procedural {
                 params: procedural.clone(),
                 seed: scene_seed,
                 scenes: scenes.max(1),
                 eval_scenes,
-            });
+            }));
         };
         let resolved = resolve_data(data).map_err(ConfigError::Data)?;
         let source = &resolved.source;
@@ -69,38 +98,56 @@ impl SceneSet {
                 })
                 .collect()
         };
-        Ok(SceneSet::Recorded {
-            train: read(&picked)?,
-            eval: read(&held_out)?,
+        let prepared = read(&picked)?
+            .into_iter()
+            .map(|scene| OnceLock::from(Arc::new(PreparedScene::new(scene))))
+            .collect();
+        Ok(Self {
+            source: Source::Recorded { eval: read(&held_out)? },
+            prepared,
         })
+    }
+
+    fn of(source: Source) -> Self {
+        let n = match &source {
+            Source::Procedural { scenes, .. } => *scenes as usize,
+            Source::Recorded { .. } => 0,
+        };
+        Self {
+            source,
+            prepared: (0..n).map(|_| OnceLock::new()).collect(),
+        }
     }
 
     /// Training scenes in the cycle (scene `index % len`).
     pub fn len(&self) -> u64 {
-        match self {
-            SceneSet::Procedural { scenes, .. } => *scenes,
-            SceneSet::Recorded { train, .. } => train.len() as u64,
-        }
+        self.prepared.len() as u64
     }
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 
-    /// The `index`-th training scene (cycling).
-    pub fn train_scene(&self, index: u64) -> Scene {
-        match self {
-            SceneSet::Procedural {
-                params, seed, scenes, ..
-            } => generate_scene(params, *seed, index % scenes),
-            SceneSet::Recorded { train, .. } => train[(index % train.len() as u64) as usize].clone(),
-        }
+    /// The `index`-th training scene (cycling), prepared on first use.
+    pub fn train_scene(&self, index: u64) -> Arc<PreparedScene> {
+        let i = (index % self.len().max(1)) as usize;
+        let slot = &self.prepared[i];
+        slot.get_or_init(|| {
+            // Recorded scenes are prepared when the set is built, so only
+            // procedural ones arrive here.
+            let scene = match &self.source {
+                Source::Procedural { params, seed, .. } => generate_scene(params, *seed, i as u64),
+                Source::Recorded { .. } => unreachable!("recorded training scenes are prepared up front"),
+            };
+            Arc::new(PreparedScene::new(scene))
+        })
+        .clone()
     }
 
     /// The held-out scenes of the learning curve.
     pub fn eval_scenes(&self) -> Vec<Scene> {
-        match self {
-            SceneSet::Procedural {
+        match &self.source {
+            Source::Procedural {
                 params,
                 seed,
                 scenes,
@@ -108,7 +155,7 @@ impl SceneSet {
             } => (0..*eval_scenes)
                 .map(|i| generate_scene(params, *seed, scenes + i))
                 .collect(),
-            SceneSet::Recorded { eval, .. } => eval.clone(),
+            Source::Recorded { eval, .. } => eval.clone(),
         }
     }
 }
@@ -137,9 +184,25 @@ mod tests {
         let p = ProceduralParams::default();
         let set = SceneSet::new(&p, 5, 3, 2, None).unwrap();
         assert_eq!(set.len(), 3);
-        assert_eq!(set.train_scene(4).id, generate_scene(&p, 5, 1).id);
+        assert_eq!(set.train_scene(4).scene.id, generate_scene(&p, 5, 1).id);
         let eval: Vec<String> = set.eval_scenes().into_iter().map(|s| s.id).collect();
         assert_eq!(eval, vec![generate_scene(&p, 5, 3).id, generate_scene(&p, 5, 4).id]);
+    }
+
+    #[test]
+    fn a_training_scene_is_prepared_once_and_is_the_generated_scene() {
+        let p = ProceduralParams::default();
+        let set = SceneSet::new(&p, 5, 3, 2, None).unwrap();
+        let first = set.train_scene(1);
+        assert!(
+            Arc::ptr_eq(&first, &set.train_scene(4)),
+            "index 4 cycles to scene 1, kept"
+        );
+        let fresh = generate_scene(&p, 5, 1);
+        assert_eq!(first.scene, fresh);
+        let geometry = SceneGeometry::new(&fresh);
+        assert_eq!(first.geometry.log_progress.to_bits(), geometry.log_progress.to_bits());
+        assert_eq!(first.geometry.route, geometry.route);
     }
 
     #[test]
@@ -159,9 +222,9 @@ mod tests {
         assert_eq!(set.len(), 20);
         let eval: Vec<String> = set.eval_scenes().into_iter().map(|s| s.id).collect();
         assert_eq!(eval.len(), 4);
-        let train: Vec<String> = (0..20).map(|i| set.train_scene(i).id).collect();
+        let train: Vec<String> = (0..20).map(|i| set.train_scene(i).scene.id.clone()).collect();
         assert!(train.iter().all(|id| !eval.contains(id)), "{train:?} / {eval:?}");
-        assert_eq!(set.train_scene(20).id, train[0]);
+        assert_eq!(set.train_scene(20).scene.id, train[0]);
         // The key part drops data_root and carries the content fingerprint.
         let (bare, content) = data_key(&Some(data)).unwrap();
         assert!(bare.params.get("data_root").is_none());

@@ -59,11 +59,11 @@ use crate::LearnError;
 use crate::rl::env::Env;
 use crate::rl::nn::{Curve, PartialFiles, load_module, polyak, scalar, values};
 use crate::rl::route_features::{FEATURE_DIM, route_features};
-use crate::rl::scenes::SceneSet;
+use crate::rl::scenes::{PreparedScene, SceneSet};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use harness_core::rng::{HarnessRng, derive_rng, mix, rng_from_seed};
-use harness_core::{Action, Agent, BicycleAction, Scene, SceneGeometry, SimConfig};
+use harness_core::{Action, Agent, BicycleAction, Scene, SimConfig};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -174,18 +174,16 @@ fn observe(env: &Env<'_>, max_curvature: f64, horizon: usize) -> (Features, Opti
 /// transitions (in episode order) and each episode's stats.
 pub fn collect(
     policy: &SacPolicy,
-    scenes: &[Scene],
+    scenes: &[Arc<PreparedScene>],
     rngs: &mut [HarnessRng],
     sim: SimConfig,
     behaviour: Behaviour,
 ) -> Result<(Vec<Transition>, Vec<EpisodeStats>), LearnError> {
     let cfg = &policy.cfg;
     let (kmax, horizon) = (cfg.max_curvature, cfg.label_horizon);
-    let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
     let mut envs: Vec<Env> = scenes
         .iter()
-        .zip(&geos)
-        .map(|(s, g)| Env::new(s, g, sim, cfg.reward.clone()))
+        .map(|p| Env::new(&p.scene, &p.geometry, sim, cfg.reward.clone()))
         .collect();
     let mut current: Vec<(Features, Option<[f32; ACTION_DIM]>)> =
         envs.iter().map(|e| observe(e, kmax, horizon)).collect();
@@ -454,7 +452,7 @@ impl Trainer {
         SimConfig::default()
     }
 
-    fn train_scene(&self, iteration: usize, e: usize) -> Scene {
+    fn train_scene(&self, iteration: usize, e: usize) -> Arc<PreparedScene> {
         self.scenes
             .train_scene((iteration * self.cfg.episodes_per_iteration + e) as u64)
     }
@@ -478,7 +476,7 @@ impl Trainer {
     fn collect_into_buffer(
         &mut self,
         net: &SacNet,
-        scenes: &[Scene],
+        scenes: &[Arc<PreparedScene>],
         salt: u64,
         behaviour: Behaviour,
     ) -> Result<(Vec<EpisodeStats>, usize), LearnError> {
@@ -490,7 +488,7 @@ impl Trainer {
             .map(|chunk| {
                 let mut rngs: Vec<HarnessRng> = chunk
                     .iter()
-                    .map(|s| derive_rng(seed, &s.id, salt, "sac-collect"))
+                    .map(|p| derive_rng(seed, &p.scene.id, salt, "sac-collect"))
                     .collect();
                 collect(&policy, chunk, &mut rngs, sim, behaviour)
             })
@@ -513,7 +511,7 @@ impl Trainer {
     /// stochastic policy; returns their stats and the transitions added.
     pub fn collect_iteration(&mut self, net: &SacNet) -> Result<(Vec<EpisodeStats>, usize), LearnError> {
         let it = self.iteration;
-        let scenes: Vec<Scene> = (0..self.cfg.episodes_per_iteration)
+        let scenes: Vec<Arc<PreparedScene>> = (0..self.cfg.episodes_per_iteration)
             .map(|e| self.train_scene(it, e))
             .collect();
         self.collect_into_buffer(net, &scenes, it as u64, Behaviour::Policy)
@@ -524,7 +522,7 @@ impl Trainer {
     /// data: actions around the expert's and what they cost). Returns the
     /// clean round's stats and the transitions added.
     pub fn collect_demonstrations(&mut self, net: &SacNet) -> Result<(Vec<EpisodeStats>, usize), LearnError> {
-        let scenes: Vec<Scene> = (0..self.scenes.len()).map(|i| self.scenes.train_scene(i)).collect();
+        let scenes: Vec<Arc<PreparedScene>> = (0..self.scenes.len()).map(|i| self.scenes.train_scene(i)).collect();
         let (stats, mut added) = self.collect_into_buffer(net, &scenes, u64::MAX, Behaviour::Expert { noise: 0.0 })?;
         for r in 0..self.cfg.noisy_demonstrations {
             let noise = Behaviour::Expert {
@@ -1106,8 +1104,10 @@ mod tests {
     fn collected_transitions_are_well_formed_and_the_buffer_is_bounded() {
         let cfg = tiny();
         let policy = SacPolicy::new(cfg.net().init(1, &Device::flex()), cfg.clone());
-        let scenes: Vec<Scene> = (0..4).map(|i| generate_scene(&cfg.procedural, 3, i)).collect();
-        let mut rngs: Vec<HarnessRng> = scenes.iter().map(|s| derive_rng(1, &s.id, 0, "t")).collect();
+        let scenes: Vec<Arc<PreparedScene>> = (0..4)
+            .map(|i| Arc::new(PreparedScene::new(generate_scene(&cfg.procedural, 3, i))))
+            .collect();
+        let mut rngs: Vec<HarnessRng> = scenes.iter().map(|p| derive_rng(1, &p.scene.id, 0, "t")).collect();
         let (ts, stats) = collect(&policy, &scenes, &mut rngs, SimConfig::default(), Behaviour::Policy).unwrap();
         assert_eq!(stats.len(), 4);
         assert!(!ts.is_empty() && ts.len() <= 4 * 16);
@@ -1128,7 +1128,7 @@ mod tests {
         }
         // The expert (the labels) tracks the log far closer than the
         // untrained policy drifts from it, and is mostly violation-free.
-        let mut rngs: Vec<HarnessRng> = scenes.iter().map(|s| derive_rng(1, &s.id, 0, "t")).collect();
+        let mut rngs: Vec<HarnessRng> = scenes.iter().map(|p| derive_rng(1, &p.scene.id, 0, "t")).collect();
         let (demo, dstats) = collect(
             &policy,
             &scenes,

@@ -7,12 +7,13 @@ use super::{StoredEpisode, StoredStep};
 use crate::LearnError;
 use crate::rl::cimrl::{CimrlConfig, CimrlPolicy, Scored};
 use crate::rl::env::Env;
-use crate::rl::scenes::SceneSet;
+use crate::rl::scenes::{PreparedScene, SceneSet};
 use crate::rl::targets::EpisodeEnd;
+use harness_core::SimConfig;
 use harness_core::rng::{HarnessRng, derive_rng};
-use harness_core::{Scene, SceneGeometry, SimConfig};
 use rand::Rng;
 use rayon::prelude::*;
+use std::sync::Arc;
 
 fn sample(p: &[f64], rng: &mut HarnessRng) -> usize {
     crate::bc::pick_by_probability(p, harness_core::rng::unit_f64(rng))
@@ -23,17 +24,15 @@ fn sample(p: &[f64], rng: &mut HarnessRng) -> usize {
 /// over the candidates (warm-up).
 pub fn collect(
     policy: &CimrlPolicy,
-    scenes: &[Scene],
+    scenes: &[Arc<PreparedScene>],
     rngs: &mut [HarnessRng],
     sim: SimConfig,
     uniform: bool,
 ) -> Result<Vec<StoredEpisode>, LearnError> {
     let cfg = &policy.cfg;
-    let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
     let mut envs: Vec<Env> = scenes
         .iter()
-        .zip(&geos)
-        .map(|(s, g)| Env::new(s, g, sim, cfg.reward.clone()))
+        .map(|p| Env::new(&p.scene, &p.geometry, sim, cfg.reward.clone()))
         .collect();
     let mut eps: Vec<StoredEpisode> = (0..envs.len())
         .map(|_| StoredEpisode {
@@ -122,7 +121,7 @@ pub fn chunk_episodes(cfg: &CimrlConfig, c: usize) -> std::ops::Range<usize> {
 }
 
 /// The training scene of an iteration's episode.
-pub fn train_scene(cfg: &CimrlConfig, scenes: &SceneSet, iteration: usize, e: usize) -> Scene {
+pub fn train_scene(cfg: &CimrlConfig, scenes: &SceneSet, iteration: usize, e: usize) -> Arc<PreparedScene> {
     scenes.train_scene((iteration * cfg.episodes_per_iteration + e) as u64)
 }
 
@@ -145,17 +144,17 @@ pub fn collect_chunks(
     let per_chunk: Result<Vec<Vec<StoredEpisode>>, LearnError> = chunks
         .par_iter()
         .map(|&c| {
-            let scenes: Vec<Scene> = chunk_episodes(cfg, c)
+            let scenes: Vec<Arc<PreparedScene>> = chunk_episodes(cfg, c)
                 .map(|e| train_scene(cfg, scenes, iteration, e))
                 .collect();
             let mut rngs: Vec<HarnessRng> = scenes
                 .iter()
-                .map(|s| derive_rng(seed, &s.id, iteration as u64, "cimrl-collect"))
+                .map(|p| derive_rng(seed, &p.scene.id, iteration as u64, "cimrl-collect"))
                 .collect();
             // Each decision encodes every live scene's map twice (the BC
             // prior's encoding and CIMRL's); pinned while the chunk runs,
             // a map is compared with the index cache's copy once.
-            let maps: Vec<&[harness_core::MapPolyline]> = scenes.iter().map(|s| s.map.as_slice()).collect();
+            let maps: Vec<&[harness_core::MapPolyline]> = scenes.iter().map(|p| p.scene.map.as_slice()).collect();
             crate::encoding::with_pinned_maps(&maps, || collect(policy, &scenes, &mut rngs, sim, uniform))
         })
         .collect();

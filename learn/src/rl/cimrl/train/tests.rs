@@ -7,9 +7,11 @@ use crate::bc::model::BcModelConfig;
 use crate::encoding::EncoderConfig;
 use crate::rl::candidates::PriorKind;
 use crate::rl::nn::module_bytes;
+use crate::rl::scenes::PreparedScene;
 use harness_core::rng::{HarnessRng, derive_rng};
 use harness_scenarios::generate_scene;
 use sha2::{Digest, Sha256};
+use std::sync::Arc;
 
 fn tiny() -> CimrlConfig {
     CimrlConfig {
@@ -81,8 +83,10 @@ fn a_short_training_is_byte_identical_twice() {
 fn collected_episodes_are_whole_and_well_formed() {
     let cfg = tiny();
     let policy = CimrlPolicy::new(cfg.net().init(1, &Device::flex()), cfg.clone(), priors(&cfg));
-    let scenes: Vec<Scene> = (0..4).map(|i| generate_scene(&cfg.procedural, 3, i)).collect();
-    let mut rngs: Vec<HarnessRng> = scenes.iter().map(|s| derive_rng(1, &s.id, 0, "t")).collect();
+    let scenes: Vec<Arc<PreparedScene>> = (0..4)
+        .map(|i| Arc::new(PreparedScene::new(generate_scene(&cfg.procedural, 3, i))))
+        .collect();
+    let mut rngs: Vec<HarnessRng> = scenes.iter().map(|p| derive_rng(1, &p.scene.id, 0, "t")).collect();
     let eps = collect(&policy, &scenes, &mut rngs, SimConfig::default(), false).unwrap();
     assert_eq!(eps.len(), 4);
     for e in &eps {

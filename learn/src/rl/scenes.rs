@@ -13,7 +13,9 @@
 //! generating a procedural scene (its traffic is simulated) and indexing
 //! its road edges took about a fifth of CIMRL's collection. The cache
 //! changes no value: generation is a pure function of (params, seed,
-//! index), the geometry of the scene.
+//! index), the geometry of the scene. It costs memory: about 0.6 MB per
+//! procedural scene (a third the scene, a third the road-edge index, a
+//! third the SDC's lane paths), so about 200 MB for 320 training scenes.
 //!
 //! The split of recorded scenes: every 8th scene of the source (index
 //! `i % 8 == 7`) is held out for the learning curve, up to `eval_scenes`

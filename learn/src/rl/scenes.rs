@@ -56,7 +56,6 @@ enum Source {
     Procedural {
         params: ProceduralParams,
         seed: u64,
-        scenes: u64,
         eval_scenes: u64,
     },
     Recorded {
@@ -74,12 +73,14 @@ impl SceneSet {
         data: Option<&TrainData>,
     ) -> Result<Self, LearnError> {
         let Some(data) = data else {
-            return Ok(Self::of(Source::Procedural {
-                params: procedural.clone(),
-                seed: scene_seed,
-                scenes: scenes.max(1),
-                eval_scenes,
-            }));
+            return Ok(Self {
+                source: Source::Procedural {
+                    params: procedural.clone(),
+                    seed: scene_seed,
+                    eval_scenes,
+                },
+                prepared: (0..scenes.max(1)).map(|_| OnceLock::new()).collect(),
+            });
         };
         let resolved = resolve_data(data).map_err(ConfigError::Data)?;
         let source = &resolved.source;
@@ -108,17 +109,6 @@ impl SceneSet {
             source: Source::Recorded { eval: read(&held_out)? },
             prepared,
         })
-    }
-
-    fn of(source: Source) -> Self {
-        let n = match &source {
-            Source::Procedural { scenes, .. } => *scenes as usize,
-            Source::Recorded { .. } => 0,
-        };
-        Self {
-            source,
-            prepared: (0..n).map(|_| OnceLock::new()).collect(),
-        }
     }
 
     /// Training scenes in the cycle (scene `index % len`).
@@ -152,10 +142,9 @@ impl SceneSet {
             Source::Procedural {
                 params,
                 seed,
-                scenes,
                 eval_scenes,
             } => (0..*eval_scenes)
-                .map(|i| generate_scene(params, *seed, scenes + i))
+                .map(|i| generate_scene(params, *seed, self.len() + i))
                 .collect(),
             Source::Recorded { eval, .. } => eval.clone(),
         }

@@ -299,28 +299,23 @@ fn cimrl(c: &mut Criterion) {
         g.throughput(Throughput::Elements(
             (per_chunk * pool.current_num_threads() as f64) as u64,
         ));
-        // Over training scenes already prepared (generated, geometry
-        // built), as a training meets each scene after its first visit.
-        g.bench_function(format!("collect_chunk/{name}"), |b| {
-            let policy = harness_learn::rl::cimrl::CimrlPolicy::new(tr.online.valid(), cfg.clone(), priors(&cfg));
-            let scenes = cfg.scene_set().expect("scenes");
-            b.iter(|| {
-                let chunks: Vec<usize> = (0..pool.current_num_threads()).collect();
-                pool.install(|| harness_learn::rl::cimrl::train::collect_chunks(&policy, &scenes, 3, &chunks))
-                    .expect("collect")
-            })
-        });
-        // Every scene met for the first time (generated and prepared in
-        // the measurement), as the first visit of each is.
-        g.bench_function(format!("collect_chunk_first_visit/{name}"), |b| {
-            let policy = harness_learn::rl::cimrl::CimrlPolicy::new(tr.online.valid(), cfg.clone(), priors(&cfg));
-            b.iter(|| {
-                let scenes = cfg.scene_set().expect("scenes");
-                let chunks: Vec<usize> = (0..pool.current_num_threads()).collect();
-                pool.install(|| harness_learn::rl::cimrl::train::collect_chunks(&policy, &scenes, 3, &chunks))
-                    .expect("collect")
-            })
-        });
+        // `collect_chunk`: over training scenes already prepared (generated,
+        // geometry built), as a training meets each scene after its first
+        // visit; `collect_chunk_first_visit`: every scene met for the first
+        // time (generated and prepared in the measurement).
+        for (label, first_visit) in [("collect_chunk", false), ("collect_chunk_first_visit", true)] {
+            g.bench_function(format!("{label}/{name}"), |b| {
+                let policy = harness_learn::rl::cimrl::CimrlPolicy::new(tr.online.valid(), cfg.clone(), priors(&cfg));
+                let kept = cfg.scene_set().expect("scenes");
+                b.iter(|| {
+                    let fresh = first_visit.then(|| cfg.scene_set().expect("scenes"));
+                    let scenes = fresh.as_ref().unwrap_or(&kept);
+                    let chunks: Vec<usize> = (0..pool.current_num_threads()).collect();
+                    pool.install(|| harness_learn::rl::cimrl::train::collect_chunks(&policy, scenes, 3, &chunks))
+                        .expect("collect")
+                })
+            });
+        }
     }
     g.finish();
 }

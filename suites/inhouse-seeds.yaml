@@ -1,20 +1,29 @@
-# The training-seed spread of suites/inhouse.yaml: the same scenes (its
-# sources, included) and the same configs, with the CIMRL rows trained at
-# three seeds (11 is the default that suites/inhouse.yaml uses) and BC at
-# two. A single training run's stuck rate moves by several points with
-# the seed, so a claim about stuck needs this table, not one row. The
-# seed-11 rows and `bc` share suites/inhouse.yaml's checkpoints. With
-# `--seed 78` (other scenes of the same families) it is the validation run
-# the in-house eps_risk was chosen on.
+# suites/inhouse.yaml's comparison over five training runs of every learned
+# row: the same scenes (its sources, included) and the same configs (the
+# agents below are suites/inhouse.yaml's, with `replicates: 5`; keep them in
+# step). Replicate 0 of each row is the row of suites/inhouse.yaml (its
+# checkpoint is shared); replicate k trains with seeds derived from
+# (configured seed, k), and both CIMRL rows' replicate k choose among the
+# candidates of BC replicate k. With `--seed 78` (other scenes of the same
+# families) it is the validation run settings are chosen on; this file's
+# own seed (77) is the evaluation.
 name: inhouse-seeds
 description: >
-  suites/inhouse.yaml's scenes and learned rows at several training seeds.
+  suites/inhouse.yaml's scenes and rows, every learned row trained five
+  times; the paper's in-house claims decided over training runs.
 seed: 77
 scenarios:
   - include: inhouse.yaml
 agents:
+  # BC's training scenes have the default event mix plus blocked lanes (30%
+  # of scenes), whose logged ego passes: the in-house BC has seen the
+  # manoeuvre, so its modes can propose it (bc_sample is stuck in 11% of the
+  # blocked lanes) while its most probable mode still mostly stops. Without
+  # blocked lanes in training (the default mix) BC had never seen a pass
+  # and CIMRL (BC), choosing among BC's modes, could not be stuck less.
   - name: bc
     kind: bc_highest
+    replicates: 5
     params: &bc
       train:
         scenes: 200
@@ -23,51 +32,41 @@ agents:
         batch: 64
         lr: 0.001
         procedural: { event_probability: { hard_brake: 0.1, cut_in: 0.1, stalled: 0.05, blocked_lane: 0.3 } }
-  - name: bc-seed8
-    kind: bc_highest
-    params:
-      train:
-        scenes: 200
-        seed: 8
-        steps: 1500
-        batch: 64
-        lr: 0.001
-        procedural: { event_probability: { hard_brake: 0.1, cut_in: 0.1, stalled: 0.05, blocked_lane: 0.3 } }
-  - name: cimrl-bc-seed11
+  # Both CIMRL rows choose among the candidates of that BC (`bc: *bc`).
+  # CIMRL (BC) starts from BC's choice at half weight (prior_weight 0.5:
+  # its task logits begin at 0.5 ln p_BC; the default 2.0 keeps it on BC's
+  # most probable mode, stuck as BC). Two settings were chosen on
+  # validation scenes (this suite at `--seed 78`, BC stuck 14.50%) by the
+  # mean stuck rate over three training seeds (11, 13, 17), collisions not
+  # worse, one after the other:
+  # - eps_risk 2.0 for both rows (0.2-5.0 tried; default 0.1; the critic is
+  #   trained with violation_weight 10, so it reads ~10x the true risk;
+  #   3.0 and up admit every candidate): CIMRL (BC) 3.50 / 4.00 / 10.25%
+  #   (8.75 / 7.00 / 13.50 at 0.3), CIMRL (BC+H) 8.00 / 8.75 / 0.25% (2.25 /
+  #   16.50 / 17.75 at 0.2);
+  # - suppress_rho 0.03 for CIMRL (BC+H) (0.02-0.5 tried; default 0.05):
+  #   1.00 / 11.50 / 1.75%; CIMRL (BC) keeps 0.05 (0.03: 8.75 / 12.25 /
+  #   12.50%).
+  # (The figures above are of CIMRL code cimrl-4; with cimrl-5 CIMRL
+  # (BC)'s seed-11 weights changed, validation 3.50% -> 4.75%.)
+  # On these scenes (seed 77, BC 15.25%) at seeds 11 (default) / 13 / 17,
+  # cimrl-5: CIMRL (BC) 5.25 / 4.75 / 11.25%, CIMRL (BC+H) 1.25 / 13.50 /
+  # 2.00%; suites/inhouse-seeds.yaml runs the seeds side by side.
+  - name: cimrl-bc
     kind: cimrl
-    params:
-      train:
-        priors: bc
-        bc: *bc
-        prior_weight: 0.5
-        iterations: 30
-        seed: 11
-        eps_risk: 2.0
-        procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
-  - name: cimrl-bc-seed13
-    kind: cimrl
-    params:
-      train:
-        priors: bc
-        bc: *bc
-        prior_weight: 0.5
-        iterations: 30
-        seed: 13
-        eps_risk: 2.0
-        procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
-  - name: cimrl-bc-seed17
-    kind: cimrl
+    replicates: 5
     params:
       train:
         priors: bc
         bc: *bc
         prior_weight: 0.5
         iterations: 30
-        seed: 17
+        # Risk threshold (see the note above the rows).
         eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
-  - name: cimrl-bc-heuristics-seed11
+  - name: cimrl-bc-heuristics
     kind: cimrl
+    replicates: 5
     params:
       train:
         priors: bc_heuristic
@@ -75,37 +74,31 @@ agents:
         prior_weight: 0
         iterations: 30
         suppress_rho: 0.03
-        seed: 11
+        # A uniform start over the candidates (no BC prior in the task
+        # logits), as before BC saw blocked lanes.
         eps_risk: 2.0
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
-  - name: cimrl-bc-heuristics-seed13
-    kind: cimrl
-    params:
-      train:
-        priors: bc_heuristic
-        bc: *bc
-        prior_weight: 0
-        iterations: 30
-        suppress_rho: 0.03
-        seed: 13
-        eps_risk: 2.0
-        procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
-        lattice: { min_lane_change_distance: 8 }
-  - name: cimrl-bc-heuristics-seed17
-    kind: cimrl
-    params:
-      train:
-        priors: bc_heuristic
-        bc: *bc
-        prior_weight: 0
-        iterations: 30
-        suppress_rho: 0.03
-        seed: 17
-        eps_risk: 2.0
-        procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
-        lattice: { min_lane_change_distance: 8 }
+  - name: heuristic-best
+    kind: heuristic_best
+    params: { lattice: { min_lane_change_distance: 8 } }
+  - kind: idm
 tables:
-  - name: Rates by training seed
+  - name: In-house comparison (relative to BC = 100)
+    kind: relative
+    baseline: bc
+    metrics: [collision, stuck]
+    paper: inhouse
+    paper_rows: { bc: BC, cimrl-bc: CIMRL (BC), cimrl-bc-heuristics: CIMRL (BC+Heuristics) }
+  - name: Absolute rates
     kind: summary
     metrics: [collision, at_fault_collision, offroad, progress_ratio, stuck]
+  - name: Claims over training runs
+    kind: compare
+    claims:
+      - { name: "cimrl-bc-heuristics stuck below 0.5 x bc (the paper: heuristic priors cut stuck)", x: cimrl-bc-heuristics, y: bc, metric: stuck, factor: 0.5 }
+      - { x: cimrl-bc, y: bc, metric: stuck }
+      - { x: cimrl-bc, y: bc, metric: collision }
+      - { x: cimrl-bc-heuristics, y: bc, metric: collision }
+      - { name: "cimrl-bc-heuristics collision below heuristic-best (the rule over its candidates)", x: cimrl-bc-heuristics, y: heuristic-best, metric: collision }
+      - { x: cimrl-bc-heuristics, y: heuristic-best, metric: stuck, relation: no_worse }

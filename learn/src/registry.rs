@@ -231,6 +231,90 @@ pub fn build_agent(
     })
 }
 
+/// The most training replicates one suite row may ask for.
+pub const MAX_REPLICATES: u32 = 64;
+
+/// The seed replicate `k` trains with in place of a configured `seed`:
+/// replicate 0 keeps it, replicate k > 0 derives a new one from (seed, k),
+/// so adding replicates never changes the ones already trained.
+pub fn replicate_seed(seed: u64, k: u32) -> u64 {
+    if k == 0 {
+        seed
+    } else {
+        harness_core::rng::mix(&[seed, k as u64, harness_core::rng::stable_hash("replicate")])
+    }
+}
+
+/// The suite `params:` of replicate `k` of a learned row of `kind`: every
+/// training seed of its config replaced by its replicate's (`own_seed`,
+/// from the row's `seeds:`, names the kind's own `train.seed` instead);
+/// CIMRL's BC prior becomes BC replicate k (its seed derived the same way),
+/// so a CIMRL replicate is paired with the BC replicate of the same k. Only
+/// the seeds change, so everything else keeps its key. A row with an
+/// explicit `checkpoint:` cannot be replicated (its runs would share one file).
+pub fn replicate_params(
+    kind: &str,
+    params: &serde_json::Value,
+    k: u32,
+    own_seed: Option<u64>,
+) -> Result<serde_json::Value, BuildError> {
+    let bad = |message: String| BuildError::BadParams {
+        kind: kind.to_string(),
+        message,
+    };
+    let parsed = |e: LearnError| bad(e.to_string());
+    // (the effective seed, the prior's seed where there is one), and the checkpoint.
+    let (seed, prior_seed, checkpoint) = match kind {
+        "bc_highest" | "bc_sample" => {
+            let p: BcAgentParams = parse_params(params).map_err(parsed)?;
+            (p.train.seed, None, p.checkpoint)
+        }
+        "cimrl" => {
+            let p: CimrlAgentParams = parse_params(params).map_err(parsed)?;
+            if p.train.bc.checkpoint.is_some() {
+                return Err(bad(
+                    "`replicates` needs cached checkpoints: the BC prior's `checkpoint` names one file".into(),
+                ));
+            }
+            (p.train.seed, Some(p.train.bc.train.seed), p.checkpoint)
+        }
+        "sac" => {
+            let p: SacAgentParams = parse_params(params).map_err(parsed)?;
+            (p.train.seed, None, p.checkpoint)
+        }
+        other => return Err(bad(format!("`replicates` is for learned kinds, not `{other}`"))),
+    };
+    if checkpoint.is_some() {
+        return Err(bad(
+            "`replicates` needs cached checkpoints: `checkpoint` names one file for every run".into(),
+        ));
+    }
+    let mut out = if params.is_null() {
+        serde_json::json!({})
+    } else {
+        params.clone()
+    };
+    let set_seed = |v: &mut serde_json::Value, path: &[&str], seed: u64| {
+        let mut at = v;
+        for key in path {
+            if !at.get(*key).is_some_and(serde_json::Value::is_object) {
+                at[*key] = serde_json::json!({});
+            }
+            at = &mut at[*key];
+        }
+        at["seed"] = serde_json::json!(seed);
+    };
+    set_seed(
+        &mut out,
+        &["train"],
+        own_seed.unwrap_or_else(|| replicate_seed(seed, k)),
+    );
+    if let Some(prior) = prior_seed {
+        set_seed(&mut out, &["train", "bc", "train"], replicate_seed(prior, k));
+    }
+    Ok(out)
+}
+
 /// A kind's suite `params:` (defaults when absent); unknown keys are errors.
 pub fn parse_params<T: DeserializeOwned + Default>(params: &serde_json::Value) -> Result<T, LearnError> {
     if params.is_null() {
@@ -305,6 +389,18 @@ where
     match &params.checkpoint {
         Some(p) => p.clone(),
         None => cached_checkpoint(&ctx.cache, L::PREFIX, &L::key(&ctx.bind::<L>(params).train)),
+    }
+}
+
+/// The checkpoint file a learned agent of `kind` with suite `params` trains
+/// or loads in `ctx` (`None` for a kind that does not learn, or params
+/// that do not parse); its learning curve sits beside it (`.curve.csv`).
+pub fn agent_checkpoint(kind: &str, params: &serde_json::Value, ctx: &BuildContext) -> Option<PathBuf> {
+    match kind {
+        "bc_highest" | "bc_sample" => Some(checkpoint_path::<Bc>(&parse_params(params).ok()?, ctx)),
+        "cimrl" => Some(checkpoint_path::<Cimrl>(&parse_params(params).ok()?, ctx)),
+        "sac" => Some(checkpoint_path::<Sac>(&parse_params(params).ok()?, ctx)),
+        _ => None,
     }
 }
 
@@ -665,6 +761,91 @@ mod tests {
         let trained = lines.iter().filter(|l| l.starts_with("bc: trained")).count();
         assert_eq!(trained, 1, "one training for three builds of one checkpoint: {lines:?}");
         assert!(!lines.iter().any(|l| l.starts_with("bc: reused")), "{lines:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn replicates_keep_replicate_zero_and_pair_cimrl_with_its_bc_replicate() {
+        let bc = serde_json::json!({"train": {"scenes": 4, "seed": 7}});
+        // Replicate 0 keeps the configured seed; k > 0 derive from (seed, k).
+        let r0 = replicate_params("bc_highest", &bc, 0, None).unwrap();
+        assert_eq!(r0["train"]["seed"], 7);
+        let r1 = replicate_params("bc_highest", &bc, 1, None).unwrap();
+        assert_eq!(r1["train"]["seed"], replicate_seed(7, 1));
+        assert_eq!(r1["train"]["scenes"], 4, "only the seed changes");
+        assert_ne!(replicate_seed(7, 1), replicate_seed(7, 2));
+        assert_ne!(replicate_seed(7, 1), 7);
+        // A default seed (SAC's 13) is derived from too; a named seed wins.
+        let sac = replicate_params("sac", &serde_json::Value::Null, 2, None).unwrap();
+        assert_eq!(sac["train"]["seed"], replicate_seed(13, 2));
+        let named = replicate_params("sac", &serde_json::Value::Null, 2, Some(99)).unwrap();
+        assert_eq!(named["train"]["seed"], 99);
+        // CIMRL replicate k: its own seed and its BC prior's, each derived.
+        let c = replicate_params("cimrl", &serde_json::json!({"train": {"bc": bc}}), 3, None).unwrap();
+        assert_eq!(c["train"]["seed"], replicate_seed(11, 3));
+        assert_eq!(c["train"]["bc"]["train"]["seed"], replicate_seed(7, 3));
+        assert_eq!(c["train"]["bc"]["train"]["scenes"], 4);
+        // Whose BC replicate 3 has the same checkpoint as the BC row's.
+        let ctx = BuildContext::standalone(BuildMode::Check);
+        let bc3: BcAgentParams = parse_params(&replicate_params("bc_highest", &bc, 3, None).unwrap()).unwrap();
+        let prior: CimrlAgentParams = parse_params(&c).unwrap();
+        assert_eq!(
+            checkpoint_path::<Bc>(&bc3, &ctx),
+            checkpoint_path::<Bc>(&prior.train.bc, &ctx)
+        );
+        // Replicate 0 of a default row has the default row's checkpoint.
+        let d: BcAgentParams =
+            parse_params(&replicate_params("bc_highest", &serde_json::Value::Null, 0, None).unwrap()).unwrap();
+        assert_eq!(
+            checkpoint_path::<Bc>(&d, &ctx),
+            checkpoint_path::<Bc>(&BcAgentParams::default(), &ctx)
+        );
+        for (kind, params) in [
+            ("idm", serde_json::Value::Null),
+            ("bc_highest", serde_json::json!({"checkpoint": "one.bpk"})),
+            ("cimrl", serde_json::json!({"train": {"bc": {"checkpoint": "bc.bpk"}}})),
+            ("bc_highest", serde_json::json!({"trian": {}})),
+        ] {
+            let err = replicate_params(kind, &params, 1, None).unwrap_err();
+            assert!(matches!(err, BuildError::BadParams { .. }), "{kind}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_replicate_is_trained_once_and_more_replicates_train_only_the_new_ones() {
+        let dir = std::env::temp_dir().join(format!("harness-registry-reps-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let params = serde_json::json!({"train": {
+            "scenes": 4, "steps": 4, "batch": 8, "eval_every": 2, "validation_every": 2,
+            "step_stride": 30, "model": {"hidden": 16}
+        }});
+        let build = |n: u32| -> Vec<String> {
+            let lines = Arc::new(Lines(Mutex::new(Vec::new())));
+            let ctx = BuildContext::new(PathBuf::new(), None, BuildMode::Train, lines.clone()).with_cache(dir.clone());
+            for k in 0..n {
+                let p = replicate_params("bc_highest", &params, k, None).unwrap();
+                build_agent("bc_highest", "bc", &p, &ctx).unwrap();
+            }
+            lines.0.lock().unwrap().clone()
+        };
+        let count = |lines: &[String], what: &str| lines.iter().filter(|l| l.starts_with(what)).count();
+        let first = build(2);
+        assert_eq!(count(&first, "bc: trained"), 2, "{first:?}");
+        let checkpoints = || {
+            std::fs::read_dir(&dir)
+                .unwrap()
+                .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "bpk"))
+                .count()
+        };
+        assert_eq!(checkpoints(), 2, "each replicate its own checkpoint");
+        let second = build(3);
+        assert_eq!(
+            count(&second, "bc: trained"),
+            1,
+            "only the new replicate trains: {second:?}"
+        );
+        assert_eq!(count(&second, "bc: reused"), 2, "{second:?}");
+        assert_eq!(checkpoints(), 3);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

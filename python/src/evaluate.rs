@@ -102,9 +102,14 @@ pub fn evaluate_into(
             if suite.agents.iter().any(|a| a.name == name) {
                 return Err(format!("agent name `{name}` is already used by the suite"));
             }
+            let row = suite.agents.iter().map(|a| a.row + 1).max().unwrap_or(0);
             suite.agents.push(SuiteAgent {
                 name: name.clone(),
                 kind: "python".into(),
+                row,
+                replicate: 0,
+                replicates: 1,
+                checkpoint: None,
                 agent: Box::new(PyPolicy::new(name, policy)),
             });
         }

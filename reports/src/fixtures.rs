@@ -135,6 +135,7 @@ pub(crate) fn records() -> Vec<EpisodeRecord> {
                 source: "fixture".to_string(),
                 agent: agent.to_string(),
                 agent_index: agent_index as u32,
+                replicate: 0,
                 episode: 0,
                 seed: 1000 + (agent_index * 10 + scenario_index) as u64,
                 tags: tags.iter().map(|t| t.to_string()).collect(),

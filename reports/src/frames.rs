@@ -275,14 +275,29 @@ fn field_column(name: &str, field: Field, records: &[EpisodeRecord]) -> Column {
 /// (the key fields, tags joined by ",", every `EpisodeMetrics` field and
 /// every metric of [`METRICS`], read as its row says).
 pub fn episodes_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
-    let columns = episode_columns()
+    let mut columns = episode_columns()
         .iter()
         .map(|c| match *c {
             EpisodeColumn::Field(name, field) => field_column(name, field, records),
             EpisodeColumn::Metric(m) => metric_column(m.def(), records),
         })
         .collect::<Vec<_>>();
+    if has_replicates(records) {
+        columns.insert(REPLICATE_AFTER, field_column(REPLICATE, REPLICATE_FIELD, records));
+    }
     Ok(DataFrame::new(records.len(), columns)?)
+}
+
+/// The `replicate` column (which training run of a learned row an episode
+/// is): written after `agent_index`, and only when some row is replicated,
+/// so a suite without `replicates:` keeps its files byte for byte.
+pub const REPLICATE: &str = "replicate";
+pub(crate) const REPLICATE_AFTER: usize = 2;
+pub(crate) const REPLICATE_FIELD: Field = Field::U32(|r| r.replicate, |r, v| r.replicate = v);
+
+/// True when some record is of a replicate other than 0.
+pub fn has_replicates(records: &[EpisodeRecord]) -> bool {
+    records.iter().any(|r| r.replicate > 0)
 }
 
 /// One row per (episode, step): the `StepRecord` fields plus the episode keys
@@ -327,6 +342,11 @@ pub fn steps_frame(records: &[EpisodeRecord]) -> Result<DataFrame> {
             ),
         })
         .collect::<Vec<_>>();
+    let mut columns = columns;
+    if has_replicates(records) {
+        let values: Vec<u32> = rows.iter().map(|(r, _)| r.replicate).collect();
+        columns.insert(REPLICATE_AFTER, column(REPLICATE, values));
+    }
     Ok(DataFrame::new(rows.len(), columns)?)
 }
 

@@ -115,6 +115,29 @@ fn evaluate_one(summary: &SummaryTable, gate: &GateSpec, load: &dyn Fn(&str) -> 
             let Some(theirs) = other_summary.value(metric) else {
                 return result(false, Some(obs), None, format!("{metric} of {other} is undefined"));
             };
+            // A replicated row on either side decides on the paired
+            // bootstrap interval of the difference over runs and scenes.
+            let replicated = summary.replicates_of(&gate.agent) > 1 || summary.replicates_of(other) > 1;
+            if replicated && let (Some(x), Some(y)) = (summary.cells.row(&gate.agent), summary.cells.row(other)) {
+                let c = crate::replicates::compare(x, y, metric, 1.0, crate::replicates::Relation::Better);
+                let passed = c.interval.is_some_and(|i| i.hi < 0.0);
+                let (o, t) = fmt_pair(metric, obs, theirs);
+                let ci = c.interval.map_or("n/a".to_string(), |i| {
+                    let (lo, hi) = fmt_pair(metric, i.lo, i.hi);
+                    format!("[{lo}, {hi}]")
+                });
+                return result(
+                    passed,
+                    Some(obs),
+                    Some(theirs),
+                    format!(
+                        "{what} = {o} vs {other} {t} over runs: paired 95% interval of the difference {ci} {} 0 (held at {} of {} runs)",
+                        if passed { "below" } else { "not below" },
+                        c.held_at,
+                        c.replicates
+                    ),
+                );
+            }
             let passed = obs < theirs;
             let (o, t) = fmt_pair(metric, obs, theirs);
             let op = if passed { "<" } else { ">=" };

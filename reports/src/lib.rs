@@ -14,6 +14,7 @@ pub mod metric;
 pub mod paper;
 pub mod readback;
 pub mod render;
+pub mod replicates;
 pub mod spec;
 pub mod summary;
 

@@ -8,7 +8,7 @@
 //! column name is spelled here.
 
 use crate::error::{ReportError, Result};
-use crate::frames::{EpisodeColumn, Field, STEP_COLUMNS, StepColumn, StepField, episode_columns};
+use crate::frames::{EpisodeColumn, Field, REPLICATE, STEP_COLUMNS, StepColumn, StepField, episode_columns};
 use crate::metric::Reading;
 use harness_core::{EpisodeMetrics, EpisodeRecord, StepRecord};
 use polars::prelude::*;
@@ -128,7 +128,12 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
         }
     }
 
-    let mut step_map: BTreeMap<(u32, u32, u32), Vec<StepRecord>> = BTreeMap::new();
+    // Written only when some row is replicated (else every record is 0).
+    if df.column(REPLICATE).is_ok() {
+        store(&mut out, c.u32_req(REPLICATE)?, |r, v| r.replicate = v);
+    }
+
+    let mut step_map: BTreeMap<(u32, u32, u32, u32), Vec<StepRecord>> = BTreeMap::new();
     if let Some(sp) = steps {
         let sdf = read_frame(sp)?;
         let s = Cols { df: &sdf, path: sp };
@@ -153,16 +158,19 @@ pub fn records_from_parquet(episodes: &Path, steps: Option<&Path>) -> Result<Vec
                 },
             }
         }
+        if sdf.column(REPLICATE).is_ok() {
+            store(&mut keys, s.u32_req(REPLICATE)?, |r, v| r.replicate = v);
+        }
         for (k, step) in keys.iter().zip(rows) {
             step_map
-                .entry((k.agent_index, k.scenario_index, k.episode))
+                .entry((k.agent_index, k.replicate, k.scenario_index, k.episode))
                 .or_default()
                 .push(step);
         }
     }
     for r in &mut out {
         r.steps = step_map
-            .remove(&(r.agent_index, r.scenario_index, r.episode))
+            .remove(&(r.agent_index, r.replicate, r.scenario_index, r.episode))
             .unwrap_or_default();
     }
     Ok(out)

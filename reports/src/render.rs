@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{ReportError, Result};
 use crate::metric::{METRICS, MetricKind};
 use crate::paper::PaperTable;
+use crate::replicates::{BOOTSTRAP_METHOD, ReplicateStat};
 use crate::spec::{TableKind, TableSpec};
 use crate::summary::{AgentSummary, Interval, MeanStat, Metric, MetricStat, RateStat, Stat, SummaryTable};
 
@@ -105,6 +106,134 @@ pub(crate) fn fmt_stat_cell(a: &AgentSummary, metric: Metric) -> String {
     fmt_stat(a.stat(metric))
 }
 
+/// A summary cell: `value [lo, hi]`, or for a row trained several times
+/// `mean [lo, hi] over N runs` (the mean over runs and the bootstrap
+/// interval over runs and scenes).
+fn fmt_row_stat(a: &AgentSummary, metric: Metric) -> String {
+    let cell = fmt_stat(a.stat(metric));
+    match &a.replicates {
+        Some(reps) if cell != NA => format!("{cell} over {} runs", reps[metric.index()].values.len()),
+        _ => cell,
+    }
+}
+
+/// A value in the metric's display unit (rates in %), or n/a.
+fn fmt_metric_value(metric: Metric, v: Option<f64>) -> String {
+    match (v, metric.kind()) {
+        (Some(v), MetricKind::Rate) => fixed(v * 100.0, 2),
+        (Some(v), MetricKind::Mean) => fixed(v, 2),
+        (None, _) => NA.to_string(),
+    }
+}
+
+fn fmt_metric_interval(metric: Metric, i: Option<Interval>) -> String {
+    let scale = if metric.kind() == MetricKind::Rate { 100.0 } else { 1.0 };
+    let d = if metric.kind() == MetricKind::Rate { 1 } else { 2 };
+    i.map_or(NA.to_string(), |i| {
+        format!("[{}, {}]", fixed(i.lo * scale, d), fixed(i.hi * scale, d))
+    })
+}
+
+/// The per-run strip under a summary table with replicated rows: per row
+/// and metric, the value on every training run, their mean and IQM, and the
+/// bootstrap interval ([`BOOTSTRAP_METHOD`]).
+fn replicate_strip(summary: &SummaryTable, spec: &TableSpec, format: Format) -> Option<String> {
+    let replicated: Vec<&AgentSummary> = summary.agents.iter().filter(|a| a.replicates.is_some()).collect();
+    let most = replicated
+        .iter()
+        .filter_map(|a| a.replicates.as_ref().map(|r| r[0].values.len()))
+        .max()?;
+    let mut headers = vec!["Agent".to_string(), "Metric".to_string()];
+    headers.extend((0..most).map(|k| format!("run {k}")));
+    headers.extend(["mean", "IQM", "95% CI"].map(String::from));
+    let mut rows = Vec::new();
+    for a in replicated {
+        let reps = a.replicates.as_ref()?;
+        for m in spec.effective_metrics() {
+            let r = &reps[m.index()];
+            let mut row = vec![a.agent.clone(), header(m)];
+            row.extend((0..most).map(|k| r.values.get(k).map_or(String::new(), |v| fmt_metric_value(m, *v))));
+            row.push(fmt_metric_value(m, r.mean));
+            row.push(fmt_metric_value(m, r.iqm));
+            row.push(fmt_metric_interval(m, r.interval));
+            rows.push(row);
+        }
+    }
+    Some(layout(
+        &format!("{}: per training run", spec.name),
+        Some(format!("rates in %; {BOOTSTRAP_METHOD}")),
+        headers,
+        2,
+        rows,
+        format,
+    ))
+}
+
+/// A `kind: compare` table: each claim with both rows' means over runs,
+/// the paired difference and its bootstrap interval, whether it holds, at
+/// how many runs it held on its own, and the probability of improvement.
+fn compare_table(summary: &SummaryTable, spec: &TableSpec, format: Format) -> Result<String> {
+    let headers = [
+        "Claim",
+        "Metric",
+        "X",
+        "Y",
+        "X - Y [95% CI]",
+        "Holds",
+        "Runs held",
+        "P(X better) [95% CI]",
+    ]
+    .map(String::from)
+    .to_vec();
+    let mut rows = Vec::new();
+    for c in &spec.claims {
+        let row_of = |agent: &str| {
+            summary
+                .cells
+                .row(agent)
+                .ok_or_else(|| crate::spec::SpecError::UnknownAgent {
+                    context: format!("table {:?} claim", spec.name),
+                    agent: agent.to_string(),
+                    valid: summary.agent_names().join(", "),
+                })
+        };
+        let cmp = crate::replicates::compare(row_of(&c.x)?, row_of(&c.y)?, c.metric, c.factor, c.relation);
+        let m = c.metric;
+        let poi = cmp.poi.map_or(NA.to_string(), |p| {
+            let i = cmp
+                .poi_interval
+                .map_or(String::new(), |i| format!(" [{}, {}]", fixed(i.lo, 2), fixed(i.hi, 2)));
+            format!("{}{i}", fixed(p, 2))
+        });
+        rows.push(vec![
+            c.display_name(),
+            header(m),
+            fmt_metric_value(m, cmp.x),
+            fmt_metric_value(m, cmp.y),
+            format!(
+                "{} {}",
+                fmt_metric_value(m, cmp.difference),
+                fmt_metric_interval(m, cmp.interval)
+            ),
+            if cmp.holds { "PASS" } else { "MISS" }.to_string(),
+            format!("{} of {}", cmp.held_at, cmp.replicates),
+            poi,
+        ]);
+    }
+    let held = rows.iter().filter(|r| r[5] == "PASS").count();
+    Ok(layout(
+        &spec.name,
+        Some(format!(
+            "{held} of {} claims hold; a claim holds when the paired 95% interval of X - Y (same scenes, runs resampled together) lies on its side of 0; rates in %; {BOOTSTRAP_METHOD}",
+            rows.len()
+        )),
+        headers,
+        2,
+        rows,
+        format,
+    ))
+}
+
 fn fmt_opt(v: Option<f64>, missing: &str) -> String {
     v.map(|v| fixed(v, 2)).unwrap_or_else(|| missing.to_string())
 }
@@ -144,13 +273,13 @@ fn build_grid(summary: &SummaryTable, spec: &TableSpec) -> Result<Grid> {
     }
     for &m in &metrics {
         headers.push(match spec.kind {
-            TableKind::Summary => header(m),
+            TableKind::Summary | TableKind::Compare => header(m),
             TableKind::Relative => format!("{} (rel)", m.label()),
         });
         align.push(Align::Right);
         if has_paper(m) {
             headers.push(match spec.kind {
-                TableKind::Summary => format!("{} paper", header(m)),
+                TableKind::Summary | TableKind::Compare => format!("{} paper", header(m)),
                 TableKind::Relative => format!("{} paper", m.label()),
             });
             align.push(Align::Right);
@@ -160,7 +289,7 @@ fn build_grid(summary: &SummaryTable, spec: &TableSpec) -> Result<Grid> {
     let mut rows = Vec::new();
     let note;
     match spec.kind {
-        TableKind::Summary => {
+        TableKind::Summary | TableKind::Compare => {
             note = None;
             for a in &summary.agents {
                 let mut row = vec![a.agent.clone(), a.episodes.to_string()];
@@ -168,7 +297,7 @@ fn build_grid(summary: &SummaryTable, spec: &TableSpec) -> Result<Grid> {
                     row.push(paper_row_cell(spec, p, &a.agent));
                 }
                 for &m in &metrics {
-                    row.push(fmt_stat(a.stat(m)));
+                    row.push(fmt_row_stat(a, m));
                     if let Some(p) = paper.filter(|_| has_paper(m)) {
                         row.push(paper_cell(spec, p, &a.agent, m));
                     }
@@ -316,11 +445,20 @@ pub(crate) fn layout(
 /// is followed by the paper's own table, every row, so the published
 /// numbers stand beside ours even for methods we do not run.
 pub fn render_table(summary: &SummaryTable, spec: &TableSpec, format: Format) -> Result<String> {
+    if spec.kind == TableKind::Compare {
+        return compare_table(summary, spec, format);
+    }
     let grid = build_grid(summary, spec)?;
     let mut out = match format {
         Format::Terminal => layout_terminal(&grid),
         Format::Markdown => layout_markdown(&grid),
     };
+    if spec.kind == TableKind::Summary
+        && let Some(strip) = replicate_strip(summary, spec, format)
+    {
+        out.push('\n');
+        out.push_str(&strip);
+    }
     if let Some(paper) = spec.paper {
         out.push('\n');
         out.push_str(&paper_reference(paper, format));
@@ -398,6 +536,63 @@ pub struct RateJson {
     pub hi: Option<f64>,
     pub numerator: u64,
     pub denominator: u64,
+    /// Over training replicates (rows trained several times only; then
+    /// `value` is their mean and `lo`/`hi` their bootstrap interval, while
+    /// the counts stay pooled over every run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replicates: Option<ReplicatesJson>,
+}
+
+/// A metric over a row's training replicates in the summary JSON.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ReplicatesJson {
+    /// Per run, in replicate order.
+    pub values: Vec<Option<f64>>,
+    pub mean: Option<f64>,
+    pub iqm: Option<f64>,
+    pub lo: Option<f64>,
+    pub hi: Option<f64>,
+}
+
+impl From<&ReplicateStat> for ReplicatesJson {
+    fn from(r: &ReplicateStat) -> Self {
+        ReplicatesJson {
+            values: r.values.iter().map(|v| round_opt(*v)).collect(),
+            mean: round_opt(r.mean),
+            iqm: round_opt(r.iqm),
+            lo: round_opt(r.interval.map(|i| i.lo)),
+            hi: round_opt(r.interval.map(|i| i.hi)),
+        }
+    }
+}
+
+/// How the replicate intervals of a summary JSON were computed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BootstrapJson {
+    pub method: String,
+    pub samples: usize,
+    pub seed: u64,
+}
+
+/// One claim of a `kind: compare` table in the summary JSON.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClaimJson {
+    pub table: String,
+    pub claim: String,
+    pub x: String,
+    pub y: String,
+    pub metric: String,
+    pub x_value: Option<f64>,
+    pub y_value: Option<f64>,
+    pub difference: Option<f64>,
+    pub lo: Option<f64>,
+    pub hi: Option<f64>,
+    pub holds: bool,
+    pub held_at: usize,
+    pub replicates: usize,
+    pub probability_of_improvement: Option<f64>,
+    pub poi_lo: Option<f64>,
+    pub poi_hi: Option<f64>,
 }
 
 /// A mean in the summary JSON (metric units).
@@ -408,6 +603,9 @@ pub struct MeanJson {
     pub hi: Option<f64>,
     pub sd: Option<f64>,
     pub n: u64,
+    /// Over training replicates, as for [`RateJson`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replicates: Option<ReplicatesJson>,
 }
 
 impl From<&RateStat> for RateJson {
@@ -418,6 +616,7 @@ impl From<&RateStat> for RateJson {
             hi: round_opt(r.interval.map(|i| i.hi)),
             numerator: r.numerator,
             denominator: r.denominator,
+            replicates: None,
         }
     }
 }
@@ -430,6 +629,7 @@ impl From<&MeanStat> for MeanJson {
             hi: round_opt(m.interval.map(|i| i.hi)),
             sd: round_opt(m.sd),
             n: m.n,
+            replicates: None,
         }
     }
 }
@@ -459,6 +659,8 @@ pub struct AgentJson {
     pub agent: String,
     pub agent_index: u32,
     pub episodes: u64,
+    /// Training runs behind the row (written only when more than 1).
+    pub replicates: Option<u32>,
     /// One per row of [`METRICS`], in its order.
     pub stats: Vec<StatJson>,
 }
@@ -482,6 +684,9 @@ impl Serialize for AgentJson {
         map.serialize_entry("agent", &self.agent)?;
         map.serialize_entry("agent_index", &self.agent_index)?;
         map.serialize_entry("episodes", &self.episodes)?;
+        if let Some(n) = self.replicates {
+            map.serialize_entry("replicates", &n)?;
+        }
         for (def, stat) in METRICS.iter().zip(&self.stats) {
             map.serialize_entry(def.name, stat)?;
         }
@@ -499,6 +704,8 @@ impl<'de> Deserialize<'de> for AgentJson {
             agent: String,
             agent_index: u32,
             episodes: u64,
+            #[serde(default)]
+            replicates: Option<u32>,
             #[serde(flatten)]
             metrics: BTreeMap<String, serde_json::Value>,
         }
@@ -526,6 +733,7 @@ impl<'de> Deserialize<'de> for AgentJson {
             agent: f.agent,
             agent_index: f.agent_index,
             episodes: f.episodes,
+            replicates: f.replicates,
             stats,
         })
     }
@@ -537,12 +745,27 @@ impl From<&AgentSummary> for AgentJson {
             agent: a.agent.clone(),
             agent_index: a.agent_index,
             episodes: a.episodes,
+            replicates: a
+                .replicates
+                .as_ref()
+                .and_then(|r| r.first())
+                .map(|r| r.values.len() as u32),
             stats: a
                 .stats
                 .iter()
-                .map(|s| match s {
-                    MetricStat::Rate(r) => StatJson::Rate(r.into()),
-                    MetricStat::Mean(m) => StatJson::Mean(m.into()),
+                .enumerate()
+                .map(|(i, s)| {
+                    let reps = a.replicates.as_ref().map(|r| ReplicatesJson::from(&r[i]));
+                    match s {
+                        MetricStat::Rate(r) => StatJson::Rate(RateJson {
+                            replicates: reps,
+                            ..r.into()
+                        }),
+                        MetricStat::Mean(m) => StatJson::Mean(MeanJson {
+                            replicates: reps,
+                            ..m.into()
+                        }),
+                    }
                 })
                 .collect(),
         }
@@ -555,6 +778,12 @@ impl From<&AgentSummary> for AgentJson {
 pub struct SummaryJson {
     pub format: String,
     pub agents: Vec<AgentJson>,
+    /// The replicate intervals' method (only when some row is replicated).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bootstrap: Option<BootstrapJson>,
+    /// The claims of the suite's `kind: compare` tables.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub claims: Vec<ClaimJson>,
 }
 
 impl SummaryJson {
@@ -563,7 +792,50 @@ impl SummaryJson {
         SummaryJson {
             format: SUMMARY_FORMAT.to_string(),
             agents: summary.agents.iter().map(AgentJson::from).collect(),
+            bootstrap: summary
+                .agents
+                .iter()
+                .any(|a| a.replicates.is_some())
+                .then(|| BootstrapJson {
+                    method: BOOTSTRAP_METHOD.to_string(),
+                    samples: crate::replicates::BOOTSTRAP_SAMPLES,
+                    seed: crate::replicates::BOOTSTRAP_SEED,
+                }),
+            claims: Vec::new(),
         }
+    }
+
+    /// [`Self::from_summary`] with the claims of `tables`' `kind: compare`
+    /// tables (a claim naming a row the summary lacks is left out).
+    pub fn with_claims(summary: &SummaryTable, tables: &[TableSpec]) -> Self {
+        let mut json = Self::from_summary(summary);
+        for t in tables.iter().filter(|t| t.kind == TableKind::Compare) {
+            for c in &t.claims {
+                let (Some(x), Some(y)) = (summary.cells.row(&c.x), summary.cells.row(&c.y)) else {
+                    continue;
+                };
+                let r = crate::replicates::compare(x, y, c.metric, c.factor, c.relation);
+                json.claims.push(ClaimJson {
+                    table: t.name.clone(),
+                    claim: c.display_name(),
+                    x: c.x.clone(),
+                    y: c.y.clone(),
+                    metric: c.metric.name().to_string(),
+                    x_value: round_opt(r.x),
+                    y_value: round_opt(r.y),
+                    difference: round_opt(r.difference),
+                    lo: round_opt(r.interval.map(|i| i.lo)),
+                    hi: round_opt(r.interval.map(|i| i.hi)),
+                    holds: r.holds,
+                    held_at: r.held_at,
+                    replicates: r.replicates,
+                    probability_of_improvement: round_opt(r.poi),
+                    poi_lo: round_opt(r.poi_interval.map(|i| i.lo)),
+                    poi_hi: round_opt(r.poi_interval.map(|i| i.hi)),
+                });
+            }
+        }
+        json
     }
 
     /// The agent named `name`.
@@ -658,6 +930,7 @@ mod tests {
                 ("bc".to_string(), "MTR (highest prob)".to_string()),
                 ("cimrl".to_string(), "CIMRL".to_string()),
             ]),
+            claims: Vec::new(),
         }
     }
 
@@ -672,6 +945,7 @@ mod tests {
                 ("bc".to_string(), "BC".to_string()),
                 ("cimrl".to_string(), "CIMRL (BC+Heuristics)".to_string()),
             ]),
+            claims: Vec::new(),
         }
     }
 
@@ -729,6 +1003,7 @@ mod tests {
             baseline: Some("cimrl".into()),
             paper: None,
             paper_rows: BTreeMap::new(),
+            claims: Vec::new(),
         };
         let text = terminal(&s, &spec).unwrap();
         assert!(text.contains("n/a"), "{text}");

@@ -17,6 +17,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::paper::PaperTable;
+use crate::replicates::Relation;
 use crate::summary::{Metric, MetricKind};
 
 /// Spec problems, each naming the table or gate at fault.
@@ -54,6 +55,64 @@ pub enum TableKind {
     Summary,
     /// Each agent's value / the baseline agent's value x 100.
     Relative,
+    /// Claims about pairs of rows (`claims:`), decided on the paired
+    /// bootstrap interval over replicates and scenes, with how many
+    /// replicates held each on their own and the probability of improvement.
+    Compare,
+}
+
+/// One claim of a `kind: compare` table: "`x` is better than `y` on
+/// `metric`" (better = lower, or higher where the metric is), optionally
+/// against `factor` x `y`, or "no worse than" with `relation: no_worse`.
+///
+/// ```yaml
+/// - { x: cimrl, y: bc-highest, metric: collision }
+/// - { x: cimrl-bch, y: bc, metric: stuck, factor: 0.5 }
+/// - { x: cimrl-bch, y: heuristic-best, metric: stuck, relation: no_worse }
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClaimSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    pub x: String,
+    pub y: String,
+    pub metric: Metric,
+    #[serde(default, skip_serializing_if = "is_better")]
+    pub relation: Relation,
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub factor: f64,
+}
+
+fn is_better(r: &Relation) -> bool {
+    *r == Relation::Better
+}
+fn one() -> f64 {
+    1.0
+}
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
+}
+
+impl ClaimSpec {
+    /// The claim in words: its name, else e.g. `cimrl collision below bc`.
+    pub fn display_name(&self) -> String {
+        if let Some(n) = &self.name {
+            return n.clone();
+        }
+        let dir = match (self.relation, self.metric.higher_is_better()) {
+            (Relation::Better, false) => "below",
+            (Relation::Better, true) => "above",
+            (Relation::NoWorse, false) => "no higher than",
+            (Relation::NoWorse, true) => "no lower than",
+        };
+        let y = if self.factor == 1.0 {
+            self.y.clone()
+        } else {
+            format!("{} x {}", self.factor, self.y)
+        };
+        format!("{} {} {dir} {y}", self.x, self.metric)
+    }
 }
 
 /// One table of a suite's report.
@@ -82,6 +141,9 @@ pub struct TableSpec {
     /// Our agent name -> the paper's row name (sorted for determinism).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub paper_rows: BTreeMap<String, String>,
+    /// The claims of a `kind: compare` table.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub claims: Vec<ClaimSpec>,
 }
 
 fn unknown_agent(context: String, agent: &str, agents: &[String]) -> SpecError {
@@ -102,6 +164,7 @@ impl TableSpec {
             baseline: None,
             paper: None,
             paper_rows: BTreeMap::new(),
+            claims: Vec::new(),
         }
     }
 
@@ -114,6 +177,12 @@ impl TableSpec {
         match self.kind {
             TableKind::Summary => Metric::ALL.to_vec(),
             TableKind::Relative => Metric::RATES.to_vec(),
+            TableKind::Compare => {
+                let mut ms: Vec<Metric> = self.claims.iter().map(|c| c.metric).collect();
+                ms.sort();
+                ms.dedup();
+                ms
+            }
         }
     }
 
@@ -137,12 +206,52 @@ impl TableSpec {
                 });
             }
         }
+        match (self.kind, self.claims.is_empty()) {
+            (TableKind::Compare, true) => {
+                return Err(SpecError::Table {
+                    table: table(),
+                    message: "kind: compare needs `claims:` (each {x, y, metric})".into(),
+                });
+            }
+            (TableKind::Summary | TableKind::Relative, false) => {
+                return Err(SpecError::Table {
+                    table: table(),
+                    message: "`claims` are only used by kind: compare".into(),
+                });
+            }
+            _ => {}
+        }
+        if self.kind == TableKind::Compare && (!self.metrics.is_empty() || self.paper.is_some()) {
+            return Err(SpecError::Table {
+                table: table(),
+                message: "kind: compare takes `claims` only (each names its metric), not `metrics` or `paper`".into(),
+            });
+        }
+        for c in &self.claims {
+            for agent in [&c.x, &c.y] {
+                if !agents.contains(agent) {
+                    return Err(unknown_agent(format!("table {:?} claim", self.name), agent, agents));
+                }
+            }
+            if c.x == c.y {
+                return Err(SpecError::Table {
+                    table: table(),
+                    message: format!("claim compares {} with itself", c.x),
+                });
+            }
+            if !(c.factor.is_finite() && c.factor > 0.0) {
+                return Err(SpecError::Table {
+                    table: table(),
+                    message: format!("claim factor must be a positive number, got {}", c.factor),
+                });
+            }
+        }
         match (self.kind, &self.baseline) {
             (TableKind::Relative, None) => return Err(SpecError::MissingBaseline { table: table() }),
             (TableKind::Relative, Some(b)) if !agents.contains(b) => {
                 return Err(unknown_agent(format!("table {:?} baseline", self.name), b, agents));
             }
-            (TableKind::Summary, Some(_)) => {
+            (TableKind::Summary | TableKind::Compare, Some(_)) => {
                 return Err(SpecError::Table {
                     table: table(),
                     message: "baseline is only used by kind: relative".into(),

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{ReportError, Result};
 use crate::frames::episodes_frame;
 pub use crate::metric::{METRICS, Metric, MetricKind};
+use crate::replicates::{ReplicateStat, SuiteCells, row_stats};
 use crate::spec::SpecError;
 
 /// The two-sided 95% normal quantile, used for the Wilson interval and for
@@ -158,7 +159,15 @@ pub struct AgentSummary {
     /// the log moves >= 5 m; `sdc_wrongway`: the scene has lane paths from
     /// the ego's start; `sdc_off_route`: it has a route); a mean's `n` the
     /// episodes with a finite value.
+    ///
+    /// For a row trained several times (replicates), the counts stay
+    /// pooled over every run, but the point value is the mean over runs and
+    /// the interval the bootstrap interval over runs and scenes
+    /// (`crate::replicates`), so every table shows the spread over training.
     pub stats: Vec<MetricStat>,
+    /// Per metric ([`METRICS`] order), the statistics over training
+    /// replicates; `None` for a row with one run.
+    pub replicates: Option<Vec<ReplicateStat>>,
 }
 
 impl AgentSummary {
@@ -201,6 +210,9 @@ impl AgentSummary {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SummaryTable {
     pub agents: Vec<AgentSummary>,
+    /// The records folded per (row, replicate, scene): what comparisons
+    /// over replicates resample (empty when built without records).
+    pub cells: SuiteCells,
 }
 
 /// Aggregate expressions shared by the summary and the tag breakdown:
@@ -280,6 +292,7 @@ impl<'a> AggReader<'a> {
             agent_index,
             episodes: self.u64_at("episodes", i)?,
             stats,
+            replicates: None,
         })
     }
 }
@@ -302,8 +315,40 @@ pub(crate) fn check_agent_keys(agents: &[AgentSummary]) -> Result<()> {
 
 impl SummaryTable {
     /// Summarise episode records (builds the episodes frame first).
+    /// Rows with several training replicates get their statistics over
+    /// replicates (mean, IQM, bootstrap interval), which also replace
+    /// their point values and intervals.
     pub fn from_records(records: &[EpisodeRecord]) -> Result<Self> {
-        Self::from_episodes(&episodes_frame(records)?)
+        let mut table = Self::from_episodes(&episodes_frame(records)?)?;
+        table.cells = SuiteCells::from_records(records);
+        for a in &mut table.agents {
+            let Some(row) = table.cells.row(&a.agent).filter(|r| r.num_replicates() > 1) else {
+                continue;
+            };
+            let stats = row_stats(row);
+            for (stat, rep) in a.stats.iter_mut().zip(&stats) {
+                match stat {
+                    MetricStat::Rate(r) => {
+                        r.value = rep.mean;
+                        r.interval = rep.interval;
+                    }
+                    MetricStat::Mean(m) => {
+                        m.mean = rep.mean;
+                        m.interval = rep.interval;
+                    }
+                }
+            }
+            a.replicates = Some(stats);
+        }
+        Ok(table)
+    }
+
+    /// The number of training runs behind row `agent` (1 when not replicated).
+    pub fn replicates_of(&self, agent: &str) -> usize {
+        self.agent(agent)
+            .and_then(|a| a.replicates.as_ref())
+            .and_then(|r| r.first())
+            .map_or(1, |s| s.values.len())
     }
 
     /// Summarise an episodes frame as built by [`episodes_frame`]: a lazy
@@ -319,7 +364,10 @@ impl SummaryTable {
         let reader = AggReader::new(&agg);
         let agents = (0..agg.height()).map(|i| reader.row(i)).collect::<Result<Vec<_>>>()?;
         check_agent_keys(&agents)?;
-        Ok(SummaryTable { agents })
+        Ok(SummaryTable {
+            agents,
+            cells: SuiteCells::default(),
+        })
     }
 
     /// The row of agent `name`.

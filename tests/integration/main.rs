@@ -11,6 +11,7 @@ mod determinism;
 mod quick_rl;
 mod quick_suite;
 mod real_logs;
+mod replicates;
 mod sharding;
 mod sim_closed_loop;
 mod suite_errors;

@@ -5,6 +5,7 @@
 //! crate below it and nothing reads it.
 
 pub mod collect;
+pub mod curves;
 pub mod outdir;
 pub mod output;
 pub mod progress;

@@ -3,6 +3,7 @@
 //! only when all are complete is whatever an earlier run, shard or merge
 //! left in the folder cleared (its manifest first, so the folder stops
 //! claiming to be complete: the known output files, `sweep-*.png`,
+//! `curve-*.png`,
 //! recordings and thumbnails), the new files renamed to their final names,
 //! and a manifest listing each with its SHA-256 (`run.json` for a run or a
 //! merge, the shard manifest for a shard) written last, atomically. So a
@@ -30,7 +31,7 @@ pub const RUN_MANIFEST_FORMAT: &str = "harness-run/1";
 const STAGING_PREFIX: &str = ".harness-staging-";
 
 /// Files any earlier run, shard or merge may have written at the top of a
-/// folder (besides `sweep-*.png`), manifests first.
+/// folder (besides `sweep-*.png` and `curve-*.png`), manifests first.
 const PREVIOUS_FILES: &[&str] = &[
     RUN_MANIFEST,
     SHARD_MANIFEST,
@@ -273,7 +274,7 @@ impl OutputDir {
         for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
             let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
             let name = e.file_name().to_string_lossy().into_owned();
-            if name.starts_with("sweep-") && name.ends_with(".png") {
+            if (name.starts_with("sweep-") || name.starts_with("curve-")) && name.ends_with(".png") {
                 remove_file_if_there(&e.path())?;
             }
         }

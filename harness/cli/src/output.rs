@@ -83,10 +83,16 @@ pub fn markdown_report(
         md.push_str(d.trim());
         md.push_str("\n\n");
     }
+    let runs = suite.agents.len();
+    let rows = suite.agent_names().len();
+    let agents = if runs == rows {
+        format!("{rows} agents")
+    } else {
+        format!("{rows} agents ({runs} runs: a learned row with replicates runs once per training run)")
+    };
     md.push_str(&format!(
-        "{} scenes x {} agents x {} episode(s), seed {}, action repeat {}.\n\n",
+        "{} scenes x {agents} x {} episode(s), seed {}, action repeat {}.\n\n",
         suite.num_scenes(),
-        suite.agents.len(),
         suite.episodes,
         suite.seed,
         suite.sim.action_repeat
@@ -125,7 +131,7 @@ pub fn write_run(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path, visua
         harness_reports::write_parquet(&steps, out.add("steps.parquet")?)?;
     }
     let summary = SummaryTable::from_records(records)?;
-    SummaryJson::from_summary(&summary).write(out.add("summary.json")?)?;
+    SummaryJson::with_claims(&summary, &suite.tables).write(out.add("summary.json")?)?;
     let suite_dir = suite.path.parent().map(Path::to_path_buf).unwrap_or_default();
     let gates = evaluate_gates(&summary, &suite.gates, |p| load_summary_json(suite_dir.join(p)));
     if !suite.gates.is_empty() {
@@ -136,6 +142,12 @@ pub fn write_run(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path, visua
         out.add(&name)?;
     }
     let mut md = markdown_report(suite, records, &summary, &gates)?;
+    // Replicated rows: their learning curves over runs (curve-<row>.png).
+    let (curve_files, curve_md) = crate::curves::write_replicate_curves(suite, out.staging())?;
+    for name in curve_files {
+        out.add(&name)?;
+    }
+    md.push_str(&curve_md);
     let recordings = match visuals.record {
         Some(mode) => {
             let r = crate::trace::record_episodes(suite, records, mode, out.staging())?;

@@ -131,7 +131,7 @@ fn run_chunk(
     }
     let geos: Vec<SceneGeometry> = scenes.iter().map(SceneGeometry::new).collect();
     let mut out = Vec::with_capacity(scenes.len() * suite.agents.len() * suite.episodes as usize);
-    for (agent_index, sa) in suite.agents.iter().enumerate() {
+    for sa in &suite.agents {
         for episode in 0..suite.episodes {
             let batch: Vec<usize> = (0..needed.len())
                 .filter(|&k| owned(needed[k].0, needed[k].1, &sa.name, episode))
@@ -155,7 +155,8 @@ fn run_chunk(
                     scenario_id: scene.id.clone(),
                     source: scene.source.clone(),
                     agent: sa.name.clone(),
-                    agent_index: agent_index as u32,
+                    agent_index: sa.row,
+                    replicate: sa.replicate,
                     episode,
                     seed: suite.seed,
                     tags,

@@ -163,10 +163,19 @@ impl Source {
     }
 }
 
-/// A resolved agent.
+/// A resolved agent: one training run of one report row (a row without
+/// `replicates` is one agent with replicate 0).
 pub struct SuiteAgent {
+    /// The row's name (shared by the replicates of a row).
     pub name: String,
     pub kind: String,
+    /// Position of the row in the suite's agent list.
+    pub row: u32,
+    /// Which training run of the row this is, and how many the row has.
+    pub replicate: u32,
+    pub replicates: u32,
+    /// A learned agent's checkpoint (its learning curve sits beside it).
+    pub checkpoint: Option<PathBuf>,
     pub agent: Box<dyn Agent>,
 }
 
@@ -197,8 +206,33 @@ impl Suite {
         self.sources.iter().map(|s| s.count()).sum()
     }
 
+    /// The report rows' names, in order (one per row, however many
+    /// replicates it has).
     pub fn agent_names(&self) -> Vec<String> {
-        self.agents.iter().map(|a| a.name.clone()).collect()
+        self.agents
+            .iter()
+            .filter(|a| a.replicate == 0)
+            .map(|a| a.name.clone())
+            .collect()
+    }
+
+    /// The agent of (row, replicate), by its position in `agents`.
+    pub fn agent_position(&self, row: u32, replicate: u32) -> Option<usize> {
+        self.agents
+            .iter()
+            .position(|a| a.row == row && a.replicate == replicate)
+    }
+}
+
+impl SuiteAgent {
+    /// A file-name stem unique within the suite: the row name, with
+    /// `-r<k>` for replicate k > 0 (as `trace::record_stem` names records).
+    pub fn file_stem(&self) -> String {
+        if self.replicate > 0 {
+            format!("{}-r{}", self.name, self.replicate)
+        } else {
+            self.name.clone()
+        }
     }
 }
 
@@ -236,6 +270,107 @@ pub fn parse_suite(text: &str, path: &Path, overrides: &Overrides) -> Result<Sui
 
 fn params_value(p: &Option<Spanned<serde_json::Value>>) -> serde_json::Value {
     p.as_ref().map_or(serde_json::Value::Null, |s| s.value.clone())
+}
+
+/// One agent build: a training run of a suite row.
+struct Run<'a> {
+    entry: &'a RawAgent,
+    name: String,
+    row: u32,
+    replicate: u32,
+    replicates: u32,
+    params: Value,
+}
+
+/// How many training runs an agent entry asks for, and their named seeds.
+struct ReplicatePlan {
+    count: u32,
+    seeds: Option<Vec<u64>>,
+}
+
+impl ReplicatePlan {
+    /// True when the entry sets `replicates` or `seeds` (even to one run).
+    fn replicated(&self) -> bool {
+        self.count > 1 || self.seeds.is_some()
+    }
+}
+
+/// Checks an entry's `replicates` / `seeds` (learned kinds only, 1..=64,
+/// distinct seeds, as many seeds as replicates).
+fn replicate_plan(a: &RawAgent, p: &str, text: &str) -> Result<ReplicatePlan, SuiteError> {
+    let max = registry::MAX_REPLICATES;
+    if a.replicates.is_none() && a.seeds.is_none() {
+        return Ok(ReplicatePlan { count: 1, seeds: None });
+    }
+    if !registry::is_learned(&a.kind.value) {
+        let (key, (line, column)) = match (&a.replicates, &a.seeds) {
+            (Some(r), _) => ("replicates", (r.referenced.line(), r.referenced.column())),
+            (None, Some(s)) => ("seeds", (s.referenced.line(), s.referenced.column())),
+            (None, None) => unreachable!("checked above"),
+        };
+        return Err(SuiteError::At {
+            path: p.to_string(),
+            line,
+            column,
+            message: format!(
+                "`{key}` is for learned kinds ({}); `{}` does not train",
+                registry::LEARNED_KINDS
+                    .iter()
+                    .map(|(k, _)| *k)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                a.kind.value
+            ),
+        });
+    }
+    let count = match &a.replicates {
+        Some(r) if !(1..=max as i64).contains(&r.value) => {
+            return Err(at(
+                p,
+                text,
+                r,
+                format!("`replicates` must be in 1..={max}, got {}", r.value),
+            ));
+        }
+        Some(r) => Some(r.value as u32),
+        None => None,
+    };
+    let seeds = match &a.seeds {
+        Some(s) => {
+            if s.value.is_empty() || s.value.len() > max as usize {
+                return Err(at(
+                    p,
+                    text,
+                    s,
+                    format!("`seeds` must list 1..={max} seeds, got {}", s.value.len()),
+                ));
+            }
+            for (i, seed) in s.value.iter().enumerate() {
+                if s.value[..i].contains(seed) {
+                    return Err(at(
+                        p,
+                        text,
+                        s,
+                        format!("`seeds` lists {seed} twice: each replicate needs its own seed"),
+                    ));
+                }
+            }
+            if let (Some(n), Some(r)) = (count, &a.replicates)
+                && n as usize != s.value.len()
+            {
+                return Err(at(
+                    p,
+                    text,
+                    r,
+                    format!("`replicates` is {n} but `seeds` lists {}", s.value.len()),
+                ));
+            }
+            Some(s.value.clone())
+        }
+        None => None,
+    };
+    let count = count.unwrap_or_else(|| seeds.as_ref().map_or(1, |s| s.len() as u32));
+    Ok(ReplicatePlan { count, seeds })
 }
 
 fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Result<Suite, SuiteError> {
@@ -314,14 +449,19 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         return Err(at(&p, text, &raw.agents, "`agents` lists no agent".into()));
     }
     let num_scenes: u64 = sources.iter().map(Source::count).sum();
+    // Each agent entry's training runs, checked before anything is built.
+    let mut runs = Vec::with_capacity(raw.agents.value.len());
+    for a in &raw.agents.value {
+        runs.push(replicate_plan(a, &p, text)?);
+    }
+    let num_runs: u64 = runs.iter().map(|r| r.count as u64).sum();
     let units = num_scenes
-        .checked_mul(raw.agents.value.len() as u64)
+        .checked_mul(num_runs)
         .and_then(|u| u.checked_mul(episodes as u64));
     if units.is_none_or(|u| u > MAX_TOTAL_EPISODES) {
         let what = format!(
-            "{num_scenes} scenes x {} agents x {episodes} episode(s) is more than the {MAX_TOTAL_EPISODES} episodes a suite may run; \
-             lower `count` or `episodes`, or split the suite",
-            raw.agents.value.len()
+            "{num_scenes} scenes x {num_runs} agents (replicates counted) x {episodes} episode(s) is more than the {MAX_TOTAL_EPISODES} episodes a suite may run; \
+             lower `count`, `episodes` or `replicates`, or split the suite"
         );
         return Err(match &raw.episodes {
             Some(e) if episodes > 1 => at(&p, text, e, what),
@@ -362,26 +502,47 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         }
         named.push((a, name));
     }
-    let build_one = |a: &RawAgent, name: &str| -> Result<Box<dyn Agent>, SuiteError> {
+    // One build per training run: the row's params as written for a row
+    // without replicates (the same checkpoint key as ever), else each
+    // replicate's (its training seeds replaced, `replicate_params`).
+    let mut builds = Vec::new();
+    for (row, ((a, name), plan)) in named.iter().zip(&runs).enumerate() {
+        for k in 0..plan.count {
+            let params = if plan.replicated() {
+                let own_seed = plan.seeds.as_ref().map(|s| s[k as usize]);
+                registry::replicate_params(&a.kind.value, &params_value(&a.params), k, own_seed)
+                    .map_err(|e| at(&p, text, &a.kind, e.to_string()))?
+            } else {
+                params_value(&a.params)
+            };
+            builds.push(Run {
+                entry: a,
+                name: name.clone(),
+                row: row as u32,
+                replicate: k,
+                replicates: plan.count,
+                params,
+            });
+        }
+    }
+    let build_one = |a: &RawAgent, name: &str, params: &Value| -> Result<Box<dyn Agent>, SuiteError> {
         // One registry for every kind; learned kinds may train or load a
         // checkpoint, as `overrides.mode` says. `kind: onnx` (harness-onnx)
         // sits above learn (it reuses learn's encoding), so it is built here
         // beside the registry rather than inside it.
         if a.kind.value == harness_onnx::KIND {
-            return harness_onnx::build_onnx_agent(name, &params_value(&a.params), &file.dir)
+            return harness_onnx::build_onnx_agent(name, params, &file.dir)
                 .map_err(|e| at(&p, text, &a.kind, e.to_string()));
         }
-        registry::build_agent(&a.kind.value, name, &params_value(&a.params), &build).map_err(|e| {
-            match (&e, &a.params) {
-                (BuildError::BadParams { message, .. }, Some(ps)) => {
-                    at_key(&p, text, ps, e.to_string(), param_field(message).as_deref())
-                }
-                (BuildError::Learn { source, .. }, Some(ps)) => {
-                    at_key(&p, text, ps, e.to_string(), field_of(&source.to_string()).as_deref())
-                }
-                (BuildError::UnknownKind { .. }, _) => at(&p, text, &a.kind, format!("{e}, {}", harness_onnx::KIND)),
-                _ => at(&p, text, &a.kind, e.to_string()),
+        registry::build_agent(&a.kind.value, name, params, &build).map_err(|e| match (&e, &a.params) {
+            (BuildError::BadParams { message, .. }, Some(ps)) => {
+                at_key(&p, text, ps, e.to_string(), param_field(message).as_deref())
             }
+            (BuildError::Learn { source, .. }, Some(ps)) => {
+                at_key(&p, text, ps, e.to_string(), field_of(&source.to_string()).as_deref())
+            }
+            (BuildError::UnknownKind { .. }, _) => at(&p, text, &a.kind, format!("{e}, {}", harness_onnx::KIND)),
+            _ => at(&p, text, &a.kind, e.to_string()),
         })
     };
     // The cores are split between the learned builds, each training in a
@@ -390,47 +551,51 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
     // collection chunks), and pools of all the cores each oversubscribe
     // them: cold waymax runs took 94-116 s in one shared pool, 106 s with
     // two threads per build, 90-100 s with the cores split.
-    let learned = named
+    let learned = builds
         .iter()
-        .filter(|(a, _)| registry::is_learned(&a.kind.value))
+        .filter(|b| registry::is_learned(&b.entry.kind.value))
         .count();
     let threads_per_build = (rayon::current_num_threads() / learned.max(1)).max(1);
-    let build_in_pool = |a: &RawAgent, name: &str| {
-        if !registry::is_learned(&a.kind.value) {
-            return build_one(a, name);
+    let build_in_pool = |b: &Run| {
+        if !registry::is_learned(&b.entry.kind.value) {
+            return build_one(b.entry, &b.name, &b.params);
         }
         match rayon::ThreadPoolBuilder::new().num_threads(threads_per_build).build() {
-            Ok(pool) => pool.install(|| build_one(a, name)),
-            Err(_) => build_one(a, name),
+            Ok(pool) => pool.install(|| build_one(b.entry, &b.name, &b.params)),
+            Err(_) => build_one(b.entry, &b.name, &b.params),
         }
     };
     let agents = std::thread::scope(|scope| {
-        let handles: Vec<_> = named
-            .iter()
-            .map(|(a, name)| scope.spawn(|| build_in_pool(a, name)))
-            .collect();
+        let handles: Vec<_> = builds.iter().map(|b| scope.spawn(|| build_in_pool(b))).collect();
         // Joined in file order, so the first error is the file's first.
         handles
             .into_iter()
-            .zip(&named)
-            .map(|(h, (a, name))| {
+            .zip(&builds)
+            .map(|(h, b)| {
                 let agent = h.join().unwrap_or_else(|_| {
                     Err(at(
                         &p,
                         text,
-                        &a.kind,
-                        format!("building agent `{name}` failed unexpectedly (a panic); please report it"),
+                        &b.entry.kind,
+                        format!(
+                            "building agent `{}` failed unexpectedly (a panic); please report it",
+                            b.name
+                        ),
                     ))
                 })?;
                 Ok(SuiteAgent {
-                    name: name.clone(),
-                    kind: a.kind.value.clone(),
+                    name: b.name.clone(),
+                    kind: b.entry.kind.value.clone(),
+                    row: b.row,
+                    replicate: b.replicate,
+                    replicates: b.replicates,
+                    checkpoint: registry::agent_checkpoint(&b.entry.kind.value, &b.params, &build),
                     agent,
                 })
             })
             .collect::<Result<Vec<_>, SuiteError>>()
     })?;
-    let names: Vec<String> = agents.iter().map(|a| a.name.clone()).collect();
+    let names: Vec<String> = named.iter().map(|(_, n)| n.clone()).collect();
     for t in &raw.tables {
         t.value.validate(&names).map_err(|e| {
             let m = e.to_string();

@@ -216,13 +216,31 @@ pub fn recording_path(out_dir: &Path, agent: &str, scene_id: &str, episode: u32)
     out_dir.join(recording_rel(agent, scene_id, episode))
 }
 
+/// The file-name stem of a record's agent: the row name, with `-r<k>`
+/// for replicate k > 0 of a replicated row (`SuiteAgent::file_stem`).
+pub fn record_stem(r: &EpisodeRecord) -> String {
+    if r.replicate > 0 {
+        format!("{}-r{}", r.agent, r.replicate)
+    } else {
+        r.agent.clone()
+    }
+}
+
+/// The position in `suite.agents` of the run that produced `r`.
+pub fn record_agent(suite: &Suite, r: &EpisodeRecord) -> Result<usize, TraceError> {
+    suite
+        .agent_position(r.agent_index, r.replicate)
+        .ok_or_else(|| TraceError::NoAgent(record_stem(r), suite.agent_names().join(", ")))
+}
+
 /// Checks that the suite's agent names stay distinct as file names
 /// (`recordings/<agent>/`, `thumbnails/<agent>-k.png`): "a b" and "a_b"
 /// would write the same files. Cheap, so the CLI calls it before running.
 pub fn check_agent_file_names(suite: &Suite) -> Result<(), TraceError> {
     let mut seen: std::collections::BTreeMap<String, &str> = std::collections::BTreeMap::new();
     for a in &suite.agents {
-        let file = sanitize(&a.name);
+        let stem = a.file_stem();
+        let file = sanitize(&stem);
         if file.is_empty() {
             return Err(TraceError::NameCollision(format!(
                 "agent `{}` has no usable file name for recordings and thumbnails; rename it",
@@ -266,7 +284,7 @@ pub fn record_episodes(
         .collect();
     let rels: Vec<String> = chosen
         .iter()
-        .map(|r| recording_rel(&r.agent, &r.scenario_id, r.episode))
+        .map(|r| recording_rel(&record_stem(r), &r.scenario_id, r.episode))
         .collect();
     let mut seen: std::collections::BTreeMap<&str, &EpisodeRecord> = std::collections::BTreeMap::new();
     for (rel, r) in rels.iter().zip(&chosen) {
@@ -282,7 +300,7 @@ pub fn record_episodes(
         .par_iter()
         .zip(&rels)
         .map(|(r, rel)| {
-            let trace = trace_episode(suite, r.scenario_index, r.agent_index as usize, r.episode)?;
+            let trace = trace_episode(suite, r.scenario_index, record_agent(suite, r)?, r.episode)?;
             Ok(harness_viz::write_recording(&trace, &root.join(rel))?.bytes)
         })
         .collect();
@@ -358,7 +376,7 @@ pub fn write_worst_episodes(
         step: None,
         focus: None,
     };
-    for sa in &suite.agents {
+    for sa in suite.agents.iter().filter(|a| a.replicate == 0) {
         let worst = worst_episodes(records, &sa.name, WORST_PER_AGENT);
         if worst.is_empty() {
             continue;
@@ -366,7 +384,7 @@ pub fn write_worst_episodes(
         md.push_str(&format!("### {}\n\n", sa.name));
         md.push_str("| | scene | episode | collision | offroad | stuck | log ADE | progress ratio |\n|---|---|---|---|---|---|---|---|\n");
         for (k, r) in worst.iter().enumerate() {
-            let trace = trace_episode(suite, r.scenario_index, r.agent_index as usize, r.episode)?;
+            let trace = trace_episode(suite, r.scenario_index, record_agent(suite, r)?, r.episode)?;
             let rel = format!("thumbnails/{}-{}.png", sanitize(&sa.name), k + 1);
             // A collision is shown close up at its first contact; other
             // episodes whole, at their last step.

@@ -109,8 +109,13 @@ pub struct EpisodeRecord {
     /// The suite source that produced the scene.
     pub source: String,
     pub agent: String,
-    /// Position of the agent in the suite's agent list (report row order).
+    /// Position of the agent's row in the suite's agent list (report row
+    /// order); the replicates of one learned row share it.
     pub agent_index: u32,
+    /// Which training run of the row this is (0 for a row that is not
+    /// replicated); replicate 0 is the row as configured.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub replicate: u32,
     pub episode: u32,
     /// The seed the episode's RNG streams derive from.
     pub seed: u64,
@@ -122,8 +127,13 @@ pub struct EpisodeRecord {
 }
 
 impl EpisodeRecord {
-    /// The order every report uses: agent (suite order), scene, episode.
-    pub fn sort_key(&self) -> (u32, u32, u32) {
-        (self.agent_index, self.scenario_index, self.episode)
+    /// The order every report uses: agent (suite order), replicate, scene,
+    /// episode.
+    pub fn sort_key(&self) -> (u32, u32, u32, u32) {
+        (self.agent_index, self.replicate, self.scenario_index, self.episode)
     }
+}
+
+fn is_zero(v: &u32) -> bool {
+    *v == 0
 }

@@ -81,3 +81,12 @@ pub fn unit_f64(rng: &mut HarnessRng) -> f64 {
     use rand::Rng as _;
     (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
 }
+
+/// An index uniform in `0..n` (n > 0) from one draw, by the multiply-shift
+/// map (no modulo bias worth the name at the sizes resampled here); the one
+/// formula resampling in the reports uses.
+#[inline]
+pub fn index_below(rng: &mut HarnessRng, n: usize) -> usize {
+    use rand::Rng as _;
+    ((rng.next_u64() as u128 * n as u128) >> 64) as usize
+}

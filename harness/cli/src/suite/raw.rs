@@ -118,4 +118,14 @@ pub struct RawAgent {
     pub kind: Spanned<String>,
     #[serde(default)]
     pub params: Option<Spanned<serde_json::Value>>,
+    /// Learned kinds: train the row this many times (1..=64, default 1),
+    /// each run its own cached checkpoint, all evaluated on the same scenes
+    /// and episodes; reports show the spread over runs.
+    #[serde(default)]
+    pub replicates: Option<Spanned<i64>>,
+    /// Learned kinds: the `train.seed` of each replicate, in order (the
+    /// default: replicate 0 keeps the configured seed, replicate k derives
+    /// one from (seed, k)). Without `replicates`, one replicate per seed.
+    #[serde(default)]
+    pub seeds: Option<Spanned<Vec<u64>>>,
 }

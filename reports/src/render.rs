@@ -161,7 +161,9 @@ fn replicate_strip(summary: &SummaryTable, spec: &TableSpec, format: Format) -> 
     }
     Some(layout(
         &format!("{}: per training run", spec.name),
-        Some(format!("rates in %; {BOOTSTRAP_METHOD}")),
+        Some(format!(
+            "rates in %; {BOOTSTRAP_METHOD}; a rate's interval is never narrower than the Wilson interval of its pooled counts"
+        )),
         headers,
         2,
         rows,

@@ -510,6 +510,24 @@ mod tests {
     }
 
     #[test]
+    fn the_bootstrap_of_two_runs_on_one_scene_is_the_hand_computed_one() {
+        // One scene, runs 0 and 1: a sample's mean is 0, 0.5 or 1 with
+        // probability 1/4, 1/2, 1/4, so the 2.5% and 97.5% quantiles are 0
+        // and 1, and about half the samples sit at 0.5.
+        let r = row("two", &[&[0], &[1]]);
+        let s = &row_stats(&r)[Metric::Collision.index()];
+        assert_eq!(s.interval, Some(Interval { lo: 0.0, hi: 1.0 }));
+        assert_eq!(s.mean, Some(0.5));
+        let mut rng = rng_from_seed(1);
+        let (mut reps, mut halves) = (Vec::new(), 0);
+        for _ in 0..4000 {
+            draw_indices(&mut rng, 2, &mut reps);
+            halves += (reps[0] != reps[1]) as u32;
+        }
+        assert!((1800..2200).contains(&halves), "{halves}");
+    }
+
+    #[test]
     fn a_clear_paired_difference_holds_and_a_null_one_does_not() {
         let x = row("x", &[&[0, 0, 0, 1], &[0, 0, 0, 0], &[0, 0, 1, 0]]);
         let y = row("y", &[&[1, 1, 1, 1], &[1, 1, 0, 1], &[1, 1, 1, 1]]);

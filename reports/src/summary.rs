@@ -317,7 +317,9 @@ impl SummaryTable {
     /// Summarise episode records (builds the episodes frame first).
     /// Rows with several training replicates get their statistics over
     /// replicates (mean, IQM, bootstrap interval), which also replace
-    /// their point values and intervals.
+    /// their point values and intervals; a rate's interval is the hull of
+    /// the bootstrap interval and the Wilson interval of the pooled counts
+    /// (the percentile bootstrap of a rate that no episode hit is [0, 0]).
     pub fn from_records(records: &[EpisodeRecord]) -> Result<Self> {
         let mut table = Self::from_episodes(&episodes_frame(records)?)?;
         table.cells = SuiteCells::from_records(records);
@@ -325,10 +327,19 @@ impl SummaryTable {
             let Some(row) = table.cells.row(&a.agent).filter(|r| r.num_replicates() > 1) else {
                 continue;
             };
-            let stats = row_stats(row);
-            for (stat, rep) in a.stats.iter_mut().zip(&stats) {
+            let mut stats = row_stats(row);
+            for (stat, rep) in a.stats.iter_mut().zip(&mut stats) {
                 match stat {
                     MetricStat::Rate(r) => {
+                        // Never narrower than the pooled Wilson interval: a
+                        // rate no run ever hit would otherwise read [0, 0].
+                        rep.interval = match (rep.interval, r.interval) {
+                            (Some(b), Some(w)) => Some(Interval {
+                                lo: b.lo.min(w.lo),
+                                hi: b.hi.max(w.hi),
+                            }),
+                            (b, w) => b.or(w),
+                        };
                         r.value = rep.mean;
                         r.interval = rep.interval;
                     }

@@ -1,10 +1,13 @@
 //! Learning curves over training replicates: for a suite row trained
-//! several times, the curves its trainers wrote beside their checkpoints
-//! (`<checkpoint>.curve.csv`) drawn as one chart, each column's mean over
-//! the runs with a 95% band (mean +- 1.96 sd / sqrt(n) over runs, at the
-//! points every run measured), written as `curve-<row>.png` into the run's
-//! folder. Rows whose runs have no curve files (checked, not trained) are
-//! left out.
+//! several times, the held-out evaluation columns of the curves its
+//! trainers wrote beside their checkpoints (`<checkpoint>.curve.csv`;
+//! columns named `eval_*` or `val_*`: BC's validation minADE, CIMRL's and
+//! SAC's held-out collision, offroad, progress, log ADE), each drawn as its
+//! mean over the runs with a 95% band (mean +- 1.96 sd / sqrt(n) over runs,
+//! at the points every run measured), one chart per column
+//! (`curve-<row>-<column>.png` in the run's folder: the columns have
+//! different units). Rows whose runs have no curve files (checked, not
+//! trained) are left out.
 
 use crate::suite::Suite;
 use anyhow::{Context, Result};
@@ -44,6 +47,11 @@ pub fn parse_curve_csv(text: &str) -> Option<CurveTable> {
     (columns.len() >= 2).then_some(CurveTable { columns, rows })
 }
 
+/// True for a column of held-out evaluation (what a learning curve is read for).
+pub fn is_evaluation_column(name: &str) -> bool {
+    name.starts_with("eval_") || name.starts_with("val_")
+}
+
 /// Each column (but the first, the x) of `curves` as its mean over the
 /// runs with a 95% band, at the x values where every run has a value.
 pub fn mean_series(curves: &[CurveTable]) -> Vec<Series> {
@@ -76,14 +84,15 @@ pub fn mean_series(curves: &[CurveTable]) -> Vec<Series> {
             band.push((x, mean - half, mean + half));
         }
         if !points.is_empty() {
-            out.push(Series::new(format!("{name} (mean of {} runs)", curves.len()), points).with_band(band));
+            out.push(Series::new(name.clone(), points).with_band(band));
         }
     }
     out
 }
 
-/// Writes `curve-<row>.png` for every replicated row whose runs all left
-/// a curve; returns the file names and the report's lines about them.
+/// Writes `curve-<row>-<column>.png` for every evaluation column of every
+/// replicated row whose runs all left a curve; returns the file names and
+/// the report's lines about them.
 pub fn write_replicate_curves(suite: &Suite, out_dir: &Path) -> Result<(Vec<String>, String)> {
     let mut files = Vec::new();
     let mut md = String::new();
@@ -99,28 +108,35 @@ pub fn write_replicate_curves(suite: &Suite, out_dir: &Path) -> Result<(Vec<Stri
             })
             .collect();
         let Some(curves) = curves else { continue };
-        let series = mean_series(&curves);
-        if series.is_empty() {
-            continue;
-        }
         let x = curves[0].columns[0].clone();
-        let mut chart = Chart::new(
-            format!(
-                "{}: learning curve over {} training runs (mean, 95% band)",
-                row.name,
-                runs.len()
-            ),
-            x,
-            "value",
-        );
-        for s in series {
-            chart = chart.series(s);
+        let mut links = Vec::new();
+        for series in mean_series(&curves)
+            .into_iter()
+            .filter(|s| is_evaluation_column(&s.name))
+        {
+            let column = series.name.clone();
+            let chart = Chart::new(
+                format!(
+                    "{}: {column} over {} training runs (mean, 95% band)",
+                    row.name,
+                    runs.len()
+                ),
+                x.clone(),
+                column.clone(),
+            )
+            .series(Series {
+                name: format!("{column}, mean of {} runs", runs.len()),
+                ..series
+            });
+            let name = format!("curve-{}-{column}.png", row.file_stem());
+            harness_plots::write_png(&out_dir.join(&name), &chart)
+                .with_context(|| format!("cannot write {}", out_dir.join(&name).display()))?;
+            links.push(format!("[{column}]({name})"));
+            files.push(name);
         }
-        let name = format!("curve-{}.png", row.file_stem());
-        harness_plots::write_png(&out_dir.join(&name), &chart)
-            .with_context(|| format!("cannot write {}", out_dir.join(&name).display()))?;
-        md.push_str(&format!("- {}: [{name}]({name})\n", row.name));
-        files.push(name);
+        if !links.is_empty() {
+            md.push_str(&format!("- {}: {}\n", row.name, links.join(", ")));
+        }
     }
     if !md.is_empty() {
         md = format!("\n## Learning curves over training runs\n\n{md}");

@@ -489,12 +489,17 @@ fn real_main() -> Result<ExitCode> {
                 ..data.overrides()
             };
             let s = load_suite(&suite, &overrides)?;
+            let rows = s.agent_names().len();
+            let agents = if rows == s.agents.len() {
+                format!("{rows} agents")
+            } else {
+                format!("{rows} agents, {} runs with replicates", s.agents.len())
+            };
             println!(
-                "{}: ok ({} scenes from {} source(s), {} agents, {} tables, {} gates)",
+                "{}: ok ({} scenes from {} source(s), {agents}, {} tables, {} gates)",
                 suite.display(),
                 s.num_scenes(),
                 s.sources.len(),
-                s.agents.len(),
                 s.tables.len(),
                 s.gates.len()
             );

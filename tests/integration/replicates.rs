@@ -201,3 +201,45 @@ fn named_seeds_set_each_replicates_training_seed() {
     assert_eq!(bc.len(), 2);
     assert_eq!((bc[0].replicate, bc[1].replicate, bc[1].replicates), (0, 1, 2));
 }
+
+#[test]
+fn sharded_replicated_runs_merge_into_the_plain_runs_bytes() {
+    use harness::shard::{Shard, merge_shards, write_shard};
+    let dir = harness_tests::temp_dir("reps-shards");
+    let path = dir.join("reps.yaml");
+    std::fs::write(&path, format!("{SUITE}output: {{ steps: true }}\n")).unwrap();
+    let suite = harness::load_suite(&path, &check_mode()).unwrap();
+    let plain = run_into(&suite, 2, "reps-plain");
+    let n = 3;
+    let shards: Vec<_> = (0..n)
+        .map(|k| {
+            let shard = Shard::new(k, n).unwrap();
+            let opts = harness::RunOptions {
+                threads: 2,
+                progress: false,
+                shard: Some(shard),
+            };
+            let records = harness::run_suite(&suite, &opts).unwrap();
+            let out = harness_tests::temp_dir(&format!("reps-shard-{k}"));
+            write_shard(&suite, shard, &records, &out).unwrap();
+            out
+        })
+        .collect();
+    let merged = merge_shards(&shards, &check_mode()).unwrap();
+    let out = harness_tests::temp_dir("reps-merged");
+    harness::write_outputs(&merged.suite, &merged.records, &out).unwrap();
+    for f in [
+        "episodes.parquet",
+        "episodes.csv",
+        "steps.parquet",
+        "summary.json",
+        "report.md",
+        "gates.xml",
+    ] {
+        assert_eq!(
+            file_hash(&plain.join(f)),
+            file_hash(&out.join(f)),
+            "{f}: merged vs plain"
+        );
+    }
+}

@@ -973,6 +973,72 @@ mod tests {
         insta::assert_snapshot!("markdown", render_tables(&s, &specs, Format::Markdown).unwrap());
     }
 
+    /// The fixture with two more training runs of bc and cimrl: run 1
+    /// collides in the first scene, run 2 tracks the log 0.5 m closer.
+    fn replicated_summary() -> SummaryTable {
+        let mut recs = records();
+        let extra: Vec<_> = recs
+            .iter()
+            .filter(|r| r.agent != "constant_velocity")
+            .flat_map(|r| {
+                (1..3u32).map(move |k| {
+                    let mut r = r.clone();
+                    r.replicate = k;
+                    if k == 1 && r.scenario_index == 0 {
+                        r.metrics.collision = true;
+                    }
+                    if k == 2 {
+                        r.metrics.log_ade = r.metrics.log_ade.map(|v| (v - 0.5).max(0.0));
+                    }
+                    r
+                })
+            })
+            .collect();
+        recs.extend(extra);
+        recs.sort_by_key(|r| r.sort_key());
+        SummaryTable::from_records(&recs).unwrap()
+    }
+
+    fn claims_spec() -> TableSpec {
+        serde_json::from_value(serde_json::json!({
+            "name": "claims",
+            "kind": "compare",
+            "claims": [
+                {"x": "cimrl", "y": "bc", "metric": "collision"},
+                {"x": "cimrl", "y": "constant_velocity", "metric": "log_ade", "factor": 0.5},
+                {"name": "cimrl stuck not worse", "x": "cimrl", "y": "bc", "metric": "stuck", "relation": "no_worse"}
+            ]
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn markdown_with_replicates_and_claims() {
+        let s = replicated_summary();
+        let spec = TableSpec {
+            metrics: vec![Metric::LogAde, Metric::Collision, Metric::Stuck],
+            ..TableSpec::summary("runs")
+        };
+        let text = render_tables(&s, &[spec, inhouse_spec(), claims_spec()], Format::Markdown).unwrap();
+        assert!(
+            text.contains("over 3 runs") && text.contains("runs: per training run"),
+            "{text}"
+        );
+        insta::assert_snapshot!("markdown_replicates", text);
+    }
+
+    #[test]
+    fn json_with_replicates_and_claims() {
+        let s = replicated_summary();
+        let json = SummaryJson::with_claims(&s, &[claims_spec()]);
+        let text = json.to_json_string().unwrap();
+        // What is written reads back.
+        let back = SummaryJson::parse(&text, None).unwrap();
+        assert_eq!(back.agents[1].replicates, Some(3));
+        assert_eq!(back.claims.len(), 3);
+        insta::assert_snapshot!("json_replicates", text);
+    }
+
     #[test]
     fn json_summary() {
         insta::assert_snapshot!("json", summary_json(&summary()).unwrap());

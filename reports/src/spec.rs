@@ -668,4 +668,50 @@ gates:
         ];
         assert!(validate_gates(&twice, &agents()).is_err());
     }
+
+    #[test]
+    fn compare_tables_take_claims_about_real_rows_only() {
+        let agents = vec!["bc".to_string(), "cimrl".to_string()];
+        let table = |v: serde_json::Value| -> TableSpec { serde_json::from_value(v).unwrap() };
+        let ok = table(serde_json::json!({"name": "c", "kind": "compare",
+            "claims": [{"x": "cimrl", "y": "bc", "metric": "collision"}]}));
+        assert!(ok.validate(&agents).is_ok());
+        assert_eq!(ok.effective_metrics(), vec![Metric::Collision]);
+        assert_eq!(ok.claims[0].display_name(), "cimrl collision below bc");
+        for (bad, needle) in [
+            (serde_json::json!({"name": "c", "kind": "compare"}), "needs `claims:`"),
+            (
+                serde_json::json!({"name": "c", "kind": "summary",
+                "claims": [{"x": "cimrl", "y": "bc", "metric": "collision"}]}),
+                "only used by kind: compare",
+            ),
+            (
+                serde_json::json!({"name": "c", "kind": "compare",
+                "claims": [{"x": "cimrl", "y": "sac", "metric": "collision"}]}),
+                "unknown agent \"sac\"",
+            ),
+            (
+                serde_json::json!({"name": "c", "kind": "compare",
+                "claims": [{"x": "bc", "y": "bc", "metric": "collision"}]}),
+                "with itself",
+            ),
+            (
+                serde_json::json!({"name": "c", "kind": "compare",
+                "claims": [{"x": "cimrl", "y": "bc", "metric": "collision", "factor": 0}]}),
+                "positive",
+            ),
+            (
+                serde_json::json!({"name": "c", "kind": "compare", "metrics": ["stuck"],
+                "claims": [{"x": "cimrl", "y": "bc", "metric": "collision"}]}),
+                "claims` only",
+            ),
+        ] {
+            let e = table(bad).validate(&agents).unwrap_err().to_string();
+            assert!(e.contains(needle), "{e}");
+        }
+        // Unknown claim keys are parse errors.
+        let typo: Result<TableSpec, _> = serde_json::from_value(serde_json::json!({"name": "c", "kind": "compare",
+            "claims": [{"x": "cimrl", "y": "bc", "metric": "collision", "relaton": "better"}]}));
+        assert!(typo.is_err());
+    }
 }

@@ -80,3 +80,62 @@ fn a_rerun_shard_replaces_a_lost_one() {
     dirs[1] = shard_dirs(&suite, 3, "rerun").remove(1);
     assert!(merge_shards(&dirs, &Default::default()).is_ok());
 }
+
+/// Rewrites a shard manifest's index and count (a damaged or hand-edited file).
+fn edit_manifest(dir: &std::path::Path, index: u32, count: u32) {
+    let path = dir.join(harness::outdir::SHARD_MANIFEST);
+    let mut m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    m["shard_index"] = index.into();
+    m["shard_count"] = count.into();
+    std::fs::write(&path, serde_json::to_string(&m).unwrap()).unwrap();
+}
+
+/// Reliability item 9: a manifest whose index equals its count, or whose
+/// count is 0, panicked merge (an index out of bounds), and merging the one
+/// shard of a `--shard 0/4294967295` run allocated a slot per shard (68 GB)
+/// and aborted. Each is now a message and exit 2.
+#[test]
+fn merge_refuses_impossible_shard_manifests_without_panicking_or_allocating() {
+    let suite = load_repo_suite("quick.yaml");
+    for (index, count, needle) in [
+        (3u32, 3u32, "impossible shard: shard 3/3"),
+        (0, 0, "impossible shard: shard 0/0"),
+    ] {
+        let dirs = shard_dirs(&suite, 3, &format!("bad-{index}-{count}"));
+        edit_manifest(&dirs[0], index, count);
+        for d in &dirs[1..] {
+            edit_manifest(d, 1, count.max(1));
+        }
+        let err = std::panic::catch_unwind(|| merge_shards(&dirs, &Default::default()))
+            .expect("merge must not panic")
+            .err()
+            .unwrap()
+            .to_string();
+        // A count that differs between shards is named first when it does.
+        assert!(err.contains(needle) || err.contains("shard count"), "{err}");
+    }
+    let dirs = shard_dirs(&suite, 3, "bad-same-count");
+    for d in &dirs {
+        edit_manifest(d, 3, 3);
+    }
+    let err = merge_shards(&dirs, &Default::default()).err().unwrap().to_string();
+    assert!(err.contains("impossible shard: shard 3/3"), "{err}");
+    // The one shard of a 4294967295-shard run: named, not allocated.
+    let huge = Shard::new(0, u32::MAX).unwrap();
+    let records = harness::run_suite(
+        &suite,
+        &harness::RunOptions {
+            threads: 2,
+            progress: false,
+            shard: Some(huge),
+        },
+    )
+    .unwrap();
+    let dir = temp_dir("huge-shard");
+    write_shard(&suite, huge, &records, &dir).unwrap();
+    let err = merge_shards(&[dir], &Default::default()).err().unwrap().to_string();
+    assert!(
+        err.contains("missing shard(s) 1/4294967295") && err.contains("and 4294967284 more"),
+        "{err}"
+    );
+}

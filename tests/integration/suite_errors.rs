@@ -269,3 +269,16 @@ fn idm_params_are_validated() {
     assert!(e.to_string().contains("headway"), "{e}");
     assert_eq!(position(&e).0, 4, "{e}");
 }
+
+/// Reliability item 19: a `baseline_file` that cannot be read made the run
+/// finish and exit 1 (a failed gate, as for a regression); it is now a
+/// positioned error before anything runs (exit 2), naming the file.
+#[test]
+fn an_unreadable_baseline_file_is_a_positioned_error_not_a_failed_gate() {
+    let e = err(&format!(
+        "{GOOD}gates:\n  - {{ agent: idm, metric: collision, baseline_file: no-such-baseline.json, max_increase: 0.02 }}\n"
+    ));
+    assert_eq!(position(&e).0, 12, "{e}");
+    assert!(e.to_string().contains("no-such-baseline.json"), "{e}");
+    assert!(e.to_string().contains("baseline_file"), "{e}");
+}

@@ -324,9 +324,20 @@ pub fn merge_shards(dirs: &[PathBuf], overrides: &Overrides) -> Result<Merged> {
         }
     }
     let n = first.shard_count;
-    let mut seen: Vec<Option<&Path>> = vec![None; n as usize];
+    // A manifest's index and count are checked before either indexes or
+    // sizes anything (a hand-edited or damaged manifest is bad input).
     for (d, m) in dirs.iter().zip(&manifests) {
-        if let Some(prev) = seen[m.shard_index as usize] {
+        if let Err(e) = Shard::new(m.shard_index, m.shard_count) {
+            bail!(
+                "{}: the manifest names an impossible shard: {e}",
+                d.join(SHARD_MANIFEST).display()
+            );
+        }
+    }
+    // By index, not a slot per shard: the count sizes nothing.
+    let mut seen: std::collections::BTreeMap<u32, &Path> = std::collections::BTreeMap::new();
+    for (d, m) in dirs.iter().zip(&manifests) {
+        if let Some(prev) = seen.insert(m.shard_index, d) {
             bail!(
                 "shard {}/{n} appears twice: {} and {}",
                 m.shard_index,
@@ -334,14 +345,25 @@ pub fn merge_shards(dirs: &[PathBuf], overrides: &Overrides) -> Result<Merged> {
                 d.display()
             );
         }
-        seen[m.shard_index as usize] = Some(d);
     }
+    // The first few missing ones (a count of 4 billion lists ten).
+    const LISTED: usize = 10;
     let missing: Vec<String> = (0..n)
-        .filter(|k| seen[*k as usize].is_none())
+        .filter(|k| !seen.contains_key(k))
+        .take(LISTED)
         .map(|k| format!("{k}/{n}"))
         .collect();
     if !missing.is_empty() {
-        bail!("missing shard(s) {}: rerun them with --shard K/{n}", missing.join(", "));
+        let more = (n as usize - seen.len()).saturating_sub(missing.len());
+        let more = if more > 0 {
+            format!(" and {more} more")
+        } else {
+            String::new()
+        };
+        bail!(
+            "missing shard(s) {}{more}: rerun them with --shard K/{n}",
+            missing.join(", ")
+        );
     }
     let mut records = Vec::new();
     for (d, m) in dirs.iter().zip(&manifests) {

@@ -611,6 +611,20 @@ fn resolve(raw: RawSuite, text: &str, path: &Path, overrides: &Overrides) -> Res
         if raw.gates[..i].iter().any(|h| h.value.display_name() == name) {
             return Err(at(&p, text, g, format!("gate: two gates are named {name:?}")));
         }
+        // A baseline that cannot be read is bad input (exit 2) found now,
+        // not a failed gate (exit 1) after the whole run.
+        if let harness_reports::GateCheck::Baseline { file: baseline, .. } = &g.value.check {
+            let path = file.dir.join(baseline);
+            harness_reports::load_summary_json(&path).map_err(|e| {
+                at_key(
+                    &p,
+                    text,
+                    g,
+                    format!("gate {name:?}: `baseline_file`: {e}"),
+                    Some("baseline_file"),
+                )
+            })?;
+        }
     }
     Ok(Suite {
         name: raw.name.value,

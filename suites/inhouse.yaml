@@ -78,6 +78,13 @@ agents:
   # On these scenes (seed 77, BC 15.25%) at seeds 11 (default) / 13 / 17,
   # cimrl-5: CIMRL (BC) 5.25 / 4.75 / 11.25%, CIMRL (BC+H) 1.25 / 13.50 /
   # 2.00%; suites/inhouse-seeds.yaml runs the seeds side by side.
+  # cimrl-6 (the candidate features carry every term heuristic-best scores)
+  # was chosen on the validation scenes (`--seed 78`) over 5 training runs
+  # each (suites/inhouse-seeds.yaml): CIMRL (BC+H) collision 45.10% ->
+  # 36.20%, stuck 1.30 -> 0.60%; CIMRL (BC) collision 57.85 -> 55.75%, stuck
+  # 3.95 -> 4.70% (within its spread: 0.00-12.00% over runs); BC 64.10% /
+  # 4.30%, heuristic-best 37.00% / 2.00%. The settings above are unchanged
+  # (not re-tuned for cimrl-6).
   - name: cimrl-bc
     kind: cimrl
     params:

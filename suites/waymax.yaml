@@ -37,6 +37,13 @@ agents:
       train: { scenes: 200, seed: 7, steps: 1500, batch: 64, lr: 0.001 }
   - name: sac
     kind: sac
+  # CIMRL's candidate features carry every term heuristic-best scores
+  # (cimrl-6: route progress and lateral offset at the end, lane change,
+  # constant-velocity overlap and near miss over all 30 waypoints, offroad,
+  # red light, the rule's cost). Chosen on validation scenes (this suite at
+  # `--seed 2025`) over 5 training runs (suites/waymax-seeds.yaml):
+  # collision 10.70% [7.4, 13.9] -> 6.30% [3.9, 8.9], log ADE 4.09 -> 3.55 m,
+  # offroad 0.60 -> 0.50% (heuristic-best there: 3.00%).
   - name: cimrl
     kind: cimrl
     params:

@@ -9,13 +9,16 @@
 //! probability, prior one-hot) and how it meets the scene over its horizon
 //! (clearance to and first overlap with the other objects extrapolated at
 //! constant velocity, and the worst road edge distance of the ego box
-//! along it). The interaction features are
+//! along it), then every term the rule over the same candidates
+//! (heuristic-best) scores (`rule_features`). The interaction features are
 //! part of the trajectory encoder's input rather than something the
 //! network must discover: with minutes of CPU training the state encoder
 //! alone cannot learn box geometry, and every prior-choosing planner in
 //! the field scores candidates against the scene this way. The BC and
 //! SAC baselines do not get them; the closing note says so.
 
+use harness_agents::HeuristicBestParams;
+use harness_agents::heuristic_best::cost_terms;
 use harness_agents::lattice::{LaneLattice, LatticeParams};
 use harness_agents::{Candidate, MotionGenerator, UnionGenerator};
 use harness_core::geometry::{OrientedBox, boxes_overlap};
@@ -23,8 +26,11 @@ use harness_core::metrics::max_corner_edge_distance;
 use harness_core::{AgentError, DT, Observation};
 use serde::{Deserialize, Serialize};
 
-/// Features per candidate.
-pub const CAND_DIM: usize = 25;
+/// Features per candidate: 25 of shape, prior and interaction, then the 8
+/// terms the rule (heuristic-best) scores (`RULE_FEATURES`).
+pub const CAND_DIM: usize = 33;
+/// Index of the first of the rule's terms among the features.
+pub const RULE_FEATURES: usize = 25;
 /// Index of the prior's probability among the features (the next one is
 /// the BC one-hot).
 pub const PROB_FEATURE: usize = 18;
@@ -91,21 +97,55 @@ fn others(obs: &Observation<'_>) -> Others {
 
 /// The trajectory encoder's input for one candidate (see the module doc).
 pub fn candidate_features(obs: &Observation<'_>, cand: &Candidate) -> [f32; CAND_DIM] {
-    features_among(obs, &others(obs), cand)
+    features_among(obs, &others(obs), &HeuristicBestParams::default(), cand)
 }
 
 /// `candidate_features` of every candidate of a decision's set, one after
 /// the other (the other objects gathered once, not once per candidate).
 pub fn set_features(obs: &Observation<'_>, set: &[Candidate]) -> Vec<f32> {
     let others = others(obs);
+    let rule = HeuristicBestParams::default();
     let mut f = Vec::with_capacity(set.len() * CAND_DIM);
     for c in set {
-        f.extend_from_slice(&features_among(obs, &others, c));
+        f.extend_from_slice(&features_among(obs, &others, &rule, c));
     }
     f
 }
 
-fn features_among(obs: &Observation<'_>, others: &Others, cand: &Candidate) -> [f32; CAND_DIM] {
+/// The rule's terms of a candidate as features (`RULE_FEATURES..CAND_DIM`):
+/// route progress and lateral offset at the end, the lane-change flag (of
+/// lattice candidates), the first constant-velocity overlap and near miss
+/// over all 30 waypoints (1 at once, falling to 0 at 3.5 s; 0 for none),
+/// offroad, a red light crossed, and the rule's whole cost (tanh of
+/// cost / 300, its offroad weight). Without them the critic could not see
+/// what the rule it is compared with scores (CIMRL's pick matched the
+/// rule's in 2.4% of decisions).
+fn rule_features(
+    f: &mut [f32; CAND_DIM],
+    rule: &HeuristicBestParams,
+    obs: &Observation<'_>,
+    cand: &Candidate,
+    is_bc: bool,
+) {
+    let Some(t) = cost_terms(rule, obs, cand) else { return };
+    let soon = |k: Option<usize>| k.map_or(0.0, |k| (1.0 - (k + 1) as f64 * DT / 3.5).max(0.0) as f32);
+    let r = RULE_FEATURES;
+    f[r] = (t.progress / 30.0).clamp(-1.0, 2.0) as f32;
+    f[r + 1] = (t.lateral_end.abs() / 3.5).clamp(0.0, 3.0) as f32;
+    f[r + 2] = (t.lane_change && !is_bc) as u8 as f32;
+    f[r + 3] = soon(t.first_hit);
+    f[r + 4] = soon(t.first_near_miss);
+    f[r + 5] = t.offroad as u8 as f32;
+    f[r + 6] = (t.red_lights > 0) as u8 as f32;
+    f[r + 7] = (t.cost / 300.0).tanh() as f32;
+}
+
+fn features_among(
+    obs: &Observation<'_>,
+    others: &Others,
+    rule: &HeuristicBestParams,
+    cand: &Candidate,
+) -> [f32; CAND_DIM] {
     let mut f = [0f32; CAND_DIM];
     let w = &cand.waypoints;
     if w.is_empty() {
@@ -127,6 +167,7 @@ fn features_among(obs: &Observation<'_>, others: &Others, cand: &Candidate) -> [
     f[PROB_FEATURE] = cand.probability.unwrap_or(0.0) as f32;
     f[PROB_FEATURE + 1] = is_bc as u8 as f32;
     f[PROB_FEATURE + 2] = (!is_bc) as u8 as f32;
+    rule_features(&mut f, rule, obs, cand, is_bc);
 
     let ego = obs.ego();
     let (sy, cy) = ego.yaw.sin_cos();
@@ -244,5 +285,27 @@ mod tests {
         let one_by_one: Vec<f32> = set.iter().flat_map(|c| candidate_features(&obs, c)).collect();
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&set_features(&obs, &set)), bits(&one_by_one));
+        // The rule's terms: the straight run hits and nears the stopped car
+        // and makes progress, in lane; the left stop changes lanes without
+        // a hit; off the road is offroad; the cost feature is the rule's.
+        let r = RULE_FEATURES;
+        let [straight, left, off] = &set;
+        let f = candidate_features(&obs, straight);
+        assert!(f[r] > 0.0 && f[r + 3] > 0.0 && f[r + 4] >= f[r + 3], "{:?}", &f[r..]);
+        assert_eq!(f[r + 2], 0.0, "a BC mode is never a lattice lane change");
+        assert_eq!(f[r + 5], 0.0);
+        let g = candidate_features(&obs, left);
+        assert_eq!((g[r + 2], g[r + 3]), (1.0, 0.0), "{:?}", &g[r..]);
+        assert!(g[r + 1] > 0.9, "3.7 m off the route: {}", g[r + 1]);
+        assert_eq!(candidate_features(&obs, off)[r + 5], 1.0);
+        let rule = HeuristicBestParams::default();
+        let cost = cost_terms(&rule, &obs, straight).unwrap().cost;
+        assert_eq!(f[r + 7], (cost / 300.0).tanh() as f32);
+        assert_eq!(
+            cost,
+            harness_agents::HeuristicBestAgent::new("h", rule)
+                .unwrap()
+                .cost(&obs, straight)
+        );
     }
 }

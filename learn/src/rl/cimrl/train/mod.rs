@@ -66,7 +66,10 @@ use std::time::Instant;
 /// configs but not of every config (CIMRL (BC) of suites/inhouse.yaml, 6
 /// candidates per decision, trains to different weights), so checkpoints
 /// of the older code are not reused.
-pub const CODE_VERSION: &str = "cimrl-5";
+///
+/// cimrl-6: the candidate features gain the 8 terms heuristic-best scores
+/// (`candidates::rule_features`, width 25 -> 33).
+pub const CODE_VERSION: &str = "cimrl-6";
 
 /// One stored decision.
 #[derive(Clone, Debug)]

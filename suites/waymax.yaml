@@ -10,7 +10,7 @@
 # cimrl (CIMRL over the BC + lane-lattice candidates) are trained inside
 # harness the same way, on their own procedural training scenes (scene seed
 # 9001, disjoint from this suite's seed): SAC about a minute, beside BC;
-# CIMRL under half a minute, once BC is there.
+# CIMRL about 40 s, once BC is there.
 name: waymax
 description: >
   Waymax-style closed-loop evaluation on 400 procedural WOMD-shaped scenes

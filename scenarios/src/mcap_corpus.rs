@@ -517,4 +517,22 @@ mod tests {
         std::fs::write(&path, b"not an mcap").unwrap();
         assert!(read_corpus(&path).is_err());
     }
+
+    /// Reliability item 16: a corpus scene with a coordinate of 1e308 was
+    /// read and produced inf metrics; it is now refused when read, naming
+    /// the scene and the bound.
+    #[test]
+    fn a_corpus_scene_with_absurd_coordinates_is_refused() {
+        let params = crate::ProceduralParams::default();
+        let mut scene = crate::generate_scene(&params, 7, 0);
+        let at = scene.log.idx(scene.sdc, scene.current_index);
+        scene.log.x[at] = 1e308;
+        let dir = std::env::temp_dir().join(format!("harness-corpus-far-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("far.mcap");
+        write_corpus(&[scene], &path).unwrap();
+        let e = read_corpus(&path).unwrap_err().to_string();
+        assert!(e.contains("is malformed") && e.contains("beyond +-1e8 m"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -320,6 +320,20 @@ fn a_mined_index_reads_back_as_exactly_those_scenes() {
     );
     let e = load(&bad).err().unwrap();
     assert_eq!(position(&e).1, 6, "{e}");
+    // Reliability item 20: an index that selects one scene twice, or none,
+    // was accepted; both are now errors at the index.
+    let mut doubled = doc.clone();
+    let first = doubled["selection"]["selected"][0].clone();
+    doubled["selection"]["selected"][1] = first;
+    doubled.as_object_mut().unwrap().remove("scene_ids");
+    std::fs::write(&index, serde_json::to_string(&doubled).unwrap()).unwrap();
+    let e = load(&user).err().unwrap();
+    assert!(e.to_string().contains("both scene"), "{e}");
+    let mut empty = doc.clone();
+    empty["selection"]["selected"] = serde_json::json!([]);
+    std::fs::write(&index, serde_json::to_string(&empty).unwrap()).unwrap();
+    let e = load(&user).err().unwrap();
+    assert!(e.to_string().contains("selects no scene"), "{e}");
 }
 
 const SWEEP: &str = "name: sw

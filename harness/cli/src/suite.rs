@@ -1011,7 +1011,15 @@ impl Resolver<'_> {
                         base.len()
                     ))
                 })?;
+            if let Some(first) = picks.iter().position(|(j, _)| *j == i) {
+                return Err(bad(format!(
+                    "selected entries {first} and {k} are both scene {i}: a mined index selects each scene once"
+                )));
+            }
             picks.push((i, item.get("score").and_then(Value::as_f64)));
+        }
+        if picks.is_empty() {
+            return Err(bad("`selection.selected` is empty: the index selects no scene".into()));
         }
         if let Some(c) = count {
             picks.truncate(c as usize);

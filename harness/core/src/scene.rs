@@ -388,6 +388,47 @@ impl Scene {
                         step: i % t,
                     });
                 }
+                // Finite but absurd values (1e308) overflow every distance
+                // into inf metrics: refused with the bound in the message.
+                let (pos, speed) = (
+                    self.log.x[i].abs().max(self.log.y[i].abs()),
+                    self.log.vx[i].hypot(self.log.vy[i]),
+                );
+                if pos > MAX_COORDINATE || speed > MAX_SPEED {
+                    return Err(SceneError::StateOutOfRange {
+                        object: i / t,
+                        step: i % t,
+                        what: if pos > MAX_COORDINATE {
+                            format!(
+                                "position ({}, {}) beyond +-{MAX_COORDINATE:e} m",
+                                self.log.x[i], self.log.y[i]
+                            )
+                        } else {
+                            format!("speed {speed} m/s above {MAX_SPEED} m/s")
+                        },
+                    });
+                }
+            }
+        }
+        for (object, o) in self.objects.iter().enumerate() {
+            let ok = |v: f64| v.is_finite() && (0.0..=MAX_OBJECT_SIZE).contains(&v);
+            if !(ok(o.length) && ok(o.width) && ok(o.height)) {
+                return Err(SceneError::ObjectSize {
+                    object,
+                    size: format!("{} x {} x {}", o.length, o.width, o.height),
+                });
+            }
+        }
+        for m in &self.map {
+            if let Some(p) = m
+                .points
+                .iter()
+                .find(|p| !(p[0].is_finite() && p[1].is_finite()) || p[0].abs().max(p[1].abs()) > MAX_COORDINATE)
+            {
+                return Err(SceneError::MapPointOutOfRange {
+                    id: m.id,
+                    point: format!("({}, {})", p[0], p[1]),
+                });
             }
         }
         Ok(())
@@ -411,4 +452,58 @@ pub enum SceneError {
     SdcInvalidAtCurrentIndex,
     #[error("non-finite valid state at object {object}, step {step}")]
     NonFiniteState { object: usize, step: usize },
+    #[error("valid state at object {object}, step {step}: {what}")]
+    StateOutOfRange { object: usize, step: usize, what: String },
+    #[error("object {object} has size {size} m; sizes must be finite and in 0..={MAX_OBJECT_SIZE} m")]
+    ObjectSize { object: usize, size: String },
+    #[error("map polyline {id} has the point {point}, not finite or beyond +-{MAX_COORDINATE:e} m")]
+    MapPointOutOfRange { id: i64, point: String },
+}
+
+/// Largest |x| or |y| of a logged state or map point, m: far beyond any
+/// map frame (UTM northings stay below 1e7 m), far below where squared
+/// distances lose meaning.
+pub const MAX_COORDINATE: f64 = 1e8;
+/// Largest logged speed, m/s.
+pub const MAX_SPEED: f64 = 1000.0;
+/// Largest object length, width or height, m.
+pub const MAX_OBJECT_SIZE: f64 = 1000.0;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{SyntheticVehicle, straight_road_scene};
+
+    fn scene() -> Scene {
+        let v = SyntheticVehicle {
+            lane: 0,
+            x: 0.0,
+            speed: 10.0,
+            accel: 0.0,
+        };
+        straight_road_scene(2, 300.0, 1.0, &[v])
+    }
+
+    /// Reliability item 16: coordinates of 1e308 (finite) were accepted and
+    /// turned every distance into inf; they, absurd speeds and sizes, and
+    /// such map points are now refused, the bound named.
+    #[test]
+    fn absurd_finite_states_sizes_and_map_points_are_refused() {
+        let ok = scene();
+        assert!(ok.validate().is_ok());
+        let at = ok.log.idx(ok.sdc, ok.current_index);
+        let mut far = ok.clone();
+        far.log.x[at] = 1e308;
+        let e = far.validate().unwrap_err().to_string();
+        assert!(e.contains("beyond +-1e8 m"), "{e}");
+        let mut fast = ok.clone();
+        fast.log.vx[at] = 5e3;
+        assert!(fast.validate().unwrap_err().to_string().contains("above 1000 m/s"));
+        let mut huge = ok.clone();
+        huge.objects[0].length = f64::NAN;
+        assert!(matches!(huge.validate(), Err(SceneError::ObjectSize { object: 0, .. })));
+        let mut map = ok.clone();
+        map.map[0].points[0] = [1e308, 0.0];
+        assert!(matches!(map.validate(), Err(SceneError::MapPointOutOfRange { .. })));
+    }
 }

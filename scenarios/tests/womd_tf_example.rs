@@ -419,3 +419,26 @@ fn unrepresentable_scenes_are_write_errors() {
     let e = scene_to_example(&scene).unwrap_err().to_string();
     assert!(e.contains("holds 128"), "{e}");
 }
+
+/// Reliability item 18: a `scenario/id` of the wrong type (an int64 list
+/// here) was silently ignored and the fallback name used; it is now an
+/// error naming the feature. Absent, it still falls back.
+#[test]
+fn a_scenario_id_of_the_wrong_type_is_an_error_naming_it() {
+    let scene = procedural_scenes(1).remove(0);
+    let mut example = scene_to_example(&scene).unwrap();
+    let features = &mut example.features.as_mut().unwrap().feature;
+    let mut wrong = features["state/type"].clone();
+    wrong.kind = Some(Kind::Int64List(womd_tf_example::Int64List { value: vec![7] }));
+    features.insert("scenario/id".into(), wrong);
+    let e = example_to_recording(&example, "fallback", false)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("`scenario/id`") && e.contains("bytes list"), "{e}");
+    example.features.as_mut().unwrap().feature.remove("scenario/id");
+    assert_eq!(
+        example_to_recording(&example, "fallback", false).unwrap().name,
+        "fallback"
+    );
+}

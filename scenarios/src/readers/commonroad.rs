@@ -114,6 +114,10 @@ pub fn parse_str(text: &str, name: &str, path: &str, with_map: bool) -> Result<R
         .trim()
         .parse()
         .map_err(|_| invalid("timeStepSize is not a number".into()))?;
+    // `NaN` parses as a number and compares false with everything.
+    if !dt.is_finite() || dt <= 0.0 {
+        return Err(invalid(format!("timeStepSize {dt} is not a positive finite number")));
+    }
     if (dt - SUPPORTED_DT).abs() > 1e-9 {
         return Err(ReadError::Unsupported {
             path: path.to_string(),
@@ -235,11 +239,19 @@ fn object_type(kind: &str) -> ObjectType {
 
 fn read_tracks(root: Node<'_, '_>) -> Result<Vec<Track>, String> {
     let mut tracks = Vec::new();
+    let mut ids = std::collections::BTreeMap::new();
     for o in dynamic_obstacles(root) {
         let id: i64 = o
             .attribute("id")
             .and_then(|v| v.trim().parse().ok())
             .ok_or_else(|| format!("a dynamicObstacle has no integer id (line {})", line_of(o)))?;
+        // Two obstacles of one id would overwrite each other downstream.
+        if let Some(first) = ids.insert(id, line_of(o)) {
+            return Err(format!(
+                "dynamicObstacle id {id} is used twice (lines {first} and {})",
+                line_of(o)
+            ));
+        }
         let what = |m: &str| format!("dynamicObstacle {id}: {m}");
         let kind = child(o, "type")
             .and_then(|t| t.text())
@@ -736,6 +748,24 @@ mod tests {
              <velocity><exact>1</exact></velocity></initialState></dynamicObstacle></commonRoad>",
             lanelets.concat()
         )
+    }
+
+    /// Reliability item 17: timeStepSize NaN was accepted (NaN compares
+    /// false with the supported step), and two obstacles of one id were
+    /// read and overwrote each other; both are now errors.
+    #[test]
+    fn a_nan_time_step_and_duplicate_obstacle_ids_are_errors() {
+        let lane = lanelet(1, &[[0.0, 3.5], [20.0, 3.5]], &[[0.0, 0.0], [20.0, 0.0]], "");
+        let good = scenario(std::slice::from_ref(&lane));
+        assert!(parse_str(&good, "t", "t.xml", true).is_ok());
+        let nan = good.replace("timeStepSize=\"0.1\"", "timeStepSize=\"NaN\"");
+        let e = parse_str(&nan, "t", "t.xml", true).err().unwrap().to_string();
+        assert!(e.contains("timeStepSize NaN is not a positive finite number"), "{e}");
+        let start = good.find("<dynamicObstacle").unwrap();
+        let end = good.find("</dynamicObstacle>").unwrap() + "</dynamicObstacle>".len();
+        let twice = format!("{}{}{}", &good[..end], &good[start..end], &good[end..]);
+        let e = parse_str(&twice, "t", "t.xml", true).err().unwrap().to_string();
+        assert!(e.contains("dynamicObstacle id 9 is used twice"), "{e}");
     }
 
     fn edges(xml: &str) -> Vec<MapPolyline> {

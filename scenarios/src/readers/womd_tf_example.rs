@@ -399,11 +399,19 @@ pub fn example_to_recording(example: &Example, fallback_name: &str, with_map: bo
     if zero_sizes > 0 {
         tags.push(format!("{ZERO_SIZE_TAG}:{zero_sizes}"));
     }
+    // Absent or empty: the fallback name. Of another type: an error, not
+    // a silently different scene name.
     let name = match f.get("scenario/id") {
         Some(Kind::BytesList(b)) if b.value.first().is_some_and(|v| !v.is_empty()) => {
             String::from_utf8_lossy(&b.value[0]).into_owned()
         }
-        _ => fallback_name.to_string(),
+        Some(Kind::BytesList(_)) | None => fallback_name.to_string(),
+        Some(_) => {
+            return Err(ExampleError::WrongType {
+                key: "scenario/id".into(),
+                want: "a bytes list",
+            });
+        }
     };
     Ok(Recording {
         name,

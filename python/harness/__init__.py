@@ -68,15 +68,22 @@ class VecEnv:
         self.action_repeat = self._env.action_repeat
         self.num_scenes = self._env.num_scenes
 
+    def _live(self):
+        if self._env is None:
+            raise RuntimeError("this VecEnv is closed; make a new one")
+        return self._env
+
     def reset(self, seed: Optional[int] = None, options: Any = None):
-        return self._env.reset(seed)
+        return self._live().reset(seed)
 
     def step(self, actions):
+        env = self._live()
         a = np.ascontiguousarray(actions, dtype=np.float64)
-        return self._env.step(a)
+        return env.step(a)
 
     def close(self) -> None:
-        pass
+        """Frees the envs and their thread pool; every later call raises."""
+        self._env = None
 
 
 Policy = Callable[[Mapping[str, np.ndarray]], Any]

@@ -254,6 +254,9 @@ impl VecEnv {
     }
 }
 
+/// The most environments one `VecEnv` steps.
+pub const MAX_NUM_ENVS: usize = 65_536;
+
 #[pymethods]
 impl VecEnv {
     #[new]
@@ -265,8 +268,12 @@ impl VecEnv {
         seed: u64,
         threads: Option<usize>,
     ) -> PyResult<Self> {
-        if num_envs == 0 {
-            return Err(PyValueError::new_err("num_envs must be >= 1"));
+        // Each env holds a simulation and its observation buffers: a count
+        // far past any machine's memory aborted the host process.
+        if !(1..=MAX_NUM_ENVS).contains(&num_envs) {
+            return Err(PyValueError::new_err(format!(
+                "num_envs must be in 1..={MAX_NUM_ENVS}, got {num_envs}"
+            )));
         }
         let threads = threads.unwrap_or(0);
         if threads > harness::runner::MAX_THREADS {

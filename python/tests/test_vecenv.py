@@ -121,6 +121,9 @@ def test_bad_actions_raise_value_errors(quick_suite):
         env.step(np.zeros((2, 4)))
     with pytest.raises(ValueError):
         harness.VecEnv(quick_suite, 0)
+    # Reliability item 11: 10**9 envs aborted the Python process.
+    with pytest.raises(ValueError, match=r"num_envs must be in 1\.\.=65536"):
+        harness.VecEnv(quick_suite, 10**9)
     with pytest.raises(ValueError, match="no-such"):
         harness.VecEnv("no-such.yaml", 2)
 
@@ -133,3 +136,15 @@ def test_the_benchmark_runs(quick_suite):
     spec.loader.exec_module(steps)
     py, rust = steps.measure(quick_suite, 4, 3, 1)
     assert py > 0 and rust > 0
+
+
+def test_a_closed_env_raises_instead_of_stepping(quick_suite):
+    # Reliability item 21: a VecEnv kept stepping after close().
+    env = harness.VecEnv(quick_suite, 2, seed=0, threads=1)
+    env.reset()
+    env.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        env.step(np.zeros((2, 2)))
+    with pytest.raises(RuntimeError, match="closed"):
+        env.reset()
+    env.close()  # closing twice is fine

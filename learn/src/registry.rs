@@ -603,9 +603,11 @@ impl Learned for Sac {
 /// An RL network of `shape`'s shape with the checkpoint's weights, and its
 /// report line.
 fn load_rl<N: burn::prelude::Module>(shape: N, path: &Path, prefix: &str) -> Result<(N, String), LearnError> {
-    let bytes = std::fs::read(path).map_err(|source| LearnError::Io {
-        path: path.to_path_buf(),
-        source,
+    let bytes = harness_core::fsio::read_bounded(path, harness_core::fsio::MAX_CHECKPOINT_BYTES).map_err(|source| {
+        LearnError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     })?;
     let net = rl::nn::load_module(shape, bytes)?;
     Ok((net, format!("{prefix}: reused {}", path.display())))

@@ -146,3 +146,60 @@ fn run_refuses_more_threads_than_the_limit() {
     .to_string();
     assert!(e.contains("at most 256"), "{e}");
 }
+
+/// A named pipe at `dir/name` (None where `mkfifo` is missing).
+fn fifo(dir: &Path, name: &str) -> Option<std::path::PathBuf> {
+    let path = dir.join(name);
+    let made = std::process::Command::new("mkfifo").arg(&path).status().ok()?;
+    made.success().then_some(path)
+}
+
+/// Reliability item 12: a FIFO given as the suite, a scene source or a
+/// checkpoint hung forever (opening it waits for a writer); each is now an
+/// error at once saying it is a FIFO.
+#[test]
+fn a_fifo_as_suite_source_or_checkpoint_is_refused_at_once() {
+    let dir = temp_dir("fifo");
+    let Some(pipe) = fifo(&dir, "pipe") else {
+        eprintln!("no mkfifo here; skipped");
+        return;
+    };
+    let started = Instant::now();
+    let overrides = Overrides {
+        mode: harness::BuildMode::Check,
+        ..Default::default()
+    };
+    let e = load_suite(&pipe, &overrides).err().expect("refused").to_string();
+    assert!(e.contains("is a FIFO (named pipe), not a regular file"), "{e}");
+    let p = pipe.display();
+    let e = err(&format!(
+        "name: t\nscenarios:\n  - {{ kind: mcap, params: {{ path: {p} }} }}\n{AGENTS}"
+    ));
+    assert!(e.contains("FIFO"), "{e}");
+    let e = err(&format!(
+        "name: t\nscenarios:\n  - {{ kind: procedural, count: 1 }}\nagents:\n  - {{ kind: bc_highest, params: {{ checkpoint: {p} }} }}\n"
+    ));
+    assert!(e.contains("FIFO"), "{e}");
+    let e = err(&format!(
+        "name: t\nscenarios:\n  - {{ kind: procedural, count: 1 }}\nagents:\n  - {{ kind: sac, params: {{ checkpoint: {p} }} }}\n"
+    ));
+    assert!(e.contains("FIFO"), "{e}");
+    assert!(started.elapsed().as_secs() < 10, "{:?}", started.elapsed());
+}
+
+/// Reliability item 8: a checkpoint path that is an endless file
+/// (/dev/zero) was read until memory ran out; it now stops at the 1 GiB
+/// checkpoint limit with the limit in the message.
+#[test]
+fn an_endless_checkpoint_stops_at_the_checkpoint_limit() {
+    let zero = Path::new("/dev/zero");
+    if !zero.exists() {
+        eprintln!("no /dev/zero here; skipped");
+        return;
+    }
+    let e = err(&format!(
+        "name: t\nscenarios:\n  - {{ kind: procedural, count: 1 }}\nagents:\n  - {{ kind: sac, params: {{ checkpoint: {} }} }}\n",
+        zero.display()
+    ));
+    assert!(e.contains("1 GiB limit"), "{e}");
+}

@@ -20,6 +20,9 @@ pub const MAX_TEXT_FILE_BYTES: u64 = 16 << 20;
 pub const MAX_LOG_FILE_BYTES: u64 = 256 << 20;
 /// Largest MCAP file (recording or scene corpus) read whole (256 MiB).
 pub const MAX_MCAP_FILE_BYTES: u64 = 256 << 20;
+/// Largest checkpoint, partial (resume) state or episode shard read whole
+/// (1 GiB; today's checkpoints are a few MB).
+pub const MAX_CHECKPOINT_BYTES: u64 = 1 << 30;
 
 /// `n` bytes for messages: "16 MiB", "1.5 KiB", "7 bytes".
 pub fn human_bytes(n: u64) -> String {
@@ -48,6 +51,7 @@ fn too_large(limit: u64) -> std::io::Error {
 /// such as a device) is an error naming the limit. Memory stays within the
 /// limit plus one chunk whatever the file claims to be.
 pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    refuse_unopenable(path)?;
     let file = File::open(path)?;
     // Regular files announce their size: refuse before reading anything.
     let announced = file.metadata().map(|m| m.len()).unwrap_or(0);
@@ -72,6 +76,42 @@ pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
             return Ok(bytes);
         }
         cap = cap.saturating_mul(2).min(cap_max);
+    }
+}
+
+/// Refuses, before opening, what opening would block on or reading could
+/// not make sense of: a FIFO (`open` waits for a writer forever), a socket,
+/// a directory. Devices stay readable: an endless one (`/dev/zero`) stops
+/// at the read's limit.
+fn refuse_unopenable(path: &Path) -> std::io::Result<()> {
+    let Ok(meta) = std::fs::metadata(path) else {
+        // Missing and unreadable files get open's own error.
+        return Ok(());
+    };
+    let t = meta.file_type();
+    let what = if t.is_dir() {
+        Some("a directory")
+    } else {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::FileTypeExt;
+            if t.is_fifo() {
+                Some("a FIFO (named pipe)")
+            } else if t.is_socket() {
+                Some("a socket")
+            } else {
+                None
+            }
+        }
+        #[cfg(not(unix))]
+        None
+    };
+    match what {
+        Some(w) => Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("is {w}, not a regular file"),
+        )),
+        None => Ok(()),
     }
 }
 
@@ -189,6 +229,25 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn fifos_and_directories_are_refused_before_opening() {
+        let dir = std::env::temp_dir().join(format!("harness-fsio-fifo-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = read_bounded(&dir, 1 << 20).unwrap_err().to_string();
+        assert!(e.contains("is a directory"), "{e}");
+        let pipe = dir.join("p");
+        if std::process::Command::new("mkfifo")
+            .arg(&pipe)
+            .status()
+            .is_ok_and(|s| s.success())
+        {
+            let e = read_bounded(&pipe, 1 << 20).unwrap_err().to_string();
+            assert!(e.contains("FIFO"), "{e}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     use super::*;
 
     fn dir(tag: &str) -> PathBuf {

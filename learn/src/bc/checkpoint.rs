@@ -103,9 +103,11 @@ pub fn train_or_load(
     let report_path = path.with_extension("json");
     let device = Device::flex();
     if !retrain && path.exists() {
-        let bytes = std::fs::read(&path).map_err(|e| LearnError::Io {
-            path: path.clone(),
-            source: e,
+        let bytes = harness_core::fsio::read_bounded(&path, harness_core::fsio::MAX_CHECKPOINT_BYTES).map_err(|e| {
+            LearnError::Io {
+                path: path.clone(),
+                source: e,
+            }
         })?;
         let model = load_checkpoint(&cfg.model, bytes, &device)?;
         let report = std::fs::read_to_string(&report_path)

@@ -72,7 +72,7 @@ pub(crate) fn read_partial(
     steps: usize,
     progress: Option<&dyn ProgressSink>,
 ) -> Option<(PartialHeader, Vec<u8>, Vec<u8>)> {
-    let bytes = std::fs::read(path).ok()?;
+    let bytes = harness_core::fsio::read_bounded(path, harness_core::fsio::MAX_CHECKPOINT_BYTES).ok()?;
     let notice = match decode_partial(&bytes) {
         Ok((h, w, o)) if h.key == key && h.code_version == CODE_VERSION && h.step < steps => return Some((h, w, o)),
         Ok(_) => format!(

@@ -533,9 +533,11 @@ pub fn write_shard_file(path: &Path, header: &ShardHeader, episodes: &[StoredEpi
 
 /// Reads and checks one shard file.
 pub fn read_shard_file(path: &Path, x: &Expected) -> Result<Vec<StoredEpisode>, EpisodesIoError> {
-    let bytes = std::fs::read(path).map_err(|source| EpisodesIoError::Io {
-        path: path.to_path_buf(),
-        source,
+    let bytes = harness_core::fsio::read_bounded(path, harness_core::fsio::MAX_CHECKPOINT_BYTES).map_err(|source| {
+        EpisodesIoError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     })?;
     let (h, eps) = decode_shard(&bytes)?;
     check_shard(&h, &eps, x)?;

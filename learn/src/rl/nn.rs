@@ -14,6 +14,7 @@ use burn::nn::Linear;
 use burn::prelude::*;
 use burn::store::{BurnpackStore, ModuleSnapshot};
 use burn::tensor::activation::relu;
+use harness_core::fsio::{MAX_CHECKPOINT_BYTES, read_bounded};
 use std::collections::VecDeque;
 
 /// Set encoders for the ego, the objects and the map chunks, fused into
@@ -258,9 +259,9 @@ impl PartialFiles {
     /// `(net bytes, target bytes, metadata)` when all three files exist.
     pub fn load<M: serde::de::DeserializeOwned>(&self) -> Result<Option<(Vec<u8>, Vec<u8>, M)>, LearnError> {
         let (Ok(net), Ok(target), Ok(meta)) = (
-            std::fs::read(&self.net),
-            std::fs::read(&self.target),
-            std::fs::read(&self.meta),
+            read_bounded(&self.net, MAX_CHECKPOINT_BYTES),
+            read_bounded(&self.target, MAX_CHECKPOINT_BYTES),
+            read_bounded(&self.meta, MAX_CHECKPOINT_BYTES),
         ) else {
             return Ok(None);
         };

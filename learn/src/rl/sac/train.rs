@@ -787,7 +787,11 @@ impl Trainer {
         self.env_steps = m.env_steps;
         self.updates = m.updates;
         if let Some((score, iteration)) = m.best {
-            let bytes = std::fs::read(Self::best_file(final_path)).map_err(|e| LearnError::Io {
+            let bytes = harness_core::fsio::read_bounded(
+                &Self::best_file(final_path),
+                harness_core::fsio::MAX_CHECKPOINT_BYTES,
+            )
+            .map_err(|e| LearnError::Io {
                 path: Self::best_file(final_path),
                 source: e,
             })?;

@@ -123,9 +123,11 @@ impl OnnxAgent {
     pub fn load(name: &str, path: &Path) -> Result<Self, OnnxError> {
         let shown = path.display().to_string();
         let enc = EncoderConfig::default();
-        let bytes = std::fs::read(path).map_err(|e| OnnxError::Load {
-            path: shown.clone(),
-            message: e.to_string(),
+        let bytes = harness_core::fsio::read_bounded(path, harness_core::fsio::MAX_CHECKPOINT_BYTES).map_err(|e| {
+            OnnxError::Load {
+                path: shown.clone(),
+                message: e.to_string(),
+            }
         })?;
         let load_err = |message: String| OnnxError::Load {
             path: shown.clone(),
@@ -144,6 +146,14 @@ impl OnnxAgent {
             return Err(OnnxError::Layout {
                 path: shown,
                 message: "the model has no inputs".into(),
+            });
+        }
+        // Checked before tract types the graph: with no output it panics.
+        let outputs = guarded(|| Ok(model.output_outlets()?.len())).map_err(load_err)?;
+        if outputs == 0 {
+            return Err(OnnxError::Layout {
+                path: shown,
+                message: "the model has no outputs (it needs one: (1, 2) actions or (1, K, 3) waypoints)".into(),
             });
         }
         let mut inputs = Vec::with_capacity(names.len());

@@ -124,3 +124,27 @@ fn bad_models_and_params_are_typed_errors() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Reliability item 10: a model with no outputs panicked inside tract (the
+/// panic was caught, but the message was the panic's); it is now a layout
+/// error saying so.
+#[test]
+fn a_model_without_outputs_is_a_layout_error_not_a_panic() {
+    use prost_tract::Message;
+    let bytes = std::fs::read(models().join("mlp.onnx")).unwrap();
+    let mut proto = tract_onnx::pb::ModelProto::decode(bytes.as_slice()).unwrap();
+    proto.graph.as_mut().unwrap().output.clear();
+    let dir = std::env::temp_dir().join(format!("harness-onnx-nooutput-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("none.onnx"), proto.encode_to_vec()).unwrap();
+    let e = build_onnx_agent("x", &serde_json::json!({"model": "none.onnx"}), &dir)
+        .err()
+        .expect("must fail");
+    let text = e.to_string();
+    assert!(
+        matches!(e, OnnxError::Layout { .. }) && text.contains("no outputs"),
+        "{text}"
+    );
+    assert!(!text.contains("runtime failed"), "{text}");
+    std::fs::remove_dir_all(&dir).ok();
+}

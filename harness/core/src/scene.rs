@@ -400,7 +400,7 @@ impl Scene {
                         step: i % t,
                         what: if pos > MAX_COORDINATE {
                             format!(
-                                "position ({}, {}) beyond +-{MAX_COORDINATE:e} m",
+                                "position ({:e}, {:e}) beyond +-{MAX_COORDINATE:e} m",
                                 self.log.x[i], self.log.y[i]
                             )
                         } else {
@@ -427,7 +427,7 @@ impl Scene {
             {
                 return Err(SceneError::MapPointOutOfRange {
                     id: m.id,
-                    point: format!("({}, {})", p[0], p[1]),
+                    point: format!("({:e}, {:e})", p[0], p[1]),
                 });
             }
         }

@@ -51,3 +51,22 @@ pub fn run_into(suite: &harness::Suite, threads: usize, tag: &str) -> PathBuf {
     harness::write_outputs(suite, &records, &out).expect("write outputs");
     out
 }
+
+/// Runs `suite` as `n` shards (2 threads each), each written into a new
+/// folder tagged `tag`; returns the folders in shard order.
+pub fn shard_dirs(suite: &harness::Suite, n: u32, tag: &str) -> Vec<PathBuf> {
+    (0..n)
+        .map(|k| {
+            let shard = harness::shard::Shard::new(k, n).expect("a valid shard");
+            let opts = harness::RunOptions {
+                threads: 2,
+                progress: false,
+                shard: Some(shard),
+            };
+            let records = harness::run_suite(suite, &opts).expect("run a shard");
+            let dir = temp_dir(&format!("{tag}-{k}-of-{n}"));
+            harness::shard::write_shard(suite, shard, &records, &dir).expect("write a shard");
+            dir
+        })
+        .collect()
+}

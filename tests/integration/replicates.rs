@@ -55,13 +55,8 @@ fn replicated_rows_run_every_replicate_on_the_same_episodes_with_the_same_bytes_
     assert_eq!(suite.agents.len(), 7, "1 + 3 + 3 runs");
     let one = run_into(&suite, 1, "reps1");
     let two = run_into(&suite, 2, "reps2");
-    for f in [
-        "episodes.parquet",
-        "episodes.csv",
-        "summary.json",
-        "report.md",
-        "gates.xml",
-    ] {
+    // Every file the run writes (it exports no steps).
+    for f in harness::output::OUTPUT_FILES.iter().filter(|f| **f != "steps.parquet") {
         assert_eq!(file_hash(&one.join(f)), file_hash(&two.join(f)), "{f}: 1 vs 2 threads");
     }
     let csv = std::fs::read_to_string(one.join("episodes.csv")).unwrap();
@@ -204,38 +199,17 @@ fn named_seeds_set_each_replicates_training_seed() {
 
 #[test]
 fn sharded_replicated_runs_merge_into_the_plain_runs_bytes() {
-    use harness::shard::{Shard, merge_shards, write_shard};
+    use harness::shard::merge_shards;
     let dir = harness_tests::temp_dir("reps-shards");
     let path = dir.join("reps.yaml");
     std::fs::write(&path, format!("{SUITE}output: {{ steps: true }}\n")).unwrap();
     let suite = harness::load_suite(&path, &check_mode()).unwrap();
     let plain = run_into(&suite, 2, "reps-plain");
-    let n = 3;
-    let shards: Vec<_> = (0..n)
-        .map(|k| {
-            let shard = Shard::new(k, n).unwrap();
-            let opts = harness::RunOptions {
-                threads: 2,
-                progress: false,
-                shard: Some(shard),
-            };
-            let records = harness::run_suite(&suite, &opts).unwrap();
-            let out = harness_tests::temp_dir(&format!("reps-shard-{k}"));
-            write_shard(&suite, shard, &records, &out).unwrap();
-            out
-        })
-        .collect();
+    let shards = harness_tests::shard_dirs(&suite, 3, "reps-shard");
     let merged = merge_shards(&shards, &check_mode()).unwrap();
     let out = harness_tests::temp_dir("reps-merged");
     harness::write_outputs(&merged.suite, &merged.records, &out).unwrap();
-    for f in [
-        "episodes.parquet",
-        "episodes.csv",
-        "steps.parquet",
-        "summary.json",
-        "report.md",
-        "gates.xml",
-    ] {
+    for f in harness::output::OUTPUT_FILES {
         assert_eq!(
             file_hash(&plain.join(f)),
             file_hash(&out.join(f)),

@@ -3,27 +3,10 @@
 //! names missing, doubled or foreign shards.
 
 use harness::shard::{Shard, merge_shards, write_shard};
-use harness_tests::{file_hash, load_repo_suite, run_into, temp_dir};
+use harness_tests::{file_hash, load_repo_suite, run_into, shard_dirs, temp_dir};
 use std::path::PathBuf;
 
 use harness::output::OUTPUT_FILES as OUTPUTS;
-
-fn shard_dirs(suite: &harness::Suite, n: u32, tag: &str) -> Vec<PathBuf> {
-    (0..n)
-        .map(|k| {
-            let shard = Shard::new(k, n).unwrap();
-            let opts = harness::RunOptions {
-                threads: 2,
-                progress: false,
-                shard: Some(shard),
-            };
-            let records = harness::run_suite(suite, &opts).unwrap();
-            let dir = temp_dir(&format!("{tag}-{k}-of-{n}"));
-            write_shard(suite, shard, &records, &dir).unwrap();
-            dir
-        })
-        .collect()
-}
 
 fn steps_suite() -> harness::Suite {
     let mut suite = load_repo_suite("quick.yaml");

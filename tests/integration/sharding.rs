@@ -4,7 +4,6 @@
 
 use harness::shard::{Shard, merge_shards, write_shard};
 use harness_tests::{file_hash, load_repo_suite, run_into, shard_dirs, temp_dir};
-use std::path::PathBuf;
 
 use harness::output::OUTPUT_FILES as OUTPUTS;
 

@@ -127,8 +127,6 @@ pub struct CostTerms {
     pub offroad: bool,
     /// Red stop lines the path crosses.
     pub red_lights: u32,
-    /// Waypoints of the candidate.
-    pub waypoints: usize,
     /// The rule's cost of these terms with `HeuristicBestParams`' weights.
     pub cost: f64,
 }
@@ -162,7 +160,6 @@ pub fn cost_terms(p: &HeuristicBestParams, obs: &Observation<'_>, cand: &Candida
     }
     let (mut first_hit, mut first_near_miss) = (None, None);
     let n = world.len() as f64;
-    let (mut hit, mut close) = (false, false);
     let speed_at = |k: usize| {
         let prev = if k == 0 {
             [ego.x, ego.y]
@@ -184,20 +181,18 @@ pub fn cost_terms(p: &HeuristicBestParams, obs: &Observation<'_>, cand: &Candida
             if (x - me.x).abs() > 15.0 || (y - me.y).abs() > 15.0 {
                 continue;
             }
-            if !hit && boxes_overlap(&me, &OrientedBox::new(x, y, oj.length, oj.width, o.yaw)) {
-                hit = true;
+            if first_hit.is_none() && boxes_overlap(&me, &OrientedBox::new(x, y, oj.length, oj.width, o.yaw)) {
                 first_hit = Some(k);
                 cost += p.collision * (1.0 - 0.5 * k as f64 / n);
             }
             let pad = p.buffer + p.headway * speed_at(k);
             let padded = OrientedBox::new(x, y, oj.length + pad, oj.width + 0.5 * p.buffer, o.yaw);
-            if !close && boxes_overlap(&me, &padded) {
-                close = true;
+            if first_near_miss.is_none() && boxes_overlap(&me, &padded) {
                 first_near_miss = Some(k);
                 cost += p.near_miss * (1.0 - 0.5 * k as f64 / n);
             }
         }
-        if hit {
+        if first_hit.is_some() {
             break;
         }
     }
@@ -232,7 +227,6 @@ pub fn cost_terms(p: &HeuristicBestParams, obs: &Observation<'_>, cand: &Candida
         first_near_miss,
         offroad,
         red_lights,
-        waypoints: world.len(),
         cost,
     })
 }

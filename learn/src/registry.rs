@@ -262,15 +262,12 @@ pub fn replicate_params(
         kind: kind.to_string(),
         message,
     };
-    let parsed = |e: LearnError| bad(e.to_string());
     // (the effective seed, the prior's seed where there is one), and the checkpoint.
-    let (seed, prior_seed, checkpoint) = match kind {
-        "bc_highest" | "bc_sample" => {
-            let p: BcAgentParams = parse_params(params).map_err(parsed)?;
-            (p.train.seed, None, p.checkpoint)
-        }
-        "cimrl" => {
-            let p: CimrlAgentParams = parse_params(params).map_err(parsed)?;
+    let (seed, prior_seed, checkpoint) = match parse_learned(kind, params) {
+        None => return Err(bad(format!("`replicates` is for learned kinds, not `{kind}`"))),
+        Some(Err(e)) => return Err(bad(e.to_string())),
+        Some(Ok(LearnedSuiteParams::Bc(p))) => (p.train.seed, None, p.checkpoint),
+        Some(Ok(LearnedSuiteParams::Cimrl(p))) => {
             if p.train.bc.checkpoint.is_some() {
                 return Err(bad(
                     "`replicates` needs cached checkpoints: the BC prior's `checkpoint` names one file".into(),
@@ -278,11 +275,7 @@ pub fn replicate_params(
             }
             (p.train.seed, Some(p.train.bc.train.seed), p.checkpoint)
         }
-        "sac" => {
-            let p: SacAgentParams = parse_params(params).map_err(parsed)?;
-            (p.train.seed, None, p.checkpoint)
-        }
-        other => return Err(bad(format!("`replicates` is for learned kinds, not `{other}`"))),
+        Some(Ok(LearnedSuiteParams::Sac(p))) => (p.train.seed, None, p.checkpoint),
     };
     if checkpoint.is_some() {
         return Err(bad(
@@ -396,12 +389,28 @@ where
 /// or loads in `ctx` (`None` for a kind that does not learn, or params
 /// that do not parse); its learning curve sits beside it (`.curve.csv`).
 pub fn agent_checkpoint(kind: &str, params: &serde_json::Value, ctx: &BuildContext) -> Option<PathBuf> {
-    match kind {
-        "bc_highest" | "bc_sample" => Some(checkpoint_path::<Bc>(&parse_params(params).ok()?, ctx)),
-        "cimrl" => Some(checkpoint_path::<Cimrl>(&parse_params(params).ok()?, ctx)),
-        "sac" => Some(checkpoint_path::<Sac>(&parse_params(params).ok()?, ctx)),
-        _ => None,
-    }
+    Some(match parse_learned(kind, params)?.ok()? {
+        LearnedSuiteParams::Bc(p) => checkpoint_path::<Bc>(&p, ctx),
+        LearnedSuiteParams::Cimrl(p) => checkpoint_path::<Cimrl>(&p, ctx),
+        LearnedSuiteParams::Sac(p) => checkpoint_path::<Sac>(&p, ctx),
+    })
+}
+
+/// A learned kind's suite `params:`, parsed into its own type.
+enum LearnedSuiteParams {
+    Bc(BcAgentParams),
+    Cimrl(CimrlAgentParams),
+    Sac(SacAgentParams),
+}
+
+/// `params` of `kind` parsed (`None` for a kind that does not learn).
+fn parse_learned(kind: &str, params: &serde_json::Value) -> Option<Result<LearnedSuiteParams, LearnError>> {
+    Some(match kind {
+        "bc_highest" | "bc_sample" => parse_params(params).map(LearnedSuiteParams::Bc),
+        "cimrl" => parse_params(params).map(LearnedSuiteParams::Cimrl),
+        "sac" => parse_params(params).map(LearnedSuiteParams::Sac),
+        _ => return None,
+    })
 }
 
 /// The one train-or-load of every learned kind: remembered in `ctx`, else

@@ -127,8 +127,10 @@ fn fmt_metric_value(metric: Metric, v: Option<f64>) -> String {
 }
 
 fn fmt_metric_interval(metric: Metric, i: Option<Interval>) -> String {
-    let scale = if metric.kind() == MetricKind::Rate { 100.0 } else { 1.0 };
-    let d = if metric.kind() == MetricKind::Rate { 1 } else { 2 };
+    let (scale, d) = match metric.kind() {
+        MetricKind::Rate => (100.0, 1),
+        MetricKind::Mean => (1.0, 2),
+    };
     i.map_or(NA.to_string(), |i| {
         format!("[{}, {}]", fixed(i.lo * scale, d), fixed(i.hi * scale, d))
     })

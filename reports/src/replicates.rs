@@ -60,7 +60,9 @@ pub struct SuiteCells {
     pub rows: Vec<RowCells>,
 }
 
-/// The per-episode contribution of `def` to a cell: (numerator, denominator).
+/// One episode's contribution to a cell's numerator (1 or 0 for a flag,
+/// the value for a mean), `None` where the metric is undefined (then the
+/// denominator does not count the episode either).
 fn contribution(reading: Reading, m: &harness_core::EpisodeMetrics) -> Option<f64> {
     match reading {
         Reading::Flag(get, _) => Some(get(m) as u8 as f64),
@@ -156,8 +158,7 @@ impl RowCells {
 
 /// The mean of the defined values (`None` when none is).
 pub fn mean_defined(values: &[Option<f64>]) -> Option<f64> {
-    let v: Vec<f64> = values.iter().flatten().copied().collect();
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    mean(&values.iter().flatten().copied().collect::<Vec<_>>())
 }
 
 /// The interquartile mean, rliable's IQM: scipy's `trim_mean(x, 0.25)`,
@@ -366,23 +367,25 @@ pub fn compare(x: &RowCells, y: &RowCells, metric: Metric, factor: f64, relation
         }
     }
     let interval = percentile_interval(diffs);
-    // "Better" in the metric's direction: below 0 for lower-is-better.
-    let holds = match (interval, relation, hib) {
-        (Some(i), Relation::Better, false) => i.hi < 0.0,
-        (Some(i), Relation::Better, true) => i.lo > 0.0,
-        (Some(i), Relation::NoWorse, false) => i.lo <= 0.0,
-        (Some(i), Relation::NoWorse, true) => i.hi >= 0.0,
-        (None, ..) => false,
-    };
-    let held_one = |a: f64, b: f64| {
-        let d = a - factor * b;
-        match (relation, hib) {
-            (Relation::Better, false) => d < 0.0,
-            (Relation::Better, true) => d > 0.0,
-            (Relation::NoWorse, false) => d <= 0.0,
-            (Relation::NoWorse, true) => d >= 0.0,
+    // A difference on the claim's side of 0, in the metric's direction
+    // (below 0 for lower-is-better): strictly better, or not worse.
+    let on_side = |d: f64| {
+        let d = if hib { -d } else { d };
+        match relation {
+            Relation::Better => d < 0.0,
+            Relation::NoWorse => d <= 0.0,
         }
     };
+    // "Better" needs the whole interval on its side (its worst end there);
+    // "no worse" only its best end.
+    let holds = interval.is_some_and(|i| {
+        let (best, worst) = if hib { (i.hi, i.lo) } else { (i.lo, i.hi) };
+        on_side(match relation {
+            Relation::Better => worst,
+            Relation::NoWorse => best,
+        })
+    });
+    let held_one = |a: f64, b: f64| on_side(a - factor * b);
     let held_at = xv
         .iter()
         .enumerate()

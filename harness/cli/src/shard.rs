@@ -326,6 +326,8 @@ pub fn merge_shards(dirs: &[PathBuf], overrides: &Overrides) -> Result<Merged> {
     let n = first.shard_count;
     // A manifest's index and count are checked before either indexes or
     // sizes anything (a hand-edited or damaged manifest is bad input).
+    // By index, not a slot per shard: the count sizes nothing.
+    let mut seen: std::collections::BTreeMap<u32, &Path> = std::collections::BTreeMap::new();
     for (d, m) in dirs.iter().zip(&manifests) {
         if let Err(e) = Shard::new(m.shard_index, m.shard_count) {
             bail!(
@@ -333,10 +335,6 @@ pub fn merge_shards(dirs: &[PathBuf], overrides: &Overrides) -> Result<Merged> {
                 d.join(SHARD_MANIFEST).display()
             );
         }
-    }
-    // By index, not a slot per shard: the count sizes nothing.
-    let mut seen: std::collections::BTreeMap<u32, &Path> = std::collections::BTreeMap::new();
-    for (d, m) in dirs.iter().zip(&manifests) {
         if let Some(prev) = seen.insert(m.shard_index, d) {
             bail!(
                 "shard {}/{n} appears twice: {} and {}",

@@ -228,11 +228,17 @@ impl SuiteAgent {
     /// A file-name stem unique within the suite: the row name, with
     /// `-r<k>` for replicate k > 0 (as `trace::record_stem` names records).
     pub fn file_stem(&self) -> String {
-        if self.replicate > 0 {
-            format!("{}-r{}", self.name, self.replicate)
-        } else {
-            self.name.clone()
-        }
+        run_stem(&self.name, self.replicate)
+    }
+}
+
+/// The file-name stem of replicate `replicate` of row `name`: the name,
+/// with `-r<k>` for k > 0.
+pub fn run_stem(name: &str, replicate: u32) -> String {
+    if replicate > 0 {
+        format!("{name}-r{replicate}")
+    } else {
+        name.to_string()
     }
 }
 
@@ -299,15 +305,13 @@ impl ReplicatePlan {
 /// distinct seeds, as many seeds as replicates).
 fn replicate_plan(a: &RawAgent, p: &str, text: &str) -> Result<ReplicatePlan, SuiteError> {
     let max = registry::MAX_REPLICATES;
-    if a.replicates.is_none() && a.seeds.is_none() {
-        return Ok(ReplicatePlan { count: 1, seeds: None });
-    }
+    // Where the first of the two keys stands (an entry with neither is one run).
+    let (key, line, column) = match (&a.replicates, &a.seeds) {
+        (Some(r), _) => ("replicates", r.referenced.line(), r.referenced.column()),
+        (None, Some(s)) => ("seeds", s.referenced.line(), s.referenced.column()),
+        (None, None) => return Ok(ReplicatePlan { count: 1, seeds: None }),
+    };
     if !registry::is_learned(&a.kind.value) {
-        let (key, (line, column)) = match (&a.replicates, &a.seeds) {
-            (Some(r), _) => ("replicates", (r.referenced.line(), r.referenced.column())),
-            (None, Some(s)) => ("seeds", (s.referenced.line(), s.referenced.column())),
-            (None, None) => unreachable!("checked above"),
-        };
         return Err(SuiteError::At {
             path: p.to_string(),
             line,

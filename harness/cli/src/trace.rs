@@ -219,11 +219,7 @@ pub fn recording_path(out_dir: &Path, agent: &str, scene_id: &str, episode: u32)
 /// The file-name stem of a record's agent: the row name, with `-r<k>`
 /// for replicate k > 0 of a replicated row (`SuiteAgent::file_stem`).
 pub fn record_stem(r: &EpisodeRecord) -> String {
-    if r.replicate > 0 {
-        format!("{}-r{}", r.agent, r.replicate)
-    } else {
-        r.agent.clone()
-    }
+    crate::suite::run_stem(&r.agent, r.replicate)
 }
 
 /// The position in `suite.agents` of the run that produced `r`.

@@ -563,7 +563,8 @@ impl Learned for Cimrl {
         let started = Instant::now();
         let priors_for = || cimrl_priors(cfg, ctx).expect("BC prior loaded above");
         let trained = rl::cimrl::train::train(cfg, &priors_for, Some(path), Some(ctx.progress.as_ref()), None)?;
-        let curve = write_rl_artifacts(path, &trained, &rl::cimrl::train::CURVE_PLOT, cfg, &Self::key(cfg))?;
+        let sidecars = cimrl_calibration_sidecar(cfg, &trained.net, path, priors_for(), ctx.progress.as_ref())?;
+        let curve = write_rl_artifacts(path, &trained, &rl::cimrl::train::CURVE_PLOT, cfg, &Self::key(cfg), sidecars)?;
         let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))
     }
@@ -603,7 +604,7 @@ impl Learned for Sac {
     ) -> Result<(Self::Model, String), LearnError> {
         let started = Instant::now();
         let trained = rl::sac::train::train(cfg, Some(path), Some(ctx.progress.as_ref()), None)?;
-        let curve = write_rl_artifacts(path, &trained, &rl::sac::train::CURVE_PLOT, cfg, &Self::key(cfg))?;
+        let curve = write_rl_artifacts(path, &trained, &rl::sac::train::CURVE_PLOT, cfg, &Self::key(cfg), Vec::new())?;
         let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))
     }
@@ -622,14 +623,48 @@ fn load_rl<N: burn::prelude::Module>(shape: N, path: &Path, prefix: &str) -> Res
     Ok((net, format!("{prefix}: reused {}", path.display())))
 }
 
+/// The risk calibration of a trained CIMRL network (`rl::cimrl::
+/// calibration`) as the sidecar written beside `checkpoint` (none with
+/// `calib_scenes: 0`), its summary on `progress`.
+pub fn cimrl_calibration_sidecar(
+    cfg: &rl::cimrl::CimrlConfig,
+    net: &rl::cimrl::model::CimrlNet,
+    checkpoint: &Path,
+    priors: rl::candidates::Priors,
+    progress: &dyn crate::progress::ProgressSink,
+) -> Result<Vec<(PathBuf, Vec<u8>)>, LearnError> {
+    if cfg.calib_scenes == 0 {
+        return Ok(Vec::new());
+    }
+    let scenes = cfg.scene_set()?.calibration_scenes(cfg.calib_scenes);
+    let policy = rl::cimrl::CimrlPolicy::new(net.clone(), cfg.clone(), priors);
+    let calib = rl::cimrl::calibration::calibrate(&policy, &scenes, harness_core::SimConfig::default())?;
+    progress.line(&format!(
+        "cimrl: risk calibration on {} held-out scenes: ECE {:.3}, AUROC {}",
+        calib.scenes,
+        calib.ece,
+        calib.auroc.map_or("n/a".into(), |a| format!("{a:.3}"))
+    ));
+    let json = serde_json::to_vec_pretty(&calib).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+    Ok(vec![(calibration_path(checkpoint), json)])
+}
+
+/// Where the risk calibration of a CIMRL checkpoint lives
+/// (`cimrl-<key>.calib.json` beside `cimrl-<key>.bpk`).
+pub fn calibration_path(checkpoint: &Path) -> PathBuf {
+    checkpoint.with_extension("calib.json")
+}
+
 /// An RL training's artifacts: the config sidecar (config and key), the
-/// learning curve (CSV, PNG), then the checkpoint; returns the CSV path.
+/// learning curve (CSV, PNG), `extra` sidecars (path, bytes), then the
+/// checkpoint; returns the CSV path.
 pub fn write_rl_artifacts<N: burn::prelude::Module>(
     path: &Path,
     trained: &rl::nn::Trained<N>,
     plot: &rl::nn::CurvePlot,
     config: &impl serde::Serialize,
     key: &str,
+    extra: Vec<(PathBuf, Vec<u8>)>,
 ) -> Result<PathBuf, LearnError> {
     let csv = path.with_extension("curve.csv");
     trained
@@ -642,7 +677,10 @@ pub fn write_rl_artifacts<N: burn::prelude::Module>(
         sidecars: vec![
             (path.with_extension("json"), json),
             (csv.clone(), trained.curve.csv().into_bytes()),
-        ],
+        ]
+        .into_iter()
+        .chain(extra)
+        .collect(),
         checkpoint_bytes: rl::nn::module_bytes(&trained.net)?,
     }
     .write()?;

@@ -31,7 +31,7 @@ pub use readback::records_from_parquet;
 pub use render::{
     Format, StatJson, SummaryJson, load_summary_json, markdown, render_table, render_tables, summary_json, terminal,
 };
-pub use spec::{GateCheck, GateSpec, SpecError, TableKind, TableSpec, validate_gates};
+pub use spec::{GateCheck, GateSpec, SpecError, TableKind, TableSpec, TradeoffSpec, validate_gates};
 pub use summary::{
     AgentSummary, Interval, MeanStat, Metric, MetricKind, MetricStat, RateStat, RelativeRow, RelativeTable, Stat,
     SummaryTable, Z95, wilson_interval,

@@ -935,6 +935,7 @@ mod tests {
                 ("cimrl".to_string(), "CIMRL".to_string()),
             ]),
             claims: Vec::new(),
+            tradeoff: None,
         }
     }
 
@@ -950,6 +951,7 @@ mod tests {
                 ("cimrl".to_string(), "CIMRL (BC+Heuristics)".to_string()),
             ]),
             claims: Vec::new(),
+            tradeoff: None,
         }
     }
 
@@ -1074,6 +1076,7 @@ mod tests {
             paper: None,
             paper_rows: BTreeMap::new(),
             claims: Vec::new(),
+            tradeoff: None,
         };
         let text = terminal(&s, &spec).unwrap();
         assert!(text.contains("n/a"), "{text}");

@@ -144,6 +144,24 @@ pub struct TableSpec {
     /// The claims of a `kind: compare` table.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub claims: Vec<ClaimSpec>,
+    /// A summary table's rows placed on a numeric axis: the harness draws
+    /// each of the table's metrics against it (`tradeoff-<table>.png`,
+    /// replicate bands), e.g. collision and stuck against eps_risk.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tradeoff: Option<TradeoffSpec>,
+}
+
+/// The axis of a trade-off plot: its label and each row's position.
+///
+/// ```yaml
+/// tradeoff: { x: eps_risk, points: { cimrl-eps-0.05: 0.05, cimrl-eps-0.1: 0.1 } }
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TradeoffSpec {
+    pub x: String,
+    /// Row name -> its x (sorted by name for determinism; drawn by x).
+    pub points: BTreeMap<String, f64>,
 }
 
 fn unknown_agent(context: String, agent: &str, agents: &[String]) -> SpecError {
@@ -165,6 +183,7 @@ impl TableSpec {
             paper: None,
             paper_rows: BTreeMap::new(),
             claims: Vec::new(),
+            tradeoff: None,
         }
     }
 
@@ -273,6 +292,31 @@ impl TableSpec {
                 table: table(),
                 message: "paper_rows given without paper".into(),
             });
+        }
+        if let Some(t) = &self.tradeoff {
+            if self.kind != TableKind::Summary {
+                return Err(SpecError::Table {
+                    table: table(),
+                    message: "`tradeoff` goes with kind: summary".into(),
+                });
+            }
+            if t.points.len() < 2 || t.x.trim().is_empty() {
+                return Err(SpecError::Table {
+                    table: table(),
+                    message: "`tradeoff` needs an `x` label and at least two `points` (row: value)".into(),
+                });
+            }
+            for (agent, v) in &t.points {
+                if !agents.contains(agent) {
+                    return Err(unknown_agent(format!("table {:?} tradeoff", self.name), agent, agents));
+                }
+                if !v.is_finite() {
+                    return Err(SpecError::Table {
+                        table: table(),
+                        message: format!("tradeoff point {agent} must be a finite number"),
+                    });
+                }
+            }
         }
         if let Some(paper) = self.paper {
             for (agent, row) in &self.paper_rows {
@@ -557,9 +601,33 @@ mod tests {
 
         let wrong_paper = TableSpec {
             paper: Some(PaperTable::Inhouse),
-            ..spec
+            ..spec.clone()
         };
         assert!(wrong_paper.validate(&agents()).is_err());
+
+        // A trade-off axis: known rows, finite values, two points at least,
+        // on a summary table only.
+        let mut t = TableSpec {
+            paper: None,
+            paper_rows: BTreeMap::new(),
+            tradeoff: Some(TradeoffSpec {
+                x: "eps_risk".into(),
+                points: [("bc".to_string(), 0.1), ("cimrl".to_string(), 0.2)].into(),
+            }),
+            ..spec
+        };
+        t.validate(&agents()).unwrap();
+        let with = |f: &dyn Fn(&mut TableSpec)| {
+            let mut u = t.clone();
+            f(&mut u);
+            u.validate(&agents()).unwrap_err().to_string()
+        };
+        assert!(with(&|u| { u.tradeoff.as_mut().unwrap().points.insert("nobody".into(), 0.3); }).contains("nobody"));
+        assert!(with(&|u| { u.tradeoff.as_mut().unwrap().points.insert("bc".into(), f64::NAN); }).contains("finite"));
+        assert!(with(&|u| { u.tradeoff.as_mut().unwrap().points.remove("bc"); }).contains("at least two"));
+        t.kind = TableKind::Relative;
+        t.baseline = Some("bc".into());
+        assert!(t.validate(&agents()).unwrap_err().to_string().contains("kind: summary"));
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! collection (`collect`) and the `harness` command line. It reads every
 //! crate below it and nothing reads it.
 
+pub mod calibration;
 pub mod collect;
 pub mod curves;
 pub mod outdir;
@@ -14,6 +15,7 @@ pub mod shard;
 pub mod suite;
 pub mod sweep;
 pub mod trace;
+pub mod tradeoff;
 
 pub use harness_learn::BuildMode;
 pub use output::{RunOutputs, Visuals, write_outputs, write_run};

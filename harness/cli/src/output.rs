@@ -148,6 +148,12 @@ pub fn write_run(suite: &Suite, records: &[EpisodeRecord], out_dir: &Path, visua
         out.add(&name)?;
     }
     md.push_str(&curve_md);
+    let (tradeoff_files, tradeoff_md) = crate::tradeoff::write_tradeoffs(suite, &summary, out.staging())?;
+    for name in tradeoff_files {
+        out.add(&name)?;
+    }
+    md.push_str(&tradeoff_md);
+    md.push_str(&crate::calibration::calibration_markdown(suite));
     let recordings = match visuals.record {
         Some(mode) => {
             let r = crate::trace::record_episodes(suite, records, mode, out.staging())?;

@@ -276,21 +276,56 @@ impl<'a> Env<'a> {
 }
 
 /// Held-out evaluation of a deterministic policy, as SAC and CIMRL plot
-/// it during training: (collision rate, offroad rate, mean progress ratio
-/// capped at 2; a scene without a progress ratio counts as 1), in chunks
-/// of 8 scenes on rayon, agent RNG streams as the suite runner derives
-/// them.
-pub fn evaluate(agent: &dyn Agent, scenes: &[Scene], sim: SimConfig, seed: u64) -> Result<(f64, f64, f64), LearnError> {
+/// it during training and choose the network they keep by.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EvalStats {
+    pub collision: f64,
+    pub offroad: f64,
+    /// Mean progress ratio, capped at 2 (1 where there is none).
+    pub progress: f64,
+    /// Mean log ADE, m (the suite's table metric).
+    pub log_ade: f64,
+    /// Share of episodes that end stuck (the in-house table's metric;
+    /// not part of `validation_score`).
+    pub stuck: f64,
+}
+
+impl EvalStats {
+    /// The stand-in of an iteration without an evaluation.
+    pub const NONE: EvalStats = EvalStats {
+        collision: f64::NAN,
+        offroad: f64::NAN,
+        progress: f64::NAN,
+        log_ade: f64::NAN,
+        stuck: f64::NAN,
+    };
+}
+
+/// The held-out score both RL trainers minimise when they keep their best
+/// evaluated network: collision rate + offroad rate + 0.05 per metre of
+/// log ADE (1 m of ADE weighs as 5 points of collision), the three numbers
+/// of the paper's Waymax table.
+pub fn validation_score(e: &EvalStats) -> f64 {
+    e.collision + e.offroad + 0.05 * e.log_ade
+}
+
+/// `evaluate_episodes` summarised: chunks of 8 scenes on rayon, agent RNG
+/// streams as the suite runner derives them.
+pub fn evaluate(agent: &dyn Agent, scenes: &[Scene], sim: SimConfig, seed: u64) -> Result<EvalStats, LearnError> {
     let all = evaluate_episodes(agent, scenes, sim, seed)?;
     let n = all.len().max(1) as f64;
-    Ok((
-        all.iter().filter(|m| m.collision).count() as f64 / n,
-        all.iter().filter(|m| m.offroad).count() as f64 / n,
-        all.iter()
+    let ade: Vec<f64> = all.iter().filter_map(|m| m.log_ade).collect();
+    Ok(EvalStats {
+        collision: all.iter().filter(|m| m.collision).count() as f64 / n,
+        offroad: all.iter().filter(|m| m.offroad).count() as f64 / n,
+        progress: all
+            .iter()
             .map(|m| m.progress_ratio.unwrap_or(1.0).min(2.0))
             .sum::<f64>()
             / n,
-    ))
+        log_ade: ade.iter().sum::<f64>() / ade.len().max(1) as f64,
+        stuck: all.iter().filter(|m| m.stuck == Some(true)).count() as f64 / n,
+    })
 }
 
 /// The episode metrics of `agent` on `scenes` in scene order (what

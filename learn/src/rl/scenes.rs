@@ -149,6 +149,23 @@ impl SceneSet {
             Source::Recorded { eval, .. } => eval.clone(),
         }
     }
+
+    /// `n` more held-out scenes, for measurements that must not reuse the
+    /// scenes a trainer chose its network on (CIMRL's risk calibration):
+    /// the procedural indices after the evaluation ones. Recorded data has
+    /// no third split, so it gives its evaluation scenes.
+    pub fn calibration_scenes(&self, n: u64) -> Vec<Scene> {
+        match &self.source {
+            Source::Procedural {
+                params,
+                seed,
+                eval_scenes,
+            } => (0..n)
+                .map(|i| generate_scene(params, *seed, self.len() + eval_scenes + i))
+                .collect(),
+            Source::Recorded { eval, .. } => eval.clone(),
+        }
+    }
 }
 
 /// The part of a checkpoint key that stands for `data`: the selection
@@ -178,6 +195,8 @@ mod tests {
         assert_eq!(set.train_scene(4).scene.id, generate_scene(&p, 5, 1).id);
         let eval: Vec<String> = set.eval_scenes().into_iter().map(|s| s.id).collect();
         assert_eq!(eval, vec![generate_scene(&p, 5, 3).id, generate_scene(&p, 5, 4).id]);
+        let calib: Vec<String> = set.calibration_scenes(2).into_iter().map(|s| s.id).collect();
+        assert_eq!(calib, vec![generate_scene(&p, 5, 5).id, generate_scene(&p, 5, 6).id]);
     }
 
     #[test]

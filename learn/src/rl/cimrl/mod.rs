@@ -9,6 +9,7 @@
 //! agent (`CimrlAgent`, kind `cimrl`); training is in `train`, the
 //! network in `model`, the equations in `super::targets`.
 
+pub mod calibration;
 pub mod model;
 pub mod train;
 
@@ -48,8 +49,13 @@ pub struct CimrlConfig {
     pub seed: u64,
     /// Procedural training scenes (scene indices 0..scenes of `scene_seed`).
     pub scenes: u64,
-    /// Held-out evaluation scenes (indices after the training ones).
+    /// Held-out evaluation scenes (indices after the training ones): the
+    /// learning curve and, with `select_best`, the network kept.
     pub eval_scenes: u64,
+    /// Held-out scenes of the risk calibration written beside the
+    /// checkpoint (procedural indices after the evaluation ones; recorded
+    /// data uses its evaluation scenes). 0 skips it.
+    pub calib_scenes: u64,
     /// Seed of the procedural scenes (keep it away from the suites' seeds).
     pub scene_seed: u64,
     pub procedural: ProceduralParams,
@@ -75,6 +81,13 @@ pub struct CimrlConfig {
     pub buffer_episodes: usize,
     /// Random-policy collection iterations before learning starts.
     pub warmup_iterations: usize,
+    /// After the warm-up, the probability that a collection decision takes
+    /// a uniformly drawn candidate instead of the combined policy's: every
+    /// candidate family (the lattice ones the policy rarely takes too)
+    /// stays in the buffer for the whole run, so Q_risk does not drift on
+    /// them once the warm-up episodes have left it. Tree Backup targets
+    /// are off-policy, so these decisions train both critics.
+    pub explore_rate: f64,
     pub lr: f64,
     pub gamma_task: f64,
     pub gamma_risk: f64,
@@ -90,6 +103,10 @@ pub struct CimrlConfig {
     pub prior_weight: f64,
     /// Probability standing for candidates the prior gives none (lattice).
     pub prior_floor: f64,
+    /// Weight of the rule's cost in the task logits (`model::Heads::
+    /// prior_logits`): with w > 0 the task policy starts at heuristic-best's
+    /// choice over the whole candidate set; 0 (the default) leaves it out.
+    pub rule_prior_weight: f64,
     /// Target entropy of both policies = ratio * ln |A(s)|.
     pub target_entropy_ratio: f64,
     pub initial_alpha: f64,
@@ -100,11 +117,17 @@ pub struct CimrlConfig {
     /// alone over every candidate (ablation).
     pub recovery: bool,
     pub risk_data: RiskData,
-    /// Weight of the violating rows in the risk loss (they are rare: a few
-    /// per batch of hundreds).
+    /// Weight of the violating rows in the risk loss. 1 (the default)
+    /// keeps Q_risk a discounted violation probability that eps_risk is
+    /// read against; w > 1 learns the rare violations faster but biases
+    /// Q_risk up (for a binary target the weighted least-squares value is
+    /// w p / (w p + 1 - p), about w times p at low risk): cimrl-6 used 10.
     pub violation_weight: f64,
     /// Iterations between held-out evaluations (learning-curve points).
     pub eval_every: usize,
+    /// Keep the evaluated network with the best held-out
+    /// `rl::env::validation_score` (SAC's rule), not the last one.
+    pub select_best: bool,
     /// Iterations between resumable checkpoints.
     pub checkpoint_every: usize,
     /// Groups of whole episodes an update's batch is split into, each
@@ -123,7 +146,8 @@ impl Default for CimrlConfig {
         Self {
             seed: 11,
             scenes: 320,
-            eval_scenes: 48,
+            eval_scenes: 96,
+            calib_scenes: 96,
             scene_seed: 9001,
             procedural: ProceduralParams::default(),
             data: None,
@@ -144,6 +168,7 @@ impl Default for CimrlConfig {
             batch_episodes: 12,
             buffer_episodes: 1500,
             warmup_iterations: 2,
+            explore_rate: 0.1,
             lr: 1e-3,
             gamma_task: 0.9,
             gamma_risk: 0.8,
@@ -154,14 +179,16 @@ impl Default for CimrlConfig {
             q_risk_init: 0.02,
             prior_weight: 2.0,
             prior_floor: 0.005,
+            rule_prior_weight: 0.0,
             target_entropy_ratio: 0.4,
             initial_alpha: 0.05,
             alpha_lr: 0.01,
             tree_backup: true,
             recovery: true,
             risk_data: RiskData::All,
-            violation_weight: 10.0,
+            violation_weight: 1.0,
             eval_every: 5,
+            select_best: true,
             checkpoint_every: 5,
             update_shards: 1,
             reward: RewardConfig::default(),
@@ -195,6 +222,9 @@ impl CimrlConfig {
         if !(self.eps_risk.is_finite() && self.eps_risk >= 0.0) {
             return Err(ConfigError::Rule("eps_risk must be >= 0"));
         }
+        if !(0.0..=1.0).contains(&self.explore_rate) {
+            return Err(ConfigError::Rule("explore_rate must be in [0, 1]"));
+        }
         if !(unit(self.lr) && unit(self.polyak.min(0.999)) && self.polyak > 0.0 && self.polyak <= 1.0) {
             return Err(ConfigError::Rule("lr in (0, 1), polyak in (0, 1]"));
         }
@@ -203,10 +233,12 @@ impl CimrlConfig {
         }
         if !(self.prior_weight.is_finite()
             && self.prior_weight >= 0.0
+            && self.rule_prior_weight.is_finite()
+            && self.rule_prior_weight >= 0.0
             && self.prior_floor > 0.0
             && self.prior_floor < 1.0)
         {
-            return Err(ConfigError::Rule("prior_weight >= 0, prior_floor in (0, 1)"));
+            return Err(ConfigError::Rule("prior_weight >= 0, rule_prior_weight >= 0, prior_floor in (0, 1)"));
         }
         if !(self.suppress_tau >= 0.0 && self.suppress_rho > 0.0 && self.q_risk_init > 0.0) {
             return Err(ConfigError::Rule(
@@ -261,6 +293,7 @@ impl CimrlConfig {
             q_risk_init: self.q_risk_init,
             prior_weight: self.prior_weight,
             prior_floor: self.prior_floor,
+            rule_weight: self.rule_prior_weight,
         }
     }
 

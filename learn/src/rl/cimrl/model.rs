@@ -21,7 +21,7 @@
 //! State as `BcInput` (batch `B`); candidates `[B, N, CAND_DIM]` and their
 //! mask `[B, N]` (1 real, 0 padding). Outputs `[B, N]` each.
 
-use super::super::candidates::{CAND_DIM, PROB_FEATURE};
+use super::super::candidates::{CAND_DIM, PROB_FEATURE, RULE_FEATURES};
 use super::super::nn::{FusedState, StateEncoder, init};
 use crate::bc::model::{BcInput, EncodedBatch};
 use crate::encoding::EncoderConfig;
@@ -42,6 +42,9 @@ pub struct CimrlNetConfig {
     pub prior_weight: f64,
     /// The probability standing for candidates without one (the lattice).
     pub prior_floor: f64,
+    /// Weight of the rule's cost (heuristic-best's, candidate feature
+    /// `RULE_FEATURES + 7`) subtracted from the task logits (0 = none).
+    pub rule_weight: f64,
 }
 
 #[derive(Module, Debug)]
@@ -57,6 +60,7 @@ pub struct CimrlNet {
     risk_bias: f64,
     prior_weight: f64,
     prior_floor: f64,
+    rule_weight: f64,
 }
 
 /// The four per-candidate outputs.
@@ -106,6 +110,7 @@ impl CimrlNetConfig {
             r_max: self.r_max,
             prior_weight: self.prior_weight,
             prior_floor: self.prior_floor,
+            rule_weight: self.rule_weight,
             // softplus(b) = q  <=>  b = ln(e^q - 1)
             risk_bias: q.exp_m1().ln(),
         }
@@ -133,6 +138,7 @@ impl CimrlNet {
             risk_bias: self.risk_bias,
             prior_weight: self.prior_weight,
             prior_floor: self.prior_floor,
+            rule_weight: self.rule_weight,
         }
     }
 
@@ -179,6 +185,7 @@ struct Heads {
     risk_bias: f64,
     prior_weight: f64,
     prior_floor: f64,
+    rule_weight: f64,
 }
 
 impl Heads {
@@ -204,17 +211,30 @@ impl Heads {
     /// starts at the prior (an untrained network's logits are near 0) and
     /// learns a residual over it, which is how CIMRL starts from BC's
     /// choice instead of a uniform draw over the candidates.
+    ///
+    /// With `rule_weight` w > 0, `- w * tanh(cost / 300)` of the rule's
+    /// cost is added too: the rule's Boltzmann preference over every
+    /// candidate (tanh is monotone, so the most preferred candidate is the
+    /// rule's lowest-cost one), and the task policy starts at the rule's
+    /// choice over the whole set and learns a residual over it.
     fn prior_logits(&self, cands: &Tensor<3>) -> Option<Tensor<2>> {
-        if self.prior_weight == 0.0 {
+        if self.prior_weight == 0.0 && self.rule_weight == 0.0 {
             return None;
         }
         let [b, n, _] = cands.dims();
         let col = |k: usize| cands.clone().slice([0..b, 0..n, k..k + 1]).reshape([b, n]);
-        let (p, is_bc) = (col(PROB_FEATURE), col(PROB_FEATURE + 1));
-        let floor = self.prior_floor.max(1e-6);
-        let ln_p = p.clamp_min(floor).log();
-        let mixed = ln_p.clone() * is_bc.clone() + is_bc.neg().add_scalar(1.0).mul_scalar(floor.ln());
-        Some(mixed.mul_scalar(self.prior_weight))
+        let bc = (self.prior_weight != 0.0).then(|| {
+            let (p, is_bc) = (col(PROB_FEATURE), col(PROB_FEATURE + 1));
+            let floor = self.prior_floor.max(1e-6);
+            let ln_p = p.clamp_min(floor).log();
+            let mixed = ln_p.clone() * is_bc.clone() + is_bc.neg().add_scalar(1.0).mul_scalar(floor.ln());
+            mixed.mul_scalar(self.prior_weight)
+        });
+        let rule = (self.rule_weight != 0.0).then(|| col(RULE_FEATURES + 7).mul_scalar(-self.rule_weight));
+        match (bc, rule) {
+            (Some(a), Some(r)) => Some(a + r),
+            (a, r) => a.or(r),
+        }
     }
 }
 
@@ -305,6 +325,7 @@ mod tests {
             q_risk_init: 0.05,
             prior_weight: 0.0,
             prior_floor: 0.02,
+            rule_weight: 0.0,
         };
         (cfg.init(3, &Device::flex()), cfg)
     }
@@ -361,6 +382,7 @@ mod tests {
             q_risk_init: 0.02,
             prior_weight: 2.0,
             prior_floor: 0.005,
+            rule_weight: 30.0,
         };
         let net = cfg.init(4, &d);
         let fused = net.fused();

@@ -63,7 +63,7 @@ use crate::rl::scenes::{PreparedScene, SceneSet};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use harness_core::rng::{HarnessRng, derive_rng, mix, rng_from_seed};
-use harness_core::{Action, Agent, BicycleAction, Scene, SimConfig};
+use harness_core::{Action, BicycleAction, Scene, SimConfig};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -257,36 +257,7 @@ pub fn collect(
     Ok((per_episode.into_iter().flatten().collect(), stats))
 }
 
-/// Held-out evaluation of the deterministic policy as the learning curve
-/// plots it.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct EvalStats {
-    pub collision: f64,
-    pub offroad: f64,
-    /// Mean progress ratio, capped at 2 (1 where there is none).
-    pub progress: f64,
-    /// Mean log ADE, m (the suite's table metric, which `rl::env::evaluate`
-    /// does not report).
-    pub log_ade: f64,
-}
-
-/// `rl::env::evaluate` plus the log ADE: chunks of 8 scenes on rayon, agent
-/// RNG streams as the suite runner derives them.
-pub fn evaluate(agent: &dyn Agent, scenes: &[Scene], sim: SimConfig, seed: u64) -> Result<EvalStats, LearnError> {
-    let all = crate::rl::env::evaluate_episodes(agent, scenes, sim, seed)?;
-    let n = all.len().max(1) as f64;
-    let ade: Vec<f64> = all.iter().filter_map(|m| m.log_ade).collect();
-    Ok(EvalStats {
-        collision: all.iter().filter(|m| m.collision).count() as f64 / n,
-        offroad: all.iter().filter(|m| m.offroad).count() as f64 / n,
-        progress: all
-            .iter()
-            .map(|m| m.progress_ratio.unwrap_or(1.0).min(2.0))
-            .sum::<f64>()
-            / n,
-        log_ade: ade.iter().sum::<f64>() / ade.len().max(1) as f64,
-    })
-}
+pub use crate::rl::env::{EvalStats, evaluate, validation_score};
 
 /// Adam on one scalar (the log temperature); its state is small enough to
 /// live in the partial checkpoint.
@@ -362,13 +333,6 @@ struct PartialMeta {
     /// Validation score and iteration of the best evaluated network (its
     /// weights in `<stem>.partial.best.bpk`).
     best: Option<(f64, usize)>,
-}
-
-/// The held-out score `select_best` minimises: collision rate + offroad
-/// rate + 0.05 per metre of log ADE (1 m of ADE weighs as 5 points of
-/// collision), the three numbers of the paper's Waymax table.
-pub fn validation_score(e: &EvalStats) -> f64 {
-    e.collision + e.offroad + 0.05 * e.log_ade
 }
 
 pub const CURVE_COLUMNS: &[&str] = &[
@@ -940,12 +904,7 @@ pub fn train(
             tr.consider_best(&nets, &e);
             e
         } else {
-            EvalStats {
-                collision: f64::NAN,
-                offroad: f64::NAN,
-                progress: f64::NAN,
-                log_ade: f64::NAN,
-            }
+            EvalStats::NONE
         };
         tr.curve.push(vec![
             tr.iteration as f64,

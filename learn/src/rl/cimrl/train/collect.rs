@@ -20,14 +20,15 @@ fn sample(p: &[f64], rng: &mut HarnessRng) -> usize {
 }
 
 /// Episodes of the combined policy (sampling) on `scenes`, one per scene,
-/// in lock-step batches. `uniform` replaces the policy by a uniform draw
-/// over the candidates (warm-up).
+/// in lock-step batches. With probability `explore_rate` a decision takes
+/// a uniform draw over the candidates instead (1 = every decision: the
+/// warm-up; `CimrlConfig::explore_rate` after it).
 pub fn collect(
     policy: &CimrlPolicy,
     scenes: &[Arc<PreparedScene>],
     rngs: &mut [HarnessRng],
     sim: SimConfig,
-    uniform: bool,
+    explore_rate: f64,
 ) -> Result<Vec<StoredEpisode>, LearnError> {
     let cfg = &policy.cfg;
     let mut envs: Vec<Env> = scenes
@@ -57,9 +58,11 @@ pub fn collect(
         for (s, &k) in scored.into_iter().zip(&live) {
             let n = s.candidates.len();
             let (acting, pi) = s.policy(cfg.eps_risk, cfg.recovery);
+            let explore =
+                explore_rate >= 1.0 || (explore_rate > 0.0 && harness_core::rng::unit_f64(&mut rngs[k]) < explore_rate);
             let a = if n == 0 {
                 0
-            } else if uniform {
+            } else if explore {
                 (rngs[k].next_u64() % n as u64) as usize
             } else {
                 sample(&pi, &mut rngs[k])
@@ -138,7 +141,11 @@ pub fn collect_chunks(
     chunks: &[usize],
 ) -> Result<Vec<StoredEpisode>, LearnError> {
     let cfg = &policy.cfg;
-    let uniform = iteration < cfg.warmup_iterations;
+    let explore_rate = if iteration < cfg.warmup_iterations {
+        1.0
+    } else {
+        cfg.explore_rate
+    };
     let seed = cfg.seed;
     let sim = SimConfig::default();
     let per_chunk: Result<Vec<Vec<StoredEpisode>>, LearnError> = chunks
@@ -155,7 +162,7 @@ pub fn collect_chunks(
             // prior's encoding and CIMRL's); pinned while the chunk runs,
             // a map is compared with the index cache's copy once.
             let maps: Vec<&[harness_core::MapPolyline]> = scenes.iter().map(|p| p.scene.map.as_slice()).collect();
-            crate::encoding::with_pinned_maps(&maps, || collect(policy, &scenes, &mut rngs, sim, uniform))
+            crate::encoding::with_pinned_maps(&maps, || collect(policy, &scenes, &mut rngs, sim, explore_rate))
         })
         .collect();
     Ok(per_chunk?.into_iter().flatten().collect())

@@ -6,7 +6,7 @@ use super::{StoredEpisode, Trained, Trainer, UpdateStats};
 use crate::LearnError;
 use crate::rl::candidates::Priors;
 use crate::rl::cimrl::{CimrlAgent, CimrlConfig, CimrlPolicy};
-use crate::rl::env::evaluate;
+use crate::rl::env::{EvalStats, evaluate, validation_score};
 use crate::rl::nn::{load_module, module_bytes};
 use crate::rl::targets::{Acting, EpisodeEnd};
 use burn::optim::{AdamConfig, ModuleOptimizer};
@@ -34,7 +34,7 @@ pub struct IterationReport {
 /// episodes they send back. Both go through `ingest_and_update`, so given
 /// the same episodes the two produce the same bytes.
 pub struct Learner {
-    tr: Trainer,
+    pub(super) tr: Trainer,
     optim: ModuleOptimizer,
     batch_rng: HarnessRng,
     eval_scenes: Vec<Scene>,
@@ -183,11 +183,17 @@ impl Learner {
             last.risk_others = mean(&seen_o);
         }
         tr.iteration += 1;
-        let (ec, eo, ep) = if tr.iteration % cfg.eval_every == 0 || tr.iteration == cfg.iterations {
-            let agent = CimrlAgent::new("cimrl", CimrlPolicy::new(tr.online.valid(), cfg.clone(), priors_for()));
-            evaluate(&agent, &self.eval_scenes, tr.sim(), cfg.seed)?
+        let (e, score) = if tr.iteration % cfg.eval_every == 0 || tr.iteration == cfg.iterations {
+            let net = tr.online.valid();
+            let agent = CimrlAgent::new("cimrl", CimrlPolicy::new(net.clone(), cfg.clone(), priors_for()));
+            let e = evaluate(&agent, &self.eval_scenes, tr.sim(), cfg.seed)?;
+            let score = validation_score(&e);
+            if score.is_finite() && tr.best.as_ref().is_none_or(|(b, _, _)| score < *b) {
+                tr.best = Some((score, tr.iteration, net));
+            }
+            (e, score)
         } else {
-            (f64::NAN, f64::NAN, f64::NAN)
+            (EvalStats::NONE, f64::NAN)
         };
         tr.curve.push(vec![
             tr.iteration as f64,
@@ -201,9 +207,12 @@ impl Learner {
             last.risk,
             tr.log_alpha_task.exp(),
             tr.log_alpha_recov.exp(),
-            ec,
-            eo,
-            ep,
+            e.collision,
+            e.offroad,
+            e.progress,
+            e.log_ade,
+            e.stuck,
+            score,
             last.risk_violations,
             last.risk_others,
         ]);
@@ -215,7 +224,7 @@ impl Learner {
             train_reward,
             train_collision,
             recovery_share: recov,
-            eval_collision: ec,
+            eval_collision: e.collision,
         })
     }
 
@@ -228,16 +237,31 @@ impl Learner {
         }
     }
 
-    /// The result; removes the partial checkpoint when training is done.
+    /// (validation score, iteration) of the network `finish` keeps when
+    /// `select_best` keeps the best evaluated one.
+    pub fn kept(&self) -> Option<(f64, usize)> {
+        match &self.tr.best {
+            Some((score, iteration, _)) if self.tr.cfg.select_best => Some((*score, *iteration)),
+            _ => None,
+        }
+    }
+
+    /// The result (the best evaluated network with `select_best`, else the
+    /// last); removes the partial checkpoint when training is done.
     pub fn finish(self) -> Trained {
-        let tr = self.tr;
+        let mut tr = self.tr;
         if let Some(p) = &self.checkpoint
             && tr.iteration >= tr.cfg.iterations
         {
             Trainer::partial_files(p).remove();
+            let _ = std::fs::remove_file(Trainer::best_file(p));
         }
+        let net = match tr.best.take() {
+            Some((_, _, net)) if tr.cfg.select_best => net,
+            _ => tr.online.valid(),
+        };
         Trained {
-            net: tr.online.valid(),
+            net,
             curve: tr.curve,
             env_steps: tr.env_steps,
             updates: tr.updates,

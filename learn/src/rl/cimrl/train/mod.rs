@@ -69,7 +69,12 @@ use std::time::Instant;
 ///
 /// cimrl-6: the candidate features gain the 8 terms heuristic-best scores
 /// (`candidates::rule_features`, width 25 -> 33).
-pub const CODE_VERSION: &str = "cimrl-6";
+///
+/// cimrl-7: exploration after the warm-up (`explore_rate`), the best
+/// held-out network kept (`select_best`, 96 evaluation scenes), the risk
+/// loss unweighted by default (`violation_weight` 1) and the calibration
+/// rollouts.
+pub const CODE_VERSION: &str = "cimrl-7";
 
 /// One stored decision.
 #[derive(Clone, Debug)]
@@ -127,6 +132,9 @@ pub struct Trainer {
     pub iteration: usize,
     pub curve: Curve,
     pub buffer: std::collections::VecDeque<StoredEpisode>,
+    /// The best evaluated network so far: (validation score, iteration
+    /// after which it was evaluated, weights).
+    pub best: Option<(f64, usize, CimrlNet)>,
     pub env_steps: u64,
     pub updates: u64,
     pub collect_secs: f64,
@@ -150,6 +158,9 @@ pub const CURVE_COLUMNS: &[&str] = &[
     "eval_collision",
     "eval_offroad",
     "eval_progress",
+    "eval_log_ade",
+    "eval_stuck",
+    "eval_score",
     "risk_on_violations",
     "risk_on_others",
 ];
@@ -172,6 +183,7 @@ impl Trainer {
             iteration: 0,
             curve: Curve::new(CURVE_COLUMNS),
             buffer: Default::default(),
+            best: None,
             env_steps: 0,
             updates: 0,
             collect_secs: 0.0,
@@ -249,6 +261,13 @@ pub fn train(
         }
     }
     bar.finish_and_clear();
+    if let (Some(sink), Some((score, iteration))) = (progress, learner.kept())
+        && learner.done()
+    {
+        sink.line(&format!(
+            "cimrl: keeping the network of iteration {iteration} (validation score {score:.3})"
+        ));
+    }
     Ok(learner.finish())
 }
 

@@ -19,6 +19,9 @@ struct PartialMeta {
     curve: Curve,
     env_steps: u64,
     updates: u64,
+    /// Validation score and iteration of the best evaluated network (its
+    /// weights in `<stem>.partial.best.bpk`).
+    best: Option<(f64, usize)>,
 }
 
 impl Trainer {
@@ -26,7 +29,17 @@ impl Trainer {
         PartialFiles::beside(final_path, "online")
     }
 
+    pub(super) fn best_file(final_path: &Path) -> std::path::PathBuf {
+        let base = final_path.with_extension("").to_string_lossy().to_string();
+        format!("{base}.partial.best.bpk").into()
+    }
+
     pub(super) fn save_partial(&self, final_path: &Path) -> Result<(), LearnError> {
+        // The best network first: the metadata that points at it is the
+        // last file written, so a crash in between leaves the older pair.
+        if let Some((_, _, net)) = &self.best {
+            crate::bc::train::write_atomic(&Self::best_file(final_path), &crate::rl::nn::module_bytes(net)?)?;
+        }
         let m = PartialMeta {
             iteration: self.iteration,
             log_alpha_task: self.log_alpha_task,
@@ -34,6 +47,7 @@ impl Trainer {
             curve: self.curve.clone(),
             env_steps: self.env_steps,
             updates: self.updates,
+            best: self.best.as_ref().map(|(s, i, _)| (*s, *i)),
         };
         Self::partial_files(final_path).save(&self.online.valid(), &self.target, &m)
     }
@@ -52,6 +66,12 @@ impl Trainer {
         self.curve = m.curve;
         self.env_steps = m.env_steps;
         self.updates = m.updates;
+        if let Some((score, iteration)) = m.best {
+            let path = Self::best_file(final_path);
+            let bytes = harness_core::fsio::read_bounded(&path, harness_core::fsio::MAX_CHECKPOINT_BYTES)
+                .map_err(|source| LearnError::Io { path, source })?;
+            self.best = Some((score, iteration, load_module(net.init(0, &Device::flex()), bytes)?));
+        }
         Ok(true)
     }
 }

@@ -87,7 +87,7 @@ fn collected_episodes_are_whole_and_well_formed() {
         .map(|i| Arc::new(PreparedScene::new(generate_scene(&cfg.procedural, 3, i))))
         .collect();
     let mut rngs: Vec<HarnessRng> = scenes.iter().map(|p| derive_rng(1, &p.scene.id, 0, "t")).collect();
-    let eps = collect(&policy, &scenes, &mut rngs, SimConfig::default(), false).unwrap();
+    let eps = collect(&policy, &scenes, &mut rngs, SimConfig::default(), 0.0).unwrap();
     assert_eq!(eps.len(), 4);
     for e in &eps {
         match e.end {
@@ -294,4 +294,47 @@ fn a_sharded_update_is_the_same_step_and_independent_of_threads() {
         2,
     );
     assert_eq!(d1, d1b);
+}
+
+#[test]
+fn select_best_keeps_the_evaluated_network_with_the_lowest_validation_score() {
+    let cfg = CimrlConfig {
+        iterations: 4,
+        eval_every: 1,
+        ..tiny()
+    };
+    let mut learner = Learner::new(&cfg, None).unwrap();
+    let mut evaluated = Vec::new();
+    while !learner.done() {
+        let it = learner.iteration();
+        let eps = learner.collect_local(&|| priors(&cfg)).unwrap();
+        learner.ingest_and_update(it, eps, &|| priors(&cfg)).unwrap();
+        evaluated.push(digest(&learner.tr.online.valid()));
+    }
+    let score_col = CURVE_COLUMNS.iter().position(|c| *c == "eval_score").unwrap();
+    let scores: Vec<f64> = learner.tr.curve.rows.iter().map(|r| r[score_col].unwrap()).collect();
+    let best = (0..scores.len()).fold(0, |b, i| if scores[i] < scores[b] { i } else { b });
+    let (score, iteration) = learner.kept().unwrap();
+    assert_eq!((score, iteration), (scores[best], best + 1), "{scores:?}");
+    let trained = learner.finish();
+    assert_eq!(digest(&trained.net), evaluated[best]);
+    // Without select_best the last network is returned.
+    let last = train(&CimrlConfig { select_best: false, ..cfg.clone() }, &|| priors(&cfg), None, None, None).unwrap();
+    assert_eq!(digest(&last.net), evaluated[3]);
+}
+
+#[test]
+fn calibration_rolls_out_every_held_out_scene_and_reads_as_probabilities() {
+    let cfg = tiny();
+    let trained = train(&cfg, &|| priors(&cfg), None, None, None).unwrap();
+    let scenes = cfg.scene_set().unwrap().calibration_scenes(4);
+    let policy = CimrlPolicy::new(trained.net, cfg.clone(), priors(&cfg));
+    let c = crate::rl::cimrl::calibration::calibrate(&policy, &scenes, SimConfig::default()).unwrap();
+    assert_eq!(c.scenes, 4);
+    assert!(c.decisions >= 4, "{c:?}");
+    assert_eq!(c.bins.iter().map(|b| b.decisions).sum::<usize>(), c.decisions);
+    assert!((0.0..=1.0).contains(&c.ece) && (0.0..=1.0).contains(&c.mean_predicted));
+    assert!(c.filter_removed_share + c.recovery_share <= 1.0);
+    let again = crate::rl::cimrl::calibration::calibrate(&policy, &scenes, SimConfig::default()).unwrap();
+    assert_eq!(c, again, "deterministic");
 }

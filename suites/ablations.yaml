@@ -5,7 +5,8 @@
 name: ablations
 description: >
   CIMRL ablations on 400 procedural scenes: no Tree Backup (one-step
-  targets), no suppression, no recovery policy, eps_risk 0.3.
+  targets), no suppression, no recovery policy, eps_risk 0.3 (the
+  shipped 0.05).
 seed: 2024
 scenarios:
   - name: procedural
@@ -18,19 +19,19 @@ agents:
       train: { scenes: 200, seed: 7, steps: 1500, batch: 64, lr: 0.001 }
   - name: cimrl
     kind: cimrl
-    params: { train: { priors: bc_heuristic, iterations: 30 } }
+    params: { train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05 } }
   - name: cimrl-one-step
     kind: cimrl
-    params: { train: { priors: bc_heuristic, iterations: 30, tree_backup: false } }
+    params: { train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05, tree_backup: false } }
   - name: cimrl-no-suppression
     kind: cimrl
-    params: { train: { priors: bc_heuristic, iterations: 30, suppress_tau: 0.0 } }
+    params: { train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05, suppress_tau: 0.0 } }
   - name: cimrl-no-recovery
     kind: cimrl
-    params: { train: { priors: bc_heuristic, iterations: 30, recovery: false } }
+    params: { train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05, recovery: false } }
   - name: cimrl-eps-0.3
     kind: cimrl
-    params: { train: { priors: bc_heuristic, iterations: 30, eps_risk: 0.3 } }
+    params: { train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.3 } }
 tables:
   - name: CIMRL ablations
     kind: summary

@@ -31,7 +31,7 @@ agents:
   - name: cimrl
     kind: cimrl
     params:
-      train: { priors: bc_heuristic, iterations: 30 }
+      train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05 }
   # The in-house rows (suites/inhouse.yaml's BC, trained with blocked lanes
   # among its scenes, and the two CIMRL rows over its candidates).
   - name: bc-inhouse

@@ -28,11 +28,11 @@ agents:
   - name: cimrl
     kind: cimrl
     params:
-      train: { priors: bc_heuristic, iterations: 30 }
+      train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05 }
   - name: cimrl-2shards
     kind: cimrl
     params:
-      train: { priors: bc_heuristic, iterations: 30, update_shards: 2 }
+      train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05, update_shards: 2 }
 tables:
   - name: One pass against two data-parallel groups
     kind: summary

@@ -63,7 +63,7 @@ agents:
   - name: cimrl
     kind: cimrl
     params:
-      train: { priors: bc_heuristic, iterations: 30 }
+      train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05 }
 tables:
   - name: Waymax comparison
     kind: summary

@@ -44,10 +44,23 @@ agents:
   # `--seed 2025`) over 5 training runs (suites/waymax-seeds.yaml):
   # collision 10.70% [7.4, 13.9] -> 6.30% [3.9, 8.9], log ADE 4.09 -> 3.55 m,
   # offroad 0.60 -> 0.50% (heuristic-best there: 3.00%).
+  # cimrl-7 (exploration after the warm-up, the best held-out network kept,
+  # the risk loss unweighted so Q_risk reads a probability) and two settings
+  # chosen on the same validation scenes over 5 runs each, one after the
+  # other (collision / log ADE / offroad, mean of 5 runs):
+  # - cimrl-7 defaults: 6.50% / 3.46 m / 1.85% (explore_rate 0: 6.55% /
+  #   3.47 m / 1.60%, no measurable effect; kept at 0.1 so every candidate
+  #   family stays in the buffer);
+  # - rule_prior_weight 100 (the task policy starts at the rule's choice
+  #   over the whole BC + lattice set): 3.60% / 3.36 m / 0.30% (300: 3.70% /
+  #   3.43 m / 0.15%; 0: 6.50%);
+  # - eps_risk 0.05 (default 0.1): 3.15% / 3.37 m / 0.35%.
+  # (60 iterations at rule 100 / eps 0.1: 3.60% / 3.35 m, the same networks
+  # kept in 4 of 5 runs.) Heuristic-best on these scenes: 3.00% / 7.29 m.
   - name: cimrl
     kind: cimrl
     params:
-      train: { priors: bc_heuristic, iterations: 30 }
+      train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05 }
 tables:
   - name: Waymax comparison
     kind: summary

@@ -120,6 +120,44 @@ fn trajectories_at(scene: &Scene, states: &Trajectories, t: usize) -> Trajectori
     view
 }
 
+/// `trajectories_at` at increasing decision steps, kept up to date: each
+/// `advance` copies only the simulated steps since the last one, so a
+/// whole episode costs one pass over its steps (a view rebuilt from
+/// scratch at every decision made recording quadratic in the log length:
+/// 7,280 steps took 25 s).
+struct DecisionViews {
+    view: Trajectories,
+    upto: usize,
+}
+
+impl DecisionViews {
+    fn new(scene: &Scene, states: &Trajectories) -> Self {
+        Self {
+            view: trajectories_at(scene, states, scene.current_index),
+            upto: scene.current_index,
+        }
+    }
+
+    /// The view at step `t` (>= every earlier `t`).
+    fn advance(&mut self, scene: &Scene, states: &Trajectories, t: usize) -> &Trajectories {
+        let v = &mut self.view;
+        for i in 0..v.num_objects {
+            for k in self.upto + 1..=t.min(v.num_steps.saturating_sub(1)) {
+                let j = v.idx(i, k);
+                v.x[j] = states.x[j];
+                v.y[j] = states.y[j];
+                v.yaw[j] = states.yaw[j];
+                v.vx[j] = states.vx[j];
+                v.vy[j] = states.vy[j];
+                v.valid[j] = states.valid[j];
+            }
+        }
+        debug_assert!(t >= scene.current_index);
+        self.upto = self.upto.max(t);
+        &self.view
+    }
+}
+
 /// Re-simulates one episode of the suite and keeps its whole trace.
 pub fn trace_episode(
     suite: &Suite,
@@ -153,13 +191,14 @@ pub fn trace_episode(
     // Decisions fall every action_repeat steps from the current index.
     let repeat = cfg.action_repeat.max(1);
     let mut decisions = Vec::with_capacity(actions.len());
+    let mut views = DecisionViews::new(&scene, &states);
     for (k, action) in actions.into_iter().enumerate() {
         let step = scene.current_index + k * repeat;
-        let view = trajectories_at(&scene, &states, step);
+        let view = views.advance(&scene, &states, step);
         let obs = Observation {
             scene: &scene,
             geometry: &geo,
-            sim: &view,
+            sim: view,
             step,
             action_repeat: repeat,
         };
@@ -440,4 +479,38 @@ fn html_escape(s: &str) -> String {
         .replace('<', "&lt;")
         .replace('>', "&gt;")
         .replace('"', "&quot;")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use harness_core::synthetic::{SyntheticVehicle, straight_road_scene};
+
+    /// The incremental views are, at every decision step, the view rebuilt
+    /// from scratch (what the agent saw).
+    #[test]
+    fn decision_views_match_the_views_rebuilt_from_scratch() {
+        let v = |lane, x| SyntheticVehicle {
+            lane,
+            x,
+            speed: 8.0,
+            accel: 0.0,
+        };
+        let scene = straight_road_scene(2, 300.0, 1.0, &[v(0, 0.0), v(1, 20.0)]);
+        // A finished episode whose states differ from the log everywhere
+        // after the current index.
+        let mut states = scene.log.clone();
+        for k in 0..states.x.len() {
+            states.x[k] += 0.5 + k as f64 * 1e-3;
+            states.yaw[k] -= 0.01;
+        }
+        let mut views = DecisionViews::new(&scene, &states);
+        for t in (scene.current_index..scene.num_steps()).step_by(5) {
+            let want = trajectories_at(&scene, &states, t);
+            let got = views.advance(&scene, &states, t);
+            assert_eq!(got.x, want.x, "step {t}");
+            assert_eq!(got.yaw, want.yaw, "step {t}");
+            assert_eq!(got.valid, want.valid, "step {t}");
+        }
+    }
 }

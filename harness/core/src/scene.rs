@@ -372,6 +372,14 @@ impl Scene {
                 steps: t,
             });
         }
+        // A closed loop that starts at the log's last step simulates
+        // nothing, and its episode would count as clean.
+        if self.current_index + 1 >= t {
+            return Err(SceneError::NoClosedLoopSteps {
+                current_index: self.current_index,
+                steps: t,
+            });
+        }
         if !self.log.is_valid(self.sdc, self.current_index) {
             return Err(SceneError::SdcInvalidAtCurrentIndex);
         }
@@ -448,6 +456,11 @@ pub enum SceneError {
     SdcOutOfRange { sdc: usize, objects: usize },
     #[error("current index {current_index} beyond {steps} steps")]
     CurrentIndexOutOfRange { current_index: usize, steps: usize },
+    #[error(
+        "the closed loop starts at step {current_index}, the last of the log's {steps} steps: the episode would \
+         simulate no step (and count as clean)"
+    )]
+    NoClosedLoopSteps { current_index: usize, steps: usize },
     #[error("the sdc is not valid at the current index")]
     SdcInvalidAtCurrentIndex,
     #[error("non-finite valid state at object {object}, step {step}")]
@@ -505,5 +518,24 @@ mod tests {
         let mut map = ok.clone();
         map.map[0].points[0] = [1e308, 0.0];
         assert!(matches!(map.validate(), Err(SceneError::MapPointOutOfRange { .. })));
+    }
+
+    /// Reliability item 15: a closed loop starting at the log's last step
+    /// ran zero steps and counted as a clean episode; such a scene is
+    /// refused, one step earlier is still a (one-step) episode.
+    #[test]
+    fn a_scene_without_closed_loop_steps_is_refused() {
+        let mut last = scene();
+        let t = last.log.num_steps;
+        for k in 0..t {
+            let i = last.log.idx(last.sdc, k);
+            last.log.valid[i] = true;
+        }
+        last.current_index = t - 1;
+        let e = last.validate().unwrap_err();
+        assert!(matches!(e, SceneError::NoClosedLoopSteps { .. }), "{e}");
+        assert!(e.to_string().contains("simulate no step"), "{e}");
+        last.current_index = t - 2;
+        assert!(last.validate().is_ok());
     }
 }

@@ -211,7 +211,7 @@ pub struct ProceduralParams {
     pub blocked_lane: BlockedLaneParams,
     /// Logged steps per scene at 10 Hz (WOMD: 91).
     pub num_steps: i64,
-    /// The step the closed loop starts from (WOMD: 10); < num_steps.
+    /// The step the closed loop starts from (WOMD: 10); < num_steps - 1.
     pub current_index: i64,
     /// Unlogged steps simulated before the log starts so traffic settles.
     pub burn_in_steps: i64,
@@ -257,7 +257,10 @@ pub enum ParamError {
     NoFamily,
     #[error("`event_probability`: the probabilities sum to {sum}, more than 1 (a scene has at most one event)")]
     EventSumAboveOne { sum: f64 },
-    #[error("`current_index` ({current_index}) must be smaller than `num_steps` ({num_steps})")]
+    #[error(
+        "`current_index` ({current_index}) must be smaller than `num_steps` - 1 ({num_steps} - 1): the closed loop needs \
+         at least one step"
+    )]
     CurrentIndexBeyondLog { current_index: i64, num_steps: i64 },
 }
 
@@ -364,7 +367,7 @@ impl ProceduralParams {
         check_range_f("blocked_lane.pass_delay", &b.pass_delay, 0.0, 5.0)?;
         check("num_steps", self.num_steps, 2, MAX_STEPS)?;
         check("current_index", self.current_index, 0, MAX_STEPS)?;
-        if self.current_index >= self.num_steps {
+        if self.current_index + 1 >= self.num_steps {
             return Err(ParamError::CurrentIndexBeyondLog {
                 current_index: self.current_index,
                 num_steps: self.num_steps,

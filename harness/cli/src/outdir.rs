@@ -3,8 +3,7 @@
 //! only when all are complete is whatever an earlier run, shard or merge
 //! left in the folder cleared (its manifest first, so the folder stops
 //! claiming to be complete: the known output files, `sweep-*.png`,
-//! `curve-*.png`,
-//! recordings and thumbnails), the new files renamed to their final names,
+//! `curve-*.png`, `tradeoff-*.png`, recordings and thumbnails), the new files renamed to their final names,
 //! and a manifest listing each with its SHA-256 (`run.json` for a run or a
 //! merge, the shard manifest for a shard) written last, atomically. So a
 //! process killed at any moment leaves the earlier complete run, the new
@@ -12,7 +11,9 @@
 //! and a folder's manifest always vouches for exactly the bytes beside it.
 //! Staging folders and temporary files of killed writers are removed by
 //! the next writer of the folder. Nothing else in the folder is touched,
-//! so `--out` may point at a folder that holds other things.
+//! so `--out` may point at a folder that holds other things; but a folder
+//! holding files of those names without a harness manifest is refused
+//! (they are a user's, not an earlier run's), and so is `/`.
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
@@ -31,7 +32,7 @@ pub const RUN_MANIFEST_FORMAT: &str = "harness-run/1";
 const STAGING_PREFIX: &str = ".harness-staging-";
 
 /// Files any earlier run, shard or merge may have written at the top of a
-/// folder (besides `sweep-*.png` and `curve-*.png`), manifests first.
+/// folder (besides the plots of `PREVIOUS_PREFIXES`), manifests first.
 const PREVIOUS_FILES: &[&str] = &[
     RUN_MANIFEST,
     SHARD_MANIFEST,
@@ -43,6 +44,9 @@ const PREVIOUS_FILES: &[&str] = &[
     "report.html",
     "gates.xml",
 ];
+
+/// Name prefixes of the plots at the top of a folder (`.png`).
+const PREVIOUS_PREFIXES: &[&str] = &["sweep-", "curve-", "tradeoff-"];
 
 /// Folders of per-episode files and the extension of what harness puts
 /// there (anything else in them is left alone).
@@ -176,6 +180,7 @@ impl OutputDir {
     /// staging folder. An earlier complete run stays until [`commit`](Self::commit).
     pub fn begin(dir: &Path) -> Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        refuse_foreign_folder(dir)?;
         for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
             let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
             let name = e.file_name().to_string_lossy().into_owned();
@@ -245,6 +250,12 @@ impl OutputDir {
             digests.push(digest_file(&self.staging, rel)?);
         }
         let text = manifest(&digests)?;
+        for rel in &self.files {
+            refuse_symlinks_on_the_way(&self.dir, rel)?;
+        }
+        for (sub, _) in PREVIOUS_DIRS {
+            refuse_symlink(&self.dir, &self.dir.join(sub))?;
+        }
         self.clear_previous()?;
         for rel in &self.files {
             let (from, to) = (self.staging.join(rel), self.dir.join(rel));
@@ -261,6 +272,70 @@ impl OutputDir {
     }
 }
 
+/// A folder harness may clear outputs in: one it wrote before (a manifest,
+/// or a staging folder of a writer killed mid-way), or one without any
+/// file of the names it would clear. A user's `steps.parquet` or
+/// `recordings/` beside their notes is not harness's to delete, and the
+/// filesystem root is never an output folder.
+fn refuse_foreign_folder(dir: &Path) -> Result<()> {
+    let real = dir.canonicalize().with_context(|| format!("cannot resolve {}", dir.display()))?;
+    if real.parent().is_none() {
+        bail!("--out {}: the filesystem root is not an output folder; give a folder of its own", dir.display());
+    }
+    for (sub, _) in PREVIOUS_DIRS {
+        refuse_symlink(dir, &dir.join(sub))?;
+    }
+    let mut owned = [RUN_MANIFEST, SHARD_MANIFEST].iter().any(|m| dir.join(m).is_file());
+    let mut theirs = Vec::new();
+    for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+        let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(STAGING_PREFIX) {
+            owned = true;
+        } else if PREVIOUS_FILES.contains(&name.as_str())
+            || PREVIOUS_DIRS.iter().any(|(d, _)| *d == name)
+            || (PREVIOUS_PREFIXES.iter().any(|p| name.starts_with(p)) && name.ends_with(".png"))
+        {
+            theirs.push(name);
+        }
+    }
+    if !owned && !theirs.is_empty() {
+        theirs.sort();
+        bail!(
+            "--out {} holds {} but no harness manifest ({RUN_MANIFEST}): it is not a harness output folder, and \
+             a run would replace those; give an empty or new folder, or move them away",
+            dir.display(),
+            theirs.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// A symlink where harness would clear or write (`recordings -> /elsewhere`)
+/// would let a run delete and write outside `--out`: refused.
+fn refuse_symlink(dir: &Path, path: &Path) -> Result<()> {
+    if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
+        bail!(
+            "{} is a symbolic link: a run into --out {} would clear and write files where it points; remove the link",
+            path.display(),
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// Refuses `rel` (`/`-separated) under `dir` when any folder on its way
+/// is a symlink (see `refuse_symlink`).
+fn refuse_symlinks_on_the_way(dir: &Path, rel: &str) -> Result<()> {
+    let mut at = dir.to_path_buf();
+    let parts: Vec<&str> = rel.split('/').collect();
+    for part in &parts[..parts.len().saturating_sub(1)] {
+        at.push(part);
+        refuse_symlink(dir, &at)?;
+    }
+    Ok(())
+}
+
 impl OutputDir {
     /// Removes what an earlier run, shard or merge wrote (manifests first).
     fn clear_previous(&self) -> Result<()> {
@@ -274,7 +349,7 @@ impl OutputDir {
         for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
             let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
             let name = e.file_name().to_string_lossy().into_owned();
-            if (name.starts_with("sweep-") || name.starts_with("curve-")) && name.ends_with(".png") {
+            if PREVIOUS_PREFIXES.iter().any(|p| name.starts_with(p)) && name.ends_with(".png") {
                 remove_file_if_there(&e.path())?;
             }
         }
@@ -363,6 +438,50 @@ mod tests {
         std::fs::write(d.join("summary.json"), b"NEW").unwrap();
         let e = verify_files(&d, &files, &d.join(RUN_MANIFEST)).unwrap_err().to_string();
         assert!(e.contains("not the one this manifest was written with"), "{e}");
+    }
+
+    /// Reliability item 3: a folder with a user's files of the output names
+    /// but no harness manifest is refused, untouched; so is `/`.
+    #[test]
+    fn a_folder_that_is_not_a_harness_output_is_refused_untouched() {
+        let d = temp("foreign");
+        std::fs::write(d.join("steps.parquet"), b"mine").unwrap();
+        std::fs::write(d.join("notes.txt"), b"mine").unwrap();
+        let e = OutputDir::begin(&d).err().unwrap().to_string();
+        assert!(e.contains("steps.parquet") && e.contains("not a harness output folder"), "{e}");
+        assert_eq!(std::fs::read(d.join("steps.parquet")).unwrap(), b"mine");
+        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 2, "nothing staged");
+        // Other files alone are fine, and so is a folder harness wrote.
+        let other = temp("others");
+        std::fs::write(other.join("notes.txt"), b"mine").unwrap();
+        assert!(OutputDir::begin(&other).is_ok());
+        std::fs::write(d.join(RUN_MANIFEST), b"{}").unwrap();
+        assert!(OutputDir::begin(&d).is_ok());
+        let e = OutputDir::begin(Path::new("/")).err().unwrap().to_string();
+        assert!(e.contains("filesystem root"), "{e}");
+    }
+
+    /// Reliability item 1: a symlink planted inside --out is refused before
+    /// anything is cleared or written through it.
+    #[cfg(unix)]
+    #[test]
+    fn a_symlink_inside_the_output_folder_is_refused() {
+        let d = temp("link");
+        let elsewhere = temp("elsewhere");
+        std::fs::write(elsewhere.join("precious.mcap"), b"mine").unwrap();
+        std::os::unix::fs::symlink(&elsewhere, d.join("recordings")).unwrap();
+        let e = OutputDir::begin(&d).err().unwrap().to_string();
+        assert!(e.contains("symbolic link"), "{e}");
+        // Planted after begin, under a deeper folder: refused at commit.
+        let d2 = temp("link2");
+        let mut out = OutputDir::begin(&d2).unwrap();
+        out.write("recordings/idm/x.mcap", b"new").unwrap();
+        std::fs::create_dir_all(d2.join("recordings")).unwrap();
+        std::os::unix::fs::symlink(&elsewhere, d2.join("recordings/idm")).unwrap();
+        let e = out.commit(RUN_MANIFEST, |_| Ok(b"{}".to_vec())).unwrap_err().to_string();
+        assert!(e.contains("symbolic link"), "{e}");
+        assert_eq!(std::fs::read(elsewhere.join("precious.mcap")).unwrap(), b"mine");
+        assert!(!elsewhere.join("x.mcap").exists());
     }
 
     #[test]

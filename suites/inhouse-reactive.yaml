@@ -52,7 +52,7 @@ agents:
         bc: *bc
         prior_weight: 0.5
         iterations: 30
-        eps_risk: 2.0
+        eps_risk: 0.3
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-heuristics
     kind: cimrl
@@ -61,9 +61,10 @@ agents:
         priors: bc_heuristic
         bc: *bc
         prior_weight: 0
+        rule_prior_weight: 100
         iterations: 30
         suppress_rho: 0.03
-        eps_risk: 2.0
+        eps_risk: 0.1
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
   - name: heuristic-best

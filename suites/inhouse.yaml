@@ -65,7 +65,7 @@ agents:
   # validation scenes (this suite at `--seed 78`, BC stuck 14.50%) by the
   # mean stuck rate over three training seeds (11, 13, 17), collisions not
   # worse, one after the other:
-  # - eps_risk 2.0 for both rows (0.2-5.0 tried; default 0.1; the critic is
+  # - (cimrl-4, superseded below) eps_risk 2.0 for both rows (0.2-5.0 tried; default 0.1; the critic is
   #   trained with violation_weight 10, so it reads ~10x the true risk;
   #   3.0 and up admit every candidate): CIMRL (BC) 3.50 / 4.00 / 10.25%
   #   (8.75 / 7.00 / 13.50 at 0.3), CIMRL (BC+H) 8.00 / 8.75 / 0.25% (2.25 /
@@ -85,6 +85,23 @@ agents:
   # 3.95 -> 4.70% (within its spread: 0.00-12.00% over runs); BC 64.10% /
   # 4.30%, heuristic-best 37.00% / 2.00%. The settings above are unchanged
   # (not re-tuned for cimrl-6).
+  # cimrl-7 (exploration after the warm-up, the best held-out network kept,
+  # an unweighted risk loss: Q_risk reads a probability, so eps_risk 2.0,
+  # which filtered nothing, is gone) was re-tuned on the validation scenes
+  # (`--seed 78`: BC 62.00% / 14.50%, heuristic-best 37.00% / 2.00%), three
+  # training runs per setting, collision / stuck means:
+  # - CIMRL (BC+H), rule_prior_weight (the task policy starts at the rule's
+  #   choice over the whole set) at eps 0.1: 0 -> 33.42% / 12.17% (two of
+  #   three runs learn to stop: stuck 19.25, 16.75%), 3 -> 37.58 / 4.08,
+  #   10 -> 35.75 / 9.08, 30 -> 38.33 / 0.92, 100 -> 38.08 / 0.92. Kept 100
+  #   (stuck below heuristic-best in every run; collision 1.1 points above
+  #   it: this target is missed at validation).
+  # - CIMRL (BC+H) eps_risk at rule 100 (suites/inhouse-eps.yaml at
+  #   `--seed 78`): 0.05 -> 36.58 / 7.75 (one run always in recovery: stuck
+  #   21.25%), 0.1 -> 38.08 / 0.92, 0.2 -> 38.25 / 1.00, 0.3 -> 38.42 / 1.00,
+  #   0.4 -> 38.42 / 1.00, 0.5 -> 38.25 / 1.00. Kept 0.1.
+  # - CIMRL (BC) eps_risk: 0.1 -> 54.50 / 19.17, 0.3 -> 55.25 / 8.75, 0.5 ->
+  #   55.83 / 8.67; rule 100 at 0.3 -> 54.92 / 10.92. Kept 0.3, no rule prior.
   - name: cimrl-bc
     kind: cimrl
     params:
@@ -93,8 +110,7 @@ agents:
         bc: *bc
         prior_weight: 0.5
         iterations: 30
-        # Risk threshold (see the note above the rows).
-        eps_risk: 2.0
+        eps_risk: 0.3
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
   - name: cimrl-bc-heuristics
     kind: cimrl
@@ -103,11 +119,11 @@ agents:
         priors: bc_heuristic
         bc: *bc
         prior_weight: 0
+        rule_prior_weight: 100
         iterations: 30
         suppress_rho: 0.03
-        # A uniform start over the candidates (no BC prior in the task
-        # logits), as before BC saw blocked lanes.
-        eps_risk: 2.0
+        # No BC prior in the task logits; the rule's instead (see above).
+        eps_risk: 0.1
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
         lattice: { min_lane_change_distance: 8 }
   - name: heuristic-best

@@ -151,8 +151,19 @@ pub struct AtomicFile {
 }
 
 impl AtomicFile {
-    /// Starts writing `path` (its folder is created).
+    /// Starts writing `path` (its folder is created). A `path` that exists
+    /// and is not a regular file (a FIFO, a device such as /dev/full, a
+    /// socket, a folder) is refused: the rename would replace the node
+    /// itself, which is never what a user naming it meant.
     pub fn create(path: &Path) -> std::io::Result<Self> {
+        if let Ok(m) = std::fs::metadata(path)
+            && !m.is_file()
+        {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("{} exists and is not a regular file ({}); refusing to replace it", path.display(), kind_of(&m)),
+            ));
+        }
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
         }
@@ -227,8 +238,57 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     f.commit()
 }
 
+/// What a non-regular file is, for messages.
+fn kind_of(m: &std::fs::Metadata) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        let t = m.file_type();
+        if t.is_fifo() {
+            return "a FIFO";
+        }
+        if t.is_char_device() || t.is_block_device() {
+            return "a device";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    if m.is_dir() { "a directory" } else { "not a regular file" }
+}
+
 #[cfg(test)]
 mod tests {
+    /// Reliability item 2: writing onto a FIFO or a device node (export-mcap
+    /// and render -o replaced /dev/full as root) is refused, the node kept.
+    #[test]
+    fn an_atomic_write_never_replaces_a_fifo_device_or_folder() {
+        let dir = std::env::temp_dir().join(format!("harness-fsio-node-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        let e = super::write_atomic(&dir.join("sub"), b"x").unwrap_err().to_string();
+        assert!(e.contains("a directory"), "{e}");
+        let pipe = dir.join("p");
+        if std::process::Command::new("mkfifo")
+            .arg(&pipe)
+            .status()
+            .is_ok_and(|s| s.success())
+        {
+            let e = super::write_atomic(&pipe, b"x").unwrap_err().to_string();
+            assert!(e.contains("a FIFO"), "{e}");
+            assert!(std::fs::metadata(&pipe).is_ok_and(|m| !m.is_file()), "the FIFO is still there");
+        }
+        #[cfg(unix)]
+        {
+            let e = super::write_atomic(std::path::Path::new("/dev/null"), b"x").unwrap_err().to_string();
+            assert!(e.contains("a device"), "{e}");
+        }
+        super::write_atomic(&dir.join("f"), b"x").unwrap();
+        super::write_atomic(&dir.join("f"), b"y").unwrap();
+        assert_eq!(std::fs::read(dir.join("f")).unwrap(), b"y");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     fn fifos_and_directories_are_refused_before_opening() {
         let dir = std::env::temp_dir().join(format!("harness-fsio-fifo-{}", std::process::id()));

@@ -185,7 +185,10 @@ impl OutputDir {
             let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
             let name = e.file_name().to_string_lossy().into_owned();
             let path = e.path();
-            if name.starts_with(STAGING_PREFIX) && e.file_type().is_ok_and(|t| t.is_dir()) {
+            if name.starts_with(STAGING_PREFIX)
+                && e.file_type().is_ok_and(|t| t.is_dir())
+                && !staging_writer_alive(&name, &path)
+            {
                 std::fs::remove_dir_all(&path).with_context(|| format!("cannot remove {}", path.display()))?;
             } else if harness_core::fsio::is_temp_name(&name) {
                 remove_file_if_there(&path)?;
@@ -270,6 +273,33 @@ impl OutputDir {
         let _ = std::fs::remove_dir_all(&self.staging);
         Ok(digests)
     }
+}
+
+/// Whether the writer of staging folder `name` (`.harness-staging-<pid>`)
+/// may still be running: another run writing into the same `--out` must
+/// not lose its staging to this one (two `--record` runs into one folder
+/// deleted each other's). On Linux a writer is alive while its process
+/// is; elsewhere, and for names without a pid, a folder younger than a day
+/// is taken as alive. Our own pid's folder (a reused pid) is not.
+fn staging_writer_alive(name: &str, path: &Path) -> bool {
+    let Some(pid) = name.strip_prefix(STAGING_PREFIX).and_then(|p| p.parse::<u32>().ok()) else {
+        return recently_modified(path);
+    };
+    if pid == std::process::id() {
+        return false;
+    }
+    if cfg!(target_os = "linux") {
+        return Path::new("/proc").join(pid.to_string()).exists();
+    }
+    recently_modified(path)
+}
+
+fn recently_modified(path: &Path) -> bool {
+    std::fs::metadata(path)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| t.elapsed().ok())
+        .is_some_and(|age| age < std::time::Duration::from_secs(24 * 3600))
 }
 
 /// A folder harness may clear outputs in: one it wrote before (a manifest,
@@ -418,7 +448,7 @@ mod tests {
         std::fs::create_dir_all(d.join("thumbnails")).unwrap();
         std::fs::write(d.join("thumbnails/idm-1.png"), b"old").unwrap();
         std::fs::write(d.join("thumbnails/keep.txt"), b"mine").unwrap();
-        std::fs::create_dir_all(d.join(".harness-staging-1")).unwrap();
+        std::fs::create_dir_all(d.join(".harness-staging-4294967295")).unwrap();
         let mut out = OutputDir::begin(&d).unwrap();
         out.write("summary.json", b"new").unwrap();
         assert!(out.write("summary.json", b"again").is_err(), "one name, one output");
@@ -482,6 +512,21 @@ mod tests {
         assert!(e.contains("symbolic link"), "{e}");
         assert_eq!(std::fs::read(elsewhere.join("precious.mcap")).unwrap(), b"mine");
         assert!(!elsewhere.join("x.mcap").exists());
+    }
+
+    /// Reliability item 4: a run does not remove the staging folder of
+    /// another live run into the same folder, only those of dead writers.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_live_writers_staging_folder_is_kept() {
+        let d = temp("live");
+        // pid 1 is always alive; a pid above the kernel's maximum never is.
+        std::fs::create_dir_all(d.join(".harness-staging-1")).unwrap();
+        std::fs::create_dir_all(d.join(".harness-staging-4294967295")).unwrap();
+        let out = OutputDir::begin(&d).unwrap();
+        assert!(d.join(".harness-staging-1").is_dir(), "a live writer keeps its staging");
+        assert!(!d.join(".harness-staging-4294967295").exists(), "a dead writer's is removed");
+        drop(out);
     }
 
     #[test]

@@ -454,10 +454,20 @@ where
             _ => {}
         }
         let retrain = params.retrain || ctx.mode == BuildMode::Retrain;
+        let in_cache = params.checkpoint.is_none();
         let (model, line) = if exists && !retrain {
+            crate::artifacts::verify_checkpoint(&path, in_cache)?;
             L::load(cfg, &path, ctx)?
         } else {
-            L::train(cfg, &path, retrain, ctx)?
+            // One trainer per checkpoint across processes: a second one
+            // waits, then loads what the first wrote.
+            let (_lock, waited) = crate::artifacts::TrainLock::acquire(&path)?;
+            if waited && path.exists() && !retrain {
+                crate::artifacts::verify_checkpoint(&path, in_cache)?;
+                L::load(cfg, &path, ctx)?
+            } else {
+                L::train(cfg, &path, retrain, ctx)?
+            }
         };
         ctx.progress.line(&line);
         *slot = Some(Arc::new(model.clone()));

@@ -1,8 +1,9 @@
 //! The partial (resumable) checkpoint of a BC training,
-//! `<checkpoint>.partial`: magic `HBCPART1`, then three length-prefixed
+//! `<checkpoint>.partial`: magic `HBCPART2`, then three length-prefixed
 //! parts (a JSON header with the key, code version, step, curve so far and
-//! training seconds; the weights; burn's Adam record). See `train` for how
-//! a run resumes from it.
+//! training seconds; the weights; burn's Adam record), then the SHA-256 of
+//! everything before it, so a damaged or edited partial is not resumed
+//! from. See `train` for how a run resumes from it.
 
 use super::{config::*, train::*};
 use crate::error::LearnError;
@@ -22,7 +23,7 @@ pub(crate) struct PartialHeader {
     pub(crate) train_secs: f64,
 }
 
-const PARTIAL_MAGIC: &[u8; 8] = b"HBCPART1";
+const PARTIAL_MAGIC: &[u8; 8] = b"HBCPART2";
 
 pub(crate) fn encode_partial(header: &PartialHeader, weights: &[u8], optim: &[u8]) -> Result<Vec<u8>, LearnError> {
     let json = serde_json::to_vec(header).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
@@ -32,11 +33,25 @@ pub(crate) fn encode_partial(header: &PartialHeader, weights: &[u8], optim: &[u8
         out.extend_from_slice(&(part.len() as u64).to_le_bytes());
         out.extend_from_slice(part);
     }
+    let digest = sha2_digest(&out);
+    out.extend_from_slice(&digest);
     Ok(out)
+}
+
+fn sha2_digest(bytes: &[u8]) -> [u8; 32] {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes).into()
 }
 
 /// (header, weights, optimiser state) of a partial checkpoint's bytes.
 fn decode_partial(bytes: &[u8]) -> Result<(PartialHeader, Vec<u8>, Vec<u8>), String> {
+    let (body, digest) = bytes
+        .split_at_checked(bytes.len().saturating_sub(32))
+        .ok_or("truncated partial checkpoint")?;
+    if digest.len() != 32 || sha2_digest(body).as_slice() != digest {
+        return Err("does not match its digest (damaged, edited or of an older format)".into());
+    }
+    let bytes = body;
     let rest = bytes
         .strip_prefix(PARTIAL_MAGIC.as_slice())
         .ok_or("not a partial checkpoint (bad magic)")?;

@@ -433,8 +433,18 @@ mod tests {
             hash(&checkpoint_bytes(&straight.model).unwrap()),
             hash(&std::fs::read(&path).unwrap())
         );
-        // A corrupt partial too.
-        std::fs::write(&partial, b"HBCPART1garbage").unwrap();
+        // A partial with one flipped byte (reliability item 6), and a corrupt
+        // one, too.
+        train_resumable(&cfg, None, Some(&partial), Some(10)).unwrap();
+        let mut bytes = std::fs::read(&partial).unwrap();
+        let mid = bytes.len() / 2;
+        bytes[mid] ^= 1;
+        let flipped = bytes.clone();
+        let notice = super::super::partial::read_partial(&partial, &cfg.key(), cfg.steps, None);
+        assert!(notice.is_some(), "the intact partial is read");
+        std::fs::write(&partial, &flipped).unwrap();
+        assert!(super::super::partial::read_partial(&partial, &cfg.key(), cfg.steps, None).is_none());
+        std::fs::write(&partial, b"HBCPART2garbage").unwrap();
         let _ = std::fs::remove_file(&path);
         train_or_load(&cfg, Some(&path), false, None).unwrap();
         assert!(!partial.exists());

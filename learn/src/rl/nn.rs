@@ -227,6 +227,20 @@ impl Curve {
 /// (`<stem>.partial.<net>.bpk`, `<stem>.partial.target.bpk`,
 /// `<stem>.partial.json`), written atomically and read back together:
 /// SAC and CIMRL keep their own metadata type, the file handling is here.
+/// What `PartialFiles` writes as its metadata file.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PartialEnvelope<M> {
+    meta: M,
+    net_sha256: String,
+    target_sha256: String,
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    harness_core::fsio::hex(&Sha256::digest(bytes))
+}
+
 pub struct PartialFiles {
     net: std::path::PathBuf,
     target: std::path::PathBuf,
@@ -250,9 +264,17 @@ impl PartialFiles {
         target: &B,
         meta: &M,
     ) -> Result<(), LearnError> {
-        crate::bc::train::write_atomic(&self.net, &module_bytes(net)?)?;
-        crate::bc::train::write_atomic(&self.target, &module_bytes(target)?)?;
-        let json = serde_json::to_vec(meta).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+        let (net, target) = (module_bytes(net)?, module_bytes(target)?);
+        crate::bc::train::write_atomic(&self.net, &net)?;
+        crate::bc::train::write_atomic(&self.target, &target)?;
+        // The metadata, written last, carries the digests of both weight
+        // files, so a damaged or edited partial is not resumed from.
+        let json = serde_json::to_vec(&serde_json::json!({
+            "meta": meta,
+            "net_sha256": sha256_hex(&net),
+            "target_sha256": sha256_hex(&target),
+        }))
+        .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         crate::bc::train::write_atomic(&self.meta, &json)
     }
 
@@ -265,8 +287,21 @@ impl PartialFiles {
         ) else {
             return Ok(None);
         };
-        let meta = serde_json::from_slice(&meta).map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-        Ok(Some((net, target, meta)))
+        let bad = |why: String| {
+            LearnError::Checkpoint(format!(
+                "partial checkpoint {} {why}; delete {}, {} and {} to train from scratch",
+                self.meta.display(),
+                self.meta.display(),
+                self.net.display(),
+                self.target.display()
+            ))
+        };
+        let wrapped: PartialEnvelope<M> =
+            serde_json::from_slice(&meta).map_err(|e| bad(format!("does not parse: {e}")))?;
+        if wrapped.net_sha256 != sha256_hex(&net) || wrapped.target_sha256 != sha256_hex(&target) {
+            return Err(bad("does not match its weight files (damaged or edited)".into()));
+        }
+        Ok(Some((net, target, wrapped.meta)))
     }
 
     pub fn remove(&self) {

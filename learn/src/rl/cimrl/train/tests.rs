@@ -216,6 +216,16 @@ fn a_stopped_training_resumes_from_its_partial_checkpoint() {
     let first = train(&cfg, &|| priors(&cfg), Some(&path), None, Some(2)).unwrap();
     assert_eq!(first.curve.rows.len(), 2);
     assert!(dir.join("cimrl.partial.json").exists());
+    // Reliability item 6: a tampered partial is refused, not resumed from.
+    let online = dir.join("cimrl.partial.online.bpk");
+    let good = std::fs::read(&online).unwrap();
+    let mut bad = good.clone();
+    let mid = bad.len() / 2;
+    bad[mid] ^= 1;
+    std::fs::write(&online, &bad).unwrap();
+    let e = train(&cfg, &|| priors(&cfg), Some(&path), None, None).err().unwrap().to_string();
+    assert!(e.contains("does not match its weight files"), "{e}");
+    std::fs::write(&online, &good).unwrap();
     let resumed = train(&cfg, &|| priors(&cfg), Some(&path), None, None).unwrap();
     assert_eq!(resumed.resumed_from, Some(2));
     assert_eq!(resumed.curve.rows.len(), 3);

@@ -45,6 +45,7 @@ pub fn run_into(suite: &harness::Suite, threads: usize, tag: &str) -> PathBuf {
             threads,
             progress: false,
             shard: None,
+            cancel: None,
         },
     )
     .expect("run");
@@ -62,6 +63,7 @@ pub fn shard_dirs(suite: &harness::Suite, n: u32, tag: &str) -> Vec<PathBuf> {
                 threads: 2,
                 progress: false,
                 shard: Some(shard),
+                cancel: None,
             };
             let records = harness::run_suite(suite, &opts).expect("run a shard");
             let dir = temp_dir(&format!("{tag}-{k}-of-{n}"));

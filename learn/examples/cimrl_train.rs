@@ -39,12 +39,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         harness_learn::bc::BcGenerator::new("bc", bc, cfg.bc.train.model.clone()),
         harness_learn::bc::ModeChoice::Highest,
     );
-    let (c, o, p) = train::evaluate(
+    let e = train::evaluate(
         &bc_agent as &dyn harness_core::Agent,
         &scenes,
         Default::default(),
         cfg.seed,
     )?;
-    println!("bc-highest on the same held-out scenes: collision {c:.3} offroad {o:.3} progress {p:.3}");
+    println!(
+        "bc-highest on the same held-out scenes: collision {:.3} offroad {:.3} progress {:.3} log ADE {:.2} m",
+        e.collision, e.offroad, e.progress, e.log_ade
+    );
     Ok(())
 }

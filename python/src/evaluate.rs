@@ -92,7 +92,14 @@ pub fn evaluate_into(
         }
         policies.push((name, v.unbind()));
     }
-    py.detach(move || -> Result<_, String> {
+    // The run goes on a thread of its own while this (the calling, main)
+    // thread waits with the GIL released, waking every 50 ms to let Python
+    // handle signals: Ctrl-C raises KeyboardInterrupt here at once, the run
+    // is told to stop and is joined (a run on this thread held off Ctrl-C
+    // until it ended).
+    let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop = cancel.clone();
+    let work = move || -> Result<_, String> {
         let overrides = harness::Overrides {
             seed,
             ..Default::default()
@@ -117,6 +124,7 @@ pub fn evaluate_into(
             &suite,
             &harness::RunOptions {
                 threads: threads.unwrap_or(0),
+                cancel: Some(stop),
                 ..Default::default()
             },
         )
@@ -128,6 +136,21 @@ pub fn evaluate_into(
             .map(|g| (g.name.clone(), g.passed, g.message.clone()))
             .collect();
         Ok((outputs.terminal, gates))
-    })
-    .map_err(PyRuntimeError::new_err)
+    };
+    let handle = std::thread::Builder::new()
+        .name("harness-evaluate".into())
+        .spawn(work)
+        .map_err(|e| PyRuntimeError::new_err(format!("cannot start the run: {e}")))?;
+    while !handle.is_finished() {
+        py.detach(|| std::thread::sleep(std::time::Duration::from_millis(50)));
+        if let Err(interrupt) = py.check_signals() {
+            cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+            let _ = py.detach(|| handle.join());
+            return Err(interrupt);
+        }
+    }
+    match py.detach(|| handle.join()) {
+        Ok(result) => result.map_err(PyRuntimeError::new_err),
+        Err(_) => Err(PyRuntimeError::new_err("the run panicked")),
+    }
 }

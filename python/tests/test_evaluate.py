@@ -73,3 +73,27 @@ def test_policy_errors_are_reported(quick_suite):
 
     with pytest.raises(ValueError, match="not callable"):
         harness.evaluate(quick_suite, agents={"x": 3}, threads=1)
+
+
+def test_ctrl_c_stops_a_running_evaluation(tmp_path):
+    """Reliability item 14: Ctrl-C during harness.evaluate() raises
+    KeyboardInterrupt at once instead of waiting for the run to end."""
+    import os
+    import signal
+    import threading
+    import time
+
+    suite = tmp_path / "long.yaml"
+    suite.write_text(
+        "name: long\nseed: 3\nscenarios:\n  - name: p\n    kind: procedural\n    count: 4000\n"
+        "agents:\n  - kind: idm\n  - kind: constant_velocity\n"
+    )
+    timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    started = time.monotonic()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            harness.evaluate(suite, agents={}, threads=2)
+    finally:
+        timer.cancel()
+    assert time.monotonic() - started < 5.0, "interrupted promptly"

@@ -139,6 +139,7 @@ fn run_refuses_more_threads_than_the_limit() {
             threads: 99_999_999_999_999,
             progress: false,
             shard: None,
+            cancel: None,
         },
     )
     .err()

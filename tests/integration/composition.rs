@@ -365,6 +365,7 @@ fn sweeps_write_plots_and_tables_identically_from_run_and_merge() {
                 threads: 2,
                 progress: false,
                 shard: Some(shard),
+                cancel: None,
             };
             let records = harness::run_suite(&suite, &opts).unwrap();
             let d = temp_dir(&format!("sweep-shard-{k}"));
@@ -399,6 +400,7 @@ fn editing_an_included_suite_between_shards_is_caught_at_merge() {
             threads: 1,
             progress: false,
             shard: Some(shard),
+            cancel: None,
         };
         let records = harness::run_suite(&suite, &opts).unwrap();
         let d = temp_dir(&format!("include-shard-{k}"));

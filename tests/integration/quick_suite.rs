@@ -18,6 +18,7 @@ fn quick_suite_report_and_claims() {
             threads: 2,
             progress: false,
             shard: None,
+            cancel: None,
         },
     )
     .unwrap();

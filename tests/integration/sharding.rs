@@ -110,6 +110,7 @@ fn merge_refuses_impossible_shard_manifests_without_panicking_or_allocating() {
             threads: 2,
             progress: false,
             shard: Some(huge),
+            cancel: None,
         },
     )
     .unwrap();

@@ -55,6 +55,7 @@ fn run(dir: &Path, format: &str, prefix: &str, tag: &str) -> Vec<EpisodeRecord> 
             threads: 2,
             progress: false,
             shard: None,
+            cancel: None,
         },
     )
     .unwrap();

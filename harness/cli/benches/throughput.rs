@@ -89,6 +89,7 @@ fn suite_bench(c: &mut Criterion) {
                     threads: 0,
                     progress: false,
                     shard: None,
+                    cancel: None,
                 },
             )
             .unwrap();

@@ -635,6 +635,7 @@ fn real_main() -> Result<ExitCode> {
                     threads,
                     progress: !quiet,
                     shard,
+                    cancel: None,
                 },
             )?;
             let elapsed = started.elapsed();

@@ -28,6 +28,10 @@ pub struct RunOptions {
     pub progress: bool,
     /// Run only this shard's (scene, agent, episode) units.
     pub shard: Option<crate::shard::Shard>,
+    /// Set from another thread to stop the run early (Ctrl-C in a Python
+    /// host): every chunk checks it between its (agent, episode) batches
+    /// and the run ends with `RunError::Cancelled`.
+    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -38,6 +42,8 @@ pub enum RunError {
     Agent(#[from] harness_core::AgentError),
     #[error("scene {id} is malformed: {message}")]
     Scene { id: String, message: String },
+    #[error("the run was cancelled")]
+    Cancelled,
 }
 
 /// Runs the suite and returns its episode records in report order.
@@ -90,7 +96,7 @@ pub fn run_suite(suite: &Suite, opts: &RunOptions) -> Result<Vec<EpisodeRecord>,
     let results: Result<Vec<Vec<EpisodeRecord>>, RunError> = pool.install(|| {
         chunks
             .par_iter()
-            .map(|chunk| run_chunk(suite, chunk, &owned, &bar))
+            .map(|chunk| run_chunk(suite, chunk, &owned, &bar, opts.cancel.as_deref()))
             .collect()
     });
     bar.finish_and_clear();
@@ -104,7 +110,12 @@ fn run_chunk(
     chunk: &[(usize, u64, u32)],
     owned: &(dyn Fn(usize, u64, &str, u32) -> bool + Sync),
     bar: &ProgressBar,
+    cancel: Option<&std::sync::atomic::AtomicBool>,
 ) -> Result<Vec<EpisodeRecord>, RunError> {
+    let cancelled = || cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed));
+    if cancelled() {
+        return Err(RunError::Cancelled);
+    }
     // Only scenes with at least one unit of this shard are generated or read.
     let needed: Vec<(usize, u64, u32)> = chunk
         .iter()
@@ -133,6 +144,9 @@ fn run_chunk(
     let mut out = Vec::with_capacity(scenes.len() * suite.agents.len() * suite.episodes as usize);
     for sa in &suite.agents {
         for episode in 0..suite.episodes {
+            if cancelled() {
+                return Err(RunError::Cancelled);
+            }
             let batch: Vec<usize> = (0..needed.len())
                 .filter(|&k| owned(needed[k].0, needed[k].1, &sa.name, episode))
                 .collect();

@@ -44,6 +44,7 @@ fn run(s: &harness::Suite) -> Vec<harness_core::EpisodeRecord> {
             threads: 2,
             progress: false,
             shard: None,
+            cancel: None,
         },
     )
     .unwrap()

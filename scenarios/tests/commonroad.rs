@@ -82,10 +82,19 @@ fn every_ngsim_file_reads_or_is_reported_unsupported() {
                 candidates += egos.len();
                 candidates_5s += egos.iter().filter(|&&i| rec.valid_run_from_current(i) >= 50).count();
                 let ego = egos[0];
-                rec.into_scene(ego, format!("commonroad/{name}"), name.clone())
-                    .unwrap()
-                    .validate()
-                    .unwrap();
+                let short = rec.valid_run_from_current(ego) < 2;
+                match rec.into_scene(ego, format!("commonroad/{name}"), name.clone()) {
+                    Ok(scene) => {
+                        assert!(!short, "{name}");
+                        scene.validate().unwrap();
+                    }
+                    // An ego logged at the current step only has no closed
+                    // loop (its scene ends there; log_replay serves none).
+                    Err(harness_scenarios::readers::IntoSceneError::Invalid(harness_core::SceneError::NoClosedLoopSteps { .. })) => {
+                        assert!(short, "{name}")
+                    }
+                    Err(e) => panic!("{name}: {e}"),
+                }
                 let (o, f) = moving_on_road(&rec);
                 on += o;
                 off += f;

@@ -429,9 +429,12 @@ fn resolve_root(params: &LogReplayParams, ctx: &SourceContext) -> Result<PathBuf
 fn ego_candidates(rec: &Recording, rule: EgoRule, params: &LogReplayParams) -> Result<Vec<usize>, String> {
     // The ego's logged future must be one unbroken run: through a hole the
     // expert (and the log-divergence metric) has nothing to follow.
+    // An ego logged at the current step only would get a scene that ends
+    // there, with no closed loop (`Scene::validate` refuses it): at least
+    // two steps, whatever `min_length` says.
     let long_enough = |i: usize| {
         let run = rec.valid_run_from_current(i);
-        run >= params.min_length && run == rec.valid_future_steps(i)
+        run >= params.min_length.max(2) && run == rec.valid_future_steps(i)
     };
     Ok(match rule {
         EgoRule::Sdc => {

@@ -305,7 +305,7 @@ mod props {
             street in (3.0..45.0f64, 0.0..10.0f64),
             trucks in 0.0..1.0f64,
             events in (0.0..0.25f64, 0.0..0.25f64, 0.0..0.25f64, 0.0..0.25f64),
-            steps in (2i64..200, 0i64..200, 0i64..120),
+            steps in (3i64..200, 0i64..200, 0i64..120),
             seed in any::<u64>(), index in any::<u64>(),
         ) {
             prop_assume!(w.iter().sum::<f64>() > 0.0);
@@ -319,7 +319,8 @@ mod props {
                 event_probability: harness_scenarios::EventProbabilities { hard_brake: events.0, cut_in: events.1, stalled: events.2, blocked_lane: events.3 },
                 blocked_lane: Default::default(),
                 num_steps: steps.0,
-                current_index: steps.1 % steps.0,
+                // At least one closed-loop step: current_index < num_steps - 1.
+                current_index: steps.1 % (steps.0 - 1),
                 burn_in_steps: steps.2,
             };
             prop_assert!(p.validate().is_ok());

@@ -118,6 +118,61 @@ fn guarded<T>(f: impl FnOnce() -> TractResult<T>) -> Result<T, String> {
     }
 }
 
+/// Checks, before tract builds anything, that every initializer holds as
+/// many values as its dims say: tract trusts the dims and panicked (caught,
+/// but the message was the panic's) on a file whose weights lie about
+/// their size. External data and complex numbers are left to tract.
+fn check_initializers(bytes: &[u8]) -> Result<(), String> {
+    let proto = guarded(|| tract_onnx::onnx().proto_model_for_read(&mut &bytes[..]))?;
+    let Some(graph) = proto.graph.as_ref() else {
+        return Ok(());
+    };
+    for t in &graph.initializer {
+        let name = if t.name.is_empty() { "(unnamed)" } else { t.name.as_str() };
+        let mut count: u64 = 1;
+        for &d in &t.dims {
+            let d = u64::try_from(d).map_err(|_| format!("initializer `{name}` has a negative dimension ({d})"))?;
+            count = count
+                .checked_mul(d)
+                .ok_or_else(|| format!("initializer `{name}`: dims {:?} overflow", t.dims))?;
+        }
+        if t.data_location == Some(1) {
+            continue;
+        }
+        // (bytes per value in raw_data, values in the typed field)
+        let (size, typed) = match t.data_type {
+            1 => (4, t.float_data.len()),
+            2 | 3 | 9 => (1, t.int32_data.len()),
+            4 | 5 | 10 | 16 => (2, t.int32_data.len()),
+            6 => (4, t.int32_data.len()),
+            7 => (8, t.int64_data.len()),
+            11 => (8, t.double_data.len()),
+            12 => (4, t.uint64_data.len()),
+            13 => (8, t.uint64_data.len()),
+            8 => (0, t.string_data.len()),
+            _ => continue,
+        };
+        let holds = if !t.raw_data.is_empty() && size > 0 {
+            if t.raw_data.len() as u64 % size != 0 {
+                return Err(format!(
+                    "initializer `{name}`: {} bytes of raw data is not a whole number of {size}-byte values",
+                    t.raw_data.len()
+                ));
+            }
+            t.raw_data.len() as u64 / size
+        } else {
+            typed as u64
+        };
+        if holds != count {
+            return Err(format!(
+                "initializer `{name}` says dims {:?} ({count} values) but holds {holds}: the file is damaged",
+                t.dims
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl OnnxAgent {
     /// Loads, checks and optimises the model at `path`.
     pub fn load(name: &str, path: &Path) -> Result<Self, OnnxError> {
@@ -133,6 +188,10 @@ impl OnnxAgent {
             path: shown.clone(),
             message,
         };
+        check_initializers(&bytes).map_err(|message| OnnxError::Layout {
+            path: shown.clone(),
+            message,
+        })?;
         let model = guarded(|| tract_onnx::onnx().model_for_read(&mut bytes.as_slice())).map_err(load_err)?;
         let names: Vec<String> = guarded(|| {
             Ok(model

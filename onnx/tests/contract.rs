@@ -148,3 +148,28 @@ fn a_model_without_outputs_is_a_layout_error_not_a_panic() {
     assert!(!text.contains("runtime failed"), "{text}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Reliability item 10, second half: initializer dims that lie about their
+/// data panicked inside tract; now a layout error naming the initializer.
+#[test]
+fn initializer_dims_that_lie_are_a_layout_error_not_a_panic() {
+    use prost_tract::Message;
+    let bytes = std::fs::read(models().join("mlp.onnx")).unwrap();
+    let dir = std::env::temp_dir().join(format!("harness-onnx-liar-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (tag, lie) in [("bigger", 1000i64), ("negative", -3)] {
+        let mut proto = tract_onnx::pb::ModelProto::decode(bytes.as_slice()).unwrap();
+        let init = &mut proto.graph.as_mut().unwrap().initializer;
+        assert!(!init.is_empty(), "the example model has weights");
+        init[0].dims[0] = lie;
+        let file = format!("{tag}.onnx");
+        std::fs::write(dir.join(&file), proto.encode_to_vec()).unwrap();
+        let e = build_onnx_agent("x", &serde_json::json!({"model": file}), &dir)
+            .err()
+            .expect("must fail");
+        let text = e.to_string();
+        assert!(matches!(e, OnnxError::Layout { .. }) && text.contains("initializer"), "{text}");
+        assert!(!text.contains("runtime failed"), "{text}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

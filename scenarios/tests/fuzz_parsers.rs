@@ -721,11 +721,21 @@ proptest! {
 /// harness-core. The readers now drop such values like non-finite ones.
 #[test]
 fn huge_coordinates_are_dropped_not_panicking() {
-    let json = r#"{"objects": [{"position": [{"x": 0, "y": 0}, {"x": 1, "y": 0}], "heading": [0, 0],
-        "velocity": [{"x": 10, "y": 0}, {"x": 10, "y": 0}], "valid": [true, true], "width": 2, "length": 4,
-        "type": "vehicle"}],
-        "roads": [{"type": "lane", "geometry": [{"x": 0, "y": 1}, {"x": 50, "y": 1}]},
-                  {"type": "road_edge", "geometry": [{"x": 0, "y": -5}, {"x": 1e20, "y": -5}, {"x": 50, "y": -5}]}]}"#;
+    // Twelve logged steps: the closed loop starts at step 10 and has one.
+    let steps = 12;
+    let positions: Vec<String> = (0..steps).map(|k| format!(r#"{{"x": {k}, "y": 0}}"#)).collect();
+    let velocity = vec![r#"{"x": 10, "y": 0}"#; steps].join(", ");
+    let json = format!(
+        r#"{{"objects": [{{"position": [{}], "heading": [{}],
+        "velocity": [{velocity}], "valid": [{}], "width": 2, "length": 4,
+        "type": "vehicle"}}],
+        "roads": [{{"type": "lane", "geometry": [{{"x": 0, "y": 1}}, {{"x": 50, "y": 1}}]}},
+                  {{"type": "road_edge", "geometry": [{{"x": 0, "y": -5}}, {{"x": 1e20, "y": -5}}, {{"x": 50, "y": -5}}]}}]}}"#,
+        positions.join(", "),
+        vec!["0"; steps].join(", "),
+        vec!["true"; steps].join(", ")
+    );
+    let json = json.as_str();
     let rec = womd_json::parse_str(json, "huge", "huge.json").unwrap();
     let edge = rec.map.iter().find(|p| p.kind.is_road_edge()).unwrap();
     assert_eq!(edge.points, vec![[0.0, -5.0], [50.0, -5.0]]);

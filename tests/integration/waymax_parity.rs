@@ -299,7 +299,12 @@ fn waymax_rules_agree_per_step_on_the_real_womd_samples() {
         let rec = harness_scenarios::readers::womd_json::read_file(f).unwrap();
         let name = f.file_stem().unwrap().to_string_lossy().into_owned();
         for i in 0..rec.objects.len() {
-            if rec.objects[i].kind == harness_core::ObjectType::Vehicle && rec.log.is_valid(i, rec.current_index) {
+            // (An ego logged at the current step only has no closed loop:
+            // its scene is refused, as it would have no step to compare.)
+            if rec.objects[i].kind == harness_core::ObjectType::Vehicle
+                && rec.log.is_valid(i, rec.current_index)
+                && rec.valid_run_from_current(i) >= 2
+            {
                 let id = format!("womd-json/{name}/ego{}", rec.objects[i].id);
                 scenes.push(rec.into_scene(i, id, name.clone()).unwrap());
             }

@@ -28,6 +28,10 @@ agents:
       train: { priors: bc_heuristic, bc: *bc }
 tables:
   - { name: main, kind: summary, metrics: [collision, log_ade, stuck] }
+  - name: axis
+    kind: summary
+    metrics: [collision, log_ade]
+    tradeoff: { x: setting, points: { constant_velocity: 0.5, bc: 0.1, cimrl: 1.0 } }
   - name: claims
     kind: compare
     claims:
@@ -59,6 +63,20 @@ fn replicated_rows_run_every_replicate_on_the_same_episodes_with_the_same_bytes_
     for f in harness::output::OUTPUT_FILES.iter().filter(|f| **f != "steps.parquet") {
         assert_eq!(file_hash(&one.join(f)), file_hash(&two.join(f)), "{f}: 1 vs 2 threads");
     }
+    // The trade-off table: one plot per metric (same bytes at 1 and 2
+    // threads) and its rows in x order in the report.
+    for f in ["tradeoff-axis-collision.png", "tradeoff-axis-log_ade.png"] {
+        assert_eq!(file_hash(&one.join(f)), file_hash(&two.join(f)), "{f}: 1 vs 2 threads");
+    }
+    let md = std::fs::read_to_string(one.join("report.md")).unwrap();
+    let at = md.find("## Trade-off: axis").expect("the trade-off section");
+    let section = &md[at..];
+    let (b, c, cv) = (
+        section.find("| 0.1 | bc |").unwrap(),
+        section.find("| 0.5 | constant_velocity |").unwrap(),
+        section.find("| 1 | cimrl |").unwrap(),
+    );
+    assert!(b < c && c < cv, "{section}");
     let csv = std::fs::read_to_string(one.join("episodes.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     assert_eq!(&header[..3], ["agent", "agent_index", "replicate"]);

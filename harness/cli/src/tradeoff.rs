@@ -31,7 +31,7 @@ pub fn write_tradeoffs(suite: &Suite, summary: &SummaryTable, out_dir: &Path) ->
         let mut points: Vec<(&str, f64)> = t.points.iter().map(|(r, x)| (r.as_str(), *x)).collect();
         points.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(b.0)));
         let metrics = table.effective_metrics();
-        md.push_str(&format!("\n## {}: against {}\n\n| {} | row |", table.name, t.x, t.x));
+        md.push_str(&format!("\n## Trade-off: {}\n\n| {} | row |", table.name, t.x));
         for m in &metrics {
             md.push_str(&format!(" {} |", m.label()));
         }

@@ -62,7 +62,7 @@ agents:
         bc: *bc
         prior_weight: 0
         rule_prior_weight: 100
-        iterations: 30
+        iterations: 120
         suppress_rho: 0.03
         eps_risk: 0.1
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }

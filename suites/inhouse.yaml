@@ -102,6 +102,12 @@ agents:
   #   0.4 -> 38.42 / 1.00, 0.5 -> 38.25 / 1.00. Kept 0.1.
   # - CIMRL (BC) eps_risk: 0.1 -> 54.50 / 19.17, 0.3 -> 55.25 / 8.75, 0.5 ->
   #   55.83 / 8.67; rule 100 at 0.3 -> 54.92 / 10.92. Kept 0.3, no rule prior.
+  # - iterations for CIMRL (BC+H) (suites/inhouse-budget.yaml at
+  #   `--seed 78`, rule 100, eps 0.1): 30 -> 38.08 / 0.92, 60 -> 38.33 /
+  #   0.42, 120 -> 33.50 / 0.50 (runs 29.00, 35.25, 36.25%). Kept 120 (the
+  #   network kept is the best held-out one; 4x the training time). CIMRL
+  #   (BC) keeps 30: its kept network is the same at 30 / 60 / 120 in every
+  #   run (55.25 / 8.75 at each).
   - name: cimrl-bc
     kind: cimrl
     params:
@@ -120,7 +126,7 @@ agents:
         bc: *bc
         prior_weight: 0
         rule_prior_weight: 100
-        iterations: 30
+        iterations: 120
         suppress_rho: 0.03
         # No BC prior in the task logits; the rule's instead (see above).
         eps_risk: 0.1

@@ -1,5 +1,7 @@
 # The eps_risk trade-off of suites/inhouse.yaml's CIMRL (BC+Heuristics)
-# row: the same config at six risk thresholds (0.05-0.5; Q_risk is a
+# row at 30 iterations (its budget when eps was chosen; the row now trains
+# 120, chosen after eps, see suites/inhouse.yaml): the same config at six
+# risk thresholds (0.05-0.5; Q_risk is a
 # discounted violation probability, calibrated, see the report's risk
 # calibration section), each trained three times. Per eps: collision and
 # stuck with replicate bands (tradeoff-*.png) and, from each trainer's

@@ -61,9 +61,8 @@ pub fn verify_checkpoint(checkpoint: &Path, adopt: bool) -> Result<(), LearnErro
             if want.trim() != digest_line(&bytes).trim() {
                 return Err(LearnError::Checkpoint(format!(
                     "{} does not match the digest recorded when it was written ({}): the file is damaged or \
-                     was changed; delete it (and {}) to train it again",
+                     was changed",
                     checkpoint.display(),
-                    sidecar.display(),
                     sidecar.display()
                 )));
             }

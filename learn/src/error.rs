@@ -25,6 +25,10 @@ pub enum LearnError {
     Tensor(String),
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// A resumable partial checkpoint that does not match its digests; its
+    /// files were removed, so training again starts from scratch.
+    #[error("{0}")]
+    DamagedPartial(String),
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,

@@ -455,15 +455,25 @@ where
         }
         let retrain = params.retrain || ctx.mode == BuildMode::Retrain;
         let in_cache = params.checkpoint.is_none();
-        let (model, line) = if exists && !retrain {
-            crate::artifacts::verify_checkpoint(&path, in_cache)?;
+        // A cached checkpoint that fails its digest is trained again with a
+        // notice; a user's `checkpoint:` file that fails it is an error.
+        let verified = |path: &Path| -> Result<bool, LearnError> {
+            match crate::artifacts::verify_checkpoint(path, in_cache) {
+                Ok(()) => Ok(true),
+                Err(e) if in_cache => {
+                    ctx.progress.line(&format!("notice: {e}; training it again"));
+                    Ok(false)
+                }
+                Err(e) => Err(e),
+            }
+        };
+        let (model, line) = if exists && !retrain && verified(&path)? {
             L::load(cfg, &path, ctx)?
         } else {
             // One trainer per checkpoint across processes: a second one
             // waits, then loads what the first wrote.
             let (_lock, waited) = crate::artifacts::TrainLock::acquire(&path)?;
-            if waited && path.exists() && !retrain {
-                crate::artifacts::verify_checkpoint(&path, in_cache)?;
+            if waited && path.exists() && !retrain && verified(&path)? {
                 L::load(cfg, &path, ctx)?
             } else {
                 L::train(cfg, &path, retrain, ctx)?
@@ -572,7 +582,13 @@ impl Learned for Cimrl {
         drop(cimrl_priors(cfg, ctx)?);
         let started = Instant::now();
         let priors_for = || cimrl_priors(cfg, ctx).expect("BC prior loaded above");
-        let trained = rl::cimrl::train::train(cfg, &priors_for, Some(path), Some(ctx.progress.as_ref()), None)?;
+        let trained = match rl::cimrl::train::train(cfg, &priors_for, Some(path), Some(ctx.progress.as_ref()), None) {
+            Err(LearnError::DamagedPartial(notice)) => {
+                ctx.progress.line(&format!("notice: {notice}"));
+                rl::cimrl::train::train(cfg, &priors_for, Some(path), Some(ctx.progress.as_ref()), None)?
+            }
+            other => other?,
+        };
         let sidecars = cimrl_calibration_sidecar(cfg, &trained.net, path, priors_for(), ctx.progress.as_ref())?;
         let curve = write_rl_artifacts(path, &trained, &rl::cimrl::train::CURVE_PLOT, cfg, &Self::key(cfg), sidecars)?;
         let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
@@ -613,7 +629,13 @@ impl Learned for Sac {
         ctx: &BuildContext,
     ) -> Result<(Self::Model, String), LearnError> {
         let started = Instant::now();
-        let trained = rl::sac::train::train(cfg, Some(path), Some(ctx.progress.as_ref()), None)?;
+        let trained = match rl::sac::train::train(cfg, Some(path), Some(ctx.progress.as_ref()), None) {
+            Err(LearnError::DamagedPartial(notice)) => {
+                ctx.progress.line(&format!("notice: {notice}"));
+                rl::sac::train::train(cfg, Some(path), Some(ctx.progress.as_ref()), None)?
+            }
+            other => other?,
+        };
         let curve = write_rl_artifacts(path, &trained, &rl::sac::train::CURVE_PLOT, cfg, &Self::key(cfg), Vec::new())?;
         let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))

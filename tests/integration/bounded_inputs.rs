@@ -99,7 +99,8 @@ fn an_include_chain_that_doubles_stops_at_the_limit() {
 }
 
 /// /dev/zero as the suite, an include, a mined index or an MCAP corpus
-/// fails at once with the size limit (it used to grow to 4 GB).
+/// fails at once: it is a device, and inputs are regular files only (it
+/// used to grow to 4 GB, then stop at the size limit).
 #[test]
 fn endless_files_fail_fast_with_the_size_limit() {
     let zero = Path::new("/dev/zero");
@@ -113,17 +114,17 @@ fn endless_files_fail_fast_with_the_size_limit() {
         ..Default::default()
     };
     let e = load_suite(zero, &overrides).err().expect("refused").to_string();
-    assert!(e.contains("16 MiB limit"), "{e}");
+    assert!(e.contains("a device"), "{e}");
     let e = err(&format!("name: t\nscenarios:\n  - include: /dev/zero\n{AGENTS}"));
-    assert!(e.starts_with("limits.yaml:3:") && e.contains("16 MiB limit"), "{e}");
+    assert!(e.starts_with("limits.yaml:3:") && e.contains("a device"), "{e}");
     let e = err(&format!(
         "name: t\nscenarios:\n  - {{ kind: mined, params: {{ index: /dev/zero }} }}\n{AGENTS}"
     ));
-    assert!(e.contains("16 MiB limit"), "{e}");
+    assert!(e.contains("a device"), "{e}");
     let e = err(&format!(
         "name: t\nscenarios:\n  - {{ kind: mcap, params: {{ path: /dev/zero }} }}\n{AGENTS}"
     ));
-    assert!(e.contains("256 MiB limit"), "{e}");
+    assert!(e.contains("a device"), "{e}");
     assert!(started.elapsed().as_secs() < 20, "{:?}", started.elapsed());
 }
 
@@ -189,8 +190,8 @@ fn a_fifo_as_suite_source_or_checkpoint_is_refused_at_once() {
 }
 
 /// Reliability item 8: a checkpoint path that is an endless file
-/// (/dev/zero) was read until memory ran out; it now stops at the 1 GiB
-/// checkpoint limit with the limit in the message.
+/// (/dev/zero) was read until memory ran out; it is now refused at once
+/// (a device; endless regular files stop at the 1 GiB checkpoint limit).
 #[test]
 fn an_endless_checkpoint_stops_at_the_checkpoint_limit() {
     let zero = Path::new("/dev/zero");
@@ -202,5 +203,5 @@ fn an_endless_checkpoint_stops_at_the_checkpoint_limit() {
         "name: t\nscenarios:\n  - {{ kind: procedural, count: 1 }}\nagents:\n  - {{ kind: sac, params: {{ checkpoint: {} }} }}\n",
         zero.display()
     ));
-    assert!(e.contains("1 GiB limit"), "{e}");
+    assert!(e.contains("a device, not a regular file"), "{e}");
 }

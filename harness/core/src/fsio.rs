@@ -81,8 +81,8 @@ pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
 
 /// Refuses, before opening, what opening would block on or reading could
 /// not make sense of: a FIFO (`open` waits for a writer forever), a socket,
-/// a directory. Devices stay readable: an endless one (`/dev/zero`) stops
-/// at the read's limit.
+/// a directory, a device (`/dev/zero` is endless, `/dev/tty` waits for a
+/// user): inputs are regular files only.
 fn refuse_unopenable(path: &Path) -> std::io::Result<()> {
     let Ok(meta) = std::fs::metadata(path) else {
         // Missing and unreadable files get open's own error.
@@ -99,6 +99,8 @@ fn refuse_unopenable(path: &Path) -> std::io::Result<()> {
                 Some("a FIFO (named pipe)")
             } else if t.is_socket() {
                 Some("a socket")
+            } else if t.is_char_device() || t.is_block_device() {
+                Some("a device")
             } else {
                 None
             }
@@ -327,10 +329,9 @@ mod tests {
         assert_eq!(e.kind(), std::io::ErrorKind::FileTooLarge);
         assert!(e.to_string().contains("9 bytes limit"), "{e}");
         if Path::new("/dev/zero").exists() {
-            let started = std::time::Instant::now();
+            // A device is refused before anything is read.
             let e = read_bounded(Path::new("/dev/zero"), 1 << 20).unwrap_err();
-            assert!(e.to_string().contains("1 MiB limit"), "{e}");
-            assert!(started.elapsed().as_secs() < 5);
+            assert!(e.to_string().contains("a device, not a regular file"), "{e}");
         }
     }
 

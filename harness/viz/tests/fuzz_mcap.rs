@@ -309,7 +309,7 @@ fn a_damaged_footer_is_an_error_not_a_panic() {
     }
 }
 
-/// Reading /dev/zero as a recording or corpus stops at the size limit.
+/// /dev/zero as a recording or corpus is refused at once (a device).
 #[test]
 fn an_endless_file_as_mcap_fails_fast() {
     let zero = std::path::Path::new("/dev/zero");
@@ -318,7 +318,7 @@ fn an_endless_file_as_mcap_fails_fast() {
     }
     let started = std::time::Instant::now();
     let e = harness_viz::read_recording(zero).map(|_| ()).unwrap_err().to_string();
-    assert!(e.contains("limit"), "{e}");
+    assert!(e.contains("a device"), "{e}");
     assert!(read_corpus(zero).is_err());
     assert!(started.elapsed().as_secs() < 20, "{:?}", started.elapsed());
 }

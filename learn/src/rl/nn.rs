@@ -287,13 +287,13 @@ impl PartialFiles {
         ) else {
             return Ok(None);
         };
+        // A damaged partial is removed, and the caller trains from scratch
+        // with a notice (`LearnError::DamagedPartial`).
         let bad = |why: String| {
-            LearnError::Checkpoint(format!(
-                "partial checkpoint {} {why}; delete {}, {} and {} to train from scratch",
-                self.meta.display(),
-                self.meta.display(),
-                self.net.display(),
-                self.target.display()
+            self.remove();
+            LearnError::DamagedPartial(format!(
+                "partial checkpoint {} {why}: removed, training from scratch",
+                self.meta.display()
             ))
         };
         let wrapped: PartialEnvelope<M> =

@@ -223,9 +223,13 @@ fn a_stopped_training_resumes_from_its_partial_checkpoint() {
     let mid = bad.len() / 2;
     bad[mid] ^= 1;
     std::fs::write(&online, &bad).unwrap();
-    let e = train(&cfg, &|| priors(&cfg), Some(&path), None, None).err().unwrap().to_string();
-    assert!(e.contains("does not match its weight files"), "{e}");
-    std::fs::write(&online, &good).unwrap();
+    let e = train(&cfg, &|| priors(&cfg), Some(&path), None, None).err().unwrap();
+    assert!(matches!(e, crate::LearnError::DamagedPartial(_)), "{e}");
+    assert!(e.to_string().contains("does not match its weight files"), "{e}");
+    assert!(!dir.join("cimrl.partial.json").exists(), "the damaged partial is removed");
+    // Stopped again; this time the partial is intact.
+    train(&cfg, &|| priors(&cfg), Some(&path), None, Some(2)).unwrap();
+    let _ = good;
     let resumed = train(&cfg, &|| priors(&cfg), Some(&path), None, None).unwrap();
     assert_eq!(resumed.resumed_from, Some(2));
     assert_eq!(resumed.curve.rows.len(), 3);

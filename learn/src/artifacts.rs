@@ -105,7 +105,9 @@ impl TrainLock {
                     return Ok((TrainLock { path }, waited));
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let owner = std::fs::read_to_string(&path).ok().and_then(|t| t.trim().parse::<u32>().ok());
+                    let owner = std::fs::read_to_string(&path)
+                        .ok()
+                        .and_then(|t| t.trim().parse::<u32>().ok());
                     let alive = match owner {
                         Some(pid) if pid == std::process::id() => false,
                         Some(pid) if cfg!(target_os = "linux") => Path::new("/proc").join(pid.to_string()).exists(),
@@ -158,7 +160,10 @@ impl Artifacts<'_> {
         for (path, bytes) in &self.sidecars {
             write_atomic(path, bytes)?;
         }
-        write_atomic(&digest_path(self.checkpoint), digest_line(&self.checkpoint_bytes).as_bytes())?;
+        write_atomic(
+            &digest_path(self.checkpoint),
+            digest_line(&self.checkpoint_bytes).as_bytes(),
+        )?;
         write_atomic(self.checkpoint, &self.checkpoint_bytes)?;
         let _ = std::fs::remove_file(partial_path(self.checkpoint));
         Ok(())

@@ -590,7 +590,14 @@ impl Learned for Cimrl {
             other => other?,
         };
         let sidecars = cimrl_calibration_sidecar(cfg, &trained.net, path, priors_for(), ctx.progress.as_ref())?;
-        let curve = write_rl_artifacts(path, &trained, &rl::cimrl::train::CURVE_PLOT, cfg, &Self::key(cfg), sidecars)?;
+        let curve = write_rl_artifacts(
+            path,
+            &trained,
+            &rl::cimrl::train::CURVE_PLOT,
+            cfg,
+            &Self::key(cfg),
+            sidecars,
+        )?;
         let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))
     }
@@ -636,7 +643,14 @@ impl Learned for Sac {
             }
             other => other?,
         };
-        let curve = write_rl_artifacts(path, &trained, &rl::sac::train::CURVE_PLOT, cfg, &Self::key(cfg), Vec::new())?;
+        let curve = write_rl_artifacts(
+            path,
+            &trained,
+            &rl::sac::train::CURVE_PLOT,
+            cfg,
+            &Self::key(cfg),
+            Vec::new(),
+        )?;
         let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))
     }

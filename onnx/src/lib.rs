@@ -128,7 +128,11 @@ fn check_initializers(bytes: &[u8]) -> Result<(), String> {
         return Ok(());
     };
     for t in &graph.initializer {
-        let name = if t.name.is_empty() { "(unnamed)" } else { t.name.as_str() };
+        let name = if t.name.is_empty() {
+            "(unnamed)"
+        } else {
+            t.name.as_str()
+        };
         let mut count: u64 = 1;
         for &d in &t.dims {
             let d = u64::try_from(d).map_err(|_| format!("initializer `{name}` has a negative dimension ({d})"))?;

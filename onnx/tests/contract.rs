@@ -168,7 +168,10 @@ fn initializer_dims_that_lie_are_a_layout_error_not_a_panic() {
             .err()
             .expect("must fail");
         let text = e.to_string();
-        assert!(matches!(e, OnnxError::Layout { .. }) && text.contains("initializer"), "{text}");
+        assert!(
+            matches!(e, OnnxError::Layout { .. }) && text.contains("initializer"),
+            "{text}"
+        );
         assert!(!text.contains("runtime failed"), "{text}");
     }
     std::fs::remove_dir_all(&dir).ok();

@@ -622,9 +622,24 @@ mod tests {
             f(&mut u);
             u.validate(&agents()).unwrap_err().to_string()
         };
-        assert!(with(&|u| { u.tradeoff.as_mut().unwrap().points.insert("nobody".into(), 0.3); }).contains("nobody"));
-        assert!(with(&|u| { u.tradeoff.as_mut().unwrap().points.insert("bc".into(), f64::NAN); }).contains("finite"));
-        assert!(with(&|u| { u.tradeoff.as_mut().unwrap().points.remove("bc"); }).contains("at least two"));
+        assert!(
+            with(&|u| {
+                u.tradeoff.as_mut().unwrap().points.insert("nobody".into(), 0.3);
+            })
+            .contains("nobody")
+        );
+        assert!(
+            with(&|u| {
+                u.tradeoff.as_mut().unwrap().points.insert("bc".into(), f64::NAN);
+            })
+            .contains("finite")
+        );
+        assert!(
+            with(&|u| {
+                u.tradeoff.as_mut().unwrap().points.remove("bc");
+            })
+            .contains("at least two")
+        );
         t.kind = TableKind::Relative;
         t.baseline = Some("bc".into());
         assert!(t.validate(&agents()).unwrap_err().to_string().contains("kind: summary"));

@@ -90,7 +90,9 @@ fn every_ngsim_file_reads_or_is_reported_unsupported() {
                     }
                     // An ego logged at the current step only has no closed
                     // loop (its scene ends there; log_replay serves none).
-                    Err(harness_scenarios::readers::IntoSceneError::Invalid(harness_core::SceneError::NoClosedLoopSteps { .. })) => {
+                    Err(harness_scenarios::readers::IntoSceneError::Invalid(
+                        harness_core::SceneError::NoClosedLoopSteps { .. },
+                    )) => {
                         assert!(short, "{name}")
                     }
                     Err(e) => panic!("{name}: {e}"),

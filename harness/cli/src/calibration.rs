@@ -17,7 +17,8 @@ fn row_calibrations(runs: &[&SuiteAgent]) -> Vec<Option<Result<Calibration, Stri
     runs.iter()
         .map(|a| {
             let path = harness_learn::registry::calibration_path(a.checkpoint.as_ref()?);
-            let text = harness_core::fsio::read_to_string_bounded(&path, harness_core::fsio::MAX_TEXT_FILE_BYTES).ok()?;
+            let text =
+                harness_core::fsio::read_to_string_bounded(&path, harness_core::fsio::MAX_TEXT_FILE_BYTES).ok()?;
             Some(serde_json::from_str::<Calibration>(&text).map_err(|e| format!("{}: {e}", path.display())))
         })
         .collect()

@@ -412,7 +412,8 @@ fn learn_in_context(
         log(&r, waited, bytes);
     }
     let trained = learner.finish();
-    let sidecars = registry::cimrl_calibration_sidecar(cfg, &trained.net, &checkpoint, priors_for(), ctx.progress.as_ref())?;
+    let sidecars =
+        registry::cimrl_calibration_sidecar(cfg, &trained.net, &checkpoint, priors_for(), ctx.progress.as_ref())?;
     registry::write_rl_artifacts(&checkpoint, &trained, &train::CURVE_PLOT, cfg, &key, sidecars)?;
     let last = cfg.iterations.saturating_sub(1);
     let _ = std::fs::remove_file(dir.join(weights_file_name(last)));

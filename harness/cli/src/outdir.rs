@@ -308,9 +308,14 @@ fn recently_modified(path: &Path) -> bool {
 /// `recordings/` beside their notes is not harness's to delete, and the
 /// filesystem root is never an output folder.
 fn refuse_foreign_folder(dir: &Path) -> Result<()> {
-    let real = dir.canonicalize().with_context(|| format!("cannot resolve {}", dir.display()))?;
+    let real = dir
+        .canonicalize()
+        .with_context(|| format!("cannot resolve {}", dir.display()))?;
     if real.parent().is_none() {
-        bail!("--out {}: the filesystem root is not an output folder; give a folder of its own", dir.display());
+        bail!(
+            "--out {}: the filesystem root is not an output folder; give a folder of its own",
+            dir.display()
+        );
     }
     for (sub, _) in PREVIOUS_DIRS {
         refuse_symlink(dir, &dir.join(sub))?;
@@ -478,7 +483,10 @@ mod tests {
         std::fs::write(d.join("steps.parquet"), b"mine").unwrap();
         std::fs::write(d.join("notes.txt"), b"mine").unwrap();
         let e = OutputDir::begin(&d).err().unwrap().to_string();
-        assert!(e.contains("steps.parquet") && e.contains("not a harness output folder"), "{e}");
+        assert!(
+            e.contains("steps.parquet") && e.contains("not a harness output folder"),
+            "{e}"
+        );
         assert_eq!(std::fs::read(d.join("steps.parquet")).unwrap(), b"mine");
         assert_eq!(std::fs::read_dir(&d).unwrap().count(), 2, "nothing staged");
         // Other files alone are fine, and so is a folder harness wrote.
@@ -508,7 +516,10 @@ mod tests {
         out.write("recordings/idm/x.mcap", b"new").unwrap();
         std::fs::create_dir_all(d2.join("recordings")).unwrap();
         std::os::unix::fs::symlink(&elsewhere, d2.join("recordings/idm")).unwrap();
-        let e = out.commit(RUN_MANIFEST, |_| Ok(b"{}".to_vec())).unwrap_err().to_string();
+        let e = out
+            .commit(RUN_MANIFEST, |_| Ok(b"{}".to_vec()))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("symbolic link"), "{e}");
         assert_eq!(std::fs::read(elsewhere.join("precious.mcap")).unwrap(), b"mine");
         assert!(!elsewhere.join("x.mcap").exists());
@@ -525,7 +536,10 @@ mod tests {
         std::fs::create_dir_all(d.join(".harness-staging-4294967295")).unwrap();
         let out = OutputDir::begin(&d).unwrap();
         assert!(d.join(".harness-staging-1").is_dir(), "a live writer keeps its staging");
-        assert!(!d.join(".harness-staging-4294967295").exists(), "a dead writer's is removed");
+        assert!(
+            !d.join(".harness-staging-4294967295").exists(),
+            "a dead writer's is removed"
+        );
         drop(out);
     }
 

@@ -57,14 +57,20 @@ pub fn write_tradeoffs(suite: &Suite, summary: &SummaryTable, out_dir: &Path) ->
             }
             let shares = crate::calibration::row_shares(suite, row);
             let share = |v: Option<f64>| v.map_or("-".into(), |v| format!("{:.1}%", 100.0 * v));
-            md.push_str(&format!(" {} | {} |\n", share(shares.map(|s| s.0)), share(shares.map(|s| s.1))));
+            md.push_str(&format!(
+                " {} | {} |\n",
+                share(shares.map(|s| s.0)),
+                share(shares.map(|s| s.1))
+            ));
         }
         for m in &metrics {
             let s = scale(m.def().kind);
             let mut line = Vec::new();
             let mut band = Vec::new();
             for (row, x) in &points {
-                let Some(stat) = summary.agent(row).map(|a| a.stat(*m)) else { continue };
+                let Some(stat) = summary.agent(row).map(|a| a.stat(*m)) else {
+                    continue;
+                };
                 let Some(v) = stat.value() else { continue };
                 line.push((*x, s * v));
                 let i = stat.interval();

@@ -163,7 +163,11 @@ impl AtomicFile {
         {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::InvalidInput,
-                format!("{} exists and is not a regular file ({}); refusing to replace it", path.display(), kind_of(&m)),
+                format!(
+                    "{} exists and is not a regular file ({}); refusing to replace it",
+                    path.display(),
+                    kind_of(&m)
+                ),
             ));
         }
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -256,7 +260,11 @@ fn kind_of(m: &std::fs::Metadata) -> &'static str {
             return "a socket";
         }
     }
-    if m.is_dir() { "a directory" } else { "not a regular file" }
+    if m.is_dir() {
+        "a directory"
+    } else {
+        "not a regular file"
+    }
 }
 
 #[cfg(test)]
@@ -278,11 +286,16 @@ mod tests {
         {
             let e = super::write_atomic(&pipe, b"x").unwrap_err().to_string();
             assert!(e.contains("a FIFO"), "{e}");
-            assert!(std::fs::metadata(&pipe).is_ok_and(|m| !m.is_file()), "the FIFO is still there");
+            assert!(
+                std::fs::metadata(&pipe).is_ok_and(|m| !m.is_file()),
+                "the FIFO is still there"
+            );
         }
         #[cfg(unix)]
         {
-            let e = super::write_atomic(std::path::Path::new("/dev/null"), b"x").unwrap_err().to_string();
+            let e = super::write_atomic(std::path::Path::new("/dev/null"), b"x")
+                .unwrap_err()
+                .to_string();
             assert!(e.contains("a device"), "{e}");
         }
         super::write_atomic(&dir.join("f"), b"x").unwrap();

@@ -83,10 +83,8 @@ struct Decided {
 /// its risk critic (see the module doc). Chunks of 8 scenes on rayon,
 /// results in scene order: the same bytes at any thread count.
 pub fn calibrate(policy: &CimrlPolicy, scenes: &[Scene], sim: SimConfig) -> Result<Calibration, LearnError> {
-    let per_chunk: Result<Vec<Vec<Vec<Decided>>>, LearnError> = scenes
-        .par_chunks(8)
-        .map(|chunk| rollout(policy, chunk, sim))
-        .collect();
+    let per_chunk: Result<Vec<Vec<Vec<Decided>>>, LearnError> =
+        scenes.par_chunks(8).map(|chunk| rollout(policy, chunk, sim)).collect();
     let episodes: Vec<Vec<Decided>> = per_chunk?.into_iter().flatten().collect();
     Ok(summarise(&episodes, policy.cfg.eps_risk, policy.cfg.gamma_risk))
 }
@@ -144,7 +142,11 @@ fn summarise(episodes: &[Vec<Decided>], eps_risk: f64, gamma_risk: f64) -> Calib
         let (mut next, mut later) = (0.0, false);
         for t in (0..ep.len()).rev() {
             let d = &ep[t];
-            (next, later) = if d.cost > 0.0 { (d.cost, true) } else { (gamma_risk * next, later) };
+            (next, later) = if d.cost > 0.0 {
+                (d.cost, true)
+            } else {
+                (gamma_risk * next, later)
+            };
             realised[t] = next;
             follows[t] = later;
         }
@@ -234,7 +236,10 @@ mod tests {
 
     #[test]
     fn realised_values_discount_to_the_first_violation_ahead() {
-        let eps = vec![vec![d(0.5, 0.0), d(0.7, 0.0), d(0.9, 1.0)], vec![d(0.0, 0.0), d(0.0, 0.0)]];
+        let eps = vec![
+            vec![d(0.5, 0.0), d(0.7, 0.0), d(0.9, 1.0)],
+            vec![d(0.0, 0.0), d(0.0, 0.0)],
+        ];
         let c = summarise(&eps, 0.1, 0.5);
         assert_eq!(c.decisions, 5);
         assert_eq!(c.violating_episodes, 1);

@@ -238,7 +238,9 @@ impl CimrlConfig {
             && self.prior_floor > 0.0
             && self.prior_floor < 1.0)
         {
-            return Err(ConfigError::Rule("prior_weight >= 0, rule_prior_weight >= 0, prior_floor in (0, 1)"));
+            return Err(ConfigError::Rule(
+                "prior_weight >= 0, rule_prior_weight >= 0, prior_floor in (0, 1)",
+            ));
         }
         if !(self.suppress_tau >= 0.0 && self.suppress_rho > 0.0 && self.q_risk_init > 0.0) {
             return Err(ConfigError::Rule(

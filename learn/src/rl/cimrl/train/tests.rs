@@ -226,7 +226,10 @@ fn a_stopped_training_resumes_from_its_partial_checkpoint() {
     let e = train(&cfg, &|| priors(&cfg), Some(&path), None, None).err().unwrap();
     assert!(matches!(e, crate::LearnError::DamagedPartial(_)), "{e}");
     assert!(e.to_string().contains("does not match its weight files"), "{e}");
-    assert!(!dir.join("cimrl.partial.json").exists(), "the damaged partial is removed");
+    assert!(
+        !dir.join("cimrl.partial.json").exists(),
+        "the damaged partial is removed"
+    );
     // Stopped again; this time the partial is intact.
     train(&cfg, &|| priors(&cfg), Some(&path), None, Some(2)).unwrap();
     let _ = good;
@@ -333,7 +336,17 @@ fn select_best_keeps_the_evaluated_network_with_the_lowest_validation_score() {
     let trained = learner.finish();
     assert_eq!(digest(&trained.net), evaluated[best]);
     // Without select_best the last network is returned.
-    let last = train(&CimrlConfig { select_best: false, ..cfg.clone() }, &|| priors(&cfg), None, None, None).unwrap();
+    let last = train(
+        &CimrlConfig {
+            select_best: false,
+            ..cfg.clone()
+        },
+        &|| priors(&cfg),
+        None,
+        None,
+        None,
+    )
+    .unwrap();
     assert_eq!(digest(&last.net), evaluated[3]);
 }
 

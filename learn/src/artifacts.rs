@@ -108,16 +108,9 @@ impl TrainLock {
                     let owner = std::fs::read_to_string(&path)
                         .ok()
                         .and_then(|t| t.trim().parse::<u32>().ok());
-                    let alive = match owner {
-                        Some(pid) if pid == std::process::id() => false,
-                        Some(pid) if cfg!(target_os = "linux") => Path::new("/proc").join(pid.to_string()).exists(),
-                        // Elsewhere, or a lock being written: wait unless old.
-                        _ => std::fs::metadata(&path)
-                            .and_then(|m| m.modified())
-                            .ok()
-                            .and_then(|t| t.elapsed().ok())
-                            .is_some_and(|age| age < std::time::Duration::from_secs(6 * 3600)),
-                    };
+                    // A lock being written has no pid yet: it waits unless old.
+                    let alive =
+                        harness_core::fsio::writer_alive(owner, &path, std::time::Duration::from_secs(6 * 3600));
                     if alive {
                         waited = true;
                         std::thread::sleep(std::time::Duration::from_millis(250));

@@ -122,8 +122,7 @@ fn guarded<T>(f: impl FnOnce() -> TractResult<T>) -> Result<T, String> {
 /// many values as its dims say: tract trusts the dims and panicked (caught,
 /// but the message was the panic's) on a file whose weights lie about
 /// their size. External data and complex numbers are left to tract.
-fn check_initializers(bytes: &[u8]) -> Result<(), String> {
-    let proto = guarded(|| tract_onnx::onnx().proto_model_for_read(&mut &bytes[..]))?;
+fn check_initializers(proto: &tract_onnx::pb::ModelProto) -> Result<(), String> {
     let Some(graph) = proto.graph.as_ref() else {
         return Ok(());
     };
@@ -192,11 +191,15 @@ impl OnnxAgent {
             path: shown.clone(),
             message,
         };
-        check_initializers(&bytes).map_err(|message| OnnxError::Layout {
+        // Parsed once: the initializers are checked on the proto, then
+        // tract builds the model from it.
+        let onnx = tract_onnx::onnx();
+        let proto = guarded(|| onnx.proto_model_for_read(&mut bytes.as_slice())).map_err(load_err)?;
+        check_initializers(&proto).map_err(|message| OnnxError::Layout {
             path: shown.clone(),
             message,
         })?;
-        let model = guarded(|| tract_onnx::onnx().model_for_read(&mut bytes.as_slice())).map_err(load_err)?;
+        let model = guarded(|| onnx.model_for_proto_model(&proto)).map_err(load_err)?;
         let names: Vec<String> = guarded(|| {
             Ok(model
                 .input_outlets()?

@@ -282,24 +282,8 @@ impl OutputDir {
 /// is; elsewhere, and for names without a pid, a folder younger than a day
 /// is taken as alive. Our own pid's folder (a reused pid) is not.
 fn staging_writer_alive(name: &str, path: &Path) -> bool {
-    let Some(pid) = name.strip_prefix(STAGING_PREFIX).and_then(|p| p.parse::<u32>().ok()) else {
-        return recently_modified(path);
-    };
-    if pid == std::process::id() {
-        return false;
-    }
-    if cfg!(target_os = "linux") {
-        return Path::new("/proc").join(pid.to_string()).exists();
-    }
-    recently_modified(path)
-}
-
-fn recently_modified(path: &Path) -> bool {
-    std::fs::metadata(path)
-        .and_then(|m| m.modified())
-        .ok()
-        .and_then(|t| t.elapsed().ok())
-        .is_some_and(|age| age < std::time::Duration::from_secs(24 * 3600))
+    let pid = name.strip_prefix(STAGING_PREFIX).and_then(|p| p.parse::<u32>().ok());
+    harness_core::fsio::writer_alive(pid, path, std::time::Duration::from_secs(24 * 3600))
 }
 
 /// A folder harness may clear outputs in: one it wrote before (a manifest,

@@ -244,6 +244,23 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     f.commit()
 }
 
+/// Whether the writer that left `path` (a staging folder, a lock file)
+/// may still be running: on Linux, whether process `pid` exists (our own
+/// pid is a reused one, so not alive); elsewhere, or without a pid,
+/// whether `path` changed within `max_age`. Output folders and training
+/// locks both ask, so a live writer's files are never taken over.
+pub fn writer_alive(pid: Option<u32>, path: &Path, max_age: std::time::Duration) -> bool {
+    match pid {
+        Some(pid) if pid == std::process::id() => false,
+        Some(pid) if cfg!(target_os = "linux") => Path::new("/proc").join(pid.to_string()).exists(),
+        _ => std::fs::metadata(path)
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age < max_age),
+    }
+}
+
 /// What a non-regular file is, for messages.
 fn kind_of(m: &std::fs::Metadata) -> &'static str {
     #[cfg(unix)]

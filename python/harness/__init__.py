@@ -1,9 +1,13 @@
-"""harness from Python: a Gymnasium-style vector env over a suite's scenes
-and an evaluator that runs Python policies beside a suite's own agents.
+"""harness from Python: the closed-loop driving simulator as Gymnasium
+environments (``VecEnv``, a ``gymnasium.vector.VectorEnv``; ``Env``, a
+``gymnasium.Env``; registered as ``harness/Waymax-v0`` and
+``harness/Quick-v0``) and an evaluator that runs Python policies beside a
+suite's own agents (``evaluate``).
 
 The simulator, reward, observation encoding and report writing are the
 Rust crates' (harness-learn's RL env and encoding, the harness runner);
-this module only adapts arguments and reads the episode table back.
+this package only adapts arguments, declares the spaces and reads the
+episode table back.
 
 Observations (float32, batch first) are a dict with the keys of
 ``OBS_KEYS``; for the default encoder:
@@ -23,10 +27,17 @@ key             shape               contents (ego frame, x forward, y left)
 ``cv``          (N, 2)              ego velocity in its frame, m/s
 ==============  ==================  ==========================================
 
-Actions are float arrays, either ``(N, 2)`` [acceleration m/s^2, curvature
-1/m] held for the decision's 5 steps, or ``(N, K, 3)`` ego-frame waypoints
-[x m, y m, yaw rad] at 0.1 s spacing (the first 0.1 s ahead). Non-finite
-values raise ``ValueError``.
+Actions are float arrays, ``(N, 2)`` [acceleration m/s^2, curvature 1/m]
+in ``[-6, 6] x [-0.3, 0.3]`` (the action space), held for the decision's
+``action_repeat`` steps of 0.1 s; ``VecEnv.step`` and ``evaluate``'s
+policies may also return ``(N, K, 3)`` ego-frame waypoints [x m, y m,
+yaw rad] at 0.1 s spacing (the first 0.1 s ahead). A wrong shape, a
+non-finite value or an action outside the space raises ``ValueError``
+naming the env.
+
+Adapters: ``harness.adapters.sb3`` (a Stable-Baselines3 ``VecEnv``) and
+``harness.adapters.puffer`` (PufferLib's Gymnasium emulation); each needs
+its library installed.
 """
 
 from __future__ import annotations
@@ -39,51 +50,25 @@ import numpy as np
 
 from . import _harness
 from ._harness import OBS_KEYS, Scene, load
+from .envs import BUILTIN_SUITES, ClosedEnvError, Env, VecEnv, resolve_suite
 
-__all__ = ["VecEnv", "evaluate", "load", "Scene", "OBS_KEYS"]
+__all__ = ["VecEnv", "Env", "ClosedEnvError", "evaluate", "load", "Scene", "OBS_KEYS", "BUILTIN_SUITES"]
 
 
-class VecEnv:
-    """A suite's scenes as ``num_envs`` batched episodes at decision
-    granularity (2 Hz, action repeat 5, log-playback traffic).
+def _register() -> None:
+    import gymnasium as gym
 
-    ``reset(seed=None) -> (obs, info)``; ``step(actions) -> (obs, reward,
-    terminated, truncated, info)`` with same-step auto-reset: an env whose
-    episode ended returns the next episode's first observation, and the
-    finished episode's last one is in ``info["final_obs"]`` (rows where
-    ``info["_final_obs"]``). ``reward`` is the RL env's task reward in
-    [0, 1]; ``info["cost"]`` its risk cost (1 on a collision or off-road
-    decision); ``terminated`` marks a violation, ``truncated`` the log's
-    end. ``info`` also has ``sac_reward``, ``progress_m``,
-    ``divergence_m``, ``collided``, ``offroad``, ``scene_id``,
-    ``scene_index`` and, for finished rows, ``episode_return``,
-    ``episode_cost``, ``episode_length``. The same seed gives the same
-    arrays at any ``threads``.
-    """
+    for env_id, suite in [("harness/Waymax-v0", "waymax"), ("harness/Quick-v0", "quick")]:
+        if env_id not in gym.registry:
+            gym.register(
+                id=env_id,
+                entry_point="harness.envs:Env",
+                vector_entry_point="harness.envs:VecEnv",
+                kwargs={"suite": suite},
+            )
 
-    def __init__(self, suite_path: str | os.PathLike, num_envs: int, seed: int = 0, threads: Optional[int] = None):
-        self._env = _harness.VecEnv(os.fspath(suite_path), int(num_envs), int(seed), threads)
-        self.num_envs = self._env.num_envs
-        self.single_observation_shapes = dict(self._env.single_obs_shapes)
-        self.action_repeat = self._env.action_repeat
-        self.num_scenes = self._env.num_scenes
 
-    def _live(self):
-        if self._env is None:
-            raise RuntimeError("this VecEnv is closed; make a new one")
-        return self._env
-
-    def reset(self, seed: Optional[int] = None, options: Any = None):
-        return self._live().reset(seed)
-
-    def step(self, actions):
-        env = self._live()
-        a = np.ascontiguousarray(actions, dtype=np.float64)
-        return env.step(a)
-
-    def close(self) -> None:
-        """Frees the envs and their thread pool; every later call raises."""
-        self._env = None
+_register()
 
 
 Policy = Callable[[Mapping[str, np.ndarray]], Any]
@@ -104,6 +89,7 @@ def evaluate(
     polars is not installed.
     """
     agents = dict(agents or {})
+    suite_path = resolve_suite(suite_path)
     if out is None:
         with tempfile.TemporaryDirectory(prefix="harness-eval-") as tmp:
             return _evaluate(suite_path, agents, tmp, threads, seed)

@@ -22,15 +22,42 @@ use pyo3::types::PyDict;
 /// The observation keys, in the order of the shapes above.
 pub const OBS_KEYS: [&str; 6] = ["ego", "agents", "agent_mask", "map", "map_mask", "cv"];
 
-/// Why a batch of actions cannot be executed (raised as ValueError).
+/// Why a batch of actions cannot be executed (raised as ValueError; each
+/// names the env, the row of the batch, it is about).
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ActionError {
     #[error(
         "actions must have shape (N, 2) [accel, curvature] or (N, K, 3) [x, y, yaw] with N = {expected}, got {shape:?}"
     )]
     Shape { expected: usize, shape: Vec<usize> },
-    #[error("actions{index:?} is {value} (actions must be finite)")]
+    #[error("env {env}: actions{index:?} is {value} (actions must be finite)", env = .index[0])]
     NotFinite { index: Vec<usize>, value: f64 },
+    #[error("env {env}: {what} {value} is outside the action space [{lo}, {hi}] (actions[{env}, {col}])")]
+    OutOfSpace {
+        env: usize,
+        col: usize,
+        what: &'static str,
+        value: f64,
+        lo: f64,
+        hi: f64,
+    },
+}
+
+/// The box a (accel, curvature) action must lie in: |accel| <= `accel`,
+/// |curvature| <= `curvature`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActionBounds {
+    pub accel: f64,
+    pub curvature: f64,
+}
+
+impl ActionBounds {
+    /// The simulator's own limits (`harness_core::dynamics`: it clips to
+    /// them), so the action space is exactly what the sim executes.
+    pub const SIM: ActionBounds = ActionBounds {
+        accel: harness_core::dynamics::MAX_ACCEL,
+        curvature: harness_core::dynamics::MAX_CURVATURE,
+    };
 }
 
 /// The shape of each observation array for a batch of `n` (key order).
@@ -110,8 +137,15 @@ pub fn array<'py, T: numpy::Element>(
     Ok(a.into_pyarray(py))
 }
 
-/// Actions from a float64 array of shape (n, 2) or (n, K, 3), K >= 1.
-pub fn parse_actions(a: ArrayViewD<'_, f64>, n: usize) -> Result<Vec<Action>, ActionError> {
+/// Actions from a float64 array of shape (n, 2) or (n, K, 3), K >= 1;
+/// with `bounds`, (accel, curvature) actions outside them are refused (a
+/// bound is compared as float32, so a float32 action space's own bound
+/// passes).
+pub fn parse_actions(
+    a: ArrayViewD<'_, f64>,
+    n: usize,
+    bounds: Option<ActionBounds>,
+) -> Result<Vec<Action>, ActionError> {
     let shape = a.shape().to_vec();
     let ok = match shape.as_slice() {
         [m, 2] => *m == n,
@@ -126,6 +160,26 @@ pub fn parse_actions(a: ArrayViewD<'_, f64>, n: usize) -> Result<Vec<Action>, Ac
             index: index.slice().to_vec(),
             value: *value,
         });
+    }
+    if let (Some(b), 2) = (bounds, shape.len()) {
+        for ((env, col), &value) in a.indexed_iter().map(|(i, v)| ((i[0], i[1]), v)) {
+            let (what, lim) = if col == 0 {
+                ("acceleration (m/s^2)", b.accel)
+            } else {
+                ("curvature (1/m)", b.curvature)
+            };
+            let lim32 = lim as f32 as f64;
+            if value.abs() > lim.max(lim32) {
+                return Err(ActionError::OutOfSpace {
+                    env,
+                    col,
+                    what,
+                    value,
+                    lo: -lim,
+                    hi: lim,
+                });
+            }
+        }
     }
     let actions = (0..n)
         .map(|i| {

@@ -43,7 +43,7 @@ impl PyPolicy {
                 kwargs.set_item("dtype", "float64")?;
                 let arr = py.import("numpy")?.call_method("asarray", (out,), Some(&kwargs))?;
                 let arr: PyReadonlyArrayDyn<'_, f64> = arr.extract()?;
-                Ok(convert::parse_actions(arr.as_array(), n).map_err(|e| e.to_string()))
+                Ok(convert::parse_actions(arr.as_array(), n, None).map_err(|e| e.to_string()))
             };
             match run() {
                 Ok(r) => r,

@@ -1,23 +1,37 @@
-//! `harness.VecEnv`: a suite's scenes as N independent copies of
+//! `harness._harness.VecEnv`: a suite's scenes as N independent copies of
 //! `harness_learn::rl::env::Env` (decision granularity, the suite's action
-//! repeat, log-playback traffic, the RL env's reward and risk cost), stepped
-//! together on a private rayon pool with the GIL released.
+//! repeat or the caller's, log-playback traffic, the RL env's reward and
+//! risk cost), stepped together on a private rayon pool with the GIL
+//! released. The Gymnasium classes (`harness.VecEnv`, `harness.Env` in
+//! `python/harness/`) are built on it: this file owns the stepping, the
+//! two auto-reset modes, the episode statistics, the action checks and the
+//! frames; the Python side owns the spaces and the info layout.
 //!
 //! Determinism: env `i`'s `k`-th episode plays scene `order[(k * N + i) %
 //! S]`, where `order` is a permutation of the suite's S scenes drawn from
-//! the seed; each env is stepped and encoded on its own, results are
-//! gathered in env order, so the bytes returned do not depend on the thread
-//! count.
+//! the seed (a `reset(scenes=...)` names episode 0's scenes instead); each
+//! env is stepped and encoded on its own, results are gathered in env
+//! order, so the bytes returned do not depend on the thread count.
 //!
-//! Auto-reset follows Gymnasium's "same step" mode: the step that ends an
-//! episode returns the first observation of the next one, with the last
-//! observation of the finished one in `info["final_obs"]` (rows where
-//! `info["_final_obs"]` is true).
+//! Auto-reset, Gymnasium's two modes:
+//! - `next_step` (Gymnasium's default): the step that ends an episode
+//!   returns that episode's last observation; the env's next `step`
+//!   ignores its action, starts the next episode and returns its first
+//!   observation with reward 0 and both flags false (`info["reset"]`).
+//! - `same_step`: the step that ends an episode returns the next episode's
+//!   first observation, with the finished one's last observation in
+//!   `info["final_obs"]` (rows where `info["ended"]`).
+//!
+//! Episode statistics: each env also runs a metrics-only twin of its
+//! simulation (same scene, same actions; the RL env keeps its simulator to
+//! itself), finished when the episode ends, so `info` carries the suite
+//! metrics of every finished episode (collision, offroad, log ADE, ...),
+//! the numbers `harness run` reports for the same rollout.
 
-use crate::convert::{self, ActionError};
+use crate::convert::{self, ActionBounds, ActionError};
 use harness::suite::Suite;
 use harness_core::rng::splitmix64;
-use harness_core::{Action, Scene, SceneGeometry, SimConfig, Simulation};
+use harness_core::{Action, EpisodeMetrics, Scene, SceneGeometry, SimConfig, Simulation};
 use harness_learn::encoding::{Encoded, EncoderConfig, encode_observation};
 use harness_learn::rl::env::{Env, Outcome, RewardConfig};
 use numpy::PyReadonlyArrayDyn;
@@ -37,7 +51,7 @@ pub struct Store {
 impl Store {
     /// Every scene of every source of the suite, in suite order, validated.
     /// Scenes without a single decision (too short to step) are left out.
-    pub fn from_suite(suite: &Suite) -> Result<Self, String> {
+    pub fn from_suite(suite: &Suite, sim: SimConfig) -> Result<Self, String> {
         let mut scenes = Vec::new();
         for src in &suite.sources {
             for i in 0..src.count() {
@@ -50,7 +64,7 @@ impl Store {
         let (scenes, geos): (Vec<Scene>, Vec<SceneGeometry>) = scenes
             .into_iter()
             .zip(geos)
-            .filter(|(s, g)| !Simulation::new(s, g, suite.sim).done())
+            .filter(|(s, g)| !Simulation::new(s, g, sim).done())
             .unzip();
         if scenes.is_empty() {
             return Err(format!(
@@ -62,15 +76,46 @@ impl Store {
     }
 }
 
+/// Gymnasium's auto-reset modes (module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Autoreset {
+    NextStep,
+    SameStep,
+}
+
+impl Autoreset {
+    fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "next_step" | "NextStep" => Ok(Self::NextStep),
+            "same_step" | "SameStep" => Ok(Self::SameStep),
+            other => Err(format!(
+                "autoreset must be \"next_step\" or \"same_step\", got {other:?}"
+            )),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Self::NextStep => "next_step",
+            Self::SameStep => "same_step",
+        }
+    }
+}
+
 /// One env of the batch.
 struct Slot {
     env: Env<'static>,
+    /// The metrics-only twin (module doc); None once finished.
+    twin: Option<Simulation<'static>>,
     scene: usize,
     /// Episodes this env has started (the k above).
     episode: u64,
     steps: u32,
     ret: f64,
     cost: f64,
+    /// next_step mode: the episode ended at the last step; the next step
+    /// starts the next one.
+    ended: bool,
 }
 
 /// A deterministic permutation of 0..n from the seed (Fisher-Yates on a
@@ -96,60 +141,74 @@ struct Shared<'s> {
 }
 
 impl Shared<'_> {
-    /// A fresh env on scene `scene`.
-    fn env(&self, scene: usize) -> Env<'static> {
-        let s: *const Scene = &self.store.scenes[scene];
-        let g: *const SceneGeometry = &self.store.geos[scene];
-        // SAFETY: see the note on `VecEnv::slots`: the pointees live in the
-        // `Arc<Store>` that outlives every `Env` made here.
-        let (s, g): (&'static Scene, &'static SceneGeometry) = unsafe { (&*s, &*g) };
-        Env::new(s, g, self.sim, self.reward.clone())
-    }
-
     /// The scene of env `env`'s `episode`-th episode.
     fn scene_for(&self, env: usize, episode: u64) -> usize {
         let s = self.order.len() as u64;
         self.order[((episode.wrapping_mul(self.num_envs as u64) + env as u64) % s) as usize]
     }
 
-    fn slot(&self, env: usize, episode: u64) -> Slot {
-        let scene = self.scene_for(env, episode);
+    /// A fresh episode on `scene`.
+    fn slot_on(&self, scene: usize, episode: u64) -> Slot {
+        let s: *const Scene = &self.store.scenes[scene];
+        let g: *const SceneGeometry = &self.store.geos[scene];
+        // SAFETY: see the note on `VecEnv::slots`: the pointees live in the
+        // `Arc<Store>` that outlives every `Env` and `Simulation` made here.
+        let (s, g): (&'static Scene, &'static SceneGeometry) = unsafe { (&*s, &*g) };
         Slot {
-            env: self.env(scene),
+            env: Env::new(s, g, self.sim, self.reward.clone()),
+            twin: Some(Simulation::new(s, g, self.sim)),
             scene,
             episode,
             steps: 0,
             ret: 0.0,
             cost: 0.0,
+            ended: false,
         }
     }
+
+    fn slot(&self, env: usize, episode: u64) -> Slot {
+        self.slot_on(self.scene_for(env, episode), episode)
+    }
+}
+
+/// A finished episode: its last observation (same_step only), return,
+/// cost, length and suite metrics.
+struct Finished {
+    last_obs: Option<Encoded>,
+    ret: f64,
+    cost: f64,
+    length: u32,
+    metrics: EpisodeMetrics,
 }
 
 /// What one env's step produced, computed off the GIL.
 struct StepOut {
     outcome: Outcome,
     sac_reward: f64,
-    /// The scene the step was taken in.
+    /// The scene the step was taken in (next_step resets: the new scene).
     scene: usize,
-    /// Set when the episode ended: (final observation, return, cost, length).
-    last: Option<(Encoded, f64, f64, u32)>,
+    /// next_step mode: this step started a new episode instead of acting.
+    reset: bool,
+    finished: Option<Finished>,
     obs: Encoded,
 }
 
 /// The batched environment (see the module doc and `harness.VecEnv`).
 #[pyclass(module = "harness._harness", name = "VecEnv")]
 pub struct VecEnv {
-    // SAFETY: `slots` holds `Env<'static>` values that really borrow from
-    // `store`'s scenes and geometry. `store` is an `Arc` owned here, its
-    // vectors are never resized or mutated after construction (so the
-    // addresses are stable), and `slots` is declared first, so it is
-    // dropped before `store`. No `Env` ever leaves this struct.
+    // SAFETY: `slots` holds `Env<'static>` and `Simulation<'static>`
+    // values that really borrow from `store`'s scenes and geometry. `store`
+    // is an `Arc` owned here, its vectors are never resized or mutated
+    // after construction (so the addresses are stable), and `slots` is
+    // declared first, so it is dropped before `store`. No `Env` or
+    // `Simulation` ever leaves this struct.
     slots: Vec<Slot>,
     store: Arc<Store>,
     order: Vec<usize>,
     sim: SimConfig,
     reward: RewardConfig,
     enc: EncoderConfig,
+    autoreset: Autoreset,
     pool: rayon::ThreadPool,
     threads: usize,
     seed: u64,
@@ -166,15 +225,21 @@ impl VecEnv {
         }
     }
 
-    /// Every env back to its first episode, with the scene order of `seed`.
-    fn restart(&mut self, num_envs: usize, seed: u64) {
+    /// Every env back to its first episode, with the scene order of `seed`
+    /// (and episode 0 on `scenes` when given).
+    fn restart(&mut self, num_envs: usize, seed: u64, scenes: Option<&[usize]>) {
         self.seed = seed;
         self.order = permutation(self.store.scenes.len(), seed);
         let sh = Shared {
             num_envs,
             ..self.shared()
         };
-        let fresh: Vec<Slot> = (0..num_envs).map(|i| sh.slot(i, 0)).collect();
+        let fresh: Vec<Slot> = (0..num_envs)
+            .map(|i| match scenes {
+                Some(s) => sh.slot_on(s[i], 0),
+                None => sh.slot(i, 0),
+            })
+            .collect();
         self.slots = fresh;
     }
 
@@ -188,8 +253,9 @@ impl VecEnv {
         })
     }
 
-    /// Executes one decision in every env (auto-resetting finished ones)
-    /// and encodes the next observations, in parallel, in env order.
+    /// Executes one decision in every env (auto-resetting finished ones
+    /// in the configured mode) and encodes the next observations, in
+    /// parallel, in env order.
     fn advance(&mut self, actions: &[Action]) -> Vec<StepOut> {
         let n = self.slots.len();
         let Self {
@@ -200,6 +266,7 @@ impl VecEnv {
             reward,
             enc,
             pool,
+            autoreset,
             ..
         } = self;
         let sh = Shared {
@@ -209,32 +276,59 @@ impl VecEnv {
             reward,
             num_envs: n,
         };
+        let mode = *autoreset;
         pool.install(|| {
             slots
                 .par_iter_mut()
                 .zip(actions.par_iter())
                 .enumerate()
                 .map(|(i, (slot, action))| {
+                    if slot.ended {
+                        *slot = sh.slot(i, slot.episode + 1);
+                        return StepOut {
+                            outcome: Outcome::default(),
+                            sac_reward: 0.0,
+                            scene: slot.scene,
+                            reset: true,
+                            finished: None,
+                            obs: encode_observation(enc, &slot.env.observation()),
+                        };
+                    }
                     let scene = slot.scene;
                     let outcome = slot.env.step(action);
+                    if let Some(twin) = slot.twin.as_mut() {
+                        twin.apply(action);
+                    }
                     let sac_reward = slot.env.scalar_reward(&outcome);
                     slot.ret += outcome.progress;
                     slot.cost += outcome.cost;
                     slot.steps += 1;
-                    let last = if outcome.done || slot.env.done() {
-                        let fin = encode_observation(enc, &slot.env.observation());
-                        let done = (fin, slot.ret, slot.cost, slot.steps);
-                        *slot = sh.slot(i, slot.episode + 1);
-                        Some(done)
-                    } else {
-                        None
-                    };
+                    let mut finished = None;
+                    if outcome.done || slot.env.done() {
+                        let metrics = slot.twin.take().map(|t| t.finish().0).unwrap_or_default();
+                        let mut fin = Finished {
+                            last_obs: None,
+                            ret: slot.ret,
+                            cost: slot.cost,
+                            length: slot.steps,
+                            metrics,
+                        };
+                        match mode {
+                            Autoreset::SameStep => {
+                                fin.last_obs = Some(encode_observation(enc, &slot.env.observation()));
+                                *slot = sh.slot(i, slot.episode + 1);
+                            }
+                            Autoreset::NextStep => slot.ended = true,
+                        }
+                        finished = Some(fin);
+                    }
                     let obs = encode_observation(enc, &slot.env.observation());
                     StepOut {
                         outcome,
                         sac_reward,
                         scene,
-                        last,
+                        reset: false,
+                        finished,
                         obs,
                     }
                 })
@@ -252,21 +346,49 @@ impl VecEnv {
         )?;
         Ok(info)
     }
+
+    fn bounds(&self) -> ActionBounds {
+        ActionBounds::SIM
+    }
 }
 
 /// The most environments one `VecEnv` steps.
 pub const MAX_NUM_ENVS: usize = 65_536;
+/// The longest action repeat (steps of 0.1 s per decision).
+pub const MAX_ACTION_REPEAT: usize = 100;
+
+/// A float metric of finished episodes: values and where they are defined.
+fn metric_f(outs: &[StepOut], f: impl Fn(&EpisodeMetrics) -> Option<f64>) -> (Vec<f64>, Vec<bool>) {
+    outs.iter()
+        .map(|o| match o.finished.as_ref().and_then(|x| f(&x.metrics)) {
+            Some(v) => (v, true),
+            None => (f64::NAN, false),
+        })
+        .unzip()
+}
+
+/// A yes/no metric of finished episodes: values and where they are defined.
+fn metric_b(outs: &[StepOut], f: impl Fn(&EpisodeMetrics) -> Option<bool>) -> (Vec<bool>, Vec<bool>) {
+    outs.iter()
+        .map(|o| match o.finished.as_ref().and_then(|x| f(&x.metrics)) {
+            Some(v) => (v, true),
+            None => (false, false),
+        })
+        .unzip()
+}
 
 #[pymethods]
 impl VecEnv {
     #[new]
-    #[pyo3(signature = (suite_path, num_envs, seed = 0, threads = None))]
+    #[pyo3(signature = (suite_path, num_envs, seed = 0, threads = None, autoreset = "next_step", action_repeat = None))]
     fn new(
         py: Python<'_>,
         suite_path: std::path::PathBuf,
         num_envs: usize,
         seed: u64,
         threads: Option<usize>,
+        autoreset: &str,
+        action_repeat: Option<usize>,
     ) -> PyResult<Self> {
         // Each env holds a simulation and its observation buffers: a count
         // far past any machine's memory aborted the host process.
@@ -282,6 +404,14 @@ impl VecEnv {
                 harness::runner::MAX_THREADS
             )));
         }
+        let autoreset = Autoreset::parse(autoreset).map_err(PyValueError::new_err)?;
+        if let Some(r) = action_repeat
+            && !(1..=MAX_ACTION_REPEAT).contains(&r)
+        {
+            return Err(PyValueError::new_err(format!(
+                "action_repeat must be in 1..={MAX_ACTION_REPEAT} (steps of 0.1 s per decision), got {r}"
+            )));
+        }
         let (store, sim) = py
             .detach(|| -> Result<_, String> {
                 // Untrained: the env needs the suite's scenes and sim settings,
@@ -291,7 +421,11 @@ impl VecEnv {
                     ..Default::default()
                 };
                 let suite = harness::load_suite(&suite_path, &overrides).map_err(|e| e.to_string())?;
-                Ok((Store::from_suite(&suite)?, suite.sim))
+                let sim = SimConfig {
+                    action_repeat: action_repeat.unwrap_or(suite.sim.action_repeat),
+                    ..suite.sim
+                };
+                Ok((Store::from_suite(&suite, sim)?, sim))
             })
             .map_err(PyValueError::new_err)?;
         let pool = rayon::ThreadPoolBuilder::new()
@@ -306,11 +440,12 @@ impl VecEnv {
             sim,
             reward: RewardConfig::default(),
             enc: EncoderConfig::default(),
+            autoreset,
             pool,
             threads,
             seed,
         };
-        me.restart(num_envs, seed);
+        me.restart(num_envs, seed, None);
         Ok(me)
     }
 
@@ -338,6 +473,19 @@ impl VecEnv {
         self.threads
     }
 
+    /// "next_step" or "same_step".
+    #[getter]
+    fn autoreset(&self) -> &'static str {
+        self.autoreset.name()
+    }
+
+    /// The bounds of a (accel, curvature) action: ((lo, lo), (hi, hi)).
+    #[getter]
+    fn action_bounds(&self) -> ((f64, f64), (f64, f64)) {
+        let b = self.bounds();
+        ((-b.accel, -b.curvature), (b.accel, b.curvature))
+    }
+
     /// Shape of each observation array for one env, by key.
     #[getter]
     fn single_obs_shapes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
@@ -349,22 +497,49 @@ impl VecEnv {
     }
 
     /// Starts every env on its first episode (scene order drawn from
-    /// `seed`, or the constructor's seed) -> (obs, info).
-    #[pyo3(signature = (seed = None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    /// `seed`, or the constructor's seed; `scenes`: the scene index of each
+    /// env's first episode instead) -> (obs, info).
+    #[pyo3(signature = (seed = None, scenes = None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+        scenes: Option<Vec<usize>>,
+    ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+        let n = self.slots.len();
+        if let Some(s) = &scenes {
+            if s.len() != n {
+                return Err(PyValueError::new_err(format!(
+                    "scenes must name one scene per env ({n}), got {}",
+                    s.len()
+                )));
+            }
+            if let Some((i, &k)) = s.iter().enumerate().find(|(_, k)| **k >= self.store.scenes.len()) {
+                return Err(PyValueError::new_err(format!(
+                    "env {i}: scene index {k} is out of range (the suite has {} scenes)",
+                    self.store.scenes.len()
+                )));
+            }
+        }
         let seed = seed.unwrap_or(self.seed);
         let encoded = py.detach(|| {
-            self.restart(self.slots.len(), seed);
+            self.restart(n, seed, scenes.as_deref());
             self.observations()
         });
-        let n = self.slots.len();
         let obs = convert::obs_dict(py, &self.enc, n, convert::stack(&self.enc, encoded.iter()))?;
         let scenes: Vec<usize> = self.slots.iter().map(|s| s.scene).collect();
         Ok((obs, self.info_scenes(py, &scenes)?))
     }
 
     /// One decision for every env -> (obs, reward, terminated, truncated,
-    /// info); `actions` is float64 (N, 2) or (N, K, 3).
+    /// info); `actions` is float (N, 2) within `action_bounds`, or
+    /// (N, K, 3) ego-frame waypoints. `info` is flat: per-step arrays,
+    /// `ended` (an episode ended at this step) with the finished episodes'
+    /// statistics (`episode_return`, `episode_cost`, `episode_length`,
+    /// `metrics`: name -> (values, defined)), `reset` (next_step: the env
+    /// started a new episode instead of acting) and, in same_step mode,
+    /// `final_obs` (the finished episodes' last observations, zero rows
+    /// elsewhere).
     #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
@@ -378,7 +553,7 @@ impl VecEnv {
         Bound<'py, PyDict>,
     )> {
         let n = self.slots.len();
-        let actions = convert::parse_actions(actions.as_array(), n)
+        let actions = convert::parse_actions(actions.as_array(), n, Some(self.bounds()))
             .map_err(|e: ActionError| PyValueError::new_err(e.to_string()))?;
         let outs: Vec<StepOut> = py.detach(|| self.advance(&actions));
         let enc = &self.enc;
@@ -387,7 +562,7 @@ impl VecEnv {
         let obs = convert::obs_dict(py, enc, n, convert::stack(enc, outs.iter().map(|o| &o.obs)))?;
         let reward = convert::array(py, &[n], col(&|o| o.outcome.progress))?;
         let terminated = convert::array(py, &[n], flag(&|o| o.outcome.violation_end))?;
-        let truncated = convert::array(py, &[n], flag(&|o| o.last.is_some() && !o.outcome.violation_end))?;
+        let truncated = convert::array(py, &[n], flag(&|o| o.finished.is_some() && !o.outcome.violation_end))?;
         let scenes: Vec<usize> = outs.iter().map(|o| o.scene).collect();
         let info = self.info_scenes(py, &scenes)?;
         info.set_item("cost", convert::array(py, &[n], col(&|o| o.outcome.cost))?)?;
@@ -399,35 +574,88 @@ impl VecEnv {
         )?;
         info.set_item("collided", convert::array(py, &[n], flag(&|o| o.outcome.collided))?)?;
         info.set_item("offroad", convert::array(py, &[n], flag(&|o| o.outcome.offroad))?)?;
-        info.set_item("_final_obs", convert::array(py, &[n], flag(&|o| o.last.is_some()))?)?;
-        // Rows of envs that did not finish are zeros.
-        let finals = convert::stack_sparse(
-            enc,
-            n,
-            outs.iter()
-                .enumerate()
-                .filter_map(|(i, o)| o.last.as_ref().map(|l| (i, &l.0))),
-        );
-        info.set_item("final_obs", convert::obs_dict(py, enc, n, finals)?)?;
-        info.set_item(
-            "episode_return",
-            convert::array(py, &[n], col(&|o| o.last.as_ref().map_or(0.0, |l| l.1)))?,
-        )?;
-        info.set_item(
-            "episode_cost",
-            convert::array(py, &[n], col(&|o| o.last.as_ref().map_or(0.0, |l| l.2)))?,
-        )?;
+        info.set_item("reset", convert::array(py, &[n], flag(&|o| o.reset))?)?;
+        info.set_item("ended", convert::array(py, &[n], flag(&|o| o.finished.is_some()))?)?;
+        if self.autoreset == Autoreset::SameStep {
+            // Rows of envs that did not finish are zeros.
+            let finals = convert::stack_sparse(
+                enc,
+                n,
+                outs.iter()
+                    .enumerate()
+                    .filter_map(|(i, o)| o.finished.as_ref().and_then(|f| f.last_obs.as_ref()).map(|e| (i, e))),
+            );
+            info.set_item("final_obs", convert::obs_dict(py, enc, n, finals)?)?;
+        }
+        let fin = |f: &dyn Fn(&Finished) -> f64| outs.iter().map(|o| o.finished.as_ref().map_or(0.0, f)).collect();
+        info.set_item("episode_return", convert::array(py, &[n], fin(&|f| f.ret))?)?;
+        info.set_item("episode_cost", convert::array(py, &[n], fin(&|f| f.cost))?)?;
         info.set_item(
             "episode_length",
             convert::array(
                 py,
                 &[n],
                 outs.iter()
-                    .map(|o| o.last.as_ref().map_or(0i64, |l| l.3 as i64))
+                    .map(|o| o.finished.as_ref().map_or(0i64, |f| f.length as i64))
                     .collect(),
             )?,
         )?;
+        let metrics = PyDict::new(py);
+        let floats: [(&str, fn(&EpisodeMetrics) -> Option<f64>); 6] = [
+            ("log_ade", |m| m.log_ade),
+            ("log_fde", |m| m.log_fde),
+            ("progress_ratio", |m| m.progress_ratio),
+            ("progress", |m| Some(m.progress)),
+            ("max_offroad_distance", |m| Some(m.max_offroad_distance)),
+            ("sdc_progression", |m| m.sdc_progression),
+        ];
+        for (name, f) in floats {
+            let (v, ok) = metric_f(&outs, f);
+            metrics.set_item(name, (convert::array(py, &[n], v)?, convert::array(py, &[n], ok)?))?;
+        }
+        let bools: [(&str, fn(&EpisodeMetrics) -> Option<bool>); 7] = [
+            ("collision", |m| Some(m.collision)),
+            ("at_fault_collision", |m| Some(m.at_fault_collision)),
+            ("offroad", |m| Some(m.offroad)),
+            ("kinematic_infeasible", |m| Some(m.kinematic_infeasible)),
+            ("stuck", |m| m.stuck),
+            ("sdc_wrongway", |m| m.sdc_wrongway),
+            ("sdc_off_route", |m| m.sdc_off_route),
+        ];
+        for (name, f) in bools {
+            let (v, ok) = metric_b(&outs, f);
+            metrics.set_item(name, (convert::array(py, &[n], v)?, convert::array(py, &[n], ok)?))?;
+        }
+        info.set_item("metrics", metrics)?;
         Ok((obs, reward, terminated, truncated, info))
+    }
+
+    /// A bird's-eye frame of env `env` now: (height, width, 3) uint8 RGB,
+    /// `focus` metres around the ego (harness-viz's renderer: lanes, road
+    /// edges, every box, the log ghost in green, the ego's trail in blue).
+    #[pyo3(signature = (env, width = 400, height = 400, focus = 40.0))]
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        env: usize,
+        width: u32,
+        height: u32,
+        focus: f64,
+    ) -> PyResult<Bound<'py, numpy::PyArrayDyn<u8>>> {
+        let slot = self.slots.get(env).ok_or_else(|| {
+            PyValueError::new_err(format!("env {env} is out of range (num_envs = {})", self.slots.len()))
+        })?;
+        let obs = slot.env.observation();
+        let opts = harness_viz::RenderOptions {
+            width,
+            height,
+            step: Some(obs.step),
+            focus: Some(focus),
+        };
+        let rgb = py
+            .detach(|| harness_viz::render_rgb(obs.scene, obs.sim, &[], &opts))
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        convert::array(py, &[height as usize, width as usize, 3], rgb)
     }
 
     /// The benchmark's Rust loop: `steps` batched steps with uniform random

@@ -1,7 +1,8 @@
-"""harness.VecEnv: Gymnasium vector-env conventions, learn's encoding
-shapes, the RL env's reward and cost, auto-reset, input errors, and the
-same bytes at any thread count."""
+"""harness.VecEnv: learn's encoding shapes, the RL env's reward and cost,
+both auto-reset modes, input errors, and the same bytes at any thread
+count (the Gymnasium surface itself: test_gym.py)."""
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -15,14 +16,19 @@ def random_actions(rng, n):
     return np.stack([rng.uniform(-4.0, 3.0, n), rng.uniform(-0.05, 0.05, n)], axis=1)
 
 
-def rollout(suite, threads, seed=7, steps=40):
-    env = harness.VecEnv(suite, N, seed=seed, threads=threads)
+def rollout(suite, threads, seed=7, steps=40, mode="NextStep"):
+    env = harness.VecEnv(suite, N, seed=seed, threads=threads, autoreset_mode=mode)
     obs, info = env.reset()
     rng = np.random.default_rng(0)
     trace = [obs, info["scene_index"]]
     for _ in range(steps):
         obs, reward, term, trunc, info = env.step(random_actions(rng, N))
-        trace += [obs, reward, term, trunc, info["cost"], info["final_obs"], info["scene_index"]]
+        trace += [obs, reward, term, trunc, info["cost"], info["scene_index"]]
+        if "episode" in info:
+            trace += [info["episode"]["r"], info["episode"]["log_ade"], info["_episode"]]
+        for o in info.get("final_obs", []):
+            if o is not None:
+                trace.append(o)
     return trace
 
 
@@ -64,35 +70,62 @@ def test_shapes_masks_and_reward_ranges(quick_suite):
     np.testing.assert_allclose(info["sac_reward"], reward - 5.0 * info["cost"])
 
 
-def test_same_bytes_at_any_thread_count(quick_suite):
-    one = as_bytes(rollout(quick_suite, threads=1))
-    two = as_bytes(rollout(quick_suite, threads=2))
-    four = as_bytes(rollout(quick_suite, threads=4))
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_same_bytes_at_any_thread_count(quick_suite, mode):
+    one = as_bytes(rollout(quick_suite, threads=1, mode=mode))
+    two = as_bytes(rollout(quick_suite, threads=2, mode=mode))
+    four = as_bytes(rollout(quick_suite, threads=4, mode=mode))
     assert one == two == four
     # The seed matters: another seed plays other scenes first.
-    other = rollout(quick_suite, threads=2, seed=8)
-    assert not np.array_equal(other[1], rollout(quick_suite, threads=1)[1])
+    other = rollout(quick_suite, threads=2, seed=8, mode=mode)
+    assert not np.array_equal(other[1], rollout(quick_suite, threads=1, mode=mode)[1])
 
 
-def test_auto_reset_and_episode_info(quick_suite):
-    env = harness.VecEnv(quick_suite, 4, seed=3, threads=2)
+def test_same_step_auto_reset_and_episode_info(quick_suite):
+    env = harness.VecEnv(quick_suite, 4, seed=3, threads=2, autoreset_mode="SameStep")
     obs, info = env.reset()
     first_scenes = info["scene_index"].copy()
     lengths = []
     for _ in range(40):
         obs, reward, term, trunc, info = env.step(np.zeros((4, 2)))
         done = term | trunc
+        if not done.any():
+            assert "final_obs" not in info and "episode" not in info
+            continue
         np.testing.assert_array_equal(info["_final_obs"], done)
-        for i in np.flatnonzero(done):
-            lengths.append(int(info["episode_length"][i]))
-            # The finished episode's last observation, not the new first one.
-            assert info["final_obs"]["ego"][i].any()
-        assert np.all(info["episode_length"][~done] == 0)
+        np.testing.assert_array_equal(info["_episode"], done)
+        for i in range(4):
+            if done[i]:
+                lengths.append(int(info["episode"]["l"][i]))
+                # The finished episode's last observation, not the new first one.
+                assert not np.array_equal(info["final_obs"][i]["ego"], obs["ego"][i])
+            else:
+                assert info["final_obs"][i] is None and info["episode"]["l"][i] == 0
     # Procedural scenes: 80 simulated steps after the current one = 16
     # decisions unless a violation ended the episode earlier.
     assert lengths and max(lengths) == 16 and min(lengths) >= 1
     obs, info = env.reset()
     np.testing.assert_array_equal(info["scene_index"], first_scenes)
+
+
+def test_next_step_auto_reset(quick_suite):
+    env = harness.VecEnv(quick_suite, 4, seed=3, threads=2)
+    assert env.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.NEXT_STEP
+    obs, info = env.reset()
+    pending = np.zeros(4, dtype=bool)
+    resets = 0
+    for _ in range(40):
+        prev_scene = info["scene_index"].copy()
+        obs, reward, term, trunc, info = env.step(np.zeros((4, 2)))
+        # The step after an end resets: no reward, no flags, a new scene.
+        assert np.all(reward[pending] == 0) and not (term | trunc)[pending].any()
+        assert not info["_cost"][pending].any() and info["_cost"][~pending].all()
+        resets += pending.sum()
+        if pending.any():
+            assert np.any(info["scene_index"][pending] != prev_scene[pending])
+        pending = term | trunc
+        assert "final_obs" not in info
+    assert resets > 0
 
 
 def test_trajectory_actions(quick_suite):
@@ -113,8 +146,14 @@ def test_bad_actions_raise_value_errors(quick_suite):
     env.reset()
     bad = np.zeros((2, 2))
     bad[1, 0] = np.nan
-    with pytest.raises(ValueError, match=r"actions\[1, 0\] is NaN"):
+    with pytest.raises(ValueError, match=r"env 1: actions\[1, 0\] is NaN"):
         env.step(bad)
+    bad[1, 0] = 0.0
+    bad[0, 1] = 0.5
+    with pytest.raises(ValueError, match=r"env 0: curvature \(1/m\) 0.5 is outside the action space \[-0.3, 0.3\]"):
+        env.step(bad)
+    # The space's own float32 bounds are inside it.
+    env.step(np.array([env.single_action_space.high, env.single_action_space.low]))
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros((3, 2)))
     with pytest.raises(ValueError, match="shape"):
@@ -147,4 +186,6 @@ def test_a_closed_env_raises_instead_of_stepping(quick_suite):
         env.step(np.zeros((2, 2)))
     with pytest.raises(RuntimeError, match="closed"):
         env.reset()
+    with pytest.raises(harness.ClosedEnvError):
+        env.render()
     env.close()  # closing twice is fine

@@ -16,7 +16,7 @@ pub mod render;
 pub mod trace;
 
 pub use record::{EpisodeRecording, RecordingStats, read_recording, write_recording};
-pub use render::{RenderOptions, render_png};
+pub use render::{RenderOptions, render_png, render_rgb};
 pub use trace::{DecisionTrace, EpisodeMeta, EpisodeTrace, RecordedAction, ReplayError, replay};
 
 /// Errors of harness-viz; all name the file.

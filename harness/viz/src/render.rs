@@ -11,7 +11,7 @@
 use crate::VizError;
 use crate::record::contacts_at;
 use crate::trace::EpisodeTrace;
-use harness_core::{MapFeatureKind, ObjectType, Scene, Trajectories};
+use harness_core::{MapFeatureKind, ObjectType, Scene, StepRecord, Trajectories};
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -89,16 +89,6 @@ pub fn render_png(
     path: &Path,
 ) -> Result<(), VizError> {
     let p = path.display().to_string();
-    let draw_err = |e: String| VizError::Draw {
-        path: p.clone(),
-        message: e,
-    };
-    if opts.width < 16 || opts.height < 16 || opts.width > 8192 || opts.height > 8192 {
-        return Err(draw_err(format!(
-            "size {}x{} out of 16..=8192",
-            opts.width, opts.height
-        )));
-    }
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {
@@ -107,10 +97,43 @@ pub fn render_png(
             message: format!("cannot create folder: {e}"),
         })?;
     }
+    let buf = draw(scene, trace.map(|t| (&t.states, t.steps.as_slice())), opts, &p)?;
+    write_png(&buf, opts.width, opts.height, path)
+}
+
+/// Draws `scene` with the simulated `states` of an episode in progress (or
+/// finished) and its step records (may be empty) into a row-major RGB
+/// buffer of `opts.height x opts.width x 3` bytes: the frames of
+/// `harness.VecEnv.render()`, drawn exactly as `render_png` draws.
+pub fn render_rgb(
+    scene: &Scene,
+    states: &Trajectories,
+    steps: &[StepRecord],
+    opts: &RenderOptions,
+) -> Result<Vec<u8>, VizError> {
+    draw(scene, Some((states, steps)), opts, "frame")
+}
+
+fn draw(
+    scene: &Scene,
+    trace: Option<(&Trajectories, &[StepRecord])>,
+    opts: &RenderOptions,
+    p: &str,
+) -> Result<Vec<u8>, VizError> {
+    let draw_err = |e: String| VizError::Draw {
+        path: p.to_string(),
+        message: e,
+    };
+    if opts.width < 16 || opts.height < 16 || opts.width > 8192 || opts.height > 8192 {
+        return Err(draw_err(format!(
+            "size {}x{} out of 16..=8192",
+            opts.width, opts.height
+        )));
+    }
     let ego = scene.sdc;
     let t0 = scene.current_index;
     let last = scene.num_steps().saturating_sub(1);
-    let states = trace.map_or(&scene.log, |t| &t.states);
+    let states = trace.map_or(&scene.log, |t| t.0);
     let step = opts.step.unwrap_or(if trace.is_some() { last } else { t0 }).min(last);
 
     // Frame: the ego's trail and its log, plus a margin, as a square.
@@ -230,10 +253,10 @@ pub fn render_png(
     }
 
     // Markers from the step records: where a contact begins, where offroad.
-    if let Some(tr) = trace {
+    if let Some((_, steps)) = trace {
         let r = (lw(1.2) as i32).clamp(3, 12);
         let mut was_overlap = false;
-        for s in &tr.steps {
+        for s in steps {
             let at = view.px([s.x, s.y]);
             if s.offroad {
                 root.draw(&Circle::new(at, (r / 2).max(2), rgb((1.0, 0.55, 0.0)).filled()))
@@ -248,7 +271,7 @@ pub fn render_png(
     }
     root.present().map_err(e)?;
     drop(root);
-    write_png(&buf, opts.width, opts.height, path)
+    Ok(buf)
 }
 
 /// Encodes an RGB buffer as PNG at `path` (fixed settings: deterministic

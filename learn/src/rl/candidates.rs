@@ -80,6 +80,42 @@ impl Priors {
     }
 }
 
+/// The imitation label of a decision (training only: it reads the log's
+/// future): the index of the candidate whose waypoints stay nearest the
+/// logged ego, by mean distance over the waypoints whose time the log
+/// covers; None when the log covers none of them or the set is empty.
+/// Picking it at every decision is the closed-loop ceiling of imitation
+/// over a prior's candidates (`examples/oracle_select.rs`: 0.50% collision
+/// and 0.39 m log ADE over BC + lattice candidates on 400 held-out
+/// training-distribution scenes, 20.0% and 3.06 m over the BC modes alone).
+pub fn nearest_to_log(obs: &Observation<'_>, set: &[Candidate]) -> Option<usize> {
+    let ego = obs.ego();
+    let (s, c) = ego.yaw.sin_cos();
+    let log = &obs.scene.log;
+    let me = obs.scene.sdc;
+    let mut best: Option<(f64, usize)> = None;
+    for (i, cand) in set.iter().enumerate() {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for (k, w) in cand.waypoints.iter().enumerate() {
+            let t = obs.step + k + 1;
+            if !log.is_valid(me, t) {
+                continue;
+            }
+            let l = log.state(me, t);
+            let (x, y) = (ego.x + c * w[0] - s * w[1], ego.y + s * w[0] + c * w[1]);
+            sum += (x - l.x).hypot(y - l.y);
+            n += 1;
+        }
+        if n > 0 {
+            let d = sum / n as f64;
+            if d.is_finite() && best.is_none_or(|(b, _)| d < b) {
+                best = Some((d, i));
+            }
+        }
+    }
+    best.map(|(_, i)| i)
+}
+
 /// The other objects valid at a decision, as the interaction features
 /// read them: state, length, width and half-diagonal.
 type Others = Vec<(harness_core::ObjectState, f64, f64, f64)>;
@@ -239,6 +275,38 @@ mod tests {
     use super::*;
     use harness_core::synthetic::{SyntheticVehicle, straight_road_scene};
     use harness_core::{SceneGeometry, SimConfig, Simulation};
+
+    #[test]
+    fn the_imitation_label_is_the_candidate_nearest_the_logged_ego() {
+        let v = |lane, x, speed| SyntheticVehicle {
+            lane,
+            x,
+            speed,
+            accel: 0.0,
+        };
+        // The logged ego drives at 10 m/s in its lane.
+        let scene = straight_road_scene(2, 300.0, 1.0, &[v(0, 0.0, 10.0)]);
+        let geo = SceneGeometry::new(&scene);
+        let sim = Simulation::new(&scene, &geo, SimConfig::default());
+        let obs = sim.observation();
+        let cand = |speed: f64, lateral: f64| Candidate {
+            waypoints: (1..=30).map(|k| [speed * k as f64 * DT, lateral, 0.0]).collect(),
+            probability: None,
+            label: "keep".into(),
+        };
+        let set = [cand(0.0, 0.0), cand(10.0, 3.5), cand(10.0, 0.0), cand(14.0, 0.0)];
+        assert_eq!(nearest_to_log(&obs, &set), Some(2));
+        // The order of the set does not matter, only the distances.
+        let reversed: Vec<Candidate> = set.iter().rev().cloned().collect();
+        assert_eq!(nearest_to_log(&obs, &reversed), Some(1));
+        assert_eq!(nearest_to_log(&obs, &[]), None);
+        // Past the log's end there is nothing to imitate.
+        let last = Observation {
+            step: scene.num_steps() - 1,
+            ..obs
+        };
+        assert_eq!(nearest_to_log(&last, &set), None);
+    }
 
     #[test]
     fn features_see_a_car_ahead_and_the_road_edge() {

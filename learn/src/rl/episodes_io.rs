@@ -23,7 +23,8 @@
 //!   progress_m f64, reward f64, steps u32, then per step:
 //!     ego, agents, agent_mask, map, map_mask: each u32 length + f32s
 //!     cv 2 x f32, features u32 length + f32s,
-//!     action u32, reward f32, cost f32, acting u8 (0 task, 1 recovery)
+//!     action u32, reward f32, cost f32, acting u8 (0 task, 1 recovery),
+//!     label u32 (the imitation label; u32::MAX for none)
 //! sha256 [u8; 32]             of every byte before it
 //! ```
 //!
@@ -42,7 +43,7 @@ use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 pub const MAGIC: &[u8; 8] = b"HCEPISOD";
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Why an episode shard file was refused.
 #[derive(Debug, thiserror::Error)]
@@ -191,6 +192,7 @@ pub fn encode_shard(header: &ShardHeader, episodes: &[StoredEpisode]) -> Result<
                 Acting::Task => 0,
                 Acting::Recovery => 1,
             });
+            put_u32(&mut out, s.label.map_or(u32::MAX, |l| l as u32));
         }
     }
     let total = out.len() as u64 + 32;
@@ -341,8 +343,8 @@ fn parse_body(body: &[u8]) -> Result<(ShardHeader, Vec<StoredEpisode>), Episodes
         let offroad = r.bool("offroad")?;
         let progress_m = f64::from_bits(r.u64()?);
         let reward = f64::from_bits(r.u64()?);
-        // A step is at least 6 length prefixes + cv + action/reward/cost/acting.
-        let n_steps = r.count(6 * 4 + 8 + 13)?;
+        // A step is at least 6 length prefixes + cv + action/reward/cost/acting/label.
+        let n_steps = r.count(6 * 4 + 8 + 17)?;
         let mut steps = Vec::with_capacity(n_steps);
         for _ in 0..n_steps {
             let ego = r.f32s()?;
@@ -360,6 +362,10 @@ fn parse_body(body: &[u8]) -> Result<(ShardHeader, Vec<StoredEpisode>), Episodes
                 1 => Acting::Recovery,
                 v => return Err(EpisodesIoError::Corrupt(format!("acting head {v}"))),
             };
+            let label = match r.u32()? {
+                u32::MAX => None,
+                l => Some(l as usize),
+            };
             steps.push(StoredStep {
                 state: Encoded {
                     ego,
@@ -374,6 +380,7 @@ fn parse_body(body: &[u8]) -> Result<(ShardHeader, Vec<StoredEpisode>), Episodes
                 reward,
                 cost,
                 acting,
+                label,
             });
         }
         episodes.push(StoredEpisode {
@@ -471,7 +478,7 @@ pub enum EpisodeShapeError {
         want: usize,
     },
     #[error(
-        "step {step}: {features} feature values / action {action} do not fit 1..={max_candidates} candidates of {cand_dim}",
+        "step {step}: {features} feature values / action {action} (or its imitation label) do not fit 1..={max_candidates} candidates of {cand_dim}",
         cand_dim = CAND_DIM
     )]
     Candidates {
@@ -505,7 +512,7 @@ pub fn check_episode(e: &StoredEpisode, cfg: &CimrlConfig) -> Result<(), Episode
             }
         }
         let n = s.features.len() / CAND_DIM;
-        if s.features.len() % CAND_DIM != 0 || n == 0 || n > cfg.max_candidates || s.action >= n {
+        if s.features.len() % CAND_DIM != 0 || n == 0 || n > cfg.max_candidates || s.action >= n || s.label.is_some_and(|l| l >= n) {
             return Err(EpisodeShapeError::Candidates {
                 step: t,
                 features: s.features.len(),
@@ -595,6 +602,7 @@ mod tests {
                     reward: 0.1 * t as f32,
                     cost: (t == n_steps - 1) as u8 as f32,
                     acting: if t % 2 == 0 { Acting::Task } else { Acting::Recovery },
+                    label: if t % 4 == 3 { None } else { Some((t + 1) % 3) },
                 })
                 .collect(),
             end: if seed % 2 == 0 {
@@ -650,7 +658,7 @@ mod tests {
             && a.steps.iter().zip(&b.steps).all(|(s, t)| {
                 bits(&s.state.flat()) == bits(&t.state.flat())
                     && bits(&s.features) == bits(&t.features)
-                    && (s.action, s.acting) == (t.action, t.acting)
+                    && (s.action, s.acting, s.label) == (t.action, t.acting, t.label)
                     && (s.reward.to_bits(), s.cost.to_bits()) == (t.reward.to_bits(), t.cost.to_bits())
             })
     }

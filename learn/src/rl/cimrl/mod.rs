@@ -27,6 +27,14 @@ use harness_scenarios::ProceduralParams;
 use model::{CimrlNet, CimrlNetConfig, FusedCimrl};
 use serde::{Deserialize, Serialize};
 
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
+}
+
 /// Which data each critic regresses on.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -107,6 +115,24 @@ pub struct CimrlConfig {
     /// prior_logits`): with w > 0 the task policy starts at heuristic-best's
     /// choice over the whole candidate set; 0 (the default) leaves it out.
     pub rule_prior_weight: f64,
+    /// Weight of the imitation term of the task policy: cross-entropy of
+    /// pi_task toward the imitation label of every stored state (the
+    /// candidate nearest the logged ego, `candidates::nearest_to_log`),
+    /// the states the policy itself visited included. It is the label
+    /// access SAC has (its behaviour-cloning term on DAgger labels); 0
+    /// (the default) leaves it out and is not serialized, so existing
+    /// checkpoint keys stay.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub imitation_weight: f64,
+    /// Factor on the learned part of the task logits (`model::
+    /// CimrlNetConfig::task_logit_scale`). The policy head is one linear
+    /// layer on the critic's detached features, started near 0 and moved
+    /// about `lr` per Adam step, so in a few hundred updates it cannot
+    /// outweigh the priors' logits (2 ln 0.005 = -10.6 for a lattice
+    /// candidate): the imitation term's cross-entropy stayed at 8.1. 1
+    /// (the default) is not serialized, so existing keys stay.
+    #[serde(skip_serializing_if = "is_one")]
+    pub task_logit_scale: f64,
     /// Target entropy of both policies = ratio * ln |A(s)|.
     pub target_entropy_ratio: f64,
     pub initial_alpha: f64,
@@ -180,6 +206,8 @@ impl Default for CimrlConfig {
             prior_weight: 2.0,
             prior_floor: 0.005,
             rule_prior_weight: 0.0,
+            imitation_weight: 0.0,
+            task_logit_scale: 1.0,
             target_entropy_ratio: 0.4,
             initial_alpha: 0.05,
             alpha_lr: 0.01,
@@ -242,6 +270,12 @@ impl CimrlConfig {
                 "prior_weight >= 0, rule_prior_weight >= 0, prior_floor in (0, 1)",
             ));
         }
+        if !(self.imitation_weight.is_finite() && self.imitation_weight >= 0.0) {
+            return Err(ConfigError::Rule("imitation_weight must be >= 0"));
+        }
+        if !(self.task_logit_scale.is_finite() && self.task_logit_scale > 0.0 && self.task_logit_scale <= 1000.0) {
+            return Err(ConfigError::Rule("task_logit_scale must be in (0, 1000]"));
+        }
         if !(self.suppress_tau >= 0.0 && self.suppress_rho > 0.0 && self.q_risk_init > 0.0) {
             return Err(ConfigError::Rule(
                 "suppress_tau >= 0, suppress_rho > 0, q_risk_init > 0",
@@ -296,6 +330,7 @@ impl CimrlConfig {
             prior_weight: self.prior_weight,
             prior_floor: self.prior_floor,
             rule_weight: self.rule_prior_weight,
+            task_logit_scale: self.task_logit_scale,
         }
     }
 

@@ -45,6 +45,9 @@ pub struct CimrlNetConfig {
     /// Weight of the rule's cost (heuristic-best's, candidate feature
     /// `RULE_FEATURES + 7`) subtracted from the task logits (0 = none).
     pub rule_weight: f64,
+    /// Factor on the policy head's task output: the learned part of the
+    /// task logits moves this much faster per step (1 = as before).
+    pub task_logit_scale: f64,
 }
 
 #[derive(Module, Debug)]
@@ -61,6 +64,7 @@ pub struct CimrlNet {
     prior_weight: f64,
     prior_floor: f64,
     rule_weight: f64,
+    task_logit_scale: f64,
 }
 
 /// The four per-candidate outputs.
@@ -111,6 +115,7 @@ impl CimrlNetConfig {
             prior_weight: self.prior_weight,
             prior_floor: self.prior_floor,
             rule_weight: self.rule_weight,
+            task_logit_scale: self.task_logit_scale,
             // softplus(b) = q  <=>  b = ln(e^q - 1)
             risk_bias: q.exp_m1().ln(),
         }
@@ -119,6 +124,20 @@ impl CimrlNetConfig {
 
 impl CimrlNet {
     pub fn forward(&self, state: &BcInput, cands: Tensor<3>) -> CimrlOutput {
+        let (out, _) = self.forward_parts(state, cands, false);
+        out
+    }
+
+    /// `forward`, plus the task logits of the policy head on the trunk's
+    /// features not detached: the imitation term's gradient through them
+    /// shapes the shared representation too (an auxiliary task), where
+    /// the policy losses reach the head alone.
+    pub fn forward_imitation(&self, state: &BcInput, cands: Tensor<3>) -> (CimrlOutput, Tensor<2>) {
+        let (out, imitation) = self.forward_parts(state, cands, true);
+        (out, imitation.expect("asked for"))
+    }
+
+    fn forward_parts(&self, state: &BcInput, cands: Tensor<3>, imitation: bool) -> (CimrlOutput, Option<Tensor<2>>) {
         let s = self.state.forward(state);
         let [b, _, _] = cands.dims();
         let heads = self.heads();
@@ -128,8 +147,9 @@ impl CimrlNet {
         let x = relu(self.joint_first(s, a, b, h));
         let x = relu(self.joint2.forward(x));
         let q = self.head.forward(x.clone());
+        let attached = imitation.then(|| heads.task_logits(&self.policy_head.forward(x.clone()), prior.clone()));
         let pi = self.policy_head.forward(x.detach());
-        heads.outputs(q, pi, prior)
+        (heads.outputs(q, pi, prior), attached)
     }
 
     fn heads(&self) -> Heads {
@@ -139,6 +159,7 @@ impl CimrlNet {
             prior_weight: self.prior_weight,
             prior_floor: self.prior_floor,
             rule_weight: self.rule_weight,
+            task_logit_scale: self.task_logit_scale,
         }
     }
 
@@ -186,6 +207,7 @@ struct Heads {
     prior_weight: f64,
     prior_floor: f64,
     rule_weight: f64,
+    task_logit_scale: f64,
 }
 
 impl Heads {
@@ -197,11 +219,24 @@ impl Heads {
         CimrlOutput {
             q_task: sigmoid(part(&q, 0)).mul_scalar(self.r_max),
             q_risk: softplus(part(&q, 1).add_scalar(self.risk_bias), 1.0),
-            task_logits: match prior {
-                Some(p) => part(&pi, 0) + p,
-                None => part(&pi, 0),
-            },
+            task_logits: self.task_logits(&pi, prior),
             recov_logits: part(&pi, 1),
+        }
+    }
+
+    /// The task logits from the policy head's `[B, N, 2]` output: its
+    /// first channel times `task_logit_scale`, plus the prior's logits.
+    fn task_logits(&self, pi: &Tensor<3>, prior: Option<Tensor<2>>) -> Tensor<2> {
+        let [b, n, _] = pi.dims();
+        let own = pi.clone().slice([0..b, 0..n, 0..1]).reshape([b, n]);
+        let own = if self.task_logit_scale == 1.0 {
+            own
+        } else {
+            own.mul_scalar(self.task_logit_scale)
+        };
+        match prior {
+            Some(p) => own + p,
+            None => own,
         }
     }
 
@@ -326,6 +361,7 @@ mod tests {
             prior_weight: 0.0,
             prior_floor: 0.02,
             rule_weight: 0.0,
+            task_logit_scale: 1.0,
         };
         (cfg.init(3, &Device::flex()), cfg)
     }
@@ -383,6 +419,7 @@ mod tests {
             prior_weight: 2.0,
             prior_floor: 0.005,
             rule_weight: 30.0,
+            task_logit_scale: 1.0,
         };
         let net = cfg.init(4, &d);
         let fused = net.fused();

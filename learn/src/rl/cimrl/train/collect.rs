@@ -67,6 +67,7 @@ pub fn collect(
             } else {
                 sample(&pi, &mut rngs[k])
             };
+            let label = crate::rl::candidates::nearest_to_log(&envs[k].observation(), &s.candidates);
             let bootstrap = envs[k].done();
             let (reward, cost) = if bootstrap || n == 0 {
                 (0.0, 0.0)
@@ -89,6 +90,7 @@ pub fn collect(
                     reward: reward as f32,
                     cost: cost as f32,
                     acting,
+                    label,
                 });
             }
             if bootstrap || n == 0 || eps[k].end == EpisodeEnd::Violation {

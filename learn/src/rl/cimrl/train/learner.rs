@@ -145,6 +145,14 @@ impl Learner {
             .filter(|s| s.acting == Acting::Recovery)
             .count() as f64
             / steps.max(1) as f64;
+        // How often the collecting policy took the imitation label.
+        let labelled: Vec<&super::StoredStep> = eps
+            .iter()
+            .flat_map(|e| e.steps.iter())
+            .filter(|s| s.label.is_some())
+            .collect();
+        let agreement =
+            labelled.iter().filter(|s| s.label == Some(s.action)).count() as f64 / labelled.len().max(1) as f64;
         for e in eps {
             if tr.buffer.len() == cfg.buffer_episodes {
                 tr.buffer.pop_front();
@@ -215,6 +223,8 @@ impl Learner {
             score,
             last.risk_violations,
             last.risk_others,
+            last.imitation,
+            agreement,
         ]);
         if tr.iteration % cfg.checkpoint_every == 0 && tr.iteration < cfg.iterations {
             self.save_partial()?;

@@ -20,7 +20,10 @@
 //! - policies (discrete SAC): `sum_a pi (alpha log pi - Q_task_down)` and
 //!   `sum_a pi_recov (alpha_recov log pi_recov + Q_risk)`, critics
 //!   detached, over every stored state; each temperature tuned toward
-//!   `target_entropy_ratio * ln |A(s)|`.
+//!   `target_entropy_ratio * ln |A(s)|`;
+//! - imitation (with `imitation_weight` > 0): `-log pi_task(label | s)`
+//!   over every stored state with a label (`candidates::nearest_to_log`,
+//!   the visited states included, as SAC's DAgger labels).
 //!
 //! Resume: every `checkpoint_every` iterations the online and target
 //! networks, temperatures, iteration and curve are written atomically to
@@ -85,6 +88,9 @@ pub struct StoredStep {
     pub reward: f32,
     pub cost: f32,
     pub acting: Acting,
+    /// The imitation label: the candidate nearest the logged ego
+    /// (`candidates::nearest_to_log`), None where the log has no future.
+    pub label: Option<usize>,
 }
 
 impl StoredStep {
@@ -163,6 +169,8 @@ pub const CURVE_COLUMNS: &[&str] = &[
     "eval_score",
     "risk_on_violations",
     "risk_on_others",
+    "imitation",
+    "label_agreement",
 ];
 
 impl Trainer {

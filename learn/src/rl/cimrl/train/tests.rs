@@ -365,3 +365,30 @@ fn calibration_rolls_out_every_held_out_scene_and_reads_as_probabilities() {
     let again = crate::rl::cimrl::calibration::calibrate(&policy, &scenes, SimConfig::default()).unwrap();
     assert_eq!(c, again, "deterministic");
 }
+
+#[test]
+fn the_imitation_term_pulls_the_task_policy_toward_the_labels() {
+    let cfg = CimrlConfig {
+        imitation_weight: 5.0,
+        task_logit_scale: 20.0,
+        ..tiny()
+    };
+    let (mut tr, eps) = trainer_with_episodes(&cfg);
+    let rows: Vec<&StoredStep> = eps.iter().flat_map(|e| &e.steps).collect();
+    assert!(rows.iter().filter(|s| s.label.is_some()).count() * 2 > rows.len());
+    assert!(rows.iter().all(|s| s.label.is_none_or(|l| l < s.candidates())));
+    let mut optim = burn::optim::AdamConfig::new().init();
+    let picks: Vec<&StoredEpisode> = eps.iter().take(4).collect();
+    let first = tr.update(&picks, &mut optim).unwrap().imitation;
+    let mut last = first;
+    for _ in 0..100 {
+        last = tr.update(&picks, &mut optim).unwrap().imitation;
+    }
+    assert!(first > 0.0 && last < 0.5 * first, "cross-entropy {first} -> {last}");
+    // At weight 0 the term is neither computed nor part of the key.
+    let (mut plain, _) = trainer_with_episodes(&tiny());
+    let mut fresh = burn::optim::AdamConfig::new().init();
+    assert_eq!(plain.update(&picks, &mut fresh).unwrap().imitation, 0.0);
+    assert!(!serde_json::to_string(&tiny()).unwrap().contains("imitation_weight"));
+    assert_ne!(key(&cfg), key(&tiny()));
+}

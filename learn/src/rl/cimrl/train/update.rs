@@ -32,6 +32,9 @@ pub struct UpdateStats {
     pub risk: f64,
     pub pi_task: f64,
     pub pi_recov: f64,
+    /// The imitation term (mean cross-entropy of pi_task to the labels,
+    /// before `imitation_weight`); 0 when the weight is 0.
+    pub imitation: f64,
     pub entropy_task: f64,
     pub entropy_recov: f64,
     /// Mean Q_risk of the taken action on rows that violated / did not.
@@ -83,6 +86,7 @@ impl Trainer {
             risk: weights.risk.iter().sum::<f32>().max(1.0) as f64,
             alpha_task: self.log_alpha_task.exp(),
             alpha_recov: self.log_alpha_recov.exp(),
+            labelled: rows.iter().filter(|r| r.label.is_some()).count().max(1) as f64,
         };
         let groups = episode_groups(episodes.len(), cfg.update_shards);
         let d = &self.device;
@@ -98,7 +102,7 @@ impl Trainer {
                 || crate::pools::in_group(1, || target_values(&self.target, &rows, &cfg)),
                 || {
                     let ob = batch_tensors(&rows, &cfg, d);
-                    let out = self.online.forward(&ob.state, ob.cands.clone());
+                    let out = online_forward(&self.online, &ob, &cfg);
                     (ob, out)
                 },
             );
@@ -118,7 +122,7 @@ impl Trainer {
                 let net = online.clone().fork(d);
                 let target = target_values(target_net, &rows, cfg_ref)?;
                 let ob = batch_tensors(&rows, cfg_ref, d);
-                let out = net.forward(&ob.state, ob.cands.clone());
+                let out = online_forward(&net, &ob, cfg_ref);
                 let (total, shard) = shard_objective(
                     eps,
                     &rows,
@@ -153,6 +157,7 @@ impl Trainer {
             sum.risk += s.risk;
             sum.pi_task += s.pi_task;
             sum.pi_recov += s.pi_recov;
+            sum.imitation += s.imitation;
             sum.risk_v += s.risk_v;
             sum.n_v += s.n_v;
             sum.risk_o += s.risk_o;
@@ -197,6 +202,7 @@ impl Trainer {
             risk: sum.risk,
             pi_task: sum.pi_task,
             pi_recov: sum.pi_recov,
+            imitation: sum.imitation,
             entropy_task: h_task.iter().map(|v| *v as f64).sum::<f64>() / b as f64,
             entropy_recov: h_recov.iter().map(|v| *v as f64).sum::<f64>() / b as f64,
             risk_violations: if sum.n_v > 0 {
@@ -206,6 +212,17 @@ impl Trainer {
             },
             risk_others: sum.risk_o / sum.n_o.max(1) as f64,
         })
+    }
+}
+
+/// The online network's outputs on a batch, with the imitation logits
+/// (`CimrlNet::forward_imitation`) when the imitation term is on.
+fn online_forward(net: &CimrlNet, ob: &Batch, cfg: &CimrlConfig) -> (crate::rl::cimrl::model::CimrlOutput, Option<Tensor<2>>) {
+    if cfg.imitation_weight > 0.0 {
+        let (out, im) = net.forward_imitation(&ob.state, ob.cands.clone());
+        (out, Some(im))
+    } else {
+        (net.forward(&ob.state, ob.cands.clone()), None)
     }
 }
 
@@ -281,6 +298,8 @@ struct Norms {
     risk: f64,
     alpha_task: f64,
     alpha_recov: f64,
+    /// Rows with an imitation label (at least 1).
+    labelled: f64,
 }
 
 /// One group's objective and what the update reports of it.
@@ -290,6 +309,7 @@ struct ShardResult {
     risk: f64,
     pi_task: f64,
     pi_recov: f64,
+    imitation: f64,
     h_task: Vec<f32>,
     h_recov: Vec<f32>,
     risk_v: f64,
@@ -306,7 +326,7 @@ fn shard_objective(
     episodes: &[&StoredEpisode],
     rows: &[&StoredStep],
     tv: &TargetValues,
-    (ob, out): (Batch, crate::rl::cimrl::model::CimrlOutput),
+    (ob, (out, imitation_logits)): (Batch, (crate::rl::cimrl::model::CimrlOutput, Option<Tensor<2>>)),
     weights: &LossWeights,
     first_row: usize,
     norms: &Norms,
@@ -392,7 +412,7 @@ fn shard_objective(
     let q_risk_detached = out.q_risk.clone().detach();
     let neg = (mask.clone() - 1.0).mul_scalar(1e9);
     let logp_task = log_softmax(out.task_logits + neg.clone(), 1);
-    let logp_recov = log_softmax(out.recov_logits + neg, 1);
+    let logp_recov = log_softmax(out.recov_logits + neg.clone(), 1);
     let p_task = logp_task.clone().exp() * mask.clone();
     let p_recov = logp_recov.clone().exp() * mask.clone();
     let loss_pi_task = (p_task.clone() * (logp_task.clone().mul_scalar(norms.alpha_task) - qd.div_scalar(r_max)))
@@ -401,7 +421,25 @@ fn shard_objective(
     let loss_pi_recov = (p_recov.clone() * (logp_recov.clone().mul_scalar(norms.alpha_recov) + q_risk_detached))
         .sum()
         .div_scalar(norms.rows);
-    let total = loss_task.clone() + loss_risk.clone() + loss_pi_task.clone() + loss_pi_recov.clone();
+    let mut total = loss_task.clone() + loss_risk.clone() + loss_pi_task.clone() + loss_pi_recov.clone();
+    // The imitation term (`CimrlConfig::imitation_weight`): -log pi_task
+    // of each labelled row's label, over the whole batch's labelled rows.
+    let mut imitation = 0.0;
+    if let Some(logits) = imitation_logits {
+        let logp_im = log_softmax(logits + neg.clone(), 1);
+        let mut label_hot = vec![0f32; b * n_max];
+        for (r, s) in rows.iter().enumerate() {
+            if let Some(l) = s.label {
+                label_hot[r * n_max + l] = 1.0;
+            }
+        }
+        let loss_imitation = (logp_im * t2(label_hot, n_max))
+            .sum()
+            .neg()
+            .div_scalar(norms.labelled);
+        imitation = scalar(loss_imitation.clone().detach())?;
+        total = total + loss_imitation.mul_scalar(cfg.imitation_weight);
+    }
     let ent = |logp: Tensor<2>, p: Tensor<2>| -> Result<Vec<f32>, LearnError> {
         values((p * logp.clamp_min(-1e4)).sum_dim(1).neg())
     };
@@ -410,6 +448,7 @@ fn shard_objective(
         risk: scalar(loss_risk.detach())?,
         pi_task: scalar(loss_pi_task.detach())?,
         pi_recov: scalar(loss_pi_recov.detach())?,
+        imitation,
         h_task: ent(logp_task.detach(), p_task.detach())?,
         h_recov: ent(logp_recov.detach(), p_recov.detach())?,
         risk_v,

@@ -4,12 +4,13 @@ again reproduces the committed files byte for byte (python/tests checks).
 
     python onnx/make_models.py            # writes onnx/models/*.onnx
 
-- ``mlp.onnx``: the documented layout in, (1, 2) [accel, curvature] out.
+- ``mlp.onnx``: the documented layout in with a dynamic batch dimension,
+  (batch, 2) [accel, curvature] out.
   An ego MLP (ego, cv) beside a masked max-pool over the agents (the
   PointNet/VectorNet pattern exported PyTorch policies use), tanh-scaled to
   +-2 m/s^2 and +-0.02 1/m. Ops: MatMul, Add, Relu, Mul, Unsqueeze,
   ReduceMax, Concat, Tanh (opset 13).
-- ``waypoints.onnx``: (1, 20, 3) ego-frame waypoints: 2 s at the current
+- ``waypoints.onnx``: batch 1, (1, 20, 3) ego-frame waypoints: 2 s at the current
   speed plus a small learned lateral offset (Reshape, Slice, Mul).
 - ``bad_input.onnx``: an input named ``speed`` (not an observation key).
 - ``bad_output.onnx``: a (1, 3) output (neither layout).
@@ -63,8 +64,10 @@ def mlp(rng):
     g = helper.make_graph(
         nodes,
         "harness-example-mlp",
-        [f32("ego", [1, EGO]), f32("agents", [1, K, AGENT]), f32("agent_mask", [1, K]), f32("cv", [1, 2])],
-        [f32("action", [1, 2])],
+        # A dynamic batch dimension, as torch.onnx.export(dynamic_axes=...)
+        # writes it: the ONNX agent runs 8 decisions per inference.
+        [f32("ego", ["batch", EGO]), f32("agents", ["batch", K, AGENT]), f32("agent_mask", ["batch", K]), f32("cv", ["batch", 2])],
+        [f32("action", ["batch", 2])],
         [
             init("w_ego", w_ego),
             init("w_ag", w_ag),

@@ -7,14 +7,24 @@
 //! `map (1, 64, 42)`, `map_mask (1, 64)`, `cv (1, 2)` with the default
 //! encoder; any subset), and its first output is either `(1, 2)`
 //! [acceleration m/s^2, curvature 1/m] or `(1, K, 3)` ego-frame waypoints
+//! (batch `N` for a dynamic-batch model, below)
 //! [x, y, yaw] at 0.1 s spacing. Layout mismatches are found when the
 //! suite loads, not mid-run.
 //!
 //! The runtime is tract (pure Rust: nothing to download or link, builds
 //! with the workspace; `docs/dependencies.md` has the choice and its
-//! cost). The model is optimised once for batch 1 and run once per
-//! decision, so an action never depends on the other decisions of a batch
-//! (the agent contract) and the results are the same at any thread count.
+//! cost).
+//!
+//! Batching: a model whose inputs declare a dynamic first dimension (an
+//! ONNX `dim_param`, as `torch.onnx.export(..., dynamic_axes=...)` writes)
+//! is optimised once for a fixed batch of `BATCH` rows and runs the
+//! decisions of an `act` call `BATCH` at a time, the last group padded with
+//! zero rows (whose outputs are dropped). The batch size tract sees never
+//! changes, so its kernels and their summation order are the same for every
+//! row whatever the other rows hold: an action never depends on the other
+//! decisions of a batch (the agent contract, bit for bit) and the results
+//! are the same at any thread count. A model with a fixed batch of 1 is
+//! optimised for batch 1 and run once per decision, as before.
 //! tract is kept out of harness-core and harness-agents: only the suite
 //! resolver (harness) reaches this crate, through `build_onnx_agent`.
 
@@ -27,6 +37,10 @@ use tract_onnx::prelude::*;
 
 /// The agent kind this crate provides.
 pub const KIND: &str = "onnx";
+
+/// Rows per inference of a dynamic-batch model (the runner's largest
+/// agent batch, `harness::runner::SCENES_PER_CHUNK`, is 8).
+pub const BATCH: usize = 8;
 
 /// The observation keys a model input may be named by.
 pub const OBS_KEYS: [&str; 6] = ["ego", "agents", "agent_mask", "map", "map_mask", "cv"];
@@ -76,18 +90,20 @@ pub struct OnnxAgent {
     /// Index into `OBS_KEYS` of each model input, in input order.
     inputs: Vec<usize>,
     output: OutputKind,
+    /// Rows per inference: `BATCH` for a dynamic-batch model, else 1.
+    batch: usize,
     enc: EncoderConfig,
 }
 
-/// The shape (batch 1) of observation key `k`.
-fn key_shape(cfg: &EncoderConfig, k: usize) -> Vec<usize> {
+/// The shape of observation key `k` for a batch of `b`.
+fn key_shape_n(cfg: &EncoderConfig, k: usize, b: usize) -> Vec<usize> {
     match k {
-        0 => vec![1, cfg.ego_dim()],
-        1 => vec![1, cfg.max_agents, cfg.agent_dim()],
-        2 => vec![1, cfg.max_agents],
-        3 => vec![1, cfg.max_polylines, cfg.map_dim()],
-        4 => vec![1, cfg.max_polylines],
-        _ => vec![1, 2],
+        0 => vec![b, cfg.ego_dim()],
+        1 => vec![b, cfg.max_agents, cfg.agent_dim()],
+        2 => vec![b, cfg.max_agents],
+        3 => vec![b, cfg.max_polylines, cfg.map_dim()],
+        4 => vec![b, cfg.max_polylines],
+        _ => vec![b, 2],
     }
 }
 
@@ -243,10 +259,36 @@ impl OnnxAgent {
             path: shown.clone(),
             message,
         };
+        // Dynamic batch: every input's first dimension is a symbol (or
+        // unknown); a fixed 1 anywhere keeps batch 1.
+        let dynamic = guarded(|| {
+            let mut all = true;
+            for i in 0..inputs.len() {
+                let first = model.input_fact(i)?.shape.dim(0);
+                let fixed = matches!(first, Some(tract_onnx::tract_hir::infer::GenericFactoid::Only(ref d)) if d.to_i64().is_ok());
+                all &= !fixed;
+            }
+            Ok(all)
+        })
+        .map_err(load_err)?;
+        // A dynamic-batch model that cannot be typed for BATCH rows (a
+        // Reshape to a fixed batch of 1, say) runs one row at a time.
+        let batched_ok = dynamic
+            && guarded(|| {
+                let mut m = model.clone();
+                for (i, &k) in inputs.iter().enumerate() {
+                    m = m.with_input_fact(i, f32::fact(key_shape_n(&enc, k, BATCH)).into())?;
+                }
+                let t = m.into_optimized()?;
+                let f = t.output_fact(0)?;
+                Ok(f.shape.as_concrete().is_some_and(|s| s.first() == Some(&BATCH)))
+            })
+            .unwrap_or(false);
+        let batch = if batched_ok { BATCH } else { 1 };
         let typed = guarded(|| {
             let mut m = model;
             for (i, &k) in inputs.iter().enumerate() {
-                m = m.with_input_fact(i, f32::fact(key_shape(&enc, k)).into())?;
+                m = m.with_input_fact(i, f32::fact(key_shape_n(&enc, k, batch)).into())?;
             }
             m.into_optimized()
         })
@@ -256,7 +298,7 @@ impl OnnxAgent {
                 {
                     inputs
                         .iter()
-                        .map(|&k| format!("{} {:?}", OBS_KEYS[k], key_shape(&enc, k)))
+                        .map(|&k| format!("{} {:?}", OBS_KEYS[k], key_shape_n(&enc, k, batch)))
                         .collect::<Vec<_>>()
                         .join(", ")
                 }
@@ -271,11 +313,11 @@ impl OnnxAgent {
             return Err(layout_err(format!("output 0 is {dt:?}, expected float32")));
         }
         let output = match shape.as_deref() {
-            Some([1, 2]) => OutputKind::Bicycle,
-            Some([1, k, 3]) if *k >= 1 => OutputKind::Trajectory(*k),
+            Some([b, 2]) if *b == batch => OutputKind::Bicycle,
+            Some([b, k, 3]) if *b == batch && *k >= 1 => OutputKind::Trajectory(*k),
             other => {
                 return Err(layout_err(format!(
-                    "output 0 has shape {other:?}; expected (1, 2) [accel, curvature] or (1, K, 3) waypoints"
+                    "output 0 has shape {other:?} for a batch of {batch}; expected ({batch}, 2) [accel, curvature] or ({batch}, K, 3) waypoints"
                 )));
             }
         };
@@ -286,6 +328,7 @@ impl OnnxAgent {
             plan,
             inputs,
             output,
+            batch,
             enc,
         })
     }
@@ -294,38 +337,64 @@ impl OnnxAgent {
         self.output
     }
 
+    /// Rows per inference: `BATCH` for a dynamic-batch model, else 1.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
     /// The model's action for one encoded decision.
     pub fn run_encoded(&self, e: &Encoded) -> Result<Action, OnnxError> {
-        let out = guarded(|| {
-            let mut tv: TVec<TValue> = tvec![];
-            for &k in &self.inputs {
-                tv.push(Tensor::from_shape(&key_shape(&self.enc, k), key_data(e, k))?.into());
-            }
-            let out = self.plan.run(tv)?;
-            Ok(out[0].as_slice::<f32>()?.to_vec())
-        })
-        .map_err(|message| OnnxError::Run {
-            path: self.path.clone(),
-            message,
-        })?;
-        if let Some(i) = out.iter().position(|v| !v.is_finite()) {
-            return Err(OnnxError::NonFiniteOutput {
+        Ok(self.run_batch(std::slice::from_ref(e))?.remove(0))
+    }
+
+    /// The model's actions for encoded decisions, `self.batch` per
+    /// inference (module doc: the last group padded with zero rows).
+    pub fn run_batch(&self, encoded: &[Encoded]) -> Result<Vec<Action>, OnnxError> {
+        let mut actions = Vec::with_capacity(encoded.len());
+        for group in encoded.chunks(self.batch) {
+            let out = guarded(|| {
+                let mut tv: TVec<TValue> = tvec![];
+                for &k in &self.inputs {
+                    let shape = key_shape_n(&self.enc, k, self.batch);
+                    let row: usize = shape[1..].iter().product();
+                    let mut data = Vec::with_capacity(row * self.batch);
+                    for e in group {
+                        data.extend_from_slice(key_data(e, k));
+                    }
+                    data.resize(row * self.batch, 0.0);
+                    tv.push(Tensor::from_shape(&shape, &data)?.into());
+                }
+                let out = self.plan.run(tv)?;
+                Ok(out[0].as_slice::<f32>()?.to_vec())
+            })
+            .map_err(|message| OnnxError::Run {
                 path: self.path.clone(),
-                index: i,
-                value: out[i],
-            });
+                message,
+            })?;
+            let per_row = out.len() / self.batch;
+            for r in 0..group.len() {
+                let row = &out[r * per_row..(r + 1) * per_row];
+                if let Some(i) = row.iter().position(|v| !v.is_finite()) {
+                    return Err(OnnxError::NonFiniteOutput {
+                        path: self.path.clone(),
+                        index: i,
+                        value: row[i],
+                    });
+                }
+                actions.push(match self.output {
+                    OutputKind::Bicycle => Action::Bicycle(BicycleAction {
+                        accel: row[0] as f64,
+                        curvature: row[1] as f64,
+                    }),
+                    OutputKind::Trajectory(_) => Action::Trajectory(
+                        row.chunks_exact(3)
+                            .map(|w| [w[0] as f64, w[1] as f64, w[2] as f64])
+                            .collect(),
+                    ),
+                });
+            }
         }
-        Ok(match self.output {
-            OutputKind::Bicycle => Action::Bicycle(BicycleAction {
-                accel: out[0] as f64,
-                curvature: out[1] as f64,
-            }),
-            OutputKind::Trajectory(_) => Action::Trajectory(
-                out.chunks_exact(3)
-                    .map(|w| [w[0] as f64, w[1] as f64, w[2] as f64])
-                    .collect(),
-            ),
-        })
+        Ok(actions)
     }
 }
 
@@ -335,16 +404,11 @@ impl Agent for OnnxAgent {
     }
 
     fn act(&self, batch: &mut [Decision<'_>]) -> Result<Vec<Action>, AgentError> {
-        batch
-            .iter()
-            .map(|d| {
-                self.run_encoded(&encode_observation(&self.enc, &d.obs))
-                    .map_err(|e| AgentError::Failed {
-                        agent: self.name.clone(),
-                        message: e.to_string(),
-                    })
-            })
-            .collect()
+        let encoded: Vec<Encoded> = batch.iter().map(|d| encode_observation(&self.enc, &d.obs)).collect();
+        self.run_batch(&encoded).map_err(|e| AgentError::Failed {
+            agent: self.name.clone(),
+            message: e.to_string(),
+        })
     }
 }
 

@@ -46,6 +46,43 @@ fn the_example_models_pass_the_agent_contract() {
 }
 
 #[test]
+fn a_dynamic_batch_model_runs_eight_rows_at_once_with_the_bits_of_one() {
+    // mlp.onnx declares a dynamic batch (dim_param), waypoints.onnx batch 1.
+    let mlp = OnnxAgent::load("mlp", &models().join("mlp.onnx")).unwrap();
+    let wp = OnnxAgent::load("wp", &models().join("waypoints.onnx")).unwrap();
+    assert_eq!((mlp.batch(), wp.batch()), (harness_onnx::BATCH, 1));
+    // 11 real decisions (two groups, the second padded): every action is
+    // bit for bit the one the decision gets alone, in any grouping.
+    let scenes = scenes();
+    let enc = EncoderConfig::default();
+    let mut encoded = Vec::new();
+    for (k, s) in scenes.iter().enumerate() {
+        let geo = SceneGeometry::new(s);
+        let mut sim = harness_core::Simulation::new(s, &geo, SimConfig::default());
+        for _ in 0..(2 + k) {
+            encoded.push(harness_learn::encoding::encode_observation(&enc, &sim.observation()));
+            sim.apply(&Action::Bicycle(Default::default()));
+        }
+    }
+    encoded.truncate(11);
+    let bits = |a: &Action| match a {
+        Action::Bicycle(b) => vec![b.accel.to_bits(), b.curvature.to_bits()],
+        other => panic!("{other:?}"),
+    };
+    let all: Vec<Vec<u64>> = mlp.run_batch(&encoded).unwrap().iter().map(bits).collect();
+    let alone: Vec<Vec<u64>> = encoded.iter().map(|e| bits(&mlp.run_encoded(e).unwrap())).collect();
+    let reversed: Vec<Vec<u64>> = {
+        let rev: Vec<Encoded> = encoded.iter().rev().cloned().collect();
+        let mut out: Vec<Vec<u64>> = mlp.run_batch(&rev).unwrap().iter().map(bits).collect();
+        out.reverse();
+        out
+    };
+    assert_eq!(all.len(), 11);
+    assert_eq!(all, alone);
+    assert_eq!(all, reversed);
+}
+
+#[test]
 fn the_models_compute_their_graphs() {
     // All-zero features: every ReLU is 0, so the MLP outputs
     // scale * tanh(bias) = [2 tanh(0.1), 0.02 tanh(0)].

@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 cargo test --release --workspace
 
 venv="${HARNESS_VENV:-$HOME/.cache/harness-venv}"
-if [ ! -x "$venv/bin/maturin" ]; then
+if [ ! -x "$venv/bin/maturin" ] || ! "$venv/bin/python" -c "import gymnasium" 2>/dev/null; then
   ./scripts/python-env.sh
 fi
 target="${CARGO_TARGET_DIR:-target}"
@@ -17,4 +17,4 @@ wheels="$target/wheels"
 rm -rf "$wheels"
 VIRTUAL_ENV="$venv" "$venv/bin/maturin" build --release --quiet -m python/Cargo.toml -i "$venv/bin/python" -o "$wheels"
 "$venv/bin/python" -m pip install -q --disable-pip-version-check --force-reinstall --no-deps "$wheels"/harness-*.whl
-"$venv/bin/python" -m pytest -q python/tests
+"$venv/bin/python" -m pytest -q -rs python/tests

@@ -167,7 +167,8 @@ def test_frames(quick_suite):
     single = harness.Env(quick_suite, render_mode="rgb_array")
     single.reset(seed=0)
     assert single.render().shape == (400, 400, 3)
-    assert harness.Env(quick_suite).render() is None
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert harness.Env(quick_suite).render() is None
     with pytest.raises(ValueError, match="render_mode"):
         harness.VecEnv(quick_suite, 1, render_mode="human")
 

@@ -12,7 +12,7 @@ policy's mean action exported to ONNX so a suite runs it as `kind: onnx`
 Why it exists: it is the shortest path from "I have a PyTorch policy" to a
 row in a suite report, and the reference user of harness.VecEnv's
 Gymnasium surface (spaces, SAME_STEP auto-reset with final observations,
-episode metrics in info["episode"]).
+episode metrics in info["episode_metrics"]).
 
 Training scenes are the procedural corpus at seed 7 (examples/python/
 ppo-train.yaml), not the evaluation suite's (seed 2024). Writes into
@@ -239,8 +239,8 @@ def main(argv=None):
                     last = {k: torch.from_numpy(np.stack([info["final_obs"][i][k] for i in rows])) for k in OBS_KEYS}
                     with torch.no_grad():
                         r[rows] += args.gamma * agent.value(last)
-            if "episode" in info:
-                ep, m = info["episode"], info["_episode"]
+            if "episode_metrics" in info:
+                ep, m = info["episode_metrics"], info["_episode_metrics"]
                 ended["return"] += list(ep["r"][m])
                 for c in metric_cols:
                     ended[c] += list(ep[c][ep["_" + c]].astype(float))

@@ -150,7 +150,8 @@ class VecEnv(gym.vector.VectorEnv):
     form, each key with a ``_key`` mask): ``scene_id``, ``scene_index``,
     ``cost`` (1 on a collision or off-road decision), ``sac_reward``,
     ``progress_m``, ``divergence_m``, ``collided``, ``offroad``; on the
-    step an episode ends, ``episode``: ``r`` (return), ``l`` (length in
+    step an episode ends, ``episode_metrics`` (not ``episode``, which
+    Gymnasium's ``RecordEpisodeStatistics`` wrapper owns): ``r`` (return), ``l`` (length in
     decisions), ``cost`` and the suite metrics of the finished episode
     (``collision``, ``offroad``, ``at_fault_collision``,
     ``kinematic_infeasible``, ``stuck``, ``sdc_wrongway``,
@@ -254,7 +255,7 @@ class VecEnv(gym.vector.VectorEnv):
             _put(ep, "cost", raw["episode_cost"], ended.copy())
             for name, (values, defined) in raw["metrics"].items():
                 _put(ep, name, values, defined)
-            _put(info, "episode", ep, ended.copy())
+            _put(info, "episode_metrics", ep, ended.copy())
             if "final_obs" in raw:
                 final = np.full(self.num_envs, None, dtype=object)
                 rows = raw["final_obs"]
@@ -299,7 +300,7 @@ class Env(gym.Env):
     ``(obs, info)``. ``step(action)`` takes a ``(2,)`` action and returns
     ``(obs, reward, terminated, truncated, info)`` with scalar reward and
     flags and the per-step info of ``VecEnv`` as scalars; the ending
-    step's ``info["episode"]`` holds the finished episode's return,
+    step's ``info["episode_metrics"]`` holds the finished episode's return,
     length, cost and suite metrics. Stepping an ended episode raises
     ``RuntimeError`` (call ``reset()``).
     """
@@ -362,9 +363,9 @@ class Env(gym.Env):
         for k in STEP_KEYS:
             v = vinfo[k][0]
             info[k] = bool(v) if isinstance(v, np.bool_) else float(v)
-        if "episode" in vinfo:
-            ep = vinfo["episode"]
-            info["episode"] = {
+        if "episode_metrics" in vinfo:
+            ep = vinfo["episode_metrics"]
+            info["episode_metrics"] = {
                 k: (v[0].item() if ep["_" + k][0] else None) for k, v in ep.items() if not k.startswith("_")
             }
         term, trunc = bool(terminated[0]), bool(truncated[0])

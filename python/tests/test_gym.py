@@ -106,9 +106,9 @@ def test_episode_statistics_are_the_suites_metrics(quick_suite):
     got = {}
     for _ in range(20):
         _, _, term, trunc, info = env.step(np.zeros((n, 2)))
-        if "episode" in info:
-            ep = info["episode"]
-            for i in np.flatnonzero(info["_episode"] & trunc):
+        if "episode_metrics" in info:
+            ep = info["episode_metrics"]
+            for i in np.flatnonzero(info["_episode_metrics"] & trunc):
                 if i not in got:
                     got[i] = (ep["collision"][i], ep["offroad"][i], ep["log_ade"][i], ep["progress_ratio"][i])
     df = harness.evaluate(quick_suite, threads=2).filter(pl.col("agent") == "constant_velocity")
@@ -130,8 +130,8 @@ def test_the_same_episodes_in_both_modes(quick_suite):
         out = []
         for _ in range(steps):
             _, _, _, _, info = env.step(np.zeros((4, 2)))
-            if "episode" in info:
-                out += [(i, info["episode"]["r"][i], info["episode"]["l"][i]) for i in np.flatnonzero(info["_episode"])]
+            if "episode_metrics" in info:
+                out += [(i, info["episode_metrics"]["r"][i], info["episode_metrics"]["l"][i]) for i in np.flatnonzero(info["_episode_metrics"])]
         return sorted(out)
 
     # next_step spends one step per reset: 2 episodes of <= 16 decisions
@@ -142,6 +142,19 @@ def test_the_same_episodes_in_both_modes(quick_suite):
     assert first_two(same) == first_two(nxt)
 
 
+def test_gymnasium_vector_wrappers_work(quick_suite):
+    env = gym.wrappers.vector.RecordEpisodeStatistics(gym.wrappers.vector.ClipAction(harness.VecEnv(quick_suite, 4)))
+    env.reset(seed=0)
+    seen = False
+    for _ in range(20):
+        _, _, _, _, info = env.step(np.full((4, 2), 9.0))  # clipped into the space
+        if "episode" in info:
+            seen = True
+            assert "episode_metrics" in info and (info["episode"]["l"][info["_episode"]] >= 1).all()
+    assert seen
+    env.close()
+
+
 def test_action_repeat_one_decides_at_10_hz(quick_suite):
     env = harness.VecEnv(quick_suite, 2, threads=1, action_repeat=1, autoreset_mode="SameStep")
     assert env.action_repeat == 1 and env.metadata["render_fps"] == 10.0
@@ -149,8 +162,8 @@ def test_action_repeat_one_decides_at_10_hz(quick_suite):
     lengths = []
     for _ in range(81):
         _, _, _, _, info = env.step(np.zeros((2, 2)))
-        if "episode" in info:
-            lengths += list(info["episode"]["l"][info["_episode"]])
+        if "episode_metrics" in info:
+            lengths += list(info["episode_metrics"]["l"][info["_episode_metrics"]])
     assert max(lengths) == 80
     with pytest.raises(ValueError, match="action_repeat"):
         harness.VecEnv(quick_suite, 2, action_repeat=0)
@@ -194,7 +207,7 @@ def test_single_env_episode_and_errors(quick_suite):
         obs, reward, term, trunc, info = env.step(np.zeros(2, np.float32))
         assert isinstance(reward, float) and 0.0 <= reward <= 1.0
         done, steps = term or trunc, steps + 1
-    assert set(info["episode"]) >= {"r", "l", "cost", "collision", "log_ade"} and info["episode"]["l"] == steps
+    assert set(info["episode_metrics"]) >= {"r", "l", "cost", "collision", "log_ade"} and info["episode_metrics"]["l"] == steps
     with pytest.raises(RuntimeError, match="episode is over"):
         env.step(np.zeros(2))
     with pytest.raises(ValueError, match="scene_index"):

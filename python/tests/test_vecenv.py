@@ -24,8 +24,8 @@ def rollout(suite, threads, seed=7, steps=40, mode="NextStep"):
     for _ in range(steps):
         obs, reward, term, trunc, info = env.step(random_actions(rng, N))
         trace += [obs, reward, term, trunc, info["cost"], info["scene_index"]]
-        if "episode" in info:
-            trace += [info["episode"]["r"], info["episode"]["log_ade"], info["_episode"]]
+        if "episode_metrics" in info:
+            trace += [info["episode_metrics"]["r"], info["episode_metrics"]["log_ade"], info["_episode_metrics"]]
         for o in info.get("final_obs", []):
             if o is not None:
                 trace.append(o)
@@ -90,17 +90,17 @@ def test_same_step_auto_reset_and_episode_info(quick_suite):
         obs, reward, term, trunc, info = env.step(np.zeros((4, 2)))
         done = term | trunc
         if not done.any():
-            assert "final_obs" not in info and "episode" not in info
+            assert "final_obs" not in info and "episode_metrics" not in info
             continue
         np.testing.assert_array_equal(info["_final_obs"], done)
-        np.testing.assert_array_equal(info["_episode"], done)
+        np.testing.assert_array_equal(info["_episode_metrics"], done)
         for i in range(4):
             if done[i]:
-                lengths.append(int(info["episode"]["l"][i]))
+                lengths.append(int(info["episode_metrics"]["l"][i]))
                 # The finished episode's last observation, not the new first one.
                 assert not np.array_equal(info["final_obs"][i]["ego"], obs["ego"][i])
             else:
-                assert info["final_obs"][i] is None and info["episode"]["l"][i] == 0
+                assert info["final_obs"][i] is None and info["episode_metrics"]["l"][i] == 0
     # Procedural scenes: 80 simulated steps after the current one = 16
     # decisions unless a violation ended the episode earlier.
     assert lengths and max(lengths) == 16 and min(lengths) >= 1

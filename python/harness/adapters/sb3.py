@@ -72,7 +72,7 @@ class SB3VecEnv(_SB3VecEnv):
             {"scene_id": info["scene_id"][i], "cost": float(info["cost"][i])} for i in range(self.num_envs)
         ]
         if "final_obs" in info:
-            ep = info["episode"]
+            ep = info["episode_metrics"]
             metrics = [k for k in ep if not k.startswith("_") and k not in ("r", "l", "cost")]
             for i in np.flatnonzero(info["_final_obs"]):
                 d = infos[i]

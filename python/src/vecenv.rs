@@ -40,6 +40,11 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The error of a load stopped by Ctrl-C (never shown: Python raises
+/// KeyboardInterrupt instead).
+const CANCELLED: &str = "cancelled";
 
 /// The scenes and their geometry, never mutated after construction. The
 /// envs borrow from it (see `VecEnv`'s safety note).
@@ -49,16 +54,31 @@ pub struct Store {
 }
 
 impl Store {
-    /// Every scene of every source of the suite, in suite order, validated.
-    /// Scenes without a single decision (too short to step) are left out.
-    pub fn from_suite(suite: &Suite, sim: SimConfig) -> Result<Self, String> {
+    /// Every scene of every source of the suite, in suite order, validated,
+    /// built in parallel on the current rayon pool. Scenes without a single
+    /// decision (too short to step) are left out. Stops early with
+    /// `CANCELLED` once `cancel` is set (Ctrl-C while a big suite loads).
+    pub fn from_suite(suite: &Suite, sim: SimConfig, cancel: &AtomicBool) -> Result<Self, String> {
         let mut scenes = Vec::new();
         for src in &suite.sources {
-            for i in 0..src.count() {
-                let s = src.scene(i).map_err(|e| format!("{}[{i}]: {e}", src.name))?;
-                s.validate().map_err(|m| format!("scene {} is malformed: {m}", s.id))?;
-                scenes.push(s);
+            let built: Vec<Result<Scene, String>> = (0..src.count())
+                .into_par_iter()
+                .map(|i| {
+                    if cancel.load(Ordering::Relaxed) {
+                        return Err(CANCELLED.to_string());
+                    }
+                    let s = src.scene(i).map_err(|e| format!("{}[{i}]: {e}", src.name))?;
+                    s.validate().map_err(|m| format!("scene {} is malformed: {m}", s.id))?;
+                    Ok(s)
+                })
+                .collect();
+            // The first failure in scene order, whatever the thread count.
+            for s in built {
+                scenes.push(s?);
             }
+        }
+        if cancel.load(Ordering::Relaxed) {
+            return Err(CANCELLED.to_string());
         }
         let geos: Vec<SceneGeometry> = scenes.par_iter().map(SceneGeometry::new).collect();
         let (scenes, geos): (Vec<Scene>, Vec<SceneGeometry>) = scenes
@@ -412,10 +432,20 @@ impl VecEnv {
                 "action_repeat must be in 1..={MAX_ACTION_REPEAT} (steps of 0.1 s per decision), got {r}"
             )));
         }
-        let (store, sim) = py
-            .detach(|| -> Result<_, String> {
-                // Untrained: the env needs the suite's scenes and sim settings,
-                // never its learned agents' checkpoints.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| PyValueError::new_err(format!("cannot start {threads} threads: {e}")))?;
+        // The suite loads on a thread of its own while this (the calling)
+        // thread waits with the GIL released, waking every 50 ms for
+        // signals: Ctrl-C raises KeyboardInterrupt promptly (the load stops
+        // at its next scene) instead of after the whole corpus is built.
+        let cancel = Arc::new(AtomicBool::new(false));
+        let stop = cancel.clone();
+        let work = move || -> (rayon::ThreadPool, Result<(Store, SimConfig), String>) {
+            let loaded = pool.install(|| -> Result<_, String> {
+                // Untrained: the env needs the suite's scenes and sim
+                // settings, never its learned agents' checkpoints.
                 let overrides = harness::Overrides {
                     mode: harness::BuildMode::Check,
                     ..Default::default()
@@ -425,13 +455,26 @@ impl VecEnv {
                     action_repeat: action_repeat.unwrap_or(suite.sim.action_repeat),
                     ..suite.sim
                 };
-                Ok((Store::from_suite(&suite, sim)?, sim))
-            })
-            .map_err(PyValueError::new_err)?;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| PyValueError::new_err(format!("cannot start {threads} threads: {e}")))?;
+                Ok((Store::from_suite(&suite, sim, &stop)?, sim))
+            });
+            (pool, loaded)
+        };
+        let handle = std::thread::Builder::new()
+            .name("harness-vecenv-load".into())
+            .spawn(work)
+            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(format!("cannot start the loader: {e}")))?;
+        while !handle.is_finished() {
+            py.detach(|| std::thread::sleep(std::time::Duration::from_millis(50)));
+            if let Err(interrupt) = py.check_signals() {
+                cancel.store(true, Ordering::Relaxed);
+                let _ = py.detach(|| handle.join());
+                return Err(interrupt);
+            }
+        }
+        let (pool, loaded) = py
+            .detach(|| handle.join())
+            .map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("loading the suite panicked"))?;
+        let (store, sim) = loaded.map_err(PyValueError::new_err)?;
         let store = Arc::new(store);
         let mut me = Self {
             slots: Vec::new(),

@@ -189,3 +189,27 @@ def test_a_closed_env_raises_instead_of_stepping(quick_suite):
     with pytest.raises(harness.ClosedEnvError):
         env.render()
     env.close()  # closing twice is fine
+
+
+def test_ctrl_c_stops_loading_a_big_suite(tmp_path):
+    """Ctrl-C while a VecEnv builds a big corpus raises KeyboardInterrupt
+    at once (the load stops at its next scene), as harness.evaluate does."""
+    import os
+    import signal
+    import threading
+    import time
+
+    suite = tmp_path / "big.yaml"
+    suite.write_text(
+        "name: big\nseed: 3\nscenarios:\n  - name: p\n    kind: procedural\n    count: 200000\n"
+        "agents:\n  - kind: constant_velocity\n"
+    )
+    timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    started = time.monotonic()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            harness.VecEnv(suite, 2, threads=2)
+    finally:
+        timer.cancel()
+    assert time.monotonic() - started < 5.0, "interrupted promptly"

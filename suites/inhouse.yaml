@@ -118,6 +118,13 @@ agents:
         iterations: 30
         eps_risk: 0.3
         procedural: { event_probability: { hard_brake: 0.2, cut_in: 0.3, stalled: 0.2, blocked_lane: 0.3 } }
+  # The imitation term of the Waymax row (imitation_weight 1,
+  # task_logit_scale 10, eps 0.1, 30 iterations, 1 training run) on the
+  # validation scenes (--seed 78): 35.50% collision / 0.50% stuck against
+  # 33.50 / 0.50 for this row; per source it cuts collisions in cut-ins
+  # (22% vs heuristic-best's 59%) and mined scenes (2% vs 11%) but drives
+  # into the injected blocked lanes the log never saw (38% vs 0%). Not
+  # shipped here.
   - name: cimrl-bc-heuristics
     kind: cimrl
     params:

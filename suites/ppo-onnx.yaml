@@ -30,7 +30,7 @@ agents:
   - name: cimrl
     kind: cimrl
     params:
-      train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05 }
+      train: { priors: bc_heuristic, iterations: 30, eps_risk: 0.05, imitation_weight: 1.0, task_logit_scale: 10 }
   - name: ppo
     kind: onnx
     params:

@@ -37,7 +37,7 @@ agents:
     kind: cimrl
     replicates: 5
     params:
-      train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05, bc: *bc }
+      train: { priors: bc_heuristic, iterations: 30, eps_risk: 0.05, imitation_weight: 1.0, task_logit_scale: 10, bc: *bc }
 tables:
   - name: Waymax comparison
     kind: summary

@@ -57,10 +57,23 @@ agents:
   # - eps_risk 0.05 (default 0.1): 3.15% / 3.37 m / 0.35%.
   # (60 iterations at rule 100 / eps 0.1: 3.60% / 3.35 m, the same networks
   # kept in 4 of 5 runs.) Heuristic-best on these scenes: 3.00% / 7.29 m.
+  # The imitation term (label access equal to SAC's: the candidate nearest
+  # the logged ego at every visited state, docs/cimrl.md) chosen on the
+  # same validation scenes over 3 training runs each (collision / log ADE /
+  # offroad; SAC there: 1.00% / 1.74 m / 0.00%):
+  # - the settings above (rule 100, eps 0.05, no imitation): 3.08% /
+  #   3.39 m / 0.33%;
+  # - imitation_weight 1, task_logit_scale 10, no rule prior: 0.58% /
+  #   3.02 m / 0.08% (shipped);
+  # - imitation_weight 3, task_logit_scale 10, no rule or BC prior: 0.83% /
+  #   3.47 m / 0.08%;
+  # - imitation 1 with rule_prior_weight 100 (1 run): 5.25% / 3.62 m, the
+  #   rule's logits outweigh what the head learns; at task_logit_scale 1
+  #   (1 run, rule 100): 1.75% / 3.12 m, the head barely moves.
   - name: cimrl
     kind: cimrl
     params:
-      train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05 }
+      train: { priors: bc_heuristic, iterations: 30, eps_risk: 0.05, imitation_weight: 1.0, task_logit_scale: 10 }
 tables:
   - name: Waymax comparison
     kind: summary

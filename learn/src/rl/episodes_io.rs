@@ -512,7 +512,12 @@ pub fn check_episode(e: &StoredEpisode, cfg: &CimrlConfig) -> Result<(), Episode
             }
         }
         let n = s.features.len() / CAND_DIM;
-        if s.features.len() % CAND_DIM != 0 || n == 0 || n > cfg.max_candidates || s.action >= n || s.label.is_some_and(|l| l >= n) {
+        if s.features.len() % CAND_DIM != 0
+            || n == 0
+            || n > cfg.max_candidates
+            || s.action >= n
+            || s.label.is_some_and(|l| l >= n)
+        {
             return Err(EpisodeShapeError::Candidates {
                 step: t,
                 features: s.features.len(),

@@ -217,7 +217,11 @@ impl Trainer {
 
 /// The online network's outputs on a batch, with the imitation logits
 /// (`CimrlNet::forward_imitation`) when the imitation term is on.
-fn online_forward(net: &CimrlNet, ob: &Batch, cfg: &CimrlConfig) -> (crate::rl::cimrl::model::CimrlOutput, Option<Tensor<2>>) {
+fn online_forward(
+    net: &CimrlNet,
+    ob: &Batch,
+    cfg: &CimrlConfig,
+) -> (crate::rl::cimrl::model::CimrlOutput, Option<Tensor<2>>) {
     if cfg.imitation_weight > 0.0 {
         let (out, im) = net.forward_imitation(&ob.state, ob.cands.clone());
         (out, Some(im))
@@ -433,10 +437,7 @@ fn shard_objective(
                 label_hot[r * n_max + l] = 1.0;
             }
         }
-        let loss_imitation = (logp_im * t2(label_hot, n_max))
-            .sum()
-            .neg()
-            .div_scalar(norms.labelled);
+        let loss_imitation = (logp_im * t2(label_hot, n_max)).sum().neg().div_scalar(norms.labelled);
         imitation = scalar(loss_imitation.clone().detach())?;
         total = total + loss_imitation.mul_scalar(cfg.imitation_weight);
     }

@@ -58,7 +58,17 @@ fn every_repository_suite_resolves() {
                 mode: harness::BuildMode::Check,
                 ..harness::Overrides::default()
             };
-            harness::load_suite(&path, &check).unwrap_or_else(|e| panic!("{e}"));
+            match harness::load_suite(&path, &check) {
+                Ok(_) => {}
+                // A suite over a model the user trains first (suites/
+                // ppo-onnx.yaml reads examples/python/ppo.py's export under
+                // out/, which git ignores) resolves once it is there; the
+                // Python test of the example runs it.
+                Err(e) if text.contains("../out/") && e.to_string().contains("cannot read ONNX model") => {
+                    eprintln!("notice: {}: {e}: skipped until the model is exported", path.display());
+                }
+                Err(e) => panic!("{e}"),
+            }
         }
     }
 }

@@ -20,22 +20,22 @@ agents:
     kind: cimrl
     replicates: 3
     params:
-      train: { priors: bc_heuristic, iterations: 30, rule_prior_weight: 100, eps_risk: 0.05 }
+      train: { priors: bc_heuristic, iterations: 30, eps_risk: 0.05, imitation_weight: 1.0, task_logit_scale: 10 }
   - name: cimrl-60it
     kind: cimrl
     replicates: 3
     params:
-      train: { priors: bc_heuristic, iterations: 60, rule_prior_weight: 100, eps_risk: 0.05 }
+      train: { priors: bc_heuristic, iterations: 60, eps_risk: 0.05, imitation_weight: 1.0, task_logit_scale: 10 }
   - name: cimrl-120it
     kind: cimrl
     replicates: 3
     params:
-      train: { priors: bc_heuristic, iterations: 120, rule_prior_weight: 100, eps_risk: 0.05 }
+      train: { priors: bc_heuristic, iterations: 120, eps_risk: 0.05, imitation_weight: 1.0, task_logit_scale: 10 }
   - name: cimrl-4x-scenes
     kind: cimrl
     replicates: 3
     params:
-      train: { priors: bc_heuristic, iterations: 30, scenes: 1280, rule_prior_weight: 100, eps_risk: 0.05 }
+      train: { priors: bc_heuristic, iterations: 30, scenes: 1280, eps_risk: 0.05, imitation_weight: 1.0, task_logit_scale: 10 }
 tables:
   - name: CIMRL against training iterations
     kind: summary
@@ -45,3 +45,14 @@ tables:
     kind: summary
     metrics: [log_ade, collision, offroad]
     tradeoff: { x: training scenes, points: { cimrl-30it: 320, cimrl-4x-scenes: 1280 } }
+#
+# Measured with the imitation term (suites/waymax.yaml's row since session
+# 12), 3 runs each, log ADE / collision / offroad:
+# - validation scenes (--seed 2025): 30 it 3.02 m / 0.58% / 0.08%; 60 it
+#   2.74 / 0.83 / 0.42; 120 it 2.61 / 1.42 / 0.58; 4x scenes 3.19 / 0.75 /
+#   0.58;
+# - this suite's scenes (seed 2024): 30 it 3.05 / 1.00 / 0.17; 60 it 2.87
+#   / 2.08 / 0.33; 120 it 2.70 / 1.92 / 0.50; 4x scenes 3.24 / 1.25 / 0.42.
+# Log ADE improves with iterations, collision and offroad do not (the
+# intervals overlap): the budget target (never worse on either) is missed
+# on collision, so the shipped row stays at 30 iterations.

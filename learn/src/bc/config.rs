@@ -55,6 +55,43 @@ pub struct TrainConfig {
     /// existing checkpoint keys stay.
     #[serde(skip_serializing_if = "crate::pools::is_one_pass")]
     pub shards: usize,
+    /// Perturbed copies of the procedural training examples (`Perturb`);
+    /// absent by default, and then not serialized, so existing keys stay.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub perturb: Option<Perturb>,
+}
+
+/// DART-style noise on the training examples (procedural corpus,
+/// training scenes only; validation stays clean): each example gets
+/// `copies` more in which the centre vehicle's pose is displaced sideways
+/// by up to `lateral_m` (its history with it), its heading turned by up to
+/// `yaw_rad` and its speed scaled by up to `1 +- speed_frac` (uniform
+/// draws from an RNG derived from (seed, scene, vehicle, step, copy)).
+/// The label is the logged future with the sideways displacement fading
+/// to 0 over `return_s`, seen from the displaced pose: a way back to the
+/// log. Open-loop examples come only from the log, so BC's modes never
+/// show how to recover from the drift closed loop produces; CIMRL (BC)
+/// can only pick among those modes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Perturb {
+    pub copies: usize,
+    pub lateral_m: f64,
+    pub yaw_rad: f64,
+    pub speed_frac: f64,
+    pub return_s: f64,
+}
+
+impl Default for Perturb {
+    fn default() -> Self {
+        Self {
+            copies: 1,
+            lateral_m: 1.0,
+            yaw_rad: 0.1,
+            speed_frac: 0.2,
+            return_s: 2.0,
+        }
+    }
 }
 
 /// Recorded training data (`train.data:`): the recordings a scenario
@@ -133,6 +170,7 @@ impl Default for TrainConfig {
             model: BcModelConfig::default(),
             data: None,
             shards: 1,
+            perturb: None,
         }
     }
 }
@@ -167,6 +205,25 @@ impl TrainConfig {
         }
         if !(self.lr.is_finite() && self.lr > 0.0 && self.lr < 1.0) {
             return Err(ConfigError::Rule("train.lr must be in (0, 1)"));
+        }
+        if self.perturb.is_some() && self.data.is_some() {
+            return Err(ConfigError::Rule(
+                "train.perturb applies to the procedural corpus only, not to train.data",
+            ));
+        }
+        if let Some(p) = &self.perturb {
+            let ok = |v: f64, max: f64| v.is_finite() && (0.0..=max).contains(&v);
+            if !((1..=8).contains(&p.copies)
+                && ok(p.lateral_m, 5.0)
+                && ok(p.yaw_rad, 1.0)
+                && ok(p.speed_frac, 0.9)
+                && p.return_s.is_finite()
+                && p.return_s > 0.0)
+            {
+                return Err(ConfigError::Rule(
+                    "train.perturb: copies in 1..=8, lateral_m in [0, 5], yaw_rad in [0, 1], speed_frac in [0, 0.9], return_s > 0",
+                ));
+            }
         }
         if let Some(data) = &self.data {
             resolve_data(data)?;

@@ -100,6 +100,86 @@ fn push_examples(
     }
 }
 
+/// The perturbed copies of `scene`'s examples (`Perturb`), vehicle by
+/// vehicle and step by step as `scene_examples` takes them.
+pub fn perturbed_examples(cfg: &TrainConfig, p: &Perturb, scene: &Scene) -> Dataset {
+    let sdc_route = ArcPolyline::new(&scene.route);
+    let horizon = cfg.model.horizon;
+    // One working copy of the log; each example displaces its vehicle's
+    // states up to its step and puts them back afterwards.
+    let mut traj = scene.log.clone();
+    let mut out = Dataset::default();
+    for j in 0..scene.num_objects() {
+        if scene.objects[j].kind != ObjectType::Vehicle {
+            continue;
+        }
+        let own_route;
+        let route = if j == scene.sdc {
+            &sdc_route
+        } else {
+            own_route = logged_route(scene, j);
+            &own_route
+        };
+        let log = &scene.log;
+        let mut t = scene.current_index;
+        while t + horizon < log.num_steps {
+            if (t..=t + horizon).all(|k| log.is_valid(j, k)) {
+                for copy in 0..p.copies {
+                    let index = ((j as u64) << 32) | ((t as u64) << 8) | copy as u64;
+                    let mut rng = harness_core::rng::derive_rng(cfg.seed, &scene.id, index, "bc-perturb");
+                    let mut draw = || 2.0 * harness_core::rng::unit_f64(&mut rng) - 1.0;
+                    let (d, dyaw, sf) = (p.lateral_m * draw(), p.yaw_rad * draw(), 1.0 + p.speed_frac * draw());
+                    let me = log.state(j, t);
+                    let (s, c) = me.yaw.sin_cos();
+                    let (ox, oy) = (-s * d, c * d);
+                    for k in 0..=t {
+                        let i = traj.idx(j, k);
+                        traj.x[i] += ox;
+                        traj.y[i] += oy;
+                    }
+                    let i = traj.idx(j, t);
+                    let (vs, vc) = dyaw.sin_cos();
+                    traj.yaw[i] = me.yaw + dyaw;
+                    traj.vx[i] = sf * (vc * me.vx - vs * me.vy);
+                    traj.vy[i] = sf * (vs * me.vx + vc * me.vy);
+                    let view = EgoView {
+                        scene,
+                        traj: &traj,
+                        step: t,
+                        ego: j,
+                        route,
+                    };
+                    let (px, py, pyaw) = (me.x + ox, me.y + oy, me.yaw + dyaw);
+                    let (ps, pc) = pyaw.sin_cos();
+                    let mut target = Vec::with_capacity(horizon * 2);
+                    for k in 1..=horizon {
+                        let st = log.state(j, t + k);
+                        let fade = (1.0 - k as f64 * harness_core::DT / p.return_s).max(0.0);
+                        let (dx, dy) = (st.x + ox * fade - px, st.y + oy * fade - py);
+                        target.push((pc * dx + ps * dy) as f32);
+                        target.push((-ps * dx + pc * dy) as f32);
+                    }
+                    if target.iter().all(|v| v.is_finite()) {
+                        out.examples.push(encode(&cfg.model.encoder, &view));
+                        out.targets.push(target);
+                    }
+                    for k in 0..=t {
+                        let i = traj.idx(j, k);
+                        let orig = log.idx(j, k);
+                        traj.x[i] = log.x[orig];
+                        traj.y[i] = log.y[orig];
+                        traj.yaw[i] = log.yaw[orig];
+                        traj.vx[i] = log.vx[orig];
+                        traj.vy[i] = log.vy[orig];
+                    }
+                }
+            }
+            t += cfg.step_stride;
+        }
+    }
+    out
+}
+
 impl Dataset {
     fn extend(&mut self, other: Dataset) {
         self.examples.extend(other.examples);
@@ -131,7 +211,11 @@ pub fn build_datasets(cfg: &TrainConfig) -> (Dataset, Dataset) {
         .into_par_iter()
         .map(|i| {
             let scene = generate_scene(&cfg.procedural, cfg.seed, i);
-            (i, scene_examples(&cfg.model, &scene, cfg.step_stride))
+            let mut d = scene_examples(&cfg.model, &scene, cfg.step_stride);
+            if let Some(p) = cfg.perturb.as_ref().filter(|_| !cfg.is_validation(i)) {
+                d.extend(perturbed_examples(cfg, p, &scene));
+            }
+            (i, d)
         })
         .collect();
     split(cfg, parts)

@@ -51,8 +51,10 @@ use std::time::Instant;
 
 // The old paths of everything that moved out of this file.
 pub use super::checkpoint::{Loaded, TrainReport, checkpoint_bytes, curve_png, load_checkpoint, train_or_load};
-pub use super::config::{CODE_VERSION, ExampleVehicles, MISS_THRESHOLD, TrainConfig, TrainData};
-pub use super::data::{DataContext, Dataset, ResolvedData, build_datasets, datasets, resolve_data, scene_examples};
+pub use super::config::{CODE_VERSION, ExampleVehicles, MISS_THRESHOLD, Perturb, TrainConfig, TrainData};
+pub use super::data::{
+    DataContext, Dataset, ResolvedData, build_datasets, datasets, perturbed_examples, resolve_data, scene_examples,
+};
 pub use super::eval::{OpenLoopMetrics, argmax, evaluate};
 
 /// One row of the learning curve.
@@ -350,6 +352,50 @@ mod tests {
         for t in &d.targets {
             assert_eq!(t.len(), cfg.model.horizon * 2);
         }
+    }
+
+    #[test]
+    fn perturbed_copies_return_to_the_log_and_are_the_clean_ones_without_noise() {
+        let cfg = tiny();
+        let scene = generate_scene(&cfg.procedural, 3, 0);
+        let clean = scene_examples(&cfg.model, &scene, cfg.step_stride);
+        let none = Perturb {
+            copies: 2,
+            lateral_m: 0.0,
+            yaw_rad: 0.0,
+            speed_frac: 0.0,
+            ..Perturb::default()
+        };
+        let same = perturbed_examples(&cfg, &none, &scene);
+        assert_eq!(same.len(), 2 * clean.len());
+        for (k, t) in same.targets.iter().enumerate() {
+            assert_eq!(t, &clean.targets[k / 2]);
+            assert_eq!(same.examples[k].flat(), clean.examples[k / 2].flat());
+        }
+        // Sideways only (d): seen from the displaced pose the label starts
+        // beside it (0.05 d back after 0.1 s) and from 2 s on is the logged
+        // future itself, d across.
+        let side = Perturb {
+            copies: 1,
+            yaw_rad: 0.0,
+            speed_frac: 0.0,
+            lateral_m: 1.5,
+            return_s: 2.0,
+        };
+        let moved = perturbed_examples(&cfg, &side, &scene);
+        assert_eq!(moved.len(), clean.len());
+        let mut shifted = 0;
+        for (m, c) in moved.targets.iter().zip(&clean.targets) {
+            let dy = |k: usize| m[2 * k + 1] - c[2 * k + 1];
+            let late = dy(25);
+            assert!((late - dy(29)).abs() < 1e-3 && late.abs() <= 1.5 + 1e-3);
+            assert!((dy(0) - 0.05 * late).abs() < 1e-3, "{} vs {late}", dy(0));
+            assert!((m[0] - c[0]).abs() < 1e-3 && (m[40] - c[40]).abs() < 1e-3);
+            shifted += (late.abs() > 0.05) as usize;
+        }
+        assert!(shifted * 2 > moved.len(), "{shifted} of {} moved", moved.len());
+        // The same draws every time.
+        assert_eq!(perturbed_examples(&cfg, &side, &scene).targets, moved.targets);
     }
 
     #[test]

@@ -6,6 +6,8 @@
 # of scripts/python-env.sh (created on first use), and its pytest suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# No network stack in the binary or the extension (docs/dependencies.md).
+./scripts/check-deps.sh
 cargo test --release --workspace
 
 venv="${HARNESS_VENV:-$HOME/.cache/harness-venv}"

@@ -13,6 +13,9 @@ use std::path::Path;
 
 use harness_core::{EpisodeRecord, StepRecord};
 use polars::prelude::*;
+// polars' own `csv`/`parquet` features would bring its streaming engine and
+// a network stack (issue 30): the writers come from polars-io directly.
+use polars_io::prelude::{CsvWriter, ParquetWriter, SerWriter};
 
 use crate::error::{ReportError, Result};
 use crate::metric::{METRICS, Metric, MetricDef, Reading};

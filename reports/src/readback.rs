@@ -12,6 +12,7 @@ use crate::frames::{EpisodeColumn, Field, REPLICATE, STEP_COLUMNS, StepColumn, S
 use crate::metric::Reading;
 use harness_core::{EpisodeMetrics, EpisodeRecord, StepRecord};
 use polars::prelude::*;
+use polars_io::prelude::{ParquetReader, SerReader};
 use std::collections::BTreeMap;
 use std::path::Path;
 

@@ -582,13 +582,9 @@ impl Learned for Cimrl {
         drop(cimrl_priors(cfg, ctx)?);
         let started = Instant::now();
         let priors_for = || cimrl_priors(cfg, ctx).expect("BC prior loaded above");
-        let trained = match rl::cimrl::train::train(cfg, &priors_for, Some(path), Some(ctx.progress.as_ref()), None) {
-            Err(LearnError::DamagedPartial(notice)) => {
-                ctx.progress.line(&format!("notice: {notice}"));
-                rl::cimrl::train::train(cfg, &priors_for, Some(path), Some(ctx.progress.as_ref()), None)?
-            }
-            other => other?,
-        };
+        let trained = again_if_partial_damaged(ctx, || {
+            rl::cimrl::train::train(cfg, &priors_for, Some(path), Some(ctx.progress.as_ref()), None)
+        })?;
         let sidecars = cimrl_calibration_sidecar(cfg, &trained.net, path, priors_for(), ctx.progress.as_ref())?;
         let curve = write_rl_artifacts(
             path,
@@ -600,6 +596,19 @@ impl Learned for Cimrl {
         )?;
         let line = trained.summary(Self::PREFIX, path, started.elapsed().as_secs_f64(), &curve);
         Ok((trained.net, line))
+    }
+}
+
+/// Runs an RL training; when it refused a damaged partial checkpoint
+/// (`LearnError::DamagedPartial`: the trainer removed it), says so and
+/// trains once more, from scratch.
+fn again_if_partial_damaged<T>(ctx: &BuildContext, train: impl Fn() -> Result<T, LearnError>) -> Result<T, LearnError> {
+    match train() {
+        Err(LearnError::DamagedPartial(notice)) => {
+            ctx.progress.line(&format!("notice: {notice}"));
+            train()
+        }
+        other => other,
     }
 }
 
@@ -636,13 +645,9 @@ impl Learned for Sac {
         ctx: &BuildContext,
     ) -> Result<(Self::Model, String), LearnError> {
         let started = Instant::now();
-        let trained = match rl::sac::train::train(cfg, Some(path), Some(ctx.progress.as_ref()), None) {
-            Err(LearnError::DamagedPartial(notice)) => {
-                ctx.progress.line(&format!("notice: {notice}"));
-                rl::sac::train::train(cfg, Some(path), Some(ctx.progress.as_ref()), None)?
-            }
-            other => other?,
-        };
+        let trained = again_if_partial_damaged(ctx, || {
+            rl::sac::train::train(cfg, Some(path), Some(ctx.progress.as_ref()), None)
+        })?;
         let curve = write_rl_artifacts(
             path,
             &trained,

@@ -41,27 +41,67 @@ impl Dataset {
 
 /// Every (vehicle, decision step) of `scene` with a full valid future.
 pub fn scene_examples(cfg: &BcModelConfig, scene: &Scene, step_stride: usize) -> Dataset {
-    let sdc_route = ArcPolyline::new(&scene.route);
     let mut out = Dataset::default();
+    each_vehicle(scene, |j, route| {
+        push_examples(cfg, scene, step_stride, j, route, &mut out)
+    });
+    out
+}
+
+/// Calls `f` with every vehicle of `scene` and the route it drives as the
+/// ego: the scene's route for the SDC, its own logged path for the others.
+fn each_vehicle(scene: &Scene, mut f: impl FnMut(usize, &ArcPolyline)) {
+    let sdc_route = ArcPolyline::new(&scene.route);
     for j in 0..scene.num_objects() {
         if scene.objects[j].kind != ObjectType::Vehicle {
             continue;
         }
-        let own_route;
-        let route = if j == scene.sdc {
-            &sdc_route
+        if j == scene.sdc {
+            f(j, &sdc_route);
         } else {
-            own_route = logged_route(scene, j);
-            &own_route
-        };
-        push_examples(cfg, scene, step_stride, j, route, &mut out);
+            f(j, &logged_route(scene, j));
+        }
     }
-    out
 }
 
-/// The examples of object `j` of `scene` seen as the ego with `route`:
-/// every `step_stride`-th step from the current index with a full valid
-/// future.
+/// The example steps of object `j`: every `step_stride`-th step from the
+/// current index whose next `horizon` steps are all valid.
+fn example_steps(scene: &Scene, j: usize, horizon: usize, step_stride: usize) -> impl Iterator<Item = usize> + '_ {
+    let log = &scene.log;
+    (scene.current_index..)
+        .step_by(step_stride)
+        .take_while(move |t| t + horizon < log.num_steps)
+        .filter(move |&t| (t..=t + horizon).all(|k| log.is_valid(j, k)))
+}
+
+/// The label of object `j` at step `t`: its logged next `horizon`
+/// positions, each moved by `offset` times a weight fading from 1 at `t`
+/// to 0 after `return_s`, in the frame of the pose `(x, y, yaw)`; None
+/// when a value is not finite. A zero offset gives the logged future
+/// itself, bit for bit.
+fn future_label(
+    log: &harness_core::Trajectories,
+    j: usize,
+    t: usize,
+    horizon: usize,
+    (x, y, yaw): (f64, f64, f64),
+    (ox, oy): (f64, f64),
+    return_s: f64,
+) -> Option<Vec<f32>> {
+    let (s, c) = yaw.sin_cos();
+    let mut target = Vec::with_capacity(horizon * 2);
+    for k in 1..=horizon {
+        let st = log.state(j, t + k);
+        let fade = (1.0 - k as f64 * harness_core::DT / return_s).max(0.0);
+        let (dx, dy) = (st.x + ox * fade - x, st.y + oy * fade - y);
+        target.push((c * dx + s * dy) as f32);
+        target.push((-s * dx + c * dy) as f32);
+    }
+    target.iter().all(|v| v.is_finite()).then_some(target)
+}
+
+/// The examples of object `j` of `scene` seen as the ego with `route`
+/// (`example_steps`).
 fn push_examples(
     cfg: &BcModelConfig,
     scene: &Scene,
@@ -70,11 +110,10 @@ fn push_examples(
     route: &ArcPolyline,
     out: &mut Dataset,
 ) {
-    let horizon = cfg.horizon;
     let log = &scene.log;
-    let mut t = scene.current_index;
-    while t + horizon < log.num_steps {
-        if (t..=t + horizon).all(|k| log.is_valid(j, k)) {
+    for t in example_steps(scene, j, cfg.horizon, step_stride) {
+        let me = log.state(j, t);
+        if let Some(target) = future_label(log, j, t, cfg.horizon, (me.x, me.y, me.yaw), (0.0, 0.0), 1.0) {
             let view = EgoView {
                 scene,
                 traj: log,
@@ -82,66 +121,43 @@ fn push_examples(
                 ego: j,
                 route,
             };
-            let me = log.state(j, t);
-            let (s, c) = me.yaw.sin_cos();
-            let mut target = Vec::with_capacity(horizon * 2);
-            for k in t + 1..=t + horizon {
-                let st = log.state(j, k);
-                let (dx, dy) = (st.x - me.x, st.y - me.y);
-                target.push((c * dx + s * dy) as f32);
-                target.push((-s * dx + c * dy) as f32);
-            }
-            if target.iter().all(|v| v.is_finite()) {
-                out.examples.push(encode(&cfg.encoder, &view));
-                out.targets.push(target);
-            }
+            out.examples.push(encode(&cfg.encoder, &view));
+            out.targets.push(target);
         }
-        t += step_stride;
     }
 }
 
 /// The perturbed copies of `scene`'s examples (`Perturb`), vehicle by
 /// vehicle and step by step as `scene_examples` takes them.
 pub fn perturbed_examples(cfg: &TrainConfig, p: &Perturb, scene: &Scene) -> Dataset {
-    let sdc_route = ArcPolyline::new(&scene.route);
+    let log = &scene.log;
     let horizon = cfg.model.horizon;
     // One working copy of the log; each example displaces its vehicle's
     // states up to its step and puts them back afterwards.
-    let mut traj = scene.log.clone();
+    let mut traj = log.clone();
     let mut out = Dataset::default();
-    for j in 0..scene.num_objects() {
-        if scene.objects[j].kind != ObjectType::Vehicle {
-            continue;
-        }
-        let own_route;
-        let route = if j == scene.sdc {
-            &sdc_route
-        } else {
-            own_route = logged_route(scene, j);
-            &own_route
-        };
-        let log = &scene.log;
-        let mut t = scene.current_index;
-        while t + horizon < log.num_steps {
-            if (t..=t + horizon).all(|k| log.is_valid(j, k)) {
-                for copy in 0..p.copies {
-                    let index = ((j as u64) << 32) | ((t as u64) << 8) | copy as u64;
-                    let mut rng = harness_core::rng::derive_rng(cfg.seed, &scene.id, index, "bc-perturb");
-                    let mut draw = || 2.0 * harness_core::rng::unit_f64(&mut rng) - 1.0;
-                    let (d, dyaw, sf) = (p.lateral_m * draw(), p.yaw_rad * draw(), 1.0 + p.speed_frac * draw());
-                    let me = log.state(j, t);
-                    let (s, c) = me.yaw.sin_cos();
-                    let (ox, oy) = (-s * d, c * d);
-                    for k in 0..=t {
-                        let i = traj.idx(j, k);
-                        traj.x[i] += ox;
-                        traj.y[i] += oy;
-                    }
-                    let i = traj.idx(j, t);
-                    let (vs, vc) = dyaw.sin_cos();
-                    traj.yaw[i] = me.yaw + dyaw;
-                    traj.vx[i] = sf * (vc * me.vx - vs * me.vy);
-                    traj.vy[i] = sf * (vs * me.vx + vc * me.vy);
+    each_vehicle(scene, |j, route| {
+        for t in example_steps(scene, j, horizon, cfg.step_stride) {
+            for copy in 0..p.copies {
+                let index = ((j as u64) << 32) | ((t as u64) << 8) | copy as u64;
+                let mut rng = harness_core::rng::derive_rng(cfg.seed, &scene.id, index, "bc-perturb");
+                let mut draw = || 2.0 * harness_core::rng::unit_f64(&mut rng) - 1.0;
+                let (d, dyaw, sf) = (p.lateral_m * draw(), p.yaw_rad * draw(), 1.0 + p.speed_frac * draw());
+                let me = log.state(j, t);
+                let (s, c) = me.yaw.sin_cos();
+                let (ox, oy) = (-s * d, c * d);
+                for k in 0..=t {
+                    let i = traj.idx(j, k);
+                    traj.x[i] += ox;
+                    traj.y[i] += oy;
+                }
+                let i = traj.idx(j, t);
+                let (vs, vc) = dyaw.sin_cos();
+                traj.yaw[i] = me.yaw + dyaw;
+                traj.vx[i] = sf * (vc * me.vx - vs * me.vy);
+                traj.vy[i] = sf * (vs * me.vx + vc * me.vy);
+                let pose = (me.x + ox, me.y + oy, me.yaw + dyaw);
+                if let Some(target) = future_label(log, j, t, horizon, pose, (ox, oy), p.return_s) {
                     let view = EgoView {
                         scene,
                         traj: &traj,
@@ -149,34 +165,21 @@ pub fn perturbed_examples(cfg: &TrainConfig, p: &Perturb, scene: &Scene) -> Data
                         ego: j,
                         route,
                     };
-                    let (px, py, pyaw) = (me.x + ox, me.y + oy, me.yaw + dyaw);
-                    let (ps, pc) = pyaw.sin_cos();
-                    let mut target = Vec::with_capacity(horizon * 2);
-                    for k in 1..=horizon {
-                        let st = log.state(j, t + k);
-                        let fade = (1.0 - k as f64 * harness_core::DT / p.return_s).max(0.0);
-                        let (dx, dy) = (st.x + ox * fade - px, st.y + oy * fade - py);
-                        target.push((pc * dx + ps * dy) as f32);
-                        target.push((-ps * dx + pc * dy) as f32);
-                    }
-                    if target.iter().all(|v| v.is_finite()) {
-                        out.examples.push(encode(&cfg.model.encoder, &view));
-                        out.targets.push(target);
-                    }
-                    for k in 0..=t {
-                        let i = traj.idx(j, k);
-                        let orig = log.idx(j, k);
-                        traj.x[i] = log.x[orig];
-                        traj.y[i] = log.y[orig];
-                        traj.yaw[i] = log.yaw[orig];
-                        traj.vx[i] = log.vx[orig];
-                        traj.vy[i] = log.vy[orig];
-                    }
+                    out.examples.push(encode(&cfg.model.encoder, &view));
+                    out.targets.push(target);
                 }
+                // Only the positions up to `t` and the state at `t` moved.
+                for k in 0..=t {
+                    let i = traj.idx(j, k);
+                    traj.x[i] = log.x[i];
+                    traj.y[i] = log.y[i];
+                }
+                traj.yaw[i] = log.yaw[i];
+                traj.vx[i] = log.vx[i];
+                traj.vy[i] = log.vy[i];
             }
-            t += cfg.step_stride;
         }
-    }
+    });
     out
 }
 

@@ -124,8 +124,10 @@ impl CimrlNetConfig {
 
 impl CimrlNet {
     pub fn forward(&self, state: &BcInput, cands: Tensor<3>) -> CimrlOutput {
-        let (out, _) = self.forward_parts(state, cands, false);
-        out
+        let (x, heads, prior) = self.trunk(state, cands);
+        let q = self.head.forward(x.clone());
+        let pi = self.policy_head.forward(x.detach());
+        heads.outputs(q, pi, prior)
     }
 
     /// `forward`, plus the task logits of the policy head on the trunk's
@@ -133,11 +135,16 @@ impl CimrlNet {
     /// shapes the shared representation too (an auxiliary task), where
     /// the policy losses reach the head alone.
     pub fn forward_imitation(&self, state: &BcInput, cands: Tensor<3>) -> (CimrlOutput, Tensor<2>) {
-        let (out, imitation) = self.forward_parts(state, cands, true);
-        (out, imitation.expect("asked for"))
+        let (x, heads, prior) = self.trunk(state, cands);
+        let attached = heads.task_logits(&self.policy_head.forward(x.clone()), prior.clone());
+        let q = self.head.forward(x.clone());
+        let pi = self.policy_head.forward(x.detach());
+        (heads.outputs(q, pi, prior), attached)
     }
 
-    fn forward_parts(&self, state: &BcInput, cands: Tensor<3>, imitation: bool) -> (CimrlOutput, Option<Tensor<2>>) {
+    /// The joint features `[B, N, h]` both heads read, the output
+    /// constants and the prior's logits.
+    fn trunk(&self, state: &BcInput, cands: Tensor<3>) -> (Tensor<3>, Heads, Option<Tensor<2>>) {
         let s = self.state.forward(state);
         let [b, _, _] = cands.dims();
         let heads = self.heads();
@@ -145,11 +152,7 @@ impl CimrlNet {
         let h = s.dims()[1];
         let a = relu(self.action2.forward(relu(self.action1.forward(cands))));
         let x = relu(self.joint_first(s, a, b, h));
-        let x = relu(self.joint2.forward(x));
-        let q = self.head.forward(x.clone());
-        let attached = imitation.then(|| heads.task_logits(&self.policy_head.forward(x.clone()), prior.clone()));
-        let pi = self.policy_head.forward(x.detach());
-        (heads.outputs(q, pi, prior), attached)
+        (relu(self.joint2.forward(x)), heads, prior)
     }
 
     fn heads(&self) -> Heads {

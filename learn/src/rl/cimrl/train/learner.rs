@@ -146,13 +146,12 @@ impl Learner {
             .count() as f64
             / steps.max(1) as f64;
         // How often the collecting policy took the imitation label.
-        let labelled: Vec<&super::StoredStep> = eps
+        let (labelled, agreed) = eps
             .iter()
             .flat_map(|e| e.steps.iter())
-            .filter(|s| s.label.is_some())
-            .collect();
-        let agreement =
-            labelled.iter().filter(|s| s.label == Some(s.action)).count() as f64 / labelled.len().max(1) as f64;
+            .filter_map(|s| s.label.map(|l| l == s.action))
+            .fold((0usize, 0usize), |(n, a), took| (n + 1, a + took as usize));
+        let agreement = agreed as f64 / labelled.max(1) as f64;
         for e in eps {
             if tr.buffer.len() == cfg.buffer_episodes {
                 tr.buffer.pop_front();
